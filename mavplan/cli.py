@@ -1,0 +1,139 @@
+"""The ``mavplan`` command: parses options, calls the library, prints. No logic of its own."""
+
+from __future__ import annotations
+
+import sys
+import tempfile
+import time
+import warnings
+from pathlib import Path
+
+import click
+
+from . import __version__
+from .errors import InfeasiblePlanError, InputError, MavplanError, MavplanWarning
+
+
+class _Group(click.Group):
+    """Turns every :class:`MavplanError` into one line on stderr and its exit code."""
+
+    def invoke(self, ctx: click.Context):
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("ignore")  # third-party deprecation noise is not the user's business
+            warnings.simplefilter("always", MavplanWarning)
+            try:
+                return super().invoke(ctx)
+            except MavplanError as exc:
+                _flush_warnings(caught)
+                click.echo(f"mavplan: error: {exc}", err=True)
+                ctx.exit(exc.exit_code)
+            finally:
+                _flush_warnings(caught)
+
+
+def _flush_warnings(caught: list) -> None:
+    for w in caught:
+        click.echo(f"mavplan: warning: {w.message}", err=True)
+    caught.clear()
+
+
+@click.group(cls=_Group, context_settings={"help_option_names": ["-h", "--help"]})
+@click.version_option(__version__, prog_name="mavplan")
+def main() -> None:
+    """Plan terrain-safe fixed-wing missions from DEM tiles and danger zones."""
+
+
+@main.command()
+@click.option("--dem", "dems", multiple=True, type=click.Path(path_type=Path),
+              help="DEM tile (GeoTIFF, SRTM .hgt, any raster with a CRS); repeat to mosaic tiles.")
+@click.option("--dem-crs", help="CRS for DEM tiles that carry none, e.g. EPSG:4326.")
+@click.option("--scenario", type=click.Path(path_type=Path),
+              help="TOML scenario with DEM, start, goal, zones and settings; options override it.")
+@click.option("--start", help="Start as LAT,LON or LAT,LON,ALT (ALT metres AMSL).")
+@click.option("--goal", help="Goal as LAT,LON or LAT,LON,ALT.")
+@click.option("--zones", type=click.Path(path_type=Path),
+              help="GeoJSON FeatureCollection of Points with radius_m or diameter_m.")
+@click.option("--out", "out", required=True, type=click.Path(path_type=Path),
+              help="Mission file to write (QGC WPL 110).")
+@click.option("--clearance", "clearance_m", type=float,
+              help="Minimum height above terrain, metres [default 50; 0 is the paper's model].")
+@click.option("--margin", "margin_m", type=float,
+              help="Search area around start, goal and zones, metres [default 1500].")
+@click.option("--waypoints", type=int, help="Intermediate waypoints to optimise [default 5].")
+@click.option("--swarm-size", type=int, help="Particles [default 60].")
+@click.option("--iterations", type=int, help="Iterations at most [default 150].")
+@click.option("--w", type=float, help="Inertia weight w of eq. 12 [default 0.7298].")
+@click.option("--a1", type=float, help="Personal influence a1 of eq. 12 [default 1.49618].")
+@click.option("--a2", type=float, help="Social influence a2 of eq. 12 [default 1.49618].")
+@click.option("--seed", type=int, help="Random seed; the same seed gives the same mission [default 0].")
+@click.option("--frame", type=click.Choice(["amsl", "relative", "terrain"]),
+              help="Altitude frame of the items: 0 AMSL, 3 above home, 10 above terrain [default amsl].")
+@click.option("--end", type=click.Choice(["loiter", "rtl", "land"]),
+              help="What to do at the goal [default loiter].")
+@click.option("--paper", is_flag=True, default=False,
+              help="The paper's exact model: no clearance, terrain compared at the Bresenham cell only.")
+@click.option("--force", is_flag=True, default=False,
+              help="Write the mission even if it hits terrain or enters a danger zone.")
+def plan(dems, dem_crs, scenario, start, goal, zones, out, paper, force, **options) -> None:
+    """Optimise a path from START to GOAL and write it as a mission file."""
+    from .formats import write_wpl
+    from .planner import PlanSettings, plan_mission
+    from .problem import GeoPoint
+    from .scenario import demo_scenario, load_scenario
+    from .zones import read_zones_geojson
+
+    t0 = time.perf_counter()
+    with tempfile.TemporaryDirectory(prefix="mavplan-") as tmp:
+        if scenario is not None:
+            sc = load_scenario(scenario)
+        elif dems:
+            sc = None
+        elif start or goal:
+            raise InputError("--start and --goal need --dem (or use --scenario)")
+        else:
+            sc = demo_scenario(Path(tmp))
+            click.echo(f"no --dem or --scenario: planning the built-in demo on {sc.name}", err=True)
+        dem_paths = list(dems) or sc.dem_paths
+        start_pt = GeoPoint.parse(start, "start") if start else (sc.start if sc else None)
+        goal_pt = GeoPoint.parse(goal, "goal") if goal else (sc.goal if sc else None)
+        if start_pt is None or goal_pt is None:
+            raise InputError("give --start and --goal (or a --scenario)")
+        zone_list = read_zones_geojson(zones) if zones else (sc.zones if sc else [])
+        if paper:
+            options["corridor"] = False
+            if options["clearance_m"] is None:
+                options["clearance_m"] = 0.0
+        settings = PlanSettings().updated(**(sc.settings if sc else {})).updated(dem_crs=dem_crs, **options)
+        result = plan_mission(dem_paths, start_pt, goal_pt, zone_list, settings)
+    _print_summary(result)
+    if not result.feasible:
+        reasons = "; ".join(result.check.problems) or "it hits terrain"
+        if not force:
+            raise InfeasiblePlanError(
+                f"no safe path found ({reasons}); nothing written (use --force to write it anyway)"
+            )
+        click.echo(f"mavplan: warning: writing an UNSAFE mission because of --force: {reasons}", err=True)
+    write_wpl(result.items, out)
+    click.echo(f"wrote {out} ({len(result.items)} items) in {time.perf_counter() - t0:.2f} s")
+
+
+def _print_summary(p) -> None:
+    t = p.terms
+    click.echo(
+        f"cost {t['total']:.4f} = length {t['length']:.4f} + altitude {t['altitude']:.4f}"
+        f" + collision {t['collision']:.4f} + danger {t['danger']:.4f}"
+    )
+    click.echo(
+        f"feasible: {'yes' if p.feasible else 'NO'}; path {p.length_m / 1000:.2f} km;"
+        f" min clearance {p.check.min_clearance_m:.1f} m (required {p.problem.clearance_m:g} m);"
+        f" zone incursion {p.check.zone_m:.0f} m"
+    )
+    r = p.result
+    click.echo(
+        f"{p.settings.algorithm}: {r.iterations} iterations, {r.evaluations} evaluations, stopped on {r.stopped};"
+        f" seed {p.settings.seed}; plan time {p.timings_s['total']:.2f} s"
+    )
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,44 @@
+"""Conversion between WGS84 latitude/longitude and a local metric frame.
+
+The planner works in a local azimuthal equidistant projection centred on the mission
+area: x east, y north, in metres. Within a few tens of kilometres of the centre its
+scale error is far below a DEM cell, so lengths measured in it are ground distances.
+Latitude and longitude appear only at the edges (input points, zones, mission items).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from pyproj import CRS, Transformer
+
+
+@dataclass(frozen=True)
+class LocalFrame:
+    """A local east/north metric frame centred on (``lat0_deg``, ``lon0_deg``)."""
+
+    lat0_deg: float
+    lon0_deg: float
+    crs: CRS = field(init=False, repr=False, compare=False)
+    _fwd: Transformer = field(init=False, repr=False, compare=False)
+    _inv: Transformer = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        crs = CRS.from_proj4(
+            f"+proj=aeqd +lat_0={self.lat0_deg:.9f} +lon_0={self.lon0_deg:.9f} "
+            "+x_0=0 +y_0=0 +ellps=WGS84 +units=m +no_defs"
+        )
+        object.__setattr__(self, "crs", crs)
+        object.__setattr__(self, "_fwd", Transformer.from_crs("EPSG:4326", crs, always_xy=True))
+        object.__setattr__(self, "_inv", Transformer.from_crs(crs, "EPSG:4326", always_xy=True))
+
+    def to_local(self, lat_deg, lon_deg):
+        """Return ``(x_m, y_m)`` of WGS84 points (scalars or arrays)."""
+        x, y = self._fwd.transform(np.asarray(lon_deg, float), np.asarray(lat_deg, float))
+        return x, y
+
+    def to_geo(self, x_m, y_m):
+        """Return ``(lat_deg, lon_deg)`` of local points (scalars or arrays)."""
+        lon, lat = self._inv.transform(np.asarray(x_m, float), np.asarray(y_m, float))
+        return lat, lon

@@ -1,0 +1,35 @@
+"""The interface every optimiser implements: minimise a batch cost over the unit cube."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+
+#: A batch objective: positions ``(N, dim)`` in ``[0, 1]`` -> costs ``(N,)``.
+BatchCost = Callable[[np.ndarray], np.ndarray]
+
+
+@dataclass
+class OptimiseResult:
+    """What an optimiser found, and how it got there."""
+
+    best_x: np.ndarray
+    best_cost: float
+    #: best cost after initialisation (index 0) and after each iteration
+    history: np.ndarray
+    evaluations: int
+    iterations: int
+    #: why it stopped: "iterations" or "converged"
+    stopped: str
+    extra: dict = field(default_factory=dict)
+
+
+class Optimiser(Protocol):
+    """Anything with a name and ``minimise(cost, dim, seed)``."""
+
+    name: str
+
+    def minimise(self, cost: BatchCost, dim: int, seed: int) -> OptimiseResult: ...

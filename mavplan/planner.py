@@ -1,0 +1,152 @@
+"""The library's main entry: plan a mission from DEM tiles, start, goal and zones.
+
+:func:`plan_mission` builds the :class:`~mavplan.problem.Problem`, minimises the
+:class:`~mavplan.cost.PathCost` with the chosen optimiser, checks the best path
+independently (:mod:`mavplan.check`) and lays it out as mission items. It returns a
+:class:`Plan`; writing or uploading it is the caller's decision (see :attr:`Plan.feasible`).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+
+import numpy as np
+
+from .check import PathCheck, check_path
+from .cost import INFEASIBLE_COST, PathCost
+from .errors import InputError
+from .mission import END_ACTIONS, FRAMES, MissionItem, build_mission
+from .optimisers import OptimiseResult, make_optimiser
+from .problem import GeoPoint, Problem, build_problem
+from .zones import DangerZone
+
+ALGORITHMS = ("mpso", "pso")
+
+
+@dataclass
+class PlanSettings:
+    """Every setting of a plan, with its default. Names are the scenario file's keys."""
+
+    clearance_m: float = 50.0
+    margin_m: float = 1500.0
+    waypoints: int = 5
+    algorithm: str = "mpso"
+    swarm_size: int = 60
+    iterations: int = 150
+    w: float = 0.7298
+    a1: float = 1.49618
+    a2: float = 1.49618
+    seed: int = 0
+    #: conservative between-cell collision test; False is the paper's exact model
+    corridor: bool = True
+    frame: str = "amsl"
+    end: str = "loiter"
+    dem_crs: str | None = None
+
+    def updated(self, **changes) -> PlanSettings:
+        """A copy with ``changes`` applied; ``None`` values are ignored, unknown keys refused."""
+        names = {f.name for f in fields(self)}
+        unknown = sorted(set(changes) - names)
+        if unknown:
+            raise InputError(f"unknown planner setting(s): {', '.join(unknown)}")
+        values = {f.name: getattr(self, f.name) for f in fields(self)}
+        values.update({k: v for k, v in changes.items() if v is not None})
+        new = PlanSettings(**values)
+        new.validate()
+        return new
+
+    def validate(self) -> None:
+        if self.algorithm not in ALGORITHMS:
+            raise InputError(f"algorithm must be one of {', '.join(ALGORITHMS)}, got {self.algorithm!r}")
+        if self.frame not in FRAMES:
+            raise InputError(f"frame must be one of {', '.join(FRAMES)}, got {self.frame!r}")
+        if self.end not in END_ACTIONS:
+            raise InputError(f"end must be one of {', '.join(END_ACTIONS)}, got {self.end!r}")
+        for name, least in (("waypoints", 1), ("swarm_size", 1), ("iterations", 0), ("seed", 0)):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < least:
+                raise InputError(f"{name} must be an integer >= {least}, got {v!r}")
+        for name in ("clearance_m", "margin_m", "w", "a1", "a2"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v) or v < 0:
+                raise InputError(f"{name} must be a non-negative number, got {v!r}")
+
+
+@dataclass
+class Plan:
+    """A planned path, its cost terms, its safety check and its mission items."""
+
+    problem: Problem
+    settings: PlanSettings
+    #: path points ``(M, 3)`` in the local frame: start, waypoints, goal
+    path_m: np.ndarray
+    lat_deg: np.ndarray
+    lon_deg: np.ndarray
+    alt_amsl_m: np.ndarray
+    terms: dict[str, float]
+    check: PathCheck
+    items: list[MissionItem]
+    result: OptimiseResult
+    timings_s: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def cost(self) -> float:
+        return self.terms["total"]
+
+    @property
+    def hits_terrain(self) -> bool:
+        return self.cost > INFEASIBLE_COST or self.check.min_clearance_m < self.problem.clearance_m - 1e-6
+
+    @property
+    def feasible(self) -> bool:
+        """True when the path clears terrain by the clearance and enters no danger zone."""
+        return not self.hits_terrain and self.check.ok
+
+    @property
+    def length_m(self) -> float:
+        return float(np.linalg.norm(np.diff(self.path_m, axis=0), axis=1).sum())
+
+
+def plan_mission(
+    dem_paths: Sequence[str | Path],
+    start: GeoPoint,
+    goal: GeoPoint,
+    zones: Sequence[DangerZone] = (),
+    settings: PlanSettings | None = None,
+) -> Plan:
+    """Plan a mission; see the module docstring. Raises :class:`~mavplan.errors.MavplanError`."""
+    s = settings or PlanSettings()
+    s.validate()
+    t0 = time.perf_counter()
+    problem = build_problem(
+        dem_paths, start, goal, zones, clearance_m=s.clearance_m, margin_m=s.margin_m,
+        n_waypoints=s.waypoints, dem_crs=s.dem_crs,
+    )
+    t1 = time.perf_counter()
+    cost = PathCost(problem, corridor=s.corridor)
+    optimiser = make_optimiser(s.algorithm, swarm_size=s.swarm_size, iterations=s.iterations,
+                               w=s.w, a1=s.a1, a2=s.a2)
+    result = optimiser.minimise(cost, problem.dim, s.seed)
+    t2 = time.perf_counter()
+
+    path_m = problem.decode(result.best_x[None])[0]
+    terms = cost.terms(path_m[None]).row(0)
+    check = check_path(problem.terrain, path_m, problem.zones_m, problem.clearance_m)
+    lat, lon = problem.frame.to_geo(path_m[:, 0], path_m[:, 1])
+    terrain = problem.terrain
+
+    def terrain_at(la: float, lo: float) -> float:
+        return float(terrain.height_at(*problem.frame.to_local(la, lo)))
+
+    items = build_mission(
+        lat, lon, path_m[:, 2], home_alt_amsl_m=problem.home_alt_m, terrain_amsl_m=terrain_at,
+        frame=s.frame, end=s.end,
+        goal_ground_amsl_m=float(terrain.height_at(path_m[-1, 0], path_m[-1, 1])),
+    )
+    t3 = time.perf_counter()
+    return Plan(problem, s, path_m, np.asarray(lat), np.asarray(lon), path_m[:, 2].copy(), terms,
+                check, items, result,
+                {"terrain": t1 - t0, "optimise": t2 - t1, "mission": t3 - t2, "total": t3 - t0})

@@ -1,0 +1,189 @@
+"""The planning problem: terrain, start, goal, danger zones and the search space.
+
+A :class:`Problem` holds everything in the local metric frame. It also defines the search
+space the optimisers see: each intermediate waypoint is ``(x, y, z)`` inside the mission
+area and the altitude band ``[z_min_m, z_max_m]``, normalised to ``[0, 1]`` per
+coordinate (:meth:`Problem.decode`), so every optimiser works on the unit cube.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .errors import DEMError, InputError, ZoneError
+from .geodesy import LocalFrame
+from .terrain import Bounds, TerrainGrid, dem_bounds_local, load_terrain
+from .zones import DangerZone, zones_to_local
+
+#: Without an ALT, start and goal fly at the highest terrain within this radius plus the
+#: clearance: enough room for the climb-out at home and the loiter circle at the goal.
+ENDPOINT_FOOTPRINT_M = 150.0
+
+
+@dataclass(frozen=True)
+class GeoPoint:
+    """A point given by the user: latitude, longitude and an optional altitude AMSL."""
+
+    lat_deg: float
+    lon_deg: float
+    alt_m: float | None = None
+
+    @classmethod
+    def parse(cls, text: str, what: str = "point") -> GeoPoint:
+        """Parse ``LAT,LON`` or ``LAT,LON,ALT`` (degrees, metres AMSL)."""
+        parts = [p.strip() for p in str(text).split(",")]
+        if len(parts) not in (2, 3):
+            raise InputError(f"{what} must be LAT,LON or LAT,LON,ALT, got {text!r}")
+        try:
+            values = [float(p) for p in parts]
+        except ValueError:
+            raise InputError(f"{what} must be LAT,LON or LAT,LON,ALT with numbers, got {text!r}") from None
+        return cls.from_sequence(values, what)
+
+    @classmethod
+    def from_sequence(cls, values: Sequence[float], what: str = "point") -> GeoPoint:
+        if len(values) not in (2, 3) or not all(
+            isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in values
+        ):
+            raise InputError(f"{what} must be [lat, lon] or [lat, lon, alt] numbers, got {values!r}")
+        lat, lon = float(values[0]), float(values[1])
+        if not (-90 <= lat <= 90 and -180 <= lon <= 180):
+            raise InputError(f"{what}: latitude {lat:g} / longitude {lon:g} out of range")
+        return cls(lat, lon, float(values[2]) if len(values) == 3 else None)
+
+
+@dataclass
+class Problem:
+    """Start, goal, zones and terrain in one local frame; the optimisers' search space."""
+
+    terrain: TerrainGrid
+    start_m: np.ndarray
+    goal_m: np.ndarray
+    zones: list[DangerZone]
+    zones_m: np.ndarray
+    clearance_m: float
+    search: Bounds
+    z_min_m: float
+    z_max_m: float
+    n_waypoints: int
+    home_alt_m: float
+    lower_m: np.ndarray = field(init=False, repr=False)
+    upper_m: np.ndarray = field(init=False, repr=False)
+    _axis: np.ndarray = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        self.lower_m = np.array([self.search.xmin_m, self.search.ymin_m, self.z_min_m])
+        self.upper_m = np.array([self.search.xmax_m, self.search.ymax_m, self.z_max_m])
+        axis = self.goal_m[:2] - self.start_m[:2]
+        self._axis = axis / np.linalg.norm(axis)
+
+    @property
+    def frame(self) -> LocalFrame:
+        return self.terrain.frame
+
+    @property
+    def dim(self) -> int:
+        """Dimension of the search space: x, y, z of each intermediate waypoint."""
+        return 3 * self.n_waypoints
+
+    def decode(self, u: np.ndarray) -> np.ndarray:
+        """Map unit-cube positions ``(N, dim)`` to full paths ``(N, n_waypoints + 2, 3)`` in metres."""
+        u = np.asarray(u, float).reshape(len(u), self.n_waypoints, 3)
+        mid = self.lower_m + u * (self.upper_m - self.lower_m)
+        # Waypoints are flown in the order of their progress from start towards goal: a
+        # path that doubles back is never better, and dropping the n! orderings of the
+        # same points makes the swarm's search far more reliable on rugged terrain.
+        progress = (mid[..., :2] - self.start_m[:2]) @ self._axis
+        mid = np.take_along_axis(mid, np.argsort(progress, axis=1, kind="stable")[..., None], axis=1)
+        n = len(u)
+        start = np.broadcast_to(self.start_m, (n, 1, 3))
+        goal = np.broadcast_to(self.goal_m, (n, 1, 3))
+        return np.concatenate([start, mid, goal], axis=1)
+
+
+def build_problem(
+    dem_paths: Sequence[str | Path],
+    start: GeoPoint,
+    goal: GeoPoint,
+    zones: Sequence[DangerZone] = (),
+    *,
+    clearance_m: float = 50.0,
+    margin_m: float = 1500.0,
+    n_waypoints: int = 5,
+    dem_crs: str | None = None,
+) -> Problem:
+    """Read the terrain around start, goal and zones and set up the search space.
+
+    The mission area is the bounding box of start, goal and the zones' circles, grown by
+    ``margin_m`` on every side and cut to the DEM's coverage. Without an ALT, start and
+    goal fly ``clearance_m`` above the highest terrain within :data:`ENDPOINT_FOOTPRINT_M`.
+
+    Raises:
+        InputError: start or goal off the DEM, an ALT below the terrain or the clearance,
+            start or goal inside a danger zone, or a meaningless setting.
+        DEMError: the DEM cannot be read or does not cover the area.
+    """
+    if clearance_m < 0 or not math.isfinite(clearance_m):
+        raise InputError(f"clearance must be >= 0 m, got {clearance_m:g}")
+    if margin_m < 0 or not math.isfinite(margin_m):
+        raise InputError(f"margin must be >= 0 m, got {margin_m:g}")
+    if n_waypoints < 1:
+        raise InputError(f"at least one intermediate waypoint is needed, got {n_waypoints}")
+    zones = list(zones)
+    frame = LocalFrame((start.lat_deg + goal.lat_deg) / 2, (start.lon_deg + goal.lon_deg) / 2)
+    sx, sy = (float(v) for v in frame.to_local(start.lat_deg, start.lon_deg))
+    gx, gy = (float(v) for v in frame.to_local(goal.lat_deg, goal.lon_deg))
+    if math.hypot(gx - sx, gy - sy) < 1.0:
+        raise InputError("start and goal are the same place")
+    zones_m = zones_to_local(zones, frame)
+
+    coverage = dem_bounds_local(dem_paths, frame, dem_crs)
+    for name, (x, y), p in (("start", (sx, sy), start), ("goal", (gx, gy), goal)):
+        if not coverage.contains(x, y):
+            raise DEMError(f"{name} {p.lat_deg:.6f},{p.lon_deg:.6f} is outside the DEM")
+        for i, (zx, zy, d) in enumerate(zones_m):
+            if math.hypot(x - zx, y - zy) < d / 2:
+                label = zones[i].name or f"zone {i}"
+                raise ZoneError(f"{name} {p.lat_deg:.6f},{p.lon_deg:.6f} is inside danger zone {label}")
+
+    xs = [sx, gx, *(zones_m[:, 0] - zones_m[:, 2] / 2), *(zones_m[:, 0] + zones_m[:, 2] / 2)]
+    ys = [sy, gy, *(zones_m[:, 1] - zones_m[:, 2] / 2), *(zones_m[:, 1] + zones_m[:, 2] / 2)]
+    area = Bounds(min(xs), min(ys), max(xs), max(ys)).expand(margin_m).intersect(coverage)
+    terrain = load_terrain(dem_paths, frame, area, dem_crs=dem_crs)
+
+    ends = []
+    for name, (x, y), p in (("start", (sx, sy), start), ("goal", (gx, gy), goal)):
+        if not terrain.is_known(x, y):
+            raise DEMError(f"{name} {p.lat_deg:.6f},{p.lon_deg:.6f} is where the DEM has no data")
+        ground = float(terrain.height_at(x, y))
+        needed = terrain.max_height_within(x, y, ENDPOINT_FOOTPRINT_M) + clearance_m
+        if p.alt_m is None:
+            z = needed
+        elif p.alt_m < ground:
+            raise InputError(f"{name} altitude {p.alt_m:.1f} m is below the terrain ({ground:.1f} m AMSL)")
+        elif p.alt_m < needed:
+            raise InputError(
+                f"{name} altitude {p.alt_m:.1f} m AMSL is less than {clearance_m:g} m above the terrain "
+                f"around it (needs >= {needed:.1f} m; lower --clearance or raise the altitude)"
+            )
+        else:
+            z = p.alt_m
+        ends.append(np.array([x, y, z]))
+
+    h_min, h_max = terrain.known_range_m()
+    # Eq. 6's band "just outside the terrain's range"; it must reach above the highest terrain
+    # by the clearance, or no path over the highest ridge would be feasible.
+    delta = max(1.0, 0.01 * (h_max - h_min))
+    z_min = h_min - delta
+    z_max = max(h_max + clearance_m, ends[0][2], ends[1][2]) + delta
+    return Problem(
+        terrain=terrain, start_m=ends[0], goal_m=ends[1], zones=zones, zones_m=zones_m,
+        clearance_m=float(clearance_m), search=terrain.centre_bounds,
+        z_min_m=z_min, z_max_m=z_max, n_waypoints=int(n_waypoints),
+        home_alt_m=float(terrain.height_at(sx, sy)),
+    )

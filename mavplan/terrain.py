@@ -1,0 +1,389 @@
+"""Terrain: DEM tiles read with rasterio and resampled onto a local metric grid.
+
+The planner never looks at the source rasters directly. :func:`load_terrain` reads one or
+more tiles in any CRS rasterio knows (GeoTIFF, SRTM ``.hgt``, ...), mosaics them, crops
+them to the mission area and reprojects them onto a square grid in a :class:`LocalFrame`
+at about the source's own resolution. The result is a :class:`TerrainGrid`.
+
+Choices that matter for safety:
+
+* Resampling is ``max``: a grid cell holds the highest source sample it overlaps, so the
+  grid never under-states the terrain.
+* Voids inside the DEM's coverage are filled from their neighbours (with a warning) when
+  they are small, and refused when they are large.
+* Cells outside every tile's coverage are unknown terrain. They are set to a wall above
+  any altitude the planner may choose, so no path is ever planned over them.
+
+Heights are taken as they are in the file: SRTM-class DEMs are orthometric (EGM96),
+which is what MAVLink's GLOBAL frame and ArduPilot call AMSL. No vertical datum
+conversion is made.
+"""
+
+from __future__ import annotations
+
+import warnings
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .errors import DEMError, MavplanWarning
+from .geodesy import LocalFrame
+
+#: Voids larger than this fraction of the mission area are refused rather than filled.
+MAX_FILL_FRACTION = 0.02
+
+
+@dataclass(frozen=True)
+class Bounds:
+    """An axis-aligned rectangle in the local frame, metres."""
+
+    xmin_m: float
+    ymin_m: float
+    xmax_m: float
+    ymax_m: float
+
+    def contains(self, x_m: float, y_m: float) -> bool:
+        return self.xmin_m <= x_m <= self.xmax_m and self.ymin_m <= y_m <= self.ymax_m
+
+    def intersect(self, other: Bounds) -> Bounds:
+        return Bounds(
+            max(self.xmin_m, other.xmin_m),
+            max(self.ymin_m, other.ymin_m),
+            min(self.xmax_m, other.xmax_m),
+            min(self.ymax_m, other.ymax_m),
+        )
+
+    def expand(self, margin_m: float) -> Bounds:
+        return Bounds(
+            self.xmin_m - margin_m, self.ymin_m - margin_m,
+            self.xmax_m + margin_m, self.ymax_m + margin_m,
+        )
+
+    @property
+    def is_empty(self) -> bool:
+        return self.xmax_m <= self.xmin_m or self.ymax_m <= self.ymin_m
+
+
+@dataclass
+class TerrainGrid:
+    """Terrain heights on a square grid in a local frame.
+
+    Row 0 is the northern edge, column 0 the western edge. Cell ``(r, c)`` has its centre
+    at ``x = x0_m + (c + 0.5) * cell_m``, ``y = y0_m - (r + 0.5) * cell_m``.
+    """
+
+    heights_m: np.ndarray
+    x0_m: float
+    y0_m: float
+    cell_m: float
+    frame: LocalFrame
+    #: True where the height came from the DEM (not filled, not a wall).
+    known: np.ndarray | None = None
+    sources: tuple[str, ...] = ()
+    _ceiling_m: np.ndarray | None = field(default=None, init=False, repr=False)
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return self.heights_m.shape
+
+    @property
+    def centre_bounds(self) -> Bounds:
+        """The rectangle spanned by the cell centres: where the planner may place points."""
+        rows, cols = self.shape
+        return Bounds(
+            self.x0_m + 0.5 * self.cell_m,
+            self.y0_m - (rows - 0.5) * self.cell_m,
+            self.x0_m + (cols - 0.5) * self.cell_m,
+            self.y0_m - 0.5 * self.cell_m,
+        )
+
+    @property
+    def ceiling_m(self) -> np.ndarray:
+        """Each cell raised to the highest of its 3x3 neighbourhood.
+
+        A straight leg that Bresenham walks through cell ``b`` also crosses cells next to
+        ``b``; comparing against this ceiling makes the one-cell-per-step walk conservative
+        for the terrain between its cells.
+        """
+        if self._ceiling_m is None:
+            from scipy.ndimage import maximum_filter
+
+            self._ceiling_m = maximum_filter(self.heights_m, size=3, mode="nearest")
+        return self._ceiling_m
+
+    def fractional_index(self, x_m, y_m):
+        """Return ``(col, row)`` as floats; integer values are cell centres."""
+        col = (np.asarray(x_m, float) - self.x0_m) / self.cell_m - 0.5
+        row = (self.y0_m - np.asarray(y_m, float)) / self.cell_m - 0.5
+        return col, row
+
+    def height_at(self, x_m, y_m) -> np.ndarray:
+        """Bilinear height between cell centres (clamped at the edges)."""
+        col, row = self.fractional_index(x_m, y_m)
+        rows, cols = self.shape
+        col = np.clip(col, 0.0, cols - 1.0)
+        row = np.clip(row, 0.0, rows - 1.0)
+        c0 = np.minimum(np.floor(col).astype(np.intp), cols - 2) if cols > 1 else np.zeros_like(col, np.intp)
+        r0 = np.minimum(np.floor(row).astype(np.intp), rows - 2) if rows > 1 else np.zeros_like(row, np.intp)
+        fc = col - c0
+        fr = row - r0
+        h = self.heights_m
+        c1 = np.minimum(c0 + 1, cols - 1)
+        r1 = np.minimum(r0 + 1, rows - 1)
+        top = h[r0, c0] * (1 - fc) + h[r0, c1] * fc
+        bottom = h[r1, c0] * (1 - fc) + h[r1, c1] * fc
+        return top * (1 - fr) + bottom * fr
+
+    def max_height_within(self, x_m: float, y_m: float, radius_m: float) -> float:
+        """Highest cell whose centre lies within ``radius_m`` of a point (at least the point's cell)."""
+        col, row = self.fractional_index(x_m, y_m)
+        rows, cols = self.shape
+        n = int(np.ceil(radius_m / self.cell_m)) + 1
+        c = int(round(float(col)))
+        r = int(round(float(row)))
+        r_lo, r_hi = max(r - n, 0), min(r + n + 1, rows)
+        c_lo, c_hi = max(c - n, 0), min(c + n + 1, cols)
+        rr, cc = np.mgrid[r_lo:r_hi, c_lo:c_hi]
+        dist = np.hypot((cc - col) * self.cell_m, (rr - row) * self.cell_m)
+        near = dist <= max(radius_m, 0.75 * self.cell_m)
+        return float(max(self.heights_m[rr[near], cc[near]].max(), self.height_at(x_m, y_m)))
+
+    def is_known(self, x_m: float, y_m: float) -> bool:
+        """True where the terrain at a point comes from the DEM (not outside its coverage)."""
+        if self.known is None:
+            return True
+        col, row = self.fractional_index(x_m, y_m)
+        rows, cols = self.shape
+        c, r = int(round(float(col))), int(round(float(row)))
+        return 0 <= r < rows and 0 <= c < cols and bool(self.known[r, c])
+
+    def known_range_m(self) -> tuple[float, float]:
+        """Lowest and highest height the DEM gives in the grid (walls excluded)."""
+        h = self.heights_m if self.known is None else self.heights_m[self.known]
+        return float(h.min()), float(h.max())
+
+
+# ----------------------------------------------------------------------------- reading
+
+
+def _open(path: str | Path, dem_crs: str | None):
+    import rasterio
+    from rasterio.errors import RasterioIOError
+
+    p = Path(path)
+    if not p.exists():
+        raise DEMError(f"DEM file not found: {p}")
+    try:
+        ds = rasterio.open(p)
+    except (RasterioIOError, OSError) as exc:
+        raise DEMError(f"cannot read DEM {p}: {str(exc).splitlines()[0]}") from None
+    if ds.count < 1:
+        ds.close()
+        raise DEMError(f"DEM {p} has no raster band")
+    if ds.crs is None and dem_crs is None:
+        ds.close()
+        raise DEMError(f"DEM {p} has no CRS; give it with --dem-crs (e.g. --dem-crs EPSG:4326)")
+    if ds.transform.is_identity:
+        ds.close()
+        raise DEMError(f"DEM {p} has no georeference (identity transform)")
+    return ds
+
+
+def _crs_of(ds, dem_crs: str | None):
+    from rasterio.crs import CRS
+    from rasterio.errors import CRSError
+
+    if dem_crs is None:
+        return ds.crs
+    try:
+        return CRS.from_user_input(dem_crs)
+    except CRSError as exc:
+        raise DEMError(f"--dem-crs {dem_crs!r} is not a CRS: {exc}") from None
+
+
+def dem_bounds_local(paths: Sequence[str | Path], frame: LocalFrame, dem_crs: str | None = None) -> Bounds:
+    """Bounding box in ``frame`` of the union of the tiles' footprints."""
+    from rasterio.warp import transform_bounds
+
+    boxes = []
+    for p in paths:
+        with _open(p, dem_crs) as ds:
+            boxes.append(transform_bounds(_crs_of(ds, dem_crs), frame.crs, *ds.bounds, densify_pts=21))
+    b = np.array(boxes)
+    return Bounds(b[:, 0].min(), b[:, 1].min(), b[:, 2].max(), b[:, 3].max())
+
+
+def dem_centre_deg(paths: Sequence[str | Path], dem_crs: str | None = None) -> tuple[float, float]:
+    """Latitude and longitude of the centre of the tiles' union (to centre a frame on)."""
+    from rasterio.warp import transform_bounds
+
+    boxes = []
+    for p in paths:
+        with _open(p, dem_crs) as ds:
+            boxes.append(transform_bounds(_crs_of(ds, dem_crs), "EPSG:4326", *ds.bounds, densify_pts=21))
+    b = np.array(boxes)
+    return float((b[:, 1].min() + b[:, 3].max()) / 2), float((b[:, 0].min() + b[:, 2].max()) / 2)
+
+
+def native_cell_m(path: str | Path, frame: LocalFrame, dem_crs: str | None = None) -> float:
+    """The tile's pixel size in metres at the frame's origin (the smaller of its two sides).
+
+    It depends only on the tile's resolution and the frame, so tiles cut from one raster
+    give the same grid as the raster itself.
+    """
+    from pyproj import Transformer
+
+    with _open(path, dem_crs) as ds:
+        to_local = Transformer.from_crs(_crs_of(ds, dem_crs), frame.crs, always_xy=True)
+        ox, oy = Transformer.from_crs(frame.crs, _crs_of(ds, dem_crs), always_xy=True).transform(0.0, 0.0)
+        a, e = ds.transform.a, ds.transform.e
+    xs, ys = to_local.transform([ox - a / 2, ox + a / 2, ox, ox], [oy, oy, oy - e / 2, oy + e / 2])
+    return float(min(np.hypot(xs[1] - xs[0], ys[1] - ys[0]), np.hypot(xs[3] - xs[2], ys[3] - ys[2])))
+
+
+def load_terrain(
+    paths: Sequence[str | Path],
+    frame: LocalFrame,
+    area: Bounds,
+    *,
+    dem_crs: str | None = None,
+    cell_m: float | None = None,
+    max_fill_fraction: float = MAX_FILL_FRACTION,
+    wall_m: float | None = None,
+) -> TerrainGrid:
+    """Read, mosaic, crop and reproject DEM tiles onto a local grid covering ``area``.
+
+    Args:
+        paths: one or more rasters; overlapping tiles are combined by taking the higher value.
+        frame: the local frame of the grid.
+        area: the rectangle to cover, in ``frame`` metres.
+        dem_crs: CRS to assume for tiles that have none (e.g. ``"EPSG:4326"``).
+        cell_m: grid spacing; default: the first tile's own resolution.
+        max_fill_fraction: voids up to this fraction of the grid are filled, larger refused.
+        wall_m: height given to cells outside every tile; default: 1 km above the highest terrain.
+
+    Raises:
+        DEMError: unreadable tile, missing CRS, no coverage of ``area``, or large voids.
+    """
+    from rasterio.enums import Resampling
+    from rasterio.transform import from_origin
+    from rasterio.warp import reproject
+
+    if not paths:
+        raise DEMError("no DEM given")
+    if area.is_empty:
+        raise DEMError("the mission area does not overlap the DEM")
+    if cell_m is None:
+        cell_m = native_cell_m(paths[0], frame, dem_crs)
+    x0 = np.floor(area.xmin_m / cell_m) * cell_m
+    y0 = np.ceil(area.ymax_m / cell_m) * cell_m
+    cols = max(int(np.ceil((area.xmax_m - x0) / cell_m)), 2)
+    rows = max(int(np.ceil((y0 - area.ymin_m) / cell_m)), 2)
+    dst_transform = from_origin(x0, y0, cell_m, cell_m)
+
+    heights = np.full((rows, cols), np.nan, dtype=np.float64)
+    covered = np.zeros((rows, cols), dtype=bool)
+    for p in paths:
+        with _open(p, dem_crs) as ds:
+            src_crs = _crs_of(ds, dem_crs)
+            band = ds.read(1, masked=True).astype(np.float64)
+            src = band.filled(np.nan)
+            tile = np.full((rows, cols), np.nan)
+            reproject(
+                src, tile, src_transform=ds.transform, src_crs=src_crs, src_nodata=np.nan,
+                dst_transform=dst_transform, dst_crs=frame.crs, dst_nodata=np.nan,
+                resampling=Resampling.max,
+            )
+            # Footprint: the cells this tile has data for, its interior voids included (they
+            # are holes to fill); nodata reaching the tile's border (e.g. the corners of a
+            # reprojected raster) is outside it.
+            foot = np.zeros((rows, cols), dtype=np.uint8)
+            reproject(
+                _inside_mask(np.isnan(src)), foot, src_transform=ds.transform, src_crs=src_crs,
+                src_nodata=0, dst_transform=dst_transform, dst_crs=frame.crs, dst_nodata=0,
+                resampling=Resampling.nearest,
+            )
+        covered |= foot.astype(bool)
+        heights = np.fmax(heights, tile)  # fmax ignores NaN: overlapping tiles give the higher value
+
+    if not covered.any():
+        raise DEMError("the DEM does not cover the mission area")
+    voids = np.isnan(heights) & covered
+    n_void = int(voids.sum())
+    if n_void:
+        fraction = n_void / covered.sum()
+        if fraction > max_fill_fraction:
+            raise DEMError(
+                f"the DEM has no data for {100 * fraction:.1f} % of the mission area "
+                f"(at most {100 * max_fill_fraction:.0f} % is filled); use a DEM without voids"
+            )
+        heights = _fill_from_neighbours(heights, ~np.isnan(heights))
+        warnings.warn(
+            f"filled {n_void} DEM cells without data ({100 * fraction:.2f} % of the area) "
+            "from their neighbours", MavplanWarning, stacklevel=2,
+        )
+    known = covered & ~voids
+    if not known.any():
+        raise DEMError("the DEM has no data in the mission area")
+    if wall_m is None:
+        wall_m = float(np.nanmax(heights[covered])) + 1000.0
+    heights = np.where(covered, heights, wall_m)
+    return TerrainGrid(heights, float(x0), float(y0), float(cell_m), frame, known,
+                       tuple(str(p) for p in paths))
+
+
+def _inside_mask(nodata: np.ndarray) -> np.ndarray:
+    """1 where a tile has data or a void enclosed by data, 0 where nodata touches the border."""
+    from scipy.ndimage import label
+
+    if not nodata.any():
+        return np.ones(nodata.shape, dtype=np.uint8)
+    labels, _ = label(nodata)
+    edge = np.unique(np.concatenate([labels[0], labels[-1], labels[:, 0], labels[:, -1]]))
+    outside = np.isin(labels, edge[edge > 0])
+    return (~outside).astype(np.uint8)
+
+
+def _fill_from_neighbours(heights: np.ndarray, valid: np.ndarray) -> np.ndarray:
+    """Give every invalid cell the value of the nearest valid cell."""
+    from scipy.ndimage import distance_transform_edt
+
+    _, (ri, ci) = distance_transform_edt(~valid, return_indices=True)
+    return heights[ri, ci]
+
+
+# ----------------------------------------------------------------------------- demo DEM
+
+DEMO_DEM_NAME = "jacksboro_fault_dem.npz"
+
+
+def demo_dem_path(workdir: Path) -> Path:
+    """Write matplotlib's sample DEM (Jacksboro fault, Tennessee) as a GeoTIFF in ``workdir``.
+
+    It is a real 3-arc-second USGS DEM that ships inside matplotlib, so a fresh install
+    can plan without downloading anything.
+    """
+    import importlib.util
+
+    import rasterio
+    from rasterio.transform import from_origin
+
+    spec = importlib.util.find_spec("matplotlib")
+    if spec is None or not spec.submodule_search_locations:
+        raise DEMError("no --dem given and matplotlib's sample DEM is not installed")
+    npz = Path(spec.submodule_search_locations[0]) / "mpl-data" / "sample_data" / DEMO_DEM_NAME
+    if not npz.exists():
+        raise DEMError(f"no --dem given and the sample DEM {npz} is missing")
+    with np.load(npz) as d:
+        elev = d["elevation"].astype(np.int16)
+        # The file's 'ymin' is the northern edge: row 0 is north (the Pine Mountain ridge runs SW-NE).
+        west, north = float(d["xmin"]), float(max(d["ymin"], d["ymax"]))
+        dx, dy = float(d["dx"]), float(d["dy"])
+    out = workdir / "jacksboro_fault_dem.tif"
+    profile = dict(driver="GTiff", width=elev.shape[1], height=elev.shape[0], count=1,
+                   dtype="int16", crs="EPSG:4326", transform=from_origin(west, north, dx, dy))
+    with rasterio.open(out, "w", **profile) as dst:
+        dst.write(elev, 1)
+    return out

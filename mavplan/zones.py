@@ -1,0 +1,138 @@
+"""Danger zones: the paper's vertical cylinders (eq. 2), read from GeoJSON or a scenario.
+
+A zone is a circle on the ground, extended upward without limit: a path is inside it
+wherever its horizontal position is, whatever its altitude.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .errors import ZoneError
+from .geodesy import LocalFrame
+
+
+@dataclass(frozen=True)
+class DangerZone:
+    """A cylinder centred at ``lat_deg``, ``lon_deg`` with diameter ``diameter_m``."""
+
+    lat_deg: float
+    lon_deg: float
+    diameter_m: float
+    name: str = ""
+
+    @property
+    def radius_m(self) -> float:
+        return self.diameter_m / 2
+
+
+def zone_from_mapping(props: Mapping, lat_deg: float, lon_deg: float, where: str) -> DangerZone:
+    """Build a zone from a ``radius_m`` or ``diameter_m`` entry; ``where`` names it in errors."""
+    if "diameter_m" in props and "radius_m" in props:
+        raise ZoneError(f"{where}: give radius_m or diameter_m, not both")
+    if "diameter_m" in props:
+        d = _number(props["diameter_m"], f"{where}: diameter_m")
+    elif "radius_m" in props:
+        d = 2 * _number(props["radius_m"], f"{where}: radius_m")
+    else:
+        raise ZoneError(f"{where}: needs a radius_m or diameter_m property")
+    if not d > 0:
+        raise ZoneError(f"{where}: the diameter must be positive, got {d:g} m")
+    if not (-90 <= lat_deg <= 90 and -180 <= lon_deg <= 180):
+        raise ZoneError(f"{where}: latitude {lat_deg:g} / longitude {lon_deg:g} out of range")
+    return DangerZone(lat_deg, lon_deg, d, str(props.get("name", "")))
+
+
+def _number(value, what: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise ZoneError(f"{what} must be a number, got {value!r}")
+    return float(value)
+
+
+def read_zones_geojson(path: str | Path) -> list[DangerZone]:
+    """Read a GeoJSON FeatureCollection of Point features with ``radius_m`` or ``diameter_m``."""
+    p = Path(path)
+    try:
+        doc = json.loads(p.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise ZoneError(f"zones file not found: {p}") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ZoneError(f"cannot read zones file {p}: {exc}") from None
+    except json.JSONDecodeError as exc:
+        raise ZoneError(f"{p}: not valid JSON ({exc.msg} at line {exc.lineno})") from None
+    if not isinstance(doc, dict) or doc.get("type") != "FeatureCollection":
+        raise ZoneError(f"{p}: expected a GeoJSON FeatureCollection")
+    features = doc.get("features")
+    if not isinstance(features, list):
+        raise ZoneError(f"{p}: 'features' must be a list")
+    zones = []
+    for i, f in enumerate(features):
+        where = f"{p.name}: feature {i}"
+        geom = f.get("geometry") if isinstance(f, dict) else None
+        if not isinstance(geom, dict) or geom.get("type") != "Point":
+            raise ZoneError(f"{where}: expected a Point geometry")
+        coords = geom.get("coordinates")
+        if not (isinstance(coords, list) and len(coords) >= 2):
+            raise ZoneError(f"{where}: Point coordinates must be [lon, lat]")
+        lon = _number(coords[0], f"{where}: longitude")
+        lat = _number(coords[1], f"{where}: latitude")
+        props = f.get("properties") or {}
+        if not isinstance(props, dict):
+            raise ZoneError(f"{where}: properties must be an object")
+        zones.append(zone_from_mapping(props, lat, lon, where))
+    return zones
+
+
+def zones_to_local(zones: Iterable[DangerZone], frame: LocalFrame) -> np.ndarray:
+    """Return the zones as the paper's matrix (eq. 2): rows ``[x_m, y_m, diameter_m]``."""
+    zones = list(zones)
+    if not zones:
+        return np.zeros((0, 3))
+    lat = np.array([z.lat_deg for z in zones])
+    lon = np.array([z.lon_deg for z in zones])
+    x, y = frame.to_local(lat, lon)
+    return np.column_stack([x, y, [z.diameter_m for z in zones]])
+
+
+def zones_to_geojson(zones: Iterable[DangerZone]) -> dict:
+    """The inverse of :func:`read_zones_geojson`."""
+    return {
+        "type": "FeatureCollection",
+        "features": [
+            {
+                "type": "Feature",
+                "geometry": {"type": "Point", "coordinates": [z.lon_deg, z.lat_deg]},
+                "properties": {"diameter_m": z.diameter_m, **({"name": z.name} if z.name else {})},
+            }
+            for z in zones
+        ],
+    }
+
+
+def zone_fractions(a_xy: np.ndarray, b_xy: np.ndarray, zones_m: np.ndarray) -> np.ndarray:
+    """Fraction of each leg ``a -> b`` inside each circle; shape ``(..., zones)``.
+
+    ``a_xy``, ``b_xy``: ``(..., 2)``; ``zones_m``: rows ``[x, y, diameter]``. A leg with no
+    horizontal extent counts as wholly inside a circle that holds its end point.
+    """
+    centre = zones_m[:, :2]
+    radius = zones_m[:, 2] / 2
+    d = (b_xy - a_xy)[..., None, :]
+    f = a_xy[..., None, :] - centre
+    qa = (d * d).sum(-1)
+    qb = 2 * (f * d).sum(-1)
+    qc = (f * f).sum(-1) - radius**2
+    disc = qb * qb - 4 * qa * qc
+    moving = qa > 0
+    root = np.sqrt(np.where(disc > 0, disc, 0.0))
+    den = np.where(moving, 2 * qa, 1.0)
+    t1 = np.clip((-qb - root) / den, 0.0, 1.0)
+    t2 = np.clip((-qb + root) / den, 0.0, 1.0)
+    crossing = np.where(disc > 0, t2 - t1, 0.0)
+    return np.where(moving, crossing, (qc < 0).astype(float))

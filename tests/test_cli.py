@@ -1,0 +1,230 @@
+"""The `mavplan plan` command end to end on the shipped scenarios, and its handling of bad input."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import rasterio
+from click.testing import CliRunner
+from pymavlink import mavwp
+from pyproj import Geod
+
+from mavplan.cli import main
+from mavplan.formats import read_wpl
+from mavplan.scenario import load_scenario
+
+from .conftest import MISSIONS, SCENARIOS
+
+GEOD = Geod(ellps="WGS84")
+QUICK = ["--swarm-size", "20", "--iterations", "30", "--waypoints", "3"]
+
+
+def run(*args):
+    return CliRunner().invoke(main, [str(a) for a in args], catch_exceptions=False)
+
+
+def dense_points(items, step_m=5.0):
+    """Points every step_m along the flown legs (takeoff point to goal), from lat/lon/alt AMSL."""
+    pts = [(it.lat_deg, it.lon_deg, it.alt_m) for it in items[1:] if it.command in (16, 22)]
+    out = []
+    for (la0, lo0, a0), (la1, lo1, a1) in zip(pts[:-1], pts[1:]):
+        _, _, d = GEOD.inv(lo0, la0, lo1, la1)
+        n = max(int(np.ceil(d / step_m)), 1)
+        lons, lats = np.linspace(lo0, lo1, n + 1), np.linspace(la0, la1, n + 1)
+        out.append(np.column_stack([lats, lons, np.linspace(a0, a1, n + 1)]))
+    return np.vstack(out)
+
+
+@pytest.mark.parametrize("scenario", SCENARIOS, ids=lambda p: p.stem)
+def test_scenario_mission_is_read_by_mavwp_clears_terrain_and_zones(scenario, tmp_path, dems):
+    out = tmp_path / "m.waypoints"
+    r = run("plan", "--scenario", scenario, "--out", out)
+    assert r.exit_code == 0, r.output
+    assert "feasible: yes" in r.output
+    items = read_wpl(out)
+
+    loader = mavwp.MAVWPLoader()
+    assert loader.load(str(out)) == len(items)
+    for it in items:
+        w = loader.wp(it.seq)
+        assert (w.seq, w.current, w.frame, w.command, w.autocontinue) == (
+            it.seq, it.current, it.frame, it.command, it.autocontinue)
+        assert (w.x, w.y, w.z) == pytest.approx((it.lat_deg, it.lon_deg, it.alt_m), abs=1e-8)
+        assert (w.param1, w.param2, w.param3, w.param4) == it.params
+    assert [it.command for it in items][:2] == [16, 22] and items[-1].command == 17
+    assert items[0].frame == 0 and items[0].current == 1
+
+    # Independently of the planner: every flown point against the original DEM's pixels
+    sc = load_scenario(scenario)
+    pts = dense_points(items)
+    with rasterio.open(sc.dem_paths[0]) as ds:
+        ground = np.array([v[0] for v in ds.sample(zip(pts[:, 1], pts[:, 0]))], float)
+    clearance = pts[:, 2] - ground
+    assert clearance.min() >= 50.0, f"lowest clearance {clearance.min():.1f} m"
+    for z in sc.zones:
+        _, _, d = GEOD.inv(np.full(len(pts), z.lon_deg), np.full(len(pts), z.lat_deg), pts[:, 1], pts[:, 0])
+        assert d.min() > z.radius_m, f"path enters zone {z.name}"
+    # home is on the ground at the start, the takeoff climbs above it
+    assert (items[0].lat_deg, items[0].lon_deg) == pytest.approx((sc.start.lat_deg, sc.start.lon_deg))
+    assert items[1].alt_m > items[0].alt_m
+
+
+@pytest.mark.parametrize("scenario", SCENARIOS, ids=lambda p: p.stem)
+def test_shipped_scenarios_meet_the_spec(scenario, dems):
+    """4-8 zones of 0.8-3 km; the straight line crosses two or more and goes under terrain."""
+    from mavplan.cost import PathCost
+    from mavplan.problem import build_problem
+    from mavplan.zones import zone_fractions
+
+    sc = load_scenario(scenario)
+    assert 4 <= len(sc.zones) <= 8
+    assert all(800 <= z.diameter_m <= 3000 for z in sc.zones)
+    p = build_problem(sc.dem_paths, sc.start, sc.goal, sc.zones)
+    line = np.linspace(p.start_m, p.goal_m, 3)[None]
+    crossed = zone_fractions(line[0, :1, :2], line[0, -1:, :2], p.zones_m)[0] > 0
+    assert crossed.sum() >= 2
+    assert PathCost(p).terms(line).collision[0] >= 3.0
+    assert np.hypot(*(p.goal_m[:2] - p.start_m[:2])) > 0.6 * np.hypot(*p.terrain.shape) * p.terrain.cell_m / 2
+
+
+def test_same_seed_same_mission_other_seed_other_mission(tmp_path):
+    sc = MISSIONS / "daklak.toml"
+    a, b, c = tmp_path / "a.waypoints", tmp_path / "b.waypoints", tmp_path / "c.waypoints"
+    for out, seed in ((a, 7), (b, 7), (c, 8)):
+        assert run("plan", "--scenario", sc, "--out", out, "--seed", seed, *QUICK).exit_code == 0
+    assert a.read_bytes() == b.read_bytes()
+    assert a.read_bytes() != c.read_bytes()
+
+
+def test_frames_and_end_actions(tmp_path, dems):
+    sc = MISSIONS / "daklak.toml"
+    files = {}
+    for frame in ("amsl", "relative", "terrain"):
+        files[frame] = tmp_path / f"{frame}.waypoints"
+        assert run("plan", "--scenario", sc, "--out", files[frame], "--frame", frame, *QUICK).exit_code == 0
+    amsl, rel, ter = (read_wpl(files[f]) for f in ("amsl", "relative", "terrain"))
+    home = amsl[0].alt_m
+    assert {it.frame for it in rel[1:]} == {3} and {it.frame for it in ter[1:]} == {10}
+    assert rel[0].frame == 0 and rel[0].alt_m == home
+    for a, r in zip(amsl[1:], rel[1:]):
+        assert r.alt_m == pytest.approx(a.alt_m - home, abs=1e-5)
+    with rasterio.open(dems / "daklak.tif") as ds:
+        for a, t in zip(amsl[1:], ter[1:]):
+            ground = next(ds.sample([(a.lon_deg, a.lat_deg)]))[0]
+            assert 0 < t.alt_m < a.alt_m - ground + 31  # above terrain, within a cell's relief of the DEM
+            assert a.alt_m - t.alt_m == pytest.approx(ground, abs=30)
+
+    for end, cmd in (("rtl", 20), ("land", 21)):
+        out = tmp_path / f"{end}.waypoints"
+        assert run("plan", "--scenario", sc, "--out", out, "--end", end, *QUICK).exit_code == 0
+        last = read_wpl(out)[-1]
+        assert last.command == cmd
+        if end == "land":
+            assert last.alt_m == pytest.approx(amsl[0].alt_m, abs=200)  # the ground, not the cruise altitude
+            assert last.alt_m < read_wpl(out)[-2].alt_m - 40
+
+
+def test_demo_runs_without_a_dem(tmp_path):
+    out = tmp_path / "demo.waypoints"
+    r = run("plan", "--out", out)
+    assert r.exit_code == 0, r.output
+    assert "demo" in r.output and "Jacksboro" in r.output
+    items = read_wpl(out)
+    assert 36.4 < items[0].lat_deg < 36.8 and -84.5 < items[0].lon_deg < -84.0
+
+
+def test_command_line_points_and_zones_file(tmp_path, dems):
+    zones = tmp_path / "zones.geojson"
+    zones.write_text(json.dumps({"type": "FeatureCollection", "features": [
+        {"type": "Feature", "geometry": {"type": "Point", "coordinates": [108.055, 13.236]},
+         "properties": {"radius_m": 800}},
+    ]}))
+    out = tmp_path / "m.waypoints"
+    r = run("plan", "--dem", dems / "daklak.tif", "--start", "13.21,108.005", "--goal", "13.262,108.105,700",
+            "--zones", zones, "--out", out, *QUICK)
+    assert r.exit_code == 0, r.output
+    items = read_wpl(out)
+    assert items[-2].alt_m == pytest.approx(700.0)
+    for t in ("length", "altitude", "collision", "danger", "min clearance", "plan time"):
+        assert t in r.output
+
+
+def bad_zones(tmp_path, text):
+    p = tmp_path / "z.geojson"
+    p.write_text(text)
+    return p
+
+
+BAD = {
+    "missing DEM": (["--dem", "nowhere.tif"], "DEM file not found"),
+    "unreadable DEM": (["--dem", "{tmp}/junk.tif"], "cannot read DEM"),
+    "start off the DEM": (["--start", "14.5,108.0"], "outside the DEM"),
+    "goal off the DEM": (["--goal", "13.262,109.5"], "outside the DEM"),
+    "ALT below terrain": (["--start", "13.21,108.005,100"], "below the terrain"),
+    "malformed point": (["--start", "13.21;108.005"], "LAT,LON"),
+    "zones not JSON": (["--zones", "{tmp}/broken.geojson"], "not valid JSON"),
+    "zone without radius": (["--zones", "{tmp}/noradius.geojson"], "radius_m or diameter_m"),
+    "start in a zone": (["--zones", "{tmp}/onstart.geojson"], "inside danger zone"),
+    "scenario not TOML": (["--scenario", "{tmp}/bad.toml"], "not valid TOML"),
+    "scenario missing goal": (["--scenario", "{tmp}/nogoal.toml"], "missing 'goal'"),
+    "negative clearance": (["--clearance", "-5"], "clearance"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(BAD))
+def test_bad_input_is_one_line_exit_2_and_no_file(case, tmp_path, dems):
+    (tmp_path / "junk.tif").write_text("not a raster")
+    (tmp_path / "broken.geojson").write_text("{ nope")
+    bad_zones(tmp_path, "x")
+    (tmp_path / "noradius.geojson").write_text(json.dumps({"type": "FeatureCollection", "features": [
+        {"type": "Feature", "geometry": {"type": "Point", "coordinates": [108.06, 13.23]}, "properties": {}}]}))
+    (tmp_path / "onstart.geojson").write_text(json.dumps({"type": "FeatureCollection", "features": [
+        {"type": "Feature", "geometry": {"type": "Point", "coordinates": [108.005, 13.21]},
+         "properties": {"diameter_m": 1000}}]}))
+    (tmp_path / "bad.toml").write_text("name = [unclosed")
+    (tmp_path / "nogoal.toml").write_text(f'dem = "{dems}/daklak.tif"\nstart = [13.21, 108.005]\n')
+    args, message = BAD[case]
+    args = [a.replace("{tmp}", str(tmp_path)) for a in args]
+    base = {"--dem": str(dems / "daklak.tif"), "--start": "13.21,108.005", "--goal": "13.262,108.105"}
+    if "--scenario" in args:
+        base = {}
+    for k, v in base.items():
+        if k not in args:
+            args += [k, v]
+    out = tmp_path / "m.waypoints"
+    proc = subprocess.run([sys.executable, "-m", "mavplan", "plan", *args, "--out", str(out), *QUICK],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2, proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("mavplan: error:"), proc.stderr
+    assert message in lines[0]
+    assert "Traceback" not in proc.stderr
+    assert not out.exists()
+    assert not list(tmp_path.glob(".m.waypoints*"))
+
+
+def test_infeasible_plan_exits_1_writes_nothing_unless_forced(tmp_path, dems):
+    from mavplan.planner import PlanSettings, plan_mission
+    from mavplan.problem import GeoPoint
+
+    # one random particle and no iterations: find a seed whose path hits terrain
+    args = dict(swarm_size=1, iterations=0, waypoints=5)
+    start, goal = GeoPoint(11.835, 108.560), GeoPoint(11.800, 108.770)
+    seed = next(s for s in range(50) if not plan_mission(
+        [dems / "ngoanmuc.tif"], start, goal, settings=PlanSettings(seed=s, **args)).feasible)
+    out = tmp_path / "m.waypoints"
+    out.write_text("previous mission\n")
+    cli = ["plan", "--dem", dems / "ngoanmuc.tif", "--start", "11.835,108.560", "--goal", "11.800,108.770",
+           "--swarm-size", 1, "--iterations", 0, "--waypoints", 5, "--seed", seed, "--out", out]
+    r = run(*cli)
+    assert r.exit_code == 1
+    assert "no safe path found" in r.output
+    assert out.read_text() == "previous mission\n"  # left as it was
+    r = run(*cli, "--force")
+    assert r.exit_code == 0
+    assert "UNSAFE" in r.output
+    assert out.read_text().startswith("QGC WPL 110")

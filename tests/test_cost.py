@@ -1,0 +1,173 @@
+"""Each term of the paper's cost on paths whose answer was worked out by hand."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from mavplan.cost import PENALTY, PathCost, bresenham_cells
+from mavplan.zones import zone_fractions
+
+from .conftest import flat_terrain, make_problem
+
+
+def centre(c: float, r: float) -> tuple[float, float]:
+    """Local x, y of the centre of cell (col c, row r) of flat_terrain()."""
+    return 10 * c + 5, -(10 * r + 5)
+
+
+def terms(problem, *paths, corridor=True):
+    return PathCost(problem, corridor=corridor).terms(np.array(paths, float))
+
+
+def test_length_is_zero_on_the_straight_line_and_matches_a_detour():
+    p = make_problem(flat_terrain(), (*centre(5, 25), 300), (*centre(35, 25), 300))
+    (x0, y0), (x1, _) = centre(5, 25), centre(35, 25)
+    straight = [(x0, y0, 300), ((x0 + x1) / 2, y0, 300), (x1, y0, 300)]
+    # detour through a point 200 m off the middle: two legs of 250 m for a 300 m line
+    detour = [(x0, y0, 300), ((x0 + x1) / 2, y0 + 200, 300), (x1, y0, 300)]
+    t = terms(p, straight, detour)
+    assert t.length[0] == pytest.approx(0.0, abs=1e-12)
+    assert t.length[1] == pytest.approx(1 - 300 / 500)
+
+
+def test_altitude_is_the_length_weighted_mean_in_the_band():
+    p = make_problem(flat_terrain(), (5, -5, 100), (305, -5, 300), z_min_m=100, z_max_m=300)
+    path = [(5, -5, 100), (105, -5, 100), (305, -5, 300)]
+    leg2 = math.hypot(200, 200)
+    mean = (100 * 100 + leg2 * 200) / (100 + leg2)
+    t = terms(p, path)
+    assert t.altitude[0] == pytest.approx((mean - 100) / 200)
+    level = [(5, -5, 200), (105, -5, 200), (305, -5, 200)]
+    assert terms(p, level).altitude[0] == pytest.approx(0.5)
+
+
+def test_danger_through_one_zone_centre_is_its_diameter_over_the_sum():
+    zones = [(155, -255, 100), (400, -50, 60)]  # the second zone is far off the path
+    p = make_problem(flat_terrain(), (5, -255, 300), (305, -255, 300), zones=zones)
+    t = terms(p, [(5, -255, 300), (155, -255, 300), (305, -255, 300)])
+    assert t.danger[0] == pytest.approx(100 / 160)
+
+
+def test_danger_is_capped_at_one_for_a_dog_leg_through_one_zone():
+    zones = [(155, -255, 100)]
+    p = make_problem(flat_terrain(), (105, -255, 300), (205, -255, 300), zones=zones, n_waypoints=2)
+    # there, back, and there again: 300 m inside a 100 m zone
+    t = terms(p, [(105, -255, 300), (205, -255, 300), (105, -255, 300), (205, -255, 300)])
+    assert t.danger[0] == 1.0
+
+
+def test_danger_is_zero_without_zones_and_for_a_path_that_misses():
+    p = make_problem(flat_terrain(), (5, -5, 300), (305, -5, 300), zones=[(155, -255, 100)])
+    assert terms(p, [(5, -5, 300), (155, -5, 300), (305, -5, 300)]).danger[0] == 0.0
+
+
+def ridge_terrain():
+    t = flat_terrain()
+    t.heights_m[:, 20:25] = 300.0  # a 50 m wide, 300 m high ridge across columns 20-24
+    return t
+
+
+def test_collision_under_a_ridge_paper_model():
+    t = ridge_terrain()
+    a, b = centre(5, 25), centre(40, 25)
+    p = make_problem(t, (*a, 200), (*b, 200))
+    path = [(*a, 200), (*centre(22, 25), 200), (*b, 200)]
+    f = terms(p, path, corridor=False).collision[0]
+    # leg 1: cols 5..22 (18 cells, 170 m), under at cols 20-22; leg 2: cols 22..40 (19 cells, 180 m), under 22-24
+    under = 3 * 170 / 18 + 3 * 180 / 19
+    assert f == pytest.approx(PENALTY + under / 350)
+    assert PENALTY <= f <= PENALTY + 1
+
+
+def test_collision_corridor_model_adds_the_neighbouring_cells():
+    t = ridge_terrain()
+    a, b = centre(5, 25), centre(40, 25)
+    p = make_problem(t, (*a, 200), (*b, 200))
+    path = [(*a, 200), (*centre(22, 25), 200), (*b, 200)]
+    f = terms(p, path, corridor=True).collision[0]
+    # the 3x3 ceiling widens the ridge to columns 19-25
+    under = 4 * 170 / 18 + 4 * 180 / 19
+    assert f == pytest.approx(PENALTY + under / 350)
+
+
+def test_collision_is_zero_above_the_ridge_and_counts_the_clearance():
+    t = ridge_terrain()
+    a, b = centre(5, 25), centre(40, 25)
+    above = [(*a, 360), (*centre(22, 25), 360), (*b, 360)]
+    assert terms(make_problem(t, (*a, 360), (*b, 360), clearance_m=50), above).collision[0] == 0.0
+    # 60 m over the ridge is not 100 m over it: every ridge cell is then "under terrain"
+    p = make_problem(t, (*a, 360), (*b, 360), clearance_m=100)
+    assert terms(p, above, corridor=False).collision[0] == pytest.approx(
+        PENALTY + (3 * 170 / 18 + 3 * 180 / 19) / 350)
+
+
+def test_whole_path_below_the_clearance_gives_p_plus_one():
+    p = make_problem(flat_terrain(), (5, -255, 140), (305, -255, 140), clearance_m=50)
+    f = terms(p, [(5, -255, 140), (155, -255, 140), (305, -255, 140)]).collision[0]
+    assert f == pytest.approx(PENALTY + 1)
+
+
+def test_total_is_the_sum_of_the_terms():
+    zones = [(155, -255, 100)]
+    p = make_problem(ridge_terrain(), (5, -255, 200), (405, -255, 200), zones=zones)
+    t = terms(p, [(5, -255, 200), (155, -205, 250), (405, -255, 200)])
+    assert t.total[0] == pytest.approx(t.length[0] + t.altitude[0] + t.collision[0] + t.danger[0])
+
+
+def test_swarm_call_matches_path_by_path():
+    rng = np.random.default_rng(3)
+    p = make_problem(ridge_terrain(), (5, -5, 200), (405, -405, 200), zones=[(155, -255, 100)], n_waypoints=4)
+    cost = PathCost(p)
+    u = rng.random((32, p.dim))
+    batch = cost(u)
+    single = np.array([cost(u[i:i + 1])[0] for i in range(len(u))])
+    assert np.array_equal(batch, single)
+
+
+def classic_bresenham(c0, r0, c1, r1):
+    """Textbook integer Bresenham (all octants), ties rounded away from the start."""
+    cells = []
+    dc, dr = abs(c1 - c0), abs(r1 - r0)
+    sc, sr = (1 if c1 >= c0 else -1), (1 if r1 >= r0 else -1)
+    steps = max(dc, dr)
+    major_c = dc >= dr
+    err = 0  # twice the accumulated minor offset times steps, minus the part already taken
+    c, r = c0, r0
+    for _ in range(steps + 1):
+        cells.append((c, r))
+        if major_c:
+            c += sc
+        else:
+            r += sr
+        err += 2 * (dr if major_c else dc)
+        if err >= steps and steps:  # moved at least half a cell off: step the minor axis
+            if major_c:
+                r += sr
+            else:
+                c += sc
+            err -= 2 * steps
+    return cells[: steps + 1]
+
+
+def test_bresenham_matches_the_textbook_algorithm():
+    rng = np.random.default_rng(0)
+    ends = rng.integers(-30, 30, size=(400, 4))
+    cols, rows, steps, valid = bresenham_cells(*ends.T)
+    for i, (c0, r0, c1, r1) in enumerate(ends):
+        got = list(zip(cols[i][valid[i]].tolist(), rows[i][valid[i]].tolist()))
+        assert got == classic_bresenham(c0, r0, c1, r1), (c0, r0, c1, r1)
+        assert got[0] == (c0, r0) and got[-1] == (c1, r1)
+
+
+def test_zone_fractions_by_hand():
+    zones = np.array([[5.0, 0.0, 4.0]])
+    a = np.array([[0.0, 0.0], [0.0, 2.0], [5.0, 0.5], [9.0, 9.0]])
+    b = np.array([[10.0, 0.0], [10.0, 2.0], [5.0, 0.5], [9.0, 9.0]])
+    f = zone_fractions(a, b, zones)[:, 0]
+    assert f[0] == pytest.approx(0.4)  # 4 m of a 10 m leg through the centre
+    assert f[1] == 0.0  # tangent
+    assert f[2] == 1.0  # a climb on the spot inside the zone
+    assert f[3] == 0.0  # a climb on the spot outside it

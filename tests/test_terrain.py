@@ -1,0 +1,192 @@
+"""Reading real DEMs: georeference, heights, mosaics, other CRSs and formats, voids."""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+import rasterio
+import rasterio.shutil
+from pyproj import Geod
+from rasterio.transform import from_origin
+from rasterio.warp import Resampling, calculate_default_transform, reproject
+from rasterio.windows import Window
+
+from mavplan.errors import DEMError, MavplanWarning
+from mavplan.geodesy import LocalFrame
+from mavplan.planner import PlanSettings, plan_mission
+from mavplan.problem import GeoPoint, build_problem
+from mavplan.terrain import dem_bounds_local, dem_centre_deg, load_terrain
+
+GEOD = Geod(ellps="WGS84")
+SHIPPED = ["daklak.tif", "ngoanmuc.tif", "danang.tif"]
+QUICK = PlanSettings(swarm_size=20, iterations=30, waypoints=3)
+
+
+def whole_grid(path):
+    lat0, lon0 = dem_centre_deg([path])
+    frame = LocalFrame(lat0, lon0)
+    return load_terrain([path], frame, dem_bounds_local([path], frame))
+
+
+@pytest.mark.parametrize("name", SHIPPED)
+def test_round_trip_latlon_grid_latlon_within_half_a_metre(dems, name):
+    path = dems / name
+    grid = whole_grid(path)
+    with rasterio.open(path) as ds:
+        b = ds.bounds
+    rng = np.random.default_rng(1)
+    lat = rng.uniform(b.bottom, b.top, 500)
+    lon = rng.uniform(b.left, b.right, 500)
+    x, y = grid.frame.to_local(lat, lon)
+    col, row = grid.fractional_index(x, y)
+    # back from grid indices to metres to degrees
+    x2 = grid.x0_m + (col + 0.5) * grid.cell_m
+    y2 = grid.y0_m - (row + 0.5) * grid.cell_m
+    lat2, lon2 = grid.frame.to_geo(x2, y2)
+    _, _, dist = GEOD.inv(lon, lat, lon2, lat2)
+    assert np.max(dist) < 0.5
+    # and the grid really is metric: grid distance equals the geodesic distance
+    _, _, geodesic = GEOD.inv(lon[:-1], lat[:-1], lon[1:], lat[1:])
+    grid_dist = np.hypot(np.diff(col), np.diff(row)) * grid.cell_m
+    assert np.max(np.abs(grid_dist - geodesic) / geodesic) < 2e-4
+
+
+@pytest.mark.parametrize("name", SHIPPED)
+def test_grid_heights_bound_the_source_pixels_they_cover(dems, name):
+    """With max resampling a cell is at least the source pixel under its centre and at most
+    the highest source pixel within two pixels: a misplaced georeference breaks either."""
+    path = dems / name
+    grid = whole_grid(path)
+    with rasterio.open(path) as ds:
+        src = ds.read(1).astype(float)
+        rows, cols = grid.shape
+        rr, cc = np.mgrid[2:rows - 2:7, 2:cols - 2:7]
+        x = grid.x0_m + (cc + 0.5) * grid.cell_m
+        y = grid.y0_m - (rr + 0.5) * grid.cell_m
+        lat, lon = grid.frame.to_geo(x, y)
+        sr, sc = rasterio.transform.rowcol(ds.transform, lon.ravel(), lat.ravel())
+    sr, sc = np.array(sr), np.array(sc)
+    inside = (sr >= 2) & (sr < src.shape[0] - 2) & (sc >= 2) & (sc < src.shape[1] - 2)
+    cell = grid.heights_m[rr.ravel()[inside], cc.ravel()[inside]]
+    under = src[sr[inside], sc[inside]]
+    from scipy.ndimage import maximum_filter
+    near_max = maximum_filter(src, size=5)[sr[inside], sc[inside]]
+    assert inside.sum() > 100
+    assert np.all(cell >= under)
+    assert np.all(cell <= near_max)
+
+
+def cut_tiles(src_path, tmp_path):
+    """Two overlapping GeoTIFF tiles cut from one DEM (west and east)."""
+    with rasterio.open(src_path) as ds:
+        w = ds.width
+        profile = ds.profile
+        out = []
+        for name, win in (("west", Window(0, 0, w // 2 + 5, ds.height)),
+                          ("east", Window(w // 2 - 5, 0, w - (w // 2 - 5), ds.height))):
+            p = tmp_path / f"{name}.tif"
+            prof = dict(profile, width=win.width, height=win.height, transform=ds.window_transform(win))
+            with rasterio.open(p, "w", **prof) as dst:
+                dst.write(ds.read(1, window=win), 1)
+            out.append(p)
+    return out
+
+
+def test_mosaic_of_two_tiles_gives_the_same_plan_as_the_whole_file(dems, tmp_path):
+    tiles = cut_tiles(dems / "daklak.tif", tmp_path)
+    start, goal = GeoPoint(13.21, 108.005), GeoPoint(13.262, 108.105)
+    whole = plan_mission([dems / "daklak.tif"], start, goal, settings=QUICK)
+    mosaic = plan_mission(tiles, start, goal, settings=QUICK)
+    assert np.array_equal(whole.problem.terrain.heights_m, mosaic.problem.terrain.heights_m)
+    assert whole.items == mosaic.items
+    # a single tile does not cover the goal
+    with pytest.raises(DEMError, match="goal .* outside the DEM"):
+        build_problem(tiles[:1], start, goal)
+
+
+def test_projected_crs_tile_plans_like_the_geographic_one(dems, tmp_path):
+    src_path = dems / "daklak.tif"
+    utm = tmp_path / "daklak_utm49.tif"
+    with rasterio.open(src_path) as ds:
+        transform, w, h = calculate_default_transform(ds.crs, "EPSG:32649", ds.width, ds.height, *ds.bounds)
+        prof = dict(ds.profile, crs="EPSG:32649", transform=transform, width=w, height=h, nodata=-32768)
+        with rasterio.open(utm, "w", **prof) as dst:
+            reproject(rasterio.band(ds, 1), rasterio.band(dst, 1), resampling=Resampling.bilinear,
+                      dst_nodata=-32768)
+    start, goal = GeoPoint(13.21, 108.005), GeoPoint(13.262, 108.105)
+    geo = build_problem([src_path], start, goal)
+    proj = build_problem([utm], start, goal)
+    assert abs(proj.terrain.cell_m - geo.terrain.cell_m) < 1.0
+    # same terrain to within the resampling of two grids (about one cell's relief)
+    assert abs(proj.start_m[2] - geo.start_m[2]) < 15
+    assert abs(proj.goal_m[2] - geo.goal_m[2]) < 15
+    assert abs(proj.terrain.known_range_m()[1] - geo.terrain.known_range_m()[1]) < 15
+
+
+def test_srtm_hgt_tile(dems, tmp_path):
+    """A real SRTM .hgt (3 arc-second, 1201 x 1201) made by GDAL from daklak.tif's heights."""
+    with rasterio.open(dems / "daklak.tif") as ds:
+        tile = np.full((1201, 1201), -32768, dtype=np.int16)
+        dst_t = from_origin(108.0 - 1.5 / 3600, 14.0 + 1.5 / 3600, 3 / 3600, 3 / 3600)  # N13E108, centres on the degree
+        reproject(rasterio.band(ds, 1), tile, dst_transform=dst_t, dst_crs="EPSG:4326",
+                  dst_nodata=-32768, resampling=Resampling.max)
+    tif = tmp_path / "tile.tif"
+    with rasterio.open(tif, "w", driver="GTiff", width=1201, height=1201, count=1, dtype="int16",
+                       crs="EPSG:4326", transform=dst_t, nodata=-32768) as dst:
+        dst.write(tile, 1)
+    hgt = tmp_path / "N13E108.hgt"
+    with rasterio.open(tif) as src:
+        rasterio.shutil.copy(src, hgt, driver="SRTMHGT")
+    with rasterio.open(hgt) as ds:
+        assert ds.driver == "SRTMHGT" and ds.crs.to_epsg() == 4326
+    p = plan_mission([hgt], GeoPoint(13.21, 108.005), GeoPoint(13.262, 108.105), settings=QUICK)
+    assert p.feasible
+    assert 252 <= p.problem.home_alt_m <= 848
+
+
+def test_dem_without_crs_needs_dem_crs(dems, tmp_path):
+    bare = tmp_path / "bare.tif"
+    with rasterio.open(dems / "daklak.tif") as ds:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            with rasterio.open(bare, "w", driver="GTiff", width=ds.width, height=ds.height, count=1,
+                               dtype="int16", transform=ds.transform) as dst:
+                dst.write(ds.read(1), 1)
+    start, goal = GeoPoint(13.21, 108.005), GeoPoint(13.262, 108.105)
+    with pytest.raises(DEMError, match="no CRS"):
+        build_problem([bare], start, goal)
+    assert build_problem([bare], start, goal, dem_crs="EPSG:4326").terrain.shape[0] > 100
+
+
+def with_void(src_path, dst_path, rows: slice, cols: slice):
+    with rasterio.open(src_path) as ds:
+        a = ds.read(1)
+        a[rows, cols] = -32768
+        with rasterio.open(dst_path, "w", **dict(ds.profile, nodata=-32768)) as dst:
+            dst.write(a, 1)
+
+
+def test_small_void_is_filled_with_a_warning(dems, tmp_path):
+    holed = tmp_path / "holed.tif"
+    with_void(dems / "daklak.tif", holed, slice(120, 126), slice(200, 206))
+    with pytest.warns(MavplanWarning, match="filled .* cells without data"):
+        p = build_problem([holed], GeoPoint(13.21, 108.005), GeoPoint(13.262, 108.105))
+    assert np.isfinite(p.terrain.heights_m).all()
+    lo, hi = p.terrain.known_range_m()
+    assert 252 <= lo and hi <= 848
+
+
+def test_large_void_is_refused(dems, tmp_path):
+    holed = tmp_path / "holed.tif"
+    with_void(dems / "daklak.tif", holed, slice(50, 200), slice(150, 300))
+    with pytest.raises(DEMError, match="no data for .* % of the mission area"):
+        build_problem([holed], GeoPoint(13.21, 108.005), GeoPoint(13.262, 108.105))
+
+
+def test_unknown_terrain_outside_the_dem_is_a_wall(dems):
+    # near the DEM's corner the local box reaches past the geographic footprint
+    p = build_problem([dems / "daklak.tif"], GeoPoint(13.21, 108.005), GeoPoint(13.262, 108.105))
+    assert (~p.terrain.known).any()
+    assert p.terrain.heights_m[~p.terrain.known].min() > p.z_max_m
