@@ -20,6 +20,13 @@ from .problem import GeoPoint  # noqa: E402
 from .zones import DangerZone  # noqa: E402
 
 __all__ = [
-    "DangerZone", "GeoPoint", "InfeasiblePlanError", "InputError", "MavplanError", "Plan",
-    "PlanSettings", "__version__", "plan_mission",
+    "DangerZone",
+    "GeoPoint",
+    "InfeasiblePlanError",
+    "InputError",
+    "MavplanError",
+    "Plan",
+    "PlanSettings",
+    "__version__",
+    "plan_mission",
 ]

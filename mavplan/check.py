@@ -50,7 +50,10 @@ class PathCheck:
 
 
 def check_path(
-    terrain: TerrainGrid, path_m: np.ndarray, zones_m: np.ndarray, clearance_m: float,
+    terrain: TerrainGrid,
+    path_m: np.ndarray,
+    zones_m: np.ndarray,
+    clearance_m: float,
     step_m: float | None = None,
 ) -> PathCheck:
     """Check a path ``(M, 3)`` in the terrain's frame. ``step_m`` defaults to a quarter cell."""
@@ -68,8 +71,9 @@ def check_path(
         zone_m = 0.0
         if len(zones_m):
             zone_m = float(zone_fractions(a[None, :2], b[None, :2], zones_m).sum() * np.linalg.norm(b - a))
-        legs.append(LegCheck(i, float(np.linalg.norm(b - a)), float(clearance[j]),
-                             (float(pts[j, 0]), float(pts[j, 1])), zone_m))
+        legs.append(
+            LegCheck(i, float(np.linalg.norm(b - a)), float(clearance[j]), (float(pts[j, 0]), float(pts[j, 1])), zone_m)
+        )
         if clearance[j] < clearance_m - 1e-6:
             problems.append(f"leg {i + 1} passes {clearance[j]:.1f} m above terrain (needs {clearance_m:g} m)")
         if zone_m > 0:

@@ -7,11 +7,15 @@ import tempfile
 import time
 import warnings
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import click
 
 from . import __version__
 from .errors import InfeasiblePlanError, InputError, MavplanError, MavplanWarning
+
+if TYPE_CHECKING:
+    from .planner import Plan
 
 
 class _Group(click.Group):
@@ -44,21 +48,36 @@ def main() -> None:
 
 
 @main.command()
-@click.option("--dem", "dems", multiple=True, type=click.Path(path_type=Path),
-              help="DEM tile (GeoTIFF, SRTM .hgt, any raster with a CRS); repeat to mosaic tiles.")
+@click.option(
+    "--dem",
+    "dems",
+    multiple=True,
+    type=click.Path(path_type=Path),
+    help="DEM tile (GeoTIFF, SRTM .hgt, any raster with a CRS); repeat to mosaic tiles.",
+)
 @click.option("--dem-crs", help="CRS for DEM tiles that carry none, e.g. EPSG:4326.")
-@click.option("--scenario", type=click.Path(path_type=Path),
-              help="TOML scenario with DEM, start, goal, zones and settings; options override it.")
+@click.option(
+    "--scenario",
+    type=click.Path(path_type=Path),
+    help="TOML scenario with DEM, start, goal, zones and settings; options override it.",
+)
 @click.option("--start", help="Start as LAT,LON or LAT,LON,ALT (ALT metres AMSL).")
 @click.option("--goal", help="Goal as LAT,LON or LAT,LON,ALT.")
-@click.option("--zones", type=click.Path(path_type=Path),
-              help="GeoJSON FeatureCollection of Points with radius_m or diameter_m.")
-@click.option("--out", "out", required=True, type=click.Path(path_type=Path),
-              help="Mission file to write (QGC WPL 110).")
-@click.option("--clearance", "clearance_m", type=float,
-              help="Minimum height above terrain, metres [default 50; 0 is the paper's model].")
-@click.option("--margin", "margin_m", type=float,
-              help="Search area around start, goal and zones, metres [default 1500].")
+@click.option(
+    "--zones", type=click.Path(path_type=Path), help="GeoJSON FeatureCollection of Points with radius_m or diameter_m."
+)
+@click.option(
+    "--out", "out", required=True, type=click.Path(path_type=Path), help="Mission file to write (QGC WPL 110)."
+)
+@click.option(
+    "--clearance",
+    "clearance_m",
+    type=float,
+    help="Minimum height above terrain, metres [default 50; 0 is the paper's model].",
+)
+@click.option(
+    "--margin", "margin_m", type=float, help="Search area around start, goal and zones, metres [default 1500]."
+)
 @click.option("--waypoints", type=int, help="Intermediate waypoints to optimise [default 5].")
 @click.option("--swarm-size", type=int, help="Particles [default 60].")
 @click.option("--iterations", type=int, help="Iterations at most [default 150].")
@@ -66,16 +85,24 @@ def main() -> None:
 @click.option("--a1", type=float, help="Personal influence a1 of eq. 12 [default 1.49618].")
 @click.option("--a2", type=float, help="Social influence a2 of eq. 12 [default 1.49618].")
 @click.option("--seed", type=int, help="Random seed; the same seed gives the same mission [default 0].")
-@click.option("--frame", type=click.Choice(["amsl", "relative", "terrain"]),
-              help="Altitude frame of the items: 0 AMSL, 3 above home, 10 above terrain [default amsl].")
-@click.option("--end", type=click.Choice(["loiter", "rtl", "land"]),
-              help="What to do at the goal [default loiter].")
-@click.option("--paper", is_flag=True, default=False,
-              help="The paper's exact model: no clearance, terrain compared at the Bresenham cell only.")
-@click.option("--force", is_flag=True, default=False,
-              help="Write the mission even if it hits terrain or enters a danger zone.")
+@click.option(
+    "--frame",
+    type=click.Choice(["amsl", "relative", "terrain"]),
+    help="Altitude frame of the items: 0 AMSL, 3 above home, 10 above terrain [default amsl].",
+)
+@click.option("--end", type=click.Choice(["loiter", "rtl", "land"]), help="What to do at the goal [default loiter].")
+@click.option(
+    "--paper",
+    is_flag=True,
+    default=False,
+    help="The paper's exact model: no clearance, terrain compared at the Bresenham cell only.",
+)
+@click.option(
+    "--force", is_flag=True, default=False, help="Write the mission even if it hits terrain or enters a danger zone."
+)
 def plan(dems, dem_crs, scenario, start, goal, zones, out, paper, force, **options) -> None:
     """Optimise a path from START to GOAL and write it as a mission file."""
+    from .fileio import check_writable
     from .formats import write_wpl
     from .planner import PlanSettings, plan_mission
     from .problem import GeoPoint
@@ -83,6 +110,7 @@ def plan(dems, dem_crs, scenario, start, goal, zones, out, paper, force, **optio
     from .zones import read_zones_geojson
 
     t0 = time.perf_counter()
+    check_writable(out)
     with tempfile.TemporaryDirectory(prefix="mavplan-") as tmp:
         if scenario is not None:
             sc = load_scenario(scenario)
@@ -117,7 +145,7 @@ def plan(dems, dem_crs, scenario, start, goal, zones, out, paper, force, **optio
     click.echo(f"wrote {out} ({len(result.items)} items) in {time.perf_counter() - t0:.2f} s")
 
 
-def _print_summary(p) -> None:
+def _print_summary(p: Plan) -> None:
     t = p.terms
     click.echo(
         f"cost {t['total']:.4f} = length {t['length']:.4f} + altitude {t['altitude']:.4f}"

@@ -61,8 +61,10 @@ class CostTerms:
     def row(self, i: int) -> dict[str, float]:
         """The terms of path ``i`` as a dict (for printing and JSON)."""
         return {
-            "length": float(self.length[i]), "altitude": float(self.altitude[i]),
-            "collision": float(self.collision[i]), "danger": float(self.danger[i]),
+            "length": float(self.length[i]),
+            "altitude": float(self.altitude[i]),
+            "collision": float(self.collision[i]),
+            "danger": float(self.danger[i]),
             "total": float(self.total[i]),
         }
 

@@ -9,14 +9,22 @@ from pathlib import Path
 from .errors import InputError
 
 
-def write_text_atomic(path: str | Path, text: str) -> None:
-    """Write ``text`` to ``path`` through a temporary file in the same folder and a rename."""
+def check_writable(path: str | Path) -> None:
+    """Fail early, before any work, if ``path`` cannot be written (missing folder, a directory)."""
     p = Path(path)
     folder = p.parent if str(p.parent) else Path(".")
     if not folder.is_dir():
         raise InputError(f"cannot write {p}: folder {folder} does not exist")
+    if p.is_dir():
+        raise InputError(f"cannot write {p}: it is a directory")
+
+
+def write_text_atomic(path: str | Path, text: str) -> None:
+    """Write ``text`` to ``path`` through a temporary file in the same folder and a rename."""
+    p = Path(path)
+    check_writable(p)
     try:
-        fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=folder)
+        fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent)
     except OSError as exc:
         raise InputError(f"cannot write {p}: {exc.strerror}") from None
     try:

@@ -103,21 +103,50 @@ def build_mission(
             return a - terrain_amsl_m(la, lo)
         return a
 
-    items = [MissionItem(0, Frame.GLOBAL, Command.NAV_WAYPOINT, lat_deg=lat[0], lon_deg=lon[0],
-                         alt_m=home_alt_amsl_m, current=1)]
-    items.append(MissionItem(1, f, Command.NAV_TAKEOFF, param1=TAKEOFF_PITCH_DEG, lat_deg=lat[0],
-                             lon_deg=lon[0], alt_m=to_frame(lat[0], lon[0], alt[0])))
+    items = [
+        MissionItem(
+            0, Frame.GLOBAL, Command.NAV_WAYPOINT, lat_deg=lat[0], lon_deg=lon[0], alt_m=home_alt_amsl_m, current=1
+        )
+    ]
+    items.append(
+        MissionItem(
+            1,
+            f,
+            Command.NAV_TAKEOFF,
+            param1=TAKEOFF_PITCH_DEG,
+            lat_deg=lat[0],
+            lon_deg=lon[0],
+            alt_m=to_frame(lat[0], lon[0], alt[0]),
+        )
+    )
     for la, lo, a in zip(lat[1:], lon[1:], alt[1:]):
-        items.append(MissionItem(len(items), f, Command.NAV_WAYPOINT, lat_deg=la, lon_deg=lo,
-                                 alt_m=to_frame(la, lo, a)))
+        items.append(
+            MissionItem(len(items), f, Command.NAV_WAYPOINT, lat_deg=la, lon_deg=lo, alt_m=to_frame(la, lo, a))
+        )
     if end == "loiter":
         # param3 = 0: loiter radius from the autopilot's WP_LOITER_RAD
-        items.append(MissionItem(len(items), f, Command.NAV_LOITER_UNLIM, lat_deg=lat[-1],
-                                 lon_deg=lon[-1], alt_m=to_frame(lat[-1], lon[-1], alt[-1])))
+        items.append(
+            MissionItem(
+                len(items),
+                f,
+                Command.NAV_LOITER_UNLIM,
+                lat_deg=lat[-1],
+                lon_deg=lon[-1],
+                alt_m=to_frame(lat[-1], lon[-1], alt[-1]),
+            )
+        )
     elif end == "rtl":
         items.append(MissionItem(len(items), f, Command.NAV_RETURN_TO_LAUNCH))
     else:
         ground = alt[-1] if goal_ground_amsl_m is None else goal_ground_amsl_m
-        items.append(MissionItem(len(items), f, Command.NAV_LAND, lat_deg=lat[-1], lon_deg=lon[-1],
-                                 alt_m=to_frame(lat[-1], lon[-1], ground)))
+        items.append(
+            MissionItem(
+                len(items),
+                f,
+                Command.NAV_LAND,
+                lat_deg=lat[-1],
+                lon_deg=lon[-1],
+                alt_m=to_frame(lat[-1], lon[-1], ground),
+            )
+        )
     return items

@@ -122,13 +122,18 @@ def plan_mission(
     s.validate()
     t0 = time.perf_counter()
     problem = build_problem(
-        dem_paths, start, goal, zones, clearance_m=s.clearance_m, margin_m=s.margin_m,
-        n_waypoints=s.waypoints, dem_crs=s.dem_crs,
+        dem_paths,
+        start,
+        goal,
+        zones,
+        clearance_m=s.clearance_m,
+        margin_m=s.margin_m,
+        n_waypoints=s.waypoints,
+        dem_crs=s.dem_crs,
     )
     t1 = time.perf_counter()
     cost = PathCost(problem, corridor=s.corridor)
-    optimiser = make_optimiser(s.algorithm, swarm_size=s.swarm_size, iterations=s.iterations,
-                               w=s.w, a1=s.a1, a2=s.a2)
+    optimiser = make_optimiser(s.algorithm, swarm_size=s.swarm_size, iterations=s.iterations, w=s.w, a1=s.a1, a2=s.a2)
     result = optimiser.minimise(cost, problem.dim, s.seed)
     t2 = time.perf_counter()
 
@@ -142,11 +147,26 @@ def plan_mission(
         return float(terrain.height_at(*problem.frame.to_local(la, lo)))
 
     items = build_mission(
-        lat, lon, path_m[:, 2], home_alt_amsl_m=problem.home_alt_m, terrain_amsl_m=terrain_at,
-        frame=s.frame, end=s.end,
+        lat,
+        lon,
+        path_m[:, 2],
+        home_alt_amsl_m=problem.home_alt_m,
+        terrain_amsl_m=terrain_at,
+        frame=s.frame,
+        end=s.end,
         goal_ground_amsl_m=float(terrain.height_at(path_m[-1, 0], path_m[-1, 1])),
     )
     t3 = time.perf_counter()
-    return Plan(problem, s, path_m, np.asarray(lat), np.asarray(lon), path_m[:, 2].copy(), terms,
-                check, items, result,
-                {"terrain": t1 - t0, "optimise": t2 - t1, "mission": t3 - t2, "total": t3 - t0})
+    return Plan(
+        problem,
+        s,
+        path_m,
+        np.asarray(lat),
+        np.asarray(lon),
+        path_m[:, 2].copy(),
+        terms,
+        check,
+        items,
+        result,
+        {"terrain": t1 - t0, "optimise": t2 - t1, "mission": t3 - t2, "total": t3 - t0},
+    )

@@ -182,8 +182,15 @@ def build_problem(
     z_min = h_min - delta
     z_max = max(h_max + clearance_m, ends[0][2], ends[1][2]) + delta
     return Problem(
-        terrain=terrain, start_m=ends[0], goal_m=ends[1], zones=zones, zones_m=zones_m,
-        clearance_m=float(clearance_m), search=terrain.centre_bounds,
-        z_min_m=z_min, z_max_m=z_max, n_waypoints=int(n_waypoints),
+        terrain=terrain,
+        start_m=ends[0],
+        goal_m=ends[1],
+        zones=zones,
+        zones_m=zones_m,
+        clearance_m=float(clearance_m),
+        search=terrain.centre_bounds,
+        z_min_m=z_min,
+        z_max_m=z_max,
+        n_waypoints=int(n_waypoints),
         home_alt_m=float(terrain.height_at(sx, sy)),
     )

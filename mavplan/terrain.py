@@ -57,8 +57,10 @@ class Bounds:
 
     def expand(self, margin_m: float) -> Bounds:
         return Bounds(
-            self.xmin_m - margin_m, self.ymin_m - margin_m,
-            self.xmax_m + margin_m, self.ymax_m + margin_m,
+            self.xmin_m - margin_m,
+            self.ymin_m - margin_m,
+            self.xmax_m + margin_m,
+            self.ymax_m + margin_m,
         )
 
     @property
@@ -81,7 +83,6 @@ class TerrainGrid:
     frame: LocalFrame
     #: True where the height came from the DEM (not filled, not a wall).
     known: np.ndarray | None = None
-    sources: tuple[str, ...] = ()
     _ceiling_m: np.ndarray | None = field(default=None, init=False, repr=False)
 
     @property
@@ -125,15 +126,13 @@ class TerrainGrid:
         rows, cols = self.shape
         col = np.clip(col, 0.0, cols - 1.0)
         row = np.clip(row, 0.0, rows - 1.0)
-        c0 = np.minimum(np.floor(col).astype(np.intp), cols - 2) if cols > 1 else np.zeros_like(col, np.intp)
-        r0 = np.minimum(np.floor(row).astype(np.intp), rows - 2) if rows > 1 else np.zeros_like(row, np.intp)
-        fc = col - c0
-        fr = row - r0
+        # grids are at least 2 x 2 (load_terrain), so the cell pair (c0, c0 + 1) always exists
+        c0 = np.minimum(np.floor(col).astype(np.intp), cols - 2)
+        r0 = np.minimum(np.floor(row).astype(np.intp), rows - 2)
+        fc, fr = col - c0, row - r0
         h = self.heights_m
-        c1 = np.minimum(c0 + 1, cols - 1)
-        r1 = np.minimum(r0 + 1, rows - 1)
-        top = h[r0, c0] * (1 - fc) + h[r0, c1] * fc
-        bottom = h[r1, c0] * (1 - fc) + h[r1, c1] * fc
+        top = h[r0, c0] * (1 - fc) + h[r0, c0 + 1] * fc
+        bottom = h[r0 + 1, c0] * (1 - fc) + h[r0 + 1, c0 + 1] * fc
         return top * (1 - fr) + bottom * fr
 
     def max_height_within(self, x_m: float, y_m: float, radius_m: float) -> float:
@@ -292,8 +291,14 @@ def load_terrain(
             src = band.filled(np.nan)
             tile = np.full((rows, cols), np.nan)
             reproject(
-                src, tile, src_transform=ds.transform, src_crs=src_crs, src_nodata=np.nan,
-                dst_transform=dst_transform, dst_crs=frame.crs, dst_nodata=np.nan,
+                src,
+                tile,
+                src_transform=ds.transform,
+                src_crs=src_crs,
+                src_nodata=np.nan,
+                dst_transform=dst_transform,
+                dst_crs=frame.crs,
+                dst_nodata=np.nan,
                 resampling=Resampling.max,
             )
             # Footprint: the cells this tile has data for, its interior voids included (they
@@ -301,8 +306,14 @@ def load_terrain(
             # reprojected raster) is outside it.
             foot = np.zeros((rows, cols), dtype=np.uint8)
             reproject(
-                _inside_mask(np.isnan(src)), foot, src_transform=ds.transform, src_crs=src_crs,
-                src_nodata=0, dst_transform=dst_transform, dst_crs=frame.crs, dst_nodata=0,
+                _inside_mask(np.isnan(src)),
+                foot,
+                src_transform=ds.transform,
+                src_crs=src_crs,
+                src_nodata=0,
+                dst_transform=dst_transform,
+                dst_crs=frame.crs,
+                dst_nodata=0,
                 resampling=Resampling.nearest,
             )
         covered |= foot.astype(bool)
@@ -321,8 +332,9 @@ def load_terrain(
             )
         heights = _fill_from_neighbours(heights, ~np.isnan(heights))
         warnings.warn(
-            f"filled {n_void} DEM cells without data ({100 * fraction:.2f} % of the area) "
-            "from their neighbours", MavplanWarning, stacklevel=2,
+            f"filled {n_void} DEM cells without data ({100 * fraction:.2f} % of the area) from their neighbours",
+            MavplanWarning,
+            stacklevel=2,
         )
     known = covered & ~voids
     if not known.any():
@@ -330,8 +342,7 @@ def load_terrain(
     if wall_m is None:
         wall_m = float(np.nanmax(heights[covered])) + 1000.0
     heights = np.where(covered, heights, wall_m)
-    return TerrainGrid(heights, float(x0), float(y0), float(cell_m), frame, known,
-                       tuple(str(p) for p in paths))
+    return TerrainGrid(heights, float(x0), float(y0), float(cell_m), frame, known)
 
 
 def _inside_mask(nodata: np.ndarray) -> np.ndarray:
@@ -382,8 +393,15 @@ def demo_dem_path(workdir: Path) -> Path:
         west, north = float(d["xmin"]), float(max(d["ymin"], d["ymax"]))
         dx, dy = float(d["dx"]), float(d["dy"])
     out = workdir / "jacksboro_fault_dem.tif"
-    profile = dict(driver="GTiff", width=elev.shape[1], height=elev.shape[0], count=1,
-                   dtype="int16", crs="EPSG:4326", transform=from_origin(west, north, dx, dy))
+    profile = dict(
+        driver="GTiff",
+        width=elev.shape[1],
+        height=elev.shape[0],
+        count=1,
+        dtype="int16",
+        crs="EPSG:4326",
+        transform=from_origin(west, north, dx, dy),
+    )
     with rasterio.open(out, "w", **profile) as dst:
         dst.write(elev, 1)
     return out

@@ -23,8 +23,10 @@ def main() -> None:
     ap.add_argument("--repeat", type=int, default=5)
     ap.add_argument("--seeds", type=int, default=1, help="report seeds 0..N-1")
     args = ap.parse_args()
-    print(f"{'scenario':10} {'seed':>4} {'cost':>7} {'length':>7} {'altitude':>8} {'collision':>9} {'danger':>7}"
-          f" {'min clr m':>9} {'path km':>7} {'median s':>8}")
+    print(
+        f"{'scenario':10} {'seed':>4} {'cost':>7} {'length':>7} {'altitude':>8} {'collision':>9} {'danger':>7}"
+        f" {'min clr m':>9} {'path km':>7} {'median s':>8}"
+    )
     for path in sorted(MISSIONS.glob("*.toml")):
         sc = load_scenario(path)
         for seed in range(args.seeds):
@@ -35,10 +37,12 @@ def main() -> None:
                 plan = plan_mission(sc.dem_paths, sc.start, sc.goal, sc.zones, settings)
                 times.append(time.perf_counter() - t0)
             t = plan.terms
-            print(f"{path.stem:10} {seed:4d} {t['total']:7.4f} {t['length']:7.4f} {t['altitude']:8.4f}"
-                  f" {t['collision']:9.4f} {t['danger']:7.4f} {plan.check.min_clearance_m:9.1f}"
-                  f" {plan.length_m / 1000:7.2f} {statistics.median(times):8.2f}"
-                  + ("" if plan.feasible else "  INFEASIBLE"))
+            print(
+                f"{path.stem:10} {seed:4d} {t['total']:7.4f} {t['length']:7.4f} {t['altitude']:8.4f}"
+                f" {t['collision']:9.4f} {t['danger']:7.4f} {plan.check.min_clearance_m:9.1f}"
+                f" {plan.length_m / 1000:7.2f} {statistics.median(times):8.2f}"
+                + ("" if plan.feasible else "  INFEASIBLE")
+            )
 
 
 if __name__ == "__main__":

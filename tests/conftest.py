@@ -29,11 +29,22 @@ def flat_terrain(rows: int = 50, cols: int = 50, cell_m: float = 10.0, height_m:
     return TerrainGrid(np.full((rows, cols), height_m), 0.0, 0.0, cell_m, LocalFrame(0.0, 0.0))
 
 
-def make_problem(terrain: TerrainGrid, start, goal, zones=(), clearance_m=0.0, z_min_m=0.0, z_max_m=1000.0,
-                 n_waypoints: int = 1) -> Problem:
+def make_problem(
+    terrain: TerrainGrid, start, goal, zones=(), clearance_m=0.0, z_min_m=0.0, z_max_m=1000.0, n_waypoints: int = 1
+) -> Problem:
     """A problem on a hand-made grid (no DEM), for cost terms computed by hand."""
     zones_m = np.array(zones, float).reshape(-1, 3)
     b = terrain.centre_bounds
-    return Problem(terrain=terrain, start_m=np.array(start, float), goal_m=np.array(goal, float), zones=[],
-                   zones_m=zones_m, clearance_m=clearance_m, search=Bounds(b.xmin_m, b.ymin_m, b.xmax_m, b.ymax_m),
-                   z_min_m=z_min_m, z_max_m=z_max_m, n_waypoints=n_waypoints, home_alt_m=float(terrain.heights_m[0, 0]))
+    return Problem(
+        terrain=terrain,
+        start_m=np.array(start, float),
+        goal_m=np.array(goal, float),
+        zones=[],
+        zones_m=zones_m,
+        clearance_m=clearance_m,
+        search=Bounds(b.xmin_m, b.ymin_m, b.xmax_m, b.ymax_m),
+        z_min_m=z_min_m,
+        z_max_m=z_max_m,
+        n_waypoints=n_waypoints,
+        home_alt_m=float(terrain.heights_m[0, 0]),
+    )

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+import warnings
 
 import numpy as np
 import pytest
@@ -52,7 +53,12 @@ def test_scenario_mission_is_read_by_mavwp_clears_terrain_and_zones(scenario, tm
     for it in items:
         w = loader.wp(it.seq)
         assert (w.seq, w.current, w.frame, w.command, w.autocontinue) == (
-            it.seq, it.current, it.frame, it.command, it.autocontinue)
+            it.seq,
+            it.current,
+            it.frame,
+            it.command,
+            it.autocontinue,
+        )
         assert (w.x, w.y, w.z) == pytest.approx((it.lat_deg, it.lon_deg, it.alt_m), abs=1e-8)
         assert (w.param1, w.param2, w.param3, w.param4) == it.params
     assert [it.command for it in items][:2] == [16, 22] and items[-1].command == 17
@@ -139,13 +145,35 @@ def test_demo_runs_without_a_dem(tmp_path):
 
 def test_command_line_points_and_zones_file(tmp_path, dems):
     zones = tmp_path / "zones.geojson"
-    zones.write_text(json.dumps({"type": "FeatureCollection", "features": [
-        {"type": "Feature", "geometry": {"type": "Point", "coordinates": [108.055, 13.236]},
-         "properties": {"radius_m": 800}},
-    ]}))
+    zones.write_text(
+        json.dumps(
+            {
+                "type": "FeatureCollection",
+                "features": [
+                    {
+                        "type": "Feature",
+                        "geometry": {"type": "Point", "coordinates": [108.055, 13.236]},
+                        "properties": {"radius_m": 800},
+                    },
+                ],
+            }
+        )
+    )
     out = tmp_path / "m.waypoints"
-    r = run("plan", "--dem", dems / "daklak.tif", "--start", "13.21,108.005", "--goal", "13.262,108.105,700",
-            "--zones", zones, "--out", out, *QUICK)
+    r = run(
+        "plan",
+        "--dem",
+        dems / "daklak.tif",
+        "--start",
+        "13.21,108.005",
+        "--goal",
+        "13.262,108.105,700",
+        "--zones",
+        zones,
+        "--out",
+        out,
+        *QUICK,
+    )
     assert r.exit_code == 0, r.output
     items = read_wpl(out)
     assert items[-2].alt_m == pytest.approx(700.0)
@@ -172,6 +200,9 @@ BAD = {
     "scenario not TOML": (["--scenario", "{tmp}/bad.toml"], "not valid TOML"),
     "scenario missing goal": (["--scenario", "{tmp}/nogoal.toml"], "missing 'goal'"),
     "negative clearance": (["--clearance", "-5"], "clearance"),
+    "DEM without CRS": (["--dem", "{tmp}/nocrs.tif"], "no CRS"),
+    "output folder missing": (["--out", "{tmp}/no/such/m.waypoints"], "does not exist"),
+    "goal in a zone": (["--zones", "{tmp}/ongoal.geojson"], "goal 13.262000,108.105000 is inside"),
 }
 
 
@@ -180,11 +211,57 @@ def test_bad_input_is_one_line_exit_2_and_no_file(case, tmp_path, dems):
     (tmp_path / "junk.tif").write_text("not a raster")
     (tmp_path / "broken.geojson").write_text("{ nope")
     bad_zones(tmp_path, "x")
-    (tmp_path / "noradius.geojson").write_text(json.dumps({"type": "FeatureCollection", "features": [
-        {"type": "Feature", "geometry": {"type": "Point", "coordinates": [108.06, 13.23]}, "properties": {}}]}))
-    (tmp_path / "onstart.geojson").write_text(json.dumps({"type": "FeatureCollection", "features": [
-        {"type": "Feature", "geometry": {"type": "Point", "coordinates": [108.005, 13.21]},
-         "properties": {"diameter_m": 1000}}]}))
+    (tmp_path / "noradius.geojson").write_text(
+        json.dumps(
+            {
+                "type": "FeatureCollection",
+                "features": [
+                    {"type": "Feature", "geometry": {"type": "Point", "coordinates": [108.06, 13.23]}, "properties": {}}
+                ],
+            }
+        )
+    )
+    (tmp_path / "onstart.geojson").write_text(
+        json.dumps(
+            {
+                "type": "FeatureCollection",
+                "features": [
+                    {
+                        "type": "Feature",
+                        "geometry": {"type": "Point", "coordinates": [108.005, 13.21]},
+                        "properties": {"diameter_m": 1000},
+                    }
+                ],
+            }
+        )
+    )
+    (tmp_path / "ongoal.geojson").write_text(
+        json.dumps(
+            {
+                "type": "FeatureCollection",
+                "features": [
+                    {
+                        "type": "Feature",
+                        "geometry": {"type": "Point", "coordinates": [108.106, 13.262]},
+                        "properties": {"radius_m": 400},
+                    }
+                ],
+            }
+        )
+    )
+    with rasterio.open(dems / "daklak.tif") as ds, warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # GDAL warns that the file has no CRS: that is the point
+        with rasterio.open(
+            tmp_path / "nocrs.tif",
+            "w",
+            driver="GTiff",
+            width=ds.width,
+            height=ds.height,
+            count=1,
+            dtype="int16",
+            transform=ds.transform,
+        ) as dst:
+            dst.write(ds.read(1), 1)
     (tmp_path / "bad.toml").write_text("name = [unclosed")
     (tmp_path / "nogoal.toml").write_text(f'dem = "{dems}/daklak.tif"\nstart = [13.21, 108.005]\n')
     args, message = BAD[case]
@@ -196,8 +273,11 @@ def test_bad_input_is_one_line_exit_2_and_no_file(case, tmp_path, dems):
         if k not in args:
             args += [k, v]
     out = tmp_path / "m.waypoints"
-    proc = subprocess.run([sys.executable, "-m", "mavplan", "plan", *args, "--out", str(out), *QUICK],
-                          capture_output=True, text=True, timeout=120)
+    if "--out" not in args:
+        args += ["--out", str(out)]
+    proc = subprocess.run(
+        [sys.executable, "-m", "mavplan", "plan", *args, *QUICK], capture_output=True, text=True, timeout=120
+    )
     assert proc.returncode == 2, proc.stderr
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("mavplan: error:"), proc.stderr
@@ -214,12 +294,32 @@ def test_infeasible_plan_exits_1_writes_nothing_unless_forced(tmp_path, dems):
     # one random particle and no iterations: find a seed whose path hits terrain
     args = dict(swarm_size=1, iterations=0, waypoints=5)
     start, goal = GeoPoint(11.835, 108.560), GeoPoint(11.800, 108.770)
-    seed = next(s for s in range(50) if not plan_mission(
-        [dems / "ngoanmuc.tif"], start, goal, settings=PlanSettings(seed=s, **args)).feasible)
+    seed = next(
+        s
+        for s in range(50)
+        if not plan_mission([dems / "ngoanmuc.tif"], start, goal, settings=PlanSettings(seed=s, **args)).feasible
+    )
     out = tmp_path / "m.waypoints"
     out.write_text("previous mission\n")
-    cli = ["plan", "--dem", dems / "ngoanmuc.tif", "--start", "11.835,108.560", "--goal", "11.800,108.770",
-           "--swarm-size", 1, "--iterations", 0, "--waypoints", 5, "--seed", seed, "--out", out]
+    cli = [
+        "plan",
+        "--dem",
+        dems / "ngoanmuc.tif",
+        "--start",
+        "11.835,108.560",
+        "--goal",
+        "11.800,108.770",
+        "--swarm-size",
+        1,
+        "--iterations",
+        0,
+        "--waypoints",
+        5,
+        "--seed",
+        seed,
+        "--out",
+        out,
+    ]
     r = run(*cli)
     assert r.exit_code == 1
     assert "no safe path found" in r.output

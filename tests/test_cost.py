@@ -100,8 +100,7 @@ def test_collision_is_zero_above_the_ridge_and_counts_the_clearance():
     assert terms(make_problem(t, (*a, 360), (*b, 360), clearance_m=50), above).collision[0] == 0.0
     # 60 m over the ridge is not 100 m over it: every ridge cell is then "under terrain"
     p = make_problem(t, (*a, 360), (*b, 360), clearance_m=100)
-    assert terms(p, above, corridor=False).collision[0] == pytest.approx(
-        PENALTY + (3 * 170 / 18 + 3 * 180 / 19) / 350)
+    assert terms(p, above, corridor=False).collision[0] == pytest.approx(PENALTY + (3 * 170 / 18 + 3 * 180 / 19) / 350)
 
 
 def test_whole_path_below_the_clearance_gives_p_plus_one():
@@ -123,7 +122,7 @@ def test_swarm_call_matches_path_by_path():
     cost = PathCost(p)
     u = rng.random((32, p.dim))
     batch = cost(u)
-    single = np.array([cost(u[i:i + 1])[0] for i in range(len(u))])
+    single = np.array([cost(u[i : i + 1])[0] for i in range(len(u))])
     assert np.array_equal(batch, single)
 
 

@@ -62,7 +62,7 @@ def test_grid_heights_bound_the_source_pixels_they_cover(dems, name):
     with rasterio.open(path) as ds:
         src = ds.read(1).astype(float)
         rows, cols = grid.shape
-        rr, cc = np.mgrid[2:rows - 2:7, 2:cols - 2:7]
+        rr, cc = np.mgrid[2 : rows - 2 : 7, 2 : cols - 2 : 7]
         x = grid.x0_m + (cc + 0.5) * grid.cell_m
         y = grid.y0_m - (rr + 0.5) * grid.cell_m
         lat, lon = grid.frame.to_geo(x, y)
@@ -72,6 +72,7 @@ def test_grid_heights_bound_the_source_pixels_they_cover(dems, name):
     cell = grid.heights_m[rr.ravel()[inside], cc.ravel()[inside]]
     under = src[sr[inside], sc[inside]]
     from scipy.ndimage import maximum_filter
+
     near_max = maximum_filter(src, size=5)[sr[inside], sc[inside]]
     assert inside.sum() > 100
     assert np.all(cell >= under)
@@ -84,8 +85,10 @@ def cut_tiles(src_path, tmp_path):
         w = ds.width
         profile = ds.profile
         out = []
-        for name, win in (("west", Window(0, 0, w // 2 + 5, ds.height)),
-                          ("east", Window(w // 2 - 5, 0, w - (w // 2 - 5), ds.height))):
+        for name, win in (
+            ("west", Window(0, 0, w // 2 + 5, ds.height)),
+            ("east", Window(w // 2 - 5, 0, w - (w // 2 - 5), ds.height)),
+        ):
             p = tmp_path / f"{name}.tif"
             prof = dict(profile, width=win.width, height=win.height, transform=ds.window_transform(win))
             with rasterio.open(p, "w", **prof) as dst:
@@ -113,8 +116,7 @@ def test_projected_crs_tile_plans_like_the_geographic_one(dems, tmp_path):
         transform, w, h = calculate_default_transform(ds.crs, "EPSG:32649", ds.width, ds.height, *ds.bounds)
         prof = dict(ds.profile, crs="EPSG:32649", transform=transform, width=w, height=h, nodata=-32768)
         with rasterio.open(utm, "w", **prof) as dst:
-            reproject(rasterio.band(ds, 1), rasterio.band(dst, 1), resampling=Resampling.bilinear,
-                      dst_nodata=-32768)
+            reproject(rasterio.band(ds, 1), rasterio.band(dst, 1), resampling=Resampling.bilinear, dst_nodata=-32768)
     start, goal = GeoPoint(13.21, 108.005), GeoPoint(13.262, 108.105)
     geo = build_problem([src_path], start, goal)
     proj = build_problem([utm], start, goal)
@@ -130,11 +132,27 @@ def test_srtm_hgt_tile(dems, tmp_path):
     with rasterio.open(dems / "daklak.tif") as ds:
         tile = np.full((1201, 1201), -32768, dtype=np.int16)
         dst_t = from_origin(108.0 - 1.5 / 3600, 14.0 + 1.5 / 3600, 3 / 3600, 3 / 3600)  # N13E108, centres on the degree
-        reproject(rasterio.band(ds, 1), tile, dst_transform=dst_t, dst_crs="EPSG:4326",
-                  dst_nodata=-32768, resampling=Resampling.max)
+        reproject(
+            rasterio.band(ds, 1),
+            tile,
+            dst_transform=dst_t,
+            dst_crs="EPSG:4326",
+            dst_nodata=-32768,
+            resampling=Resampling.max,
+        )
     tif = tmp_path / "tile.tif"
-    with rasterio.open(tif, "w", driver="GTiff", width=1201, height=1201, count=1, dtype="int16",
-                       crs="EPSG:4326", transform=dst_t, nodata=-32768) as dst:
+    with rasterio.open(
+        tif,
+        "w",
+        driver="GTiff",
+        width=1201,
+        height=1201,
+        count=1,
+        dtype="int16",
+        crs="EPSG:4326",
+        transform=dst_t,
+        nodata=-32768,
+    ) as dst:
         dst.write(tile, 1)
     hgt = tmp_path / "N13E108.hgt"
     with rasterio.open(tif) as src:
@@ -151,8 +169,16 @@ def test_dem_without_crs_needs_dem_crs(dems, tmp_path):
     with rasterio.open(dems / "daklak.tif") as ds:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            with rasterio.open(bare, "w", driver="GTiff", width=ds.width, height=ds.height, count=1,
-                               dtype="int16", transform=ds.transform) as dst:
+            with rasterio.open(
+                bare,
+                "w",
+                driver="GTiff",
+                width=ds.width,
+                height=ds.height,
+                count=1,
+                dtype="int16",
+                transform=ds.transform,
+            ) as dst:
                 dst.write(ds.read(1), 1)
     start, goal = GeoPoint(13.21, 108.005), GeoPoint(13.262, 108.105)
     with pytest.raises(DEMError, match="no CRS"):

@@ -22,11 +22,21 @@ def format_wpl(items: Sequence[MissionItem]) -> str:
     """The text of a QGC WPL 110 file holding ``items``."""
     lines = [HEADER]
     for it in items:
-        lines.append("\t".join([
-            str(it.seq), str(int(it.current)), str(int(it.frame)), str(int(it.command)),
-            *(f"{p:.6f}" for p in it.params),
-            f"{it.lat_deg:.8f}", f"{it.lon_deg:.8f}", f"{it.alt_m:.6f}", str(int(it.autocontinue)),
-        ]))
+        lines.append(
+            "\t".join(
+                [
+                    str(it.seq),
+                    str(int(it.current)),
+                    str(int(it.frame)),
+                    str(int(it.command)),
+                    *(f"{p:.6f}" for p in it.params),
+                    f"{it.lat_deg:.8f}",
+                    f"{it.lon_deg:.8f}",
+                    f"{it.alt_m:.6f}",
+                    str(int(it.autocontinue)),
+                ]
+            )
+        )
     return "\n".join(lines) + "\n"
 
 

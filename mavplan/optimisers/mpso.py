@@ -17,7 +17,8 @@ Choices the paper leaves open, made here:
   the paper);
 * "radius of the swarm": the largest distance of a particle from the swarm's mean, and
   "search space size": the cube's diagonal ``sqrt(D)``. The run stops early when the
-  radius falls below ``1e-3 %`` of it.
+  radius falls below ``1e-3 %`` of it. With mutation the ``1/t`` kicks keep the radius
+  near ``0.05/t``, so in practice the iteration limit ends a mutating run.
 """
 
 from __future__ import annotations
@@ -111,5 +112,4 @@ class MutationPSO:
             if swarm_radius(x) < stop_radius:  # step 5 (ii)
                 stopped = "converged"
                 break
-        return OptimiseResult(pbest[g].copy(), float(pbest_f[g]), np.array(history),
-                              evaluations, t, stopped)
+        return OptimiseResult(pbest[g].copy(), float(pbest_f[g]), np.array(history), evaluations, t, stopped)
