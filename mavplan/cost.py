@@ -43,6 +43,8 @@ from .zones import zone_fractions
 PENALTY = 3.0
 #: Costs above this are infeasible: they contain ``F_collision >= P`` (eq. 11).
 INFEASIBLE_COST = 3.5
+#: Bresenham cells walked per numpy batch (bounds memory: a few arrays of this many values).
+CHUNK_CELLS = 1 << 20
 
 
 @dataclass
@@ -113,18 +115,30 @@ class PathCost:
         return CostTerms(f_length, f_altitude, f_collision, f_danger)
 
     def under_terrain_m(self, a_m: np.ndarray, b_m: np.ndarray, leg_m: np.ndarray) -> np.ndarray:
-        """Length of each leg ``a -> b`` (``(L, 3)`` each) that is below terrain + clearance."""
+        """Length of each leg ``a -> b`` (``(L, 3)`` each) that is below terrain + clearance.
+
+        Legs are walked in chunks padded to the chunk's longest leg, so memory stays bounded
+        (about :data:`CHUNK_CELLS` cells) whatever the swarm size.
+        """
         t = self.problem.terrain
         ca, ra = t.fractional_index(a_m[:, 0], a_m[:, 1])
         cb, rb = t.fractional_index(b_m[:, 0], b_m[:, 1])
-        cols, rows, steps, valid = bresenham_cells(
-            _round_half_up(ca), _round_half_up(ra), _round_half_up(cb), _round_half_up(rb)
-        )
-        n_rows, n_cols = t.shape
+        ends = [_round_half_up(v) for v in (ca, ra, cb, rb)]
+        longest = int(np.maximum(np.abs(ends[2] - ends[0]), np.abs(ends[3] - ends[1])).max(initial=0)) + 1
+        chunk = max(1, CHUNK_CELLS // longest)
+        out = np.empty(len(a_m))
+        for i in range(0, len(a_m), chunk):
+            sl = slice(i, i + chunk)
+            out[sl] = self._under_chunk(*(e[sl] for e in ends), a_m[sl, 2], b_m[sl, 2], leg_m[sl])
+        return out
+
+    def _under_chunk(self, c0, r0, c1, r1, za, zb, leg_m):
+        cols, rows, steps, valid = bresenham_cells(c0, r0, c1, r1)
+        n_rows, n_cols = self._surface.shape
         ground = self._surface[np.clip(rows, 0, n_rows - 1), np.clip(cols, 0, n_cols - 1)]
         major = np.maximum(steps, 1)[:, None].astype(float)
         k = np.arange(cols.shape[1])[None, :]
-        za, dz = a_m[:, 2:3], (b_m[:, 2] - a_m[:, 2])[:, None]
+        za, dz = za[:, None], (zb - za)[:, None]
         if self.corridor:
             # altitude is linear along the leg: its lowest over the cell's step is at an end
             z_in = za + dz * np.clip((k - 0.5) / major, 0.0, 1.0)

@@ -9,29 +9,48 @@ from pathlib import Path
 from .errors import InputError
 
 
-def check_writable(path: str | Path) -> None:
-    """Fail early, before any work, if ``path`` cannot be written (missing folder, a directory)."""
+def check_writable(path: str | Path) -> Path:
+    """Fail early, before any work, if ``path`` cannot be written; returns the file to replace.
+
+    A symbolic link is followed (its target is replaced). Anything that exists and is not a
+    regular file (a directory, a device such as /dev/null) is refused rather than replaced.
+    """
     p = Path(path)
-    folder = p.parent if str(p.parent) else Path(".")
+    if p.is_symlink():
+        p = p.resolve()
+    folder = p.parent
     if not folder.is_dir():
-        raise InputError(f"cannot write {p}: folder {folder} does not exist")
-    if p.is_dir():
-        raise InputError(f"cannot write {p}: it is a directory")
+        raise InputError(f"cannot write {path}: folder {folder} does not exist")
+    if p.exists() and not p.is_file():
+        raise InputError(f"cannot write {path}: it exists and is not a regular file")
+    if not os.access(folder, os.W_OK):
+        raise InputError(f"cannot write {path}: folder {folder} is not writable")
+    return p
 
 
 def write_text_atomic(path: str | Path, text: str) -> None:
-    """Write ``text`` to ``path`` through a temporary file in the same folder and a rename."""
-    p = Path(path)
-    check_writable(p)
+    """Write ``text`` to ``path`` through a temporary file in the same folder and a rename.
+
+    A reader sees the old file or the whole new one, never a part. The new file gets the
+    old one's permissions, or the usual ``0666 & ~umask`` for a new file.
+    """
+    p = check_writable(path)
+    if p.exists():
+        mode = p.stat().st_mode & 0o7777
+    else:
+        umask = os.umask(0)
+        os.umask(umask)
+        mode = 0o666 & ~umask
     try:
         fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent)
     except OSError as exc:
-        raise InputError(f"cannot write {p}: {exc.strerror}") from None
+        raise InputError(f"cannot write {path}: {exc.strerror}") from None
     try:
         with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as f:
             f.write(text)
             f.flush()
             os.fsync(f.fileno())
+        os.chmod(tmp, mode)
         os.replace(tmp, p)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)

@@ -108,15 +108,22 @@ def build_mission(
             0, Frame.GLOBAL, Command.NAV_WAYPOINT, lat_deg=lat[0], lon_deg=lon[0], alt_m=home_alt_amsl_m, current=1
         )
     ]
+    # ArduPlane takes NAV_TAKEOFF's altitude as height above home and does not resolve a
+    # terrain-relative one there, so in a terrain-frame mission the takeoff is written above home.
+    takeoff_frame, takeoff_alt = (
+        (Frame.GLOBAL_RELATIVE_ALT, alt[0] - home_alt_amsl_m)
+        if frame == "terrain"
+        else (f, to_frame(lat[0], lon[0], alt[0]))
+    )
     items.append(
         MissionItem(
             1,
-            f,
+            takeoff_frame,
             Command.NAV_TAKEOFF,
             param1=TAKEOFF_PITCH_DEG,
             lat_deg=lat[0],
             lon_deg=lon[0],
-            alt_m=to_frame(lat[0], lon[0], alt[0]),
+            alt_m=takeoff_alt,
         )
     )
     for la, lo, a in zip(lat[1:], lon[1:], alt[1:]):

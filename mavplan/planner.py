@@ -9,6 +9,7 @@ independently (:mod:`mavplan.check`) and lays it out as mission items. It return
 from __future__ import annotations
 
 import time
+import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass, field, fields
 from pathlib import Path
@@ -17,7 +18,7 @@ import numpy as np
 
 from .check import PathCheck, check_path
 from .cost import INFEASIBLE_COST, PathCost
-from .errors import InputError
+from .errors import InputError, MavplanWarning
 from .mission import END_ACTIONS, FRAMES, MissionItem, build_mission
 from .optimisers import OptimiseResult, make_optimiser
 from .problem import GeoPoint, Problem, build_problem
@@ -59,16 +60,20 @@ class PlanSettings:
         return new
 
     def validate(self) -> None:
-        if self.algorithm not in ALGORITHMS:
-            raise InputError(f"algorithm must be one of {', '.join(ALGORITHMS)}, got {self.algorithm!r}")
-        if self.frame not in FRAMES:
-            raise InputError(f"frame must be one of {', '.join(FRAMES)}, got {self.frame!r}")
-        if self.end not in END_ACTIONS:
-            raise InputError(f"end must be one of {', '.join(END_ACTIONS)}, got {self.end!r}")
-        for name, least in (("waypoints", 1), ("swarm_size", 1), ("iterations", 0), ("seed", 0)):
+        """Raise :class:`InputError` for a value of the wrong type or out of range."""
+        for name, choices in (("algorithm", ALGORITHMS), ("frame", tuple(FRAMES)), ("end", END_ACTIONS)):
             v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int) or v < least:
-                raise InputError(f"{name} must be an integer >= {least}, got {v!r}")
+            if not isinstance(v, str) or v not in choices:
+                raise InputError(f"{name} must be one of {', '.join(choices)}, got {v!r}")
+        if not isinstance(self.corridor, bool):
+            raise InputError(f"corridor must be true or false, got {self.corridor!r}")
+        if self.dem_crs is not None and not isinstance(self.dem_crs, str):
+            raise InputError(f"dem_crs must be a CRS string such as 'EPSG:4326', got {self.dem_crs!r}")
+        limits = (("waypoints", 1, 100), ("swarm_size", 1, 100_000), ("iterations", 0, 1_000_000), ("seed", 0, 2**63))
+        for name, least, most in limits:
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or not least <= v <= most:
+                raise InputError(f"{name} must be an integer from {least} to {most}, got {v!r}")
         for name in ("clearance_m", "margin_m", "w", "a1", "a2"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v) or v < 0:
@@ -120,6 +125,13 @@ def plan_mission(
     """Plan a mission; see the module docstring. Raises :class:`~mavplan.errors.MavplanError`."""
     s = settings or PlanSettings()
     s.validate()
+    if s.end == "land":
+        warnings.warn(
+            "--end land puts NAV_LAND at the goal right after its waypoint: no approach leg is planned "
+            "or checked against terrain; add an approach before flying it",
+            MavplanWarning,
+            stacklevel=2,
+        )
     t0 = time.perf_counter()
     problem = build_problem(
         dem_paths,

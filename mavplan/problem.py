@@ -158,8 +158,11 @@ def build_problem(
 
     ends = []
     for name, (x, y), p in (("start", (sx, sy), start), ("goal", (gx, gy), goal)):
-        if not terrain.is_known(x, y):
-            raise DEMError(f"{name} {p.lat_deg:.6f},{p.lon_deg:.6f} is where the DEM has no data")
+        if not terrain.known_within(x, y, ENDPOINT_FOOTPRINT_M):
+            raise DEMError(
+                f"{name} {p.lat_deg:.6f},{p.lon_deg:.6f} is within {ENDPOINT_FOOTPRINT_M:g} m of where the DEM "
+                "has no data (its edge or a void); move it inside or add a tile"
+            )
         ground = float(terrain.height_at(x, y))
         needed = terrain.max_height_within(x, y, ENDPOINT_FOOTPRINT_M) + clearance_m
         if p.alt_m is None:

@@ -135,28 +135,37 @@ class TerrainGrid:
         bottom = h[r0 + 1, c0] * (1 - fc) + h[r0 + 1, c0 + 1] * fc
         return top * (1 - fr) + bottom * fr
 
-    def max_height_within(self, x_m: float, y_m: float, radius_m: float) -> float:
-        """Highest cell whose centre lies within ``radius_m`` of a point (at least the point's cell)."""
-        col, row = self.fractional_index(x_m, y_m)
-        rows, cols = self.shape
-        n = int(np.ceil(radius_m / self.cell_m)) + 1
-        c = int(round(float(col)))
-        r = int(round(float(row)))
-        r_lo, r_hi = max(r - n, 0), min(r + n + 1, rows)
-        c_lo, c_hi = max(c - n, 0), min(c + n + 1, cols)
-        rr, cc = np.mgrid[r_lo:r_hi, c_lo:c_hi]
-        dist = np.hypot((cc - col) * self.cell_m, (rr - row) * self.cell_m)
-        near = dist <= max(radius_m, 0.75 * self.cell_m)
-        return float(max(self.heights_m[rr[near], cc[near]].max(), self.height_at(x_m, y_m)))
+    def _disc(self, x_m: float, y_m: float, radius_m: float):
+        """Row and column indices of the cells whose centres lie within ``radius_m`` (at least one).
 
-    def is_known(self, x_m: float, y_m: float) -> bool:
-        """True where the terrain at a point comes from the DEM (not outside its coverage)."""
-        if self.known is None:
-            return True
+        Indices may fall outside the grid; callers decide what that means.
+        """
         col, row = self.fractional_index(x_m, y_m)
-        rows, cols = self.shape
+        n = int(np.ceil(radius_m / self.cell_m)) + 1
         c, r = int(round(float(col))), int(round(float(row)))
-        return 0 <= r < rows and 0 <= c < cols and bool(self.known[r, c])
+        rr, cc = np.mgrid[r - n : r + n + 1, c - n : c + n + 1]
+        near = np.hypot((cc - col) * self.cell_m, (rr - row) * self.cell_m) <= max(radius_m, 0.75 * self.cell_m)
+        return rr[near], cc[near]
+
+    def _in_grid(self, rr: np.ndarray, cc: np.ndarray) -> np.ndarray:
+        rows, cols = self.shape
+        return (rr >= 0) & (rr < rows) & (cc >= 0) & (cc < cols)
+
+    def max_height_within(self, x_m: float, y_m: float, radius_m: float) -> float:
+        """Highest known terrain within ``radius_m`` of a point (at least the point's own height)."""
+        rr, cc = self._disc(x_m, y_m, radius_m)
+        inside = self._in_grid(rr, cc)
+        rr, cc = rr[inside], cc[inside]
+        h = self.heights_m[rr, cc] if self.known is None else self.heights_m[rr, cc][self.known[rr, cc]]
+        return float(max(h.max(initial=-np.inf), self.height_at(x_m, y_m)))
+
+    def known_within(self, x_m: float, y_m: float, radius_m: float) -> bool:
+        """True when every cell within ``radius_m`` of a point is in the grid and has DEM terrain."""
+        rr, cc = self._disc(x_m, y_m, radius_m)
+        inside = self._in_grid(rr, cc)
+        if not inside.all():
+            return False
+        return self.known is None or bool(self.known[rr, cc].all())
 
     def known_range_m(self) -> tuple[float, float]:
         """Lowest and highest height the DEM gives in the grid (walls excluded)."""
@@ -191,15 +200,26 @@ def _open(path: str | Path, dem_crs: str | None):
 
 
 def _crs_of(ds, dem_crs: str | None):
+    """The tile's own CRS; ``dem_crs`` only for a tile that has none."""
     from rasterio.crs import CRS
     from rasterio.errors import CRSError
 
     if dem_crs is None:
         return ds.crs
     try:
-        return CRS.from_user_input(dem_crs)
-    except CRSError as exc:
-        raise DEMError(f"--dem-crs {dem_crs!r} is not a CRS: {exc}") from None
+        given = CRS.from_user_input(dem_crs)
+    except (CRSError, ValueError) as exc:
+        raise DEMError(f"--dem-crs {dem_crs!r} is not a CRS: {str(exc).splitlines()[0]}") from None
+    if ds.crs is None:
+        return given
+    if ds.crs != given:
+        warnings.warn(
+            f"{Path(ds.name).name} has its own CRS ({ds.crs.to_string()}); --dem-crs {dem_crs} is only "
+            "used for tiles without one",
+            MavplanWarning,
+            stacklevel=3,
+        )
+    return ds.crs
 
 
 def dem_bounds_local(paths: Sequence[str | Path], frame: LocalFrame, dem_crs: str | None = None) -> Bounds:
@@ -267,6 +287,7 @@ def load_terrain(
         DEMError: unreadable tile, missing CRS, no coverage of ``area``, or large voids.
     """
     from rasterio.enums import Resampling
+    from rasterio.errors import RasterioIOError
     from rasterio.transform import from_origin
     from rasterio.warp import reproject
 
@@ -284,11 +305,14 @@ def load_terrain(
 
     heights = np.full((rows, cols), np.nan, dtype=np.float64)
     covered = np.zeros((rows, cols), dtype=bool)
+    in_bounds = np.zeros((rows, cols), dtype=bool)
     for p in paths:
         with _open(p, dem_crs) as ds:
             src_crs = _crs_of(ds, dem_crs)
-            band = ds.read(1, masked=True).astype(np.float64)
-            src = band.filled(np.nan)
+            try:
+                src = ds.read(1, masked=True).astype(np.float64).filled(np.nan)
+            except RasterioIOError as exc:
+                raise DEMError(f"cannot read DEM {p}: {str(exc).splitlines()[0]}") from None
             tile = np.full((rows, cols), np.nan)
             reproject(
                 src,
@@ -303,24 +327,38 @@ def load_terrain(
             )
             # Footprint: the cells this tile has data for, its interior voids included (they
             # are holes to fill); nodata reaching the tile's border (e.g. the corners of a
-            # reprojected raster) is outside it.
+            # reprojected raster) is outside it. ``bounds`` is the tile's whole rectangle.
+            inside = _inside_mask(np.isnan(src))
             foot = np.zeros((rows, cols), dtype=np.uint8)
-            reproject(
-                _inside_mask(np.isnan(src)),
-                foot,
-                src_transform=ds.transform,
-                src_crs=src_crs,
-                src_nodata=0,
-                dst_transform=dst_transform,
-                dst_crs=frame.crs,
-                dst_nodata=0,
-                resampling=Resampling.nearest,
-            )
+            bounds = np.zeros((rows, cols), dtype=np.uint8)
+            for mask, out in ((inside, foot), (np.ones_like(inside), bounds)):
+                reproject(
+                    mask,
+                    out,
+                    src_transform=ds.transform,
+                    src_crs=src_crs,
+                    src_nodata=0,
+                    dst_transform=dst_transform,
+                    dst_crs=frame.crs,
+                    dst_nodata=0,
+                    resampling=Resampling.nearest,
+                )
+        in_bounds |= bounds.astype(bool)
         covered |= foot.astype(bool)
         heights = np.fmax(heights, tile)  # fmax ignores NaN: overlapping tiles give the higher value
 
-    if not covered.any():
+    if not in_bounds.any():
         raise DEMError("the DEM does not cover the mission area")
+    if not covered.any():
+        raise DEMError("the DEM has no data in the mission area")
+    edge_gap = in_bounds & ~covered
+    if edge_gap.any():
+        warnings.warn(
+            f"{100 * edge_gap.sum() / in_bounds.sum():.1f} % of the mission area inside the DEM has no "
+            "data (nodata reaching the DEM's edge); the planner keeps out of it",
+            MavplanWarning,
+            stacklevel=2,
+        )
     voids = np.isnan(heights) & covered
     n_void = int(voids.sum())
     if n_void:

@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 import warnings
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -114,12 +116,14 @@ def test_frames_and_end_actions(tmp_path, dems):
         assert run("plan", "--scenario", sc, "--out", files[frame], "--frame", frame, *QUICK).exit_code == 0
     amsl, rel, ter = (read_wpl(files[f]) for f in ("amsl", "relative", "terrain"))
     home = amsl[0].alt_m
-    assert {it.frame for it in rel[1:]} == {3} and {it.frame for it in ter[1:]} == {10}
+    assert {it.frame for it in rel[1:]} == {3} and {it.frame for it in ter[2:]} == {10}
+    # ArduPlane reads NAV_TAKEOFF's altitude as above home: a terrain-frame mission takes off in frame 3
+    assert ter[1].command == 22 and ter[1].frame == 3 and ter[1].alt_m == pytest.approx(rel[1].alt_m)
     assert rel[0].frame == 0 and rel[0].alt_m == home
     for a, r in zip(amsl[1:], rel[1:]):
         assert r.alt_m == pytest.approx(a.alt_m - home, abs=1e-5)
     with rasterio.open(dems / "daklak.tif") as ds:
-        for a, t in zip(amsl[1:], ter[1:]):
+        for a, t in zip(amsl[2:], ter[2:]):
             ground = next(ds.sample([(a.lon_deg, a.lat_deg)]))[0]
             assert 0 < t.alt_m < a.alt_m - ground + 31  # above terrain, within a cell's relief of the DEM
             assert a.alt_m - t.alt_m == pytest.approx(ground, abs=30)
@@ -203,6 +207,12 @@ BAD = {
     "DEM without CRS": (["--dem", "{tmp}/nocrs.tif"], "no CRS"),
     "output folder missing": (["--out", "{tmp}/no/such/m.waypoints"], "does not exist"),
     "goal in a zone": (["--zones", "{tmp}/ongoal.geojson"], "goal 13.262000,108.105000 is inside"),
+    "start at the DEM's edge": (["--start", "13.2005,108.05"], "of where the DEM has no data"),
+    "truncated DEM": (["--dem", "{tmp}/truncated.tif"], "cannot read DEM"),
+    "output is a device": (["--out", "/dev/null"], "not a regular file"),
+    "garbage --dem-crs": (["--dem", "{tmp}/nocrs.tif", "--dem-crs", "EPSG:nope"], "is not a CRS"),
+    "wrong type in scenario": (["--scenario", "{tmp}/badtype.toml"], "corridor must be true or false"),
+    "list for a choice": (["--scenario", "{tmp}/badframe.toml"], "frame must be one of"),
 }
 
 
@@ -262,6 +272,10 @@ def test_bad_input_is_one_line_exit_2_and_no_file(case, tmp_path, dems):
             transform=ds.transform,
         ) as dst:
             dst.write(ds.read(1), 1)
+    (tmp_path / "truncated.tif").write_bytes((dems / "daklak.tif").read_bytes()[:100_000])
+    common = f'dem = "{dems}/daklak.tif"\nstart = [13.21, 108.005]\ngoal = [13.262, 108.105]\n[planner]\n'
+    (tmp_path / "badtype.toml").write_text(common + 'corridor = "false"\n')
+    (tmp_path / "badframe.toml").write_text(common + 'frame = ["amsl"]\n')
     (tmp_path / "bad.toml").write_text("name = [unclosed")
     (tmp_path / "nogoal.toml").write_text(f'dem = "{dems}/daklak.tif"\nstart = [13.21, 108.005]\n')
     args, message = BAD[case]
@@ -285,6 +299,7 @@ def test_bad_input_is_one_line_exit_2_and_no_file(case, tmp_path, dems):
     assert "Traceback" not in proc.stderr
     assert not out.exists()
     assert not list(tmp_path.glob(".m.waypoints*"))
+    assert Path("/dev/null").is_char_device()
 
 
 def test_infeasible_plan_exits_1_writes_nothing_unless_forced(tmp_path, dems):
@@ -328,3 +343,44 @@ def test_infeasible_plan_exits_1_writes_nothing_unless_forced(tmp_path, dems):
     assert r.exit_code == 0
     assert "UNSAFE" in r.output
     assert out.read_text().startswith("QGC WPL 110")
+
+
+def test_output_keeps_permissions_follows_symlinks(tmp_path):
+    sc = MISSIONS / "daklak.toml"
+    target = tmp_path / "real.waypoints"
+    target.write_text("old\n")
+    target.chmod(0o640)
+    link = tmp_path / "link.waypoints"
+    link.symlink_to(target)
+    assert run("plan", "--scenario", sc, "--out", link, *QUICK).exit_code == 0
+    assert link.is_symlink() and target.read_text().startswith("QGC WPL 110")
+    assert target.stat().st_mode & 0o777 == 0o640
+    fresh = tmp_path / "new.waypoints"
+    old = os.umask(0o022)
+    try:
+        assert run("plan", "--scenario", sc, "--out", fresh, *QUICK).exit_code == 0
+    finally:
+        os.umask(old)
+    assert fresh.stat().st_mode & 0o777 == 0o644
+
+
+def test_warnings_for_land_and_an_unneeded_dem_crs(tmp_path, dems):
+    out = tmp_path / "m.waypoints"
+    r = run("plan", "--scenario", MISSIONS / "daklak.toml", "--out", out, "--end", "land", *QUICK)
+    assert r.exit_code == 0 and "mavplan: warning: --end land" in r.output
+    r = run(
+        "plan",
+        "--dem",
+        dems / "daklak.tif",
+        "--dem-crs",
+        "EPSG:3857",
+        "--start",
+        "13.21,108.005",
+        "--goal",
+        "13.262,108.105",
+        "--out",
+        out,
+        *QUICK,
+    )
+    assert r.exit_code == 0, r.output
+    assert "has its own CRS" in r.output

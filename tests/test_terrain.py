@@ -119,7 +119,8 @@ def test_projected_crs_tile_plans_like_the_geographic_one(dems, tmp_path):
             reproject(rasterio.band(ds, 1), rasterio.band(dst, 1), resampling=Resampling.bilinear, dst_nodata=-32768)
     start, goal = GeoPoint(13.21, 108.005), GeoPoint(13.262, 108.105)
     geo = build_problem([src_path], start, goal)
-    proj = build_problem([utm], start, goal)
+    with pytest.warns(MavplanWarning, match="no data"):  # the reprojected raster's nodata corners
+        proj = build_problem([utm], start, goal)
     assert abs(proj.terrain.cell_m - geo.terrain.cell_m) < 1.0
     # same terrain to within the resampling of two grids (about one cell's relief)
     assert abs(proj.start_m[2] - geo.start_m[2]) < 15
@@ -159,7 +160,8 @@ def test_srtm_hgt_tile(dems, tmp_path):
         rasterio.shutil.copy(src, hgt, driver="SRTMHGT")
     with rasterio.open(hgt) as ds:
         assert ds.driver == "SRTMHGT" and ds.crs.to_epsg() == 4326
-    p = plan_mission([hgt], GeoPoint(13.21, 108.005), GeoPoint(13.262, 108.105), settings=QUICK)
+    with pytest.warns(MavplanWarning, match="no data"):  # the tile is void outside daklak.tif's footprint
+        p = plan_mission([hgt], GeoPoint(13.21, 108.005), GeoPoint(13.262, 108.105), settings=QUICK)
     assert p.feasible
     assert 252 <= p.problem.home_alt_m <= 848
 
@@ -216,3 +218,24 @@ def test_unknown_terrain_outside_the_dem_is_a_wall(dems):
     p = build_problem([dems / "daklak.tif"], GeoPoint(13.21, 108.005), GeoPoint(13.262, 108.105))
     assert (~p.terrain.known).any()
     assert p.terrain.heights_m[~p.terrain.known].min() > p.z_max_m
+
+
+def test_nodata_at_the_dem_edge_is_a_wall_with_a_warning(dems, tmp_path):
+    edged = tmp_path / "edged.tif"
+    with_void(dems / "daklak.tif", edged, slice(0, 110), slice(150, 300))
+    with pytest.warns(MavplanWarning, match="% of the mission area inside the DEM has no data"):
+        p = build_problem([edged], GeoPoint(13.21, 108.005), GeoPoint(13.262, 108.105))
+    assert (p.terrain.heights_m[~p.terrain.known] > p.z_max_m).all()
+    assert (~p.terrain.known).sum() > 0.1 * p.terrain.known.size
+
+
+def test_small_chunks_give_the_same_collision_lengths(dems, monkeypatch):
+    import mavplan.cost as cost
+
+    p = build_problem([dems / "ngoanmuc.tif"], GeoPoint(11.835, 108.560), GeoPoint(11.800, 108.770))
+    u = np.random.default_rng(0).random((40, p.dim))
+    whole = cost.PathCost(p).terms(p.decode(u))
+    monkeypatch.setattr(cost, "CHUNK_CELLS", 700)
+    chunked = cost.PathCost(p).terms(p.decode(u))
+    assert np.array_equal(whole.collision, chunked.collision)
+    assert (whole.collision > 0).any()
