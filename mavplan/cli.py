@@ -79,8 +79,19 @@ def main() -> None:
     "--margin", "margin_m", type=float, help="Search area around start, goal and zones, metres [default 1500]."
 )
 @click.option("--waypoints", type=int, help="Intermediate waypoints to optimise [default 5].")
-@click.option("--swarm-size", type=int, help="Particles [default 60].")
+@click.option(
+    "--algorithm",
+    type=click.Choice(["mpso", "apso", "pso", "ga", "de"]),
+    help="mpso: the paper's PSO with adaptive mutation; apso: time-varying coefficients;"
+    " pso: standard; ga: real-coded GA; de: scipy's differential evolution [default mpso].",
+)
+@click.option("--swarm-size", type=int, help="Particles, or GA/DE population [default 60].")
 @click.option("--iterations", type=int, help="Iterations at most [default 150].")
+@click.option(
+    "--evaluations",
+    type=int,
+    help="Budget of cost evaluations, the same for every algorithm [default swarm x (iterations + 1)].",
+)
 @click.option("--w", type=float, help="Inertia weight w of eq. 12 [default 0.7298].")
 @click.option("--a1", type=float, help="Personal influence a1 of eq. 12 [default 1.49618].")
 @click.option("--a2", type=float, help="Social influence a2 of eq. 12 [default 1.49618].")
@@ -143,6 +154,69 @@ def plan(dems, dem_crs, scenario, start, goal, zones, out, paper, force, **optio
         click.echo(f"mavplan: warning: writing an UNSAFE mission because of --force: {reasons}", err=True)
     write_wpl(result.items, out)
     click.echo(f"wrote {out} ({len(result.items)} items) in {time.perf_counter() - t0:.2f} s")
+
+
+@main.command()
+@click.option(
+    "--scenario",
+    "scenarios",
+    multiple=True,
+    type=click.Path(path_type=Path),
+    help="Scenario TOML (repeatable) [default: missions/*.toml].",
+)
+@click.option(
+    "--algorithms",
+    default="ga,pso,apso,mpso,de",
+    show_default=True,
+    help="Comma-separated algorithms, in the table's column order.",
+)
+@click.option("--runs", default=10, show_default=True, type=click.IntRange(1), help="Seeded runs: seeds 0..runs-1.")
+@click.option(
+    "--evaluations",
+    default=9060,
+    show_default=True,
+    type=click.IntRange(1),
+    help="Cost evaluations per run, the same for every algorithm.",
+)
+@click.option(
+    "--swarm-size", default=60, show_default=True, type=click.IntRange(1), help="Particles, or GA/DE population."
+)
+@click.option("--jobs", type=click.IntRange(1), help="Worker processes [default: every core].")
+@click.option(
+    "--out",
+    "out_dir",
+    default="results",
+    show_default=True,
+    type=click.Path(path_type=Path),
+    help="Folder for table2.md, table2.csv, runs.csv and the figures.",
+)
+def experiment(scenarios, algorithms, runs, evaluations, swarm_size, jobs, out_dir) -> None:
+    """Reproduce the paper's Table 2 and Figure 5: every algorithm, seeded runs, equal budgets."""
+    from .experiment import run_experiment, summarise, table_markdown, write_results
+    from .optimisers import ALGORITHMS
+
+    names = [a.strip() for a in algorithms.split(",") if a.strip()]
+    unknown = [a for a in names if a not in ALGORITHMS]
+    if unknown or not names:
+        raise InputError(
+            f"unknown algorithm(s) {', '.join(unknown) or '(none given)'}; choose from {', '.join(ALGORITHMS)}"
+        )
+    paths = list(scenarios) or sorted(Path("missions").glob("*.toml"))
+    if not paths:
+        raise InputError("no scenarios: give --scenario or run where missions/*.toml exists")
+    total = len(paths) * len(names) * runs
+    t0 = time.perf_counter()
+
+    def progress(done: int, total: int) -> None:
+        if sys.stderr.isatty():
+            click.echo(f"\r{done}/{total} runs, {time.perf_counter() - t0:.0f} s", err=True, nl=done == total)
+
+    records = run_experiment(
+        paths, names, range(runs), evaluations=evaluations, population=swarm_size, jobs=jobs, progress=progress
+    )
+    click.echo(table_markdown(summarise(records)))
+    written = write_results(records, out_dir)
+    click.echo(f"{total} runs in {time.perf_counter() - t0:.1f} s; wrote {', '.join(str(p) for p in written)}")
 
 
 def _print_summary(p: Plan) -> None:

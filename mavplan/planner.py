@@ -20,11 +20,9 @@ from .check import PathCheck, check_path
 from .cost import INFEASIBLE_COST, PathCost
 from .errors import InputError, MavplanWarning
 from .mission import END_ACTIONS, FRAMES, MissionItem, build_mission
-from .optimisers import OptimiseResult, make_optimiser
+from .optimisers import ALGORITHMS, OptimiseResult, make_optimiser
 from .problem import GeoPoint, Problem, build_problem
 from .zones import DangerZone
-
-ALGORITHMS = ("mpso", "pso")
 
 
 @dataclass
@@ -35,8 +33,11 @@ class PlanSettings:
     margin_m: float = 1500.0
     waypoints: int = 5
     algorithm: str = "mpso"
+    #: particles (PSO), population (GA) or about the population (DE)
     swarm_size: int = 60
     iterations: int = 150
+    #: budget of cost evaluations; default swarm_size * (iterations + 1)
+    evaluations: int | None = None
     w: float = 0.7298
     a1: float = 1.49618
     a2: float = 1.49618
@@ -59,6 +60,11 @@ class PlanSettings:
         new.validate()
         return new
 
+    @property
+    def budget(self) -> int:
+        """Cost evaluations the optimiser may spend."""
+        return self.evaluations if self.evaluations is not None else self.swarm_size * (self.iterations + 1)
+
     def validate(self) -> None:
         """Raise :class:`InputError` for a value of the wrong type or out of range."""
         for name, choices in (("algorithm", ALGORITHMS), ("frame", tuple(FRAMES)), ("end", END_ACTIONS)):
@@ -74,6 +80,10 @@ class PlanSettings:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or not least <= v <= most:
                 raise InputError(f"{name} must be an integer from {least} to {most}, got {v!r}")
+        if self.evaluations is not None and (
+            isinstance(self.evaluations, bool) or not isinstance(self.evaluations, int) or self.evaluations < 1
+        ):
+            raise InputError(f"evaluations must be a positive integer, got {self.evaluations!r}")
         for name in ("clearance_m", "margin_m", "w", "a1", "a2"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v) or v < 0:
@@ -145,7 +155,7 @@ def plan_mission(
     )
     t1 = time.perf_counter()
     cost = PathCost(problem, corridor=s.corridor)
-    optimiser = make_optimiser(s.algorithm, swarm_size=s.swarm_size, iterations=s.iterations, w=s.w, a1=s.a1, a2=s.a2)
+    optimiser = make_optimiser(s.algorithm, s.swarm_size, s.budget, w=s.w, a1=s.a1, a2=s.a2, dim=problem.dim)
     result = optimiser.minimise(cost, problem.dim, s.seed)
     t2 = time.perf_counter()
 

@@ -1,15 +1,57 @@
-"""Optimisers over the unit cube, each behind :class:`~mavplan.optimisers.base.Optimiser`."""
+"""Optimisers over the unit cube, each behind :class:`~mavplan.optimisers.base.Optimiser`.
 
-from .base import BatchCost, Optimiser, OptimiseResult
-from .mpso import MutationPSO
+:func:`make_optimiser` builds one by its command-line name for a budget of cost
+evaluations, so that every algorithm gets the same budget.
+"""
 
-__all__ = ["BatchCost", "MutationPSO", "OptimiseResult", "Optimiser", "make_optimiser"]
+from .base import BatchCost, Optimiser, OptimiseResult, iterations_for
+from .de import DifferentialEvolution
+from .ga import GeneticAlgorithm
+from .pso import ParticleSwarm
+
+#: command-line names, the paper's four first
+ALGORITHMS = ("mpso", "apso", "pso", "ga", "de")
+
+__all__ = [
+    "ALGORITHMS",
+    "BatchCost",
+    "DifferentialEvolution",
+    "GeneticAlgorithm",
+    "OptimiseResult",
+    "Optimiser",
+    "ParticleSwarm",
+    "make_optimiser",
+]
 
 
-def make_optimiser(name: str = "mpso", **settings) -> Optimiser:
-    """Build an optimiser by its CLI name with the given settings."""
-    if name == "mpso":
-        return MutationPSO(mutation=True, **settings)
-    if name == "pso":
-        return MutationPSO(mutation=False, **settings)
-    raise ValueError(f"unknown optimiser {name!r}")
+def make_optimiser(
+    name: str,
+    population: int,
+    evaluations: int,
+    w: float = 0.7298,
+    a1: float = 1.49618,
+    a2: float = 1.49618,
+    dim: int | None = None,
+) -> Optimiser:
+    """The optimiser ``name`` with ``population`` members and at most ``evaluations`` cost evaluations.
+
+    ``dim`` is needed for ``de``, whose population is a multiple of the dimension.
+    """
+    if name in ("mpso", "pso", "apso"):
+        return ParticleSwarm(
+            swarm_size=population,
+            iterations=iterations_for(evaluations, population),
+            w=w,
+            a1=a1,
+            a2=a2,
+            mutation=name == "mpso",
+            schedule="tvac" if name == "apso" else "constant",
+        )
+    if name == "ga":
+        return GeneticAlgorithm(population=population, generations=iterations_for(evaluations, population))
+    if name == "de":
+        if dim is None:
+            raise ValueError("de needs the problem's dimension")
+        pop = max(1, -(-population // dim)) * dim
+        return DifferentialEvolution(population=population, generations=iterations_for(evaluations, pop))
+    raise ValueError(f"unknown optimiser {name!r}; one of {', '.join(ALGORITHMS)}")

@@ -24,7 +24,13 @@ class OptimiseResult:
     iterations: int
     #: why it stopped: "iterations" or "converged"
     stopped: str
-    extra: dict = field(default_factory=dict)
+    #: cost evaluations spent when each ``history`` entry was recorded
+    history_evaluations: np.ndarray = field(default_factory=lambda: np.zeros(0, int))
+
+
+def iterations_for(budget: int, population: int) -> int:
+    """Iterations after the initial population that fit in ``budget`` evaluations (>= 0)."""
+    return max(budget // population - 1, 0)
 
 
 class Optimiser(Protocol):

@@ -1,9 +1,18 @@
-"""The paper's improved PSO with adaptive Gaussian mutation (section 3, eqs. 12-14).
+"""Particle swarms: the paper's improved PSO with adaptive mutation, and its two baselines.
 
 One iteration is the paper's steps 2-5 as small operators: :func:`update_velocity` (eq. 12),
 :func:`update_position` (eq. 13, ``dt = 1``), :func:`mutate` (eq. 14), then evaluation,
-:func:`update_bests` and the termination test :func:`swarm_radius`. With ``mutation=False``
-it is the standard PSO of eqs. 12-13.
+:func:`update_bests` and the termination test :func:`swarm_radius`. Three variants share it:
+
+* ``mpso``: the paper's improved PSO, constant ``w, a1, a2`` and adaptive mutation;
+* ``pso``: the standard PSO of eqs. 12-13, constant coefficients, no mutation;
+* ``apso``: PSO with dynamically adjusted coefficients, the paper's reference [8]. The
+  schedule implemented is the common one of that family: inertia decreasing linearly from
+  0.9 to 0.4 (Shi and Eberhart, "Empirical study of particle swarm optimization", CEC 1999)
+  and time-varying acceleration coefficients, ``a1`` from 2.5 to 0.5 and ``a2`` from 0.5 to
+  2.5 (Ratnaweera, Halgamuge and Watson, "Self-organizing hierarchical particle swarm
+  optimizer with time-varying acceleration coefficients", IEEE TEC 8(3), 2004), each
+  ``c(t) = c_start + (c_end - c_start) t / T`` over the ``T`` iterations.
 
 Choices the paper leaves open, made here:
 
@@ -63,9 +72,15 @@ def swarm_radius(x):
     return float(np.sqrt(((x - x.mean(axis=0)) ** 2).sum(axis=1)).max())
 
 
+def tvac_coefficients(t: int, iterations: int) -> tuple[float, float, float]:
+    """``(w, a1, a2)`` of the time-varying schedule at iteration ``t`` of ``iterations``."""
+    f = t / max(iterations, 1)
+    return 0.9 - 0.5 * f, 2.5 - 2.0 * f, 0.5 + 2.0 * f
+
+
 @dataclass
-class MutationPSO:
-    """Improved PSO with adaptive mutation; ``mutation=False`` gives the standard PSO.
+class ParticleSwarm:
+    """A particle swarm over ``[0, 1]^dim``; see the module docstring for the variants.
 
     Defaults: 60 particles, 150 iterations, ``w = 0.7298`` and ``a1 = a2 = 1.49618``
     (Clerc and Kennedy's constriction values, a common PSO default; the paper gives none),
@@ -80,12 +95,21 @@ class MutationPSO:
     sigma: float = 0.1
     v_max: float = 0.2
     mutation: bool = True
+    #: "constant" (w, a1, a2 as given) or "tvac" (the apso schedule; w, a1, a2 ignored)
+    schedule: str = "constant"
     #: stop when the swarm radius is below this fraction of the cube's diagonal (1e-3 %)
     radius_tol: float = 1e-5
 
     @property
     def name(self) -> str:
+        if self.schedule == "tvac":
+            return "apso"
         return "mpso" if self.mutation else "pso"
+
+    def coefficients(self, t: int) -> tuple[float, float, float]:
+        if self.schedule == "tvac":
+            return tvac_coefficients(t, self.iterations)
+        return self.w, self.a1, self.a2
 
     def minimise(self, cost: BatchCost, dim: int, seed: int) -> OptimiseResult:
         """Minimise ``cost`` over ``[0, 1]^dim``; the same seed gives the same result."""
@@ -93,7 +117,6 @@ class MutationPSO:
         x = rng.random((self.swarm_size, dim))  # step 1
         v = rng.uniform(-self.v_max, self.v_max, x.shape)
         f = np.asarray(cost(x), float)
-        evaluations = len(x)
         pbest, pbest_f = x.copy(), f.copy()
         g = int(np.argmin(pbest_f))
         history = [float(pbest_f[g])]
@@ -101,15 +124,24 @@ class MutationPSO:
         stopped = "iterations"
         t = 0
         for t in range(1, self.iterations + 1):
-            v = update_velocity(v, x, pbest, pbest[g], self.w, self.a1, self.a2, self.v_max, rng)
+            w, a1, a2 = self.coefficients(t)
+            v = update_velocity(v, x, pbest, pbest[g], w, a1, a2, self.v_max, rng)
             x, v = update_position(x, v)
             if self.mutation:
                 x = mutate(x, t, self.sigma, rng)
             f = np.asarray(cost(x), float)
-            evaluations += len(x)
             pbest, pbest_f, g = update_bests(x, f, pbest, pbest_f)
             history.append(float(pbest_f[g]))
             if swarm_radius(x) < stop_radius:  # step 5 (ii)
                 stopped = "converged"
                 break
-        return OptimiseResult(pbest[g].copy(), float(pbest_f[g]), np.array(history), evaluations, t, stopped)
+        evaluations = self.swarm_size * (t + 1)
+        return OptimiseResult(
+            pbest[g].copy(),
+            float(pbest_f[g]),
+            np.array(history),
+            evaluations,
+            t,
+            stopped,
+            history_evaluations=self.swarm_size * np.arange(1, t + 2),
+        )

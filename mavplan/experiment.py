@@ -1,0 +1,245 @@
+"""The paper's experiment (Table 2, Figure 5): every algorithm, seeded runs, equal budgets.
+
+:func:`run_experiment` plans each scenario with each algorithm for each seed on a process
+pool (every core), :func:`summarise` reduces the runs to the paper's statistics, and
+:func:`write_results` writes ``table2.md``, ``table2.csv``, ``runs.csv`` and one
+convergence figure per terrain.
+
+A run is *feasible* when its cost is at most 3.5 (the paper's rule: no collision term).
+Its wall time is the optimiser's alone; reading the terrain is done once per worker and
+scenario, and is not counted.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import os
+import statistics
+import time
+from collections.abc import Callable, Sequence
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .cost import INFEASIBLE_COST, PathCost
+from .optimisers import make_optimiser
+from .planner import PlanSettings
+from .problem import Problem, build_problem
+from .scenario import load_scenario
+
+#: The paper's Table 2 (cost mean, standard deviation), for the results' README.
+PAPER_TABLE2 = {
+    "Daklak": {"ga": (0.3381, 0.0007), "pso": (0.3562, 0.0012), "apso": (0.3363, 0.0001), "mpso": (0.3366, 0.0001)},
+    "Dakrong": {"ga": (1.5707, 3.4002), "pso": (1.3245, 2.2532), "apso": (0.7547, 1.1049), "mpso": (0.4527, 1.0193)},
+    "Lang Co": {"ga": (0.3856, 0.0015), "pso": (0.3964, 0.0021), "apso": (0.3548, 0.0002), "mpso": (0.3546, 0.0002)},
+}
+
+
+@dataclass
+class RunRecord:
+    """One seeded run of one algorithm on one scenario."""
+
+    scenario: str
+    algorithm: str
+    seed: int
+    cost: float
+    evaluations: int
+    wall_s: float
+    history_evaluations: np.ndarray
+    history_cost: np.ndarray
+
+    @property
+    def feasible(self) -> bool:
+        return self.cost <= INFEASIBLE_COST
+
+
+@dataclass
+class Summary:
+    """Table 2's statistics for one terrain and algorithm."""
+
+    scenario: str
+    algorithm: str
+    runs: int
+    mean: float
+    std: float
+    best: float
+    worst: float
+    feasible: int
+    median_wall_s: float
+
+
+_PROBLEMS: dict[str, tuple[str, Problem, PlanSettings]] = {}
+
+
+def _problem(path: str) -> tuple[str, Problem, PlanSettings]:
+    """The scenario's problem, built once per worker process."""
+    if path not in _PROBLEMS:
+        sc = load_scenario(path)
+        settings = PlanSettings().updated(**sc.settings)
+        problem = build_problem(
+            sc.dem_paths,
+            sc.start,
+            sc.goal,
+            sc.zones,
+            clearance_m=settings.clearance_m,
+            margin_m=settings.margin_m,
+            n_waypoints=settings.waypoints,
+            dem_crs=settings.dem_crs,
+        )
+        _PROBLEMS[path] = (sc.name, problem, settings)
+    return _PROBLEMS[path]
+
+
+def _run(job: tuple[str, str, int, int, int]) -> RunRecord:
+    path, algorithm, seed, evaluations, population = job
+    name, problem, settings = _problem(path)
+    cost = PathCost(problem, corridor=settings.corridor)
+    optimiser = make_optimiser(
+        algorithm, population, evaluations, w=settings.w, a1=settings.a1, a2=settings.a2, dim=problem.dim
+    )
+    t0 = time.perf_counter()
+    r = optimiser.minimise(cost, problem.dim, seed)
+    wall = time.perf_counter() - t0
+    return RunRecord(name, algorithm, seed, r.best_cost, r.evaluations, wall, r.history_evaluations, r.history)
+
+
+def run_experiment(
+    scenarios: Sequence[str | Path],
+    algorithms: Sequence[str],
+    seeds: Sequence[int] = range(10),
+    *,
+    evaluations: int = 9060,
+    population: int = 60,
+    jobs: int | None = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> list[RunRecord]:
+    """Run every (scenario, algorithm, seed) with the same budget; results in a fixed order."""
+    jobs_list = [
+        (str(s), a, int(seed), evaluations, population) for s in scenarios for a in algorithms for seed in seeds
+    ]
+    for s in scenarios:  # fail fast, in this process, on a bad scenario
+        load_scenario(s)
+    workers = max(1, min(jobs or os.cpu_count() or 1, len(jobs_list)))
+    records: list[RunRecord] = []
+    if workers == 1:
+        for i, job in enumerate(jobs_list):
+            records.append(_run(job))
+            if progress:
+                progress(i + 1, len(jobs_list))
+        return records
+    with ProcessPoolExecutor(max_workers=workers) as pool:
+        for i, rec in enumerate(pool.map(_run, jobs_list, chunksize=1)):
+            records.append(rec)
+            if progress:
+                progress(i + 1, len(jobs_list))
+    return records
+
+
+def summarise(records: Sequence[RunRecord]) -> list[Summary]:
+    """Mean, standard deviation (population, as over the paper's ten runs), best, worst, feasible count."""
+    out = []
+    keys = list(dict.fromkeys((r.scenario, r.algorithm) for r in records))
+    for scenario, algorithm in keys:
+        rs = [r for r in records if r.scenario == scenario and r.algorithm == algorithm]
+        costs = np.array([r.cost for r in rs])
+        out.append(
+            Summary(
+                scenario,
+                algorithm,
+                len(rs),
+                float(costs.mean()),
+                float(costs.std()),
+                float(costs.min()),
+                float(costs.max()),
+                sum(r.feasible for r in rs),
+                statistics.median(r.wall_s for r in rs),
+            )
+        )
+    return out
+
+
+def table_markdown(summaries: Sequence[Summary]) -> str:
+    """Table 2's layout (terrains as rows, algorithms as columns), then the details per cell."""
+    scenarios = list(dict.fromkeys(s.scenario for s in summaries))
+    algorithms = list(dict.fromkeys(s.algorithm for s in summaries))
+    cell = {(s.scenario, s.algorithm): s for s in summaries}
+    lines = ["| terrain | " + " | ".join(algorithms) + " |", "|---|" + "---|" * len(algorithms)]
+    for sc in scenarios:
+        row = [cell[sc, a] for a in algorithms]
+        best = min(r.mean for r in row)
+        lines.append(
+            f"| {sc} | "
+            + " | ".join(
+                (f"**{r.mean:.4f} ± {r.std:.4f}**" if r.mean == best else f"{r.mean:.4f} ± {r.std:.4f}") for r in row
+            )
+            + " |"
+        )
+    lines += [
+        "",
+        "| terrain | algorithm | runs | mean | std | best | worst | feasible | median s/run |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for s in summaries:
+        lines.append(
+            f"| {s.scenario} | {s.algorithm} | {s.runs} | {s.mean:.4f} | {s.std:.4f} | {s.best:.4f} | "
+            f"{s.worst:.4f} | {s.feasible}/{s.runs} | {s.median_wall_s:.2f} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def table_csv(summaries: Sequence[Summary]) -> str:
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(["terrain", "algorithm", "runs", "mean", "std", "best", "worst", "feasible", "median_wall_s"])
+    for s in summaries:
+        w.writerow(
+            [
+                s.scenario,
+                s.algorithm,
+                s.runs,
+                f"{s.mean:.6f}",
+                f"{s.std:.6f}",
+                f"{s.best:.6f}",
+                f"{s.worst:.6f}",
+                s.feasible,
+                f"{s.median_wall_s:.4f}",
+            ]
+        )
+    return buf.getvalue()
+
+
+def runs_csv(records: Sequence[RunRecord]) -> str:
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(["terrain", "algorithm", "seed", "cost", "feasible", "evaluations", "wall_s"])
+    for r in records:
+        w.writerow(
+            [r.scenario, r.algorithm, r.seed, f"{r.cost:.6f}", int(r.feasible), r.evaluations, f"{r.wall_s:.4f}"]
+        )
+    return buf.getvalue()
+
+
+def write_results(records: Sequence[RunRecord], out_dir: str | Path) -> list[Path]:
+    """Write the tables and one Figure 5 style PNG per terrain into ``out_dir``."""
+    from .fileio import write_text_atomic
+    from .plots import convergence_figure
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    summaries = summarise(records)
+    written = []
+    for name, text in (
+        ("table2.md", table_markdown(summaries)),
+        ("table2.csv", table_csv(summaries)),
+        ("runs.csv", runs_csv(records)),
+    ):
+        write_text_atomic(out / name, text)
+        written.append(out / name)
+    for scenario in dict.fromkeys(r.scenario for r in records):
+        path = out / f"fig5_{scenario.lower().replace(' ', '')}.png"
+        convergence_figure([r for r in records if r.scenario == scenario], path, title=scenario)
+        written.append(path)
+    return written

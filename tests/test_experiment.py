@@ -1,0 +1,78 @@
+"""The Table 2 experiment on a small budget: deterministic, parallel-safe, and its files."""
+
+from __future__ import annotations
+
+import csv
+
+import numpy as np
+from click.testing import CliRunner
+
+from mavplan.cli import main
+from mavplan.experiment import run_experiment, summarise, table_markdown
+from mavplan.plots import best_so_far
+
+from .conftest import MISSIONS
+
+SMALL = dict(evaluations=300, population=20)
+
+
+def test_parallel_runs_equal_sequential_runs_and_summaries_add_up(dems):
+    scen = [MISSIONS / "daklak.toml"]
+    par = run_experiment(scen, ["mpso", "ga"], range(3), jobs=2, **SMALL)
+    seq = run_experiment(scen, ["mpso", "ga"], range(3), jobs=1, **SMALL)
+    assert [(r.algorithm, r.seed, r.cost) for r in par] == [(r.algorithm, r.seed, r.cost) for r in seq]
+    assert all(r.evaluations <= 300 for r in par)
+    rows = summarise(par)
+    assert [(s.algorithm, s.runs) for s in rows] == [("mpso", 3), ("ga", 3)]
+    mpso = [r.cost for r in par if r.algorithm == "mpso"]
+    assert rows[0].mean == np.mean(mpso) and rows[0].std == np.std(mpso)
+    assert rows[0].best == min(mpso) and rows[0].worst == max(mpso)
+    md = table_markdown(rows)
+    assert md.splitlines()[0] == "| terrain | mpso | ga |"
+    assert f"{rows[0].mean:.4f} ± {rows[0].std:.4f}" in md
+
+
+def test_experiment_command_writes_tables_and_figures(tmp_path, dems):
+    out = tmp_path / "res"
+    r = CliRunner().invoke(
+        main,
+        [
+            "experiment",
+            "--scenario",
+            str(MISSIONS / "langco.toml"),
+            "--algorithms",
+            "pso,de",
+            "--runs",
+            "2",
+            "--evaluations",
+            "200",
+            "--swarm-size",
+            "20",
+            "--out",
+            str(out),
+        ],
+    )
+    assert r.exit_code == 0, r.output
+    rows = list(csv.DictReader((out / "table2.csv").open()))
+    assert [(row["terrain"], row["algorithm"], row["runs"]) for row in rows] == [
+        ("Lang Co", "pso", "2"),
+        ("Lang Co", "de", "2"),
+    ]
+    runs = list(csv.DictReader((out / "runs.csv").open()))
+    assert len(runs) == 4 and all(int(x["evaluations"]) <= 200 for x in runs)
+    png = (out / "fig5_langco.png").read_bytes()
+    assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 10_000
+    import matplotlib.image
+
+    h, w = matplotlib.image.imread(out / "fig5_langco.png").shape[:2]
+    assert (w, h) == (900, 540)
+
+
+def test_unknown_algorithm_is_refused(tmp_path):
+    r = CliRunner().invoke(main, ["experiment", "--algorithms", "mpso,sa", "--out", str(tmp_path)])
+    assert r.exit_code == 2 and "unknown algorithm(s) sa" in r.output
+
+
+def test_best_so_far_steps():
+    got = best_so_far(np.array([10, 20, 30]), np.array([5.0, 3.0, 4.0]), np.array([0, 10, 25, 30, 99]))
+    assert np.isnan(got[0]) and list(got[1:]) == [5.0, 3.0, 3.0, 3.0]
