@@ -111,7 +111,15 @@ def main() -> None:
 @click.option(
     "--force", is_flag=True, default=False, help="Write the mission even if it hits terrain or enters a danger zone."
 )
-def plan(dems, dem_crs, scenario, start, goal, zones, out, paper, force, **options) -> None:
+@click.option(
+    "--upload",
+    "upload_to",
+    metavar="CONNECT",
+    help="Then upload the mission to this MAVLink connection (e.g. udpout:127.0.0.1:14550) and verify it.",
+)
+@click.option("--fence", is_flag=True, default=False, help="With --upload: also upload the zones as exclusion fences.")
+@click.option("--baud", default=115200, show_default=True, help="With --upload to a serial port.")
+def plan(dems, dem_crs, scenario, start, goal, zones, out, paper, force, upload_to, fence, baud, **options) -> None:
     """Optimise a path from START to GOAL and write it as a mission file."""
     from .fileio import check_writable
     from .formats import write_wpl
@@ -154,6 +162,8 @@ def plan(dems, dem_crs, scenario, start, goal, zones, out, paper, force, **optio
         click.echo(f"mavplan: warning: writing an UNSAFE mission because of --force: {reasons}", err=True)
     write_wpl(result.items, out)
     click.echo(f"wrote {out} ({len(result.items)} items) in {time.perf_counter() - t0:.2f} s")
+    if upload_to:
+        _upload(result.items, upload_to, fence=result.problem.zones if fence else (), baud=baud)
 
 
 @main.command()
@@ -217,6 +227,107 @@ def experiment(scenarios, algorithms, runs, evaluations, swarm_size, jobs, out_d
     click.echo(table_markdown(summarise(records)))
     written = write_results(records, out_dir)
     click.echo(f"{total} runs in {time.perf_counter() - t0:.1f} s; wrote {', '.join(str(p) for p in written)}")
+
+
+_LINK_OPTIONS = [
+    click.option(
+        "--connect",
+        required=True,
+        metavar="CONNECT",
+        help="pymavlink connection: udpout:HOST:PORT, udpin:0.0.0.0:PORT, tcp:HOST:PORT, /dev/ttyACM0.",
+    ),
+    click.option("--baud", default=115200, show_default=True, help="Serial baud rate."),
+    click.option(
+        "--heartbeat-timeout",
+        "heartbeat_timeout_s",
+        default=10.0,
+        show_default=True,
+        help="Seconds to wait for the vehicle's HEARTBEAT.",
+    ),
+    click.option("--target-system", type=int, help="Vehicle system id [default: from its heartbeat]."),
+    click.option("--target-component", type=int, help="Vehicle component id [default: from its heartbeat]."),
+]
+
+
+def _link_options(f):
+    for option in reversed(_LINK_OPTIONS):
+        f = option(f)
+    return f
+
+
+def _progress(label: str):
+    """An items-done/total line on stderr, redrawn in place on a terminal."""
+    tty = sys.stderr.isatty()
+
+    def show(done: int, total: int) -> None:
+        if tty:
+            click.echo(f"\r{label} {done}/{total}", err=True, nl=done == total)
+
+    return show
+
+
+def _retries(stats) -> str:
+    return f"{stats.resent} resends, {stats.restarts} restarts"
+
+
+def _upload(items, connect, *, fence=(), verify=True, **link_options) -> None:
+    from .link import MissionLink, MissionMismatch, upload_mission
+    from .mission import fence_items
+
+    fence = fence_items(fence)
+    with MissionLink(connect, progress=_progress("items"), **link_options) as link:
+        click.echo(f"vehicle {link.target_system}:{link.target_component} on {connect}")
+        try:
+            report = upload_mission(link, items, fence=fence, verify=verify)
+        except MissionMismatch as exc:
+            for line in exc.differences:
+                click.echo(f"  {line}", err=True)
+            raise
+    m = report.mission
+    click.echo(f"uploaded {len(items)} items in {m.elapsed_s:.2f} s ({_retries(m)})")
+    if report.fence:
+        click.echo(
+            f"uploaded {len(fence)} fence circles in {report.fence.elapsed_s:.2f} s ({report.fence.resent} resends)"
+        )
+    if report.verify:
+        click.echo(
+            f"verified: the vehicle holds exactly this mission{' and fence' if fence else ''}"
+            f" (read back in {report.verify.elapsed_s:.2f} s, {_retries(report.verify)})"
+        )
+
+
+@main.command()
+@click.argument("mission", type=click.Path(path_type=Path))
+@_link_options
+@click.option("--no-verify", is_flag=True, default=False, help="Do not read the mission back to compare it.")
+@click.option("--fence", is_flag=True, default=False, help="Also upload the --zones as exclusion circle fences.")
+@click.option("--zones", type=click.Path(path_type=Path), help="GeoJSON danger zones for --fence.")
+def upload(mission, connect, no_verify, fence, zones, **link_options) -> None:
+    """Upload a QGC WPL 110 MISSION to a vehicle and verify it by reading it back."""
+    from .formats import read_wpl
+    from .zones import read_zones_geojson
+
+    items = read_wpl(mission)
+    if fence and zones is None:
+        raise InputError("--fence needs --zones (the danger zones to upload)")
+    zone_list = read_zones_geojson(zones) if fence else []
+    _upload(items, connect, fence=zone_list, verify=not no_verify, **link_options)
+
+
+@main.command()
+@_link_options
+@click.option("--out", required=True, type=click.Path(path_type=Path), help="QGC WPL 110 file to write.")
+def download(connect, out, **link_options) -> None:
+    """Read the mission on board a vehicle into a QGC WPL 110 file."""
+    from .fileio import check_writable
+    from .formats import write_wpl
+    from .link import MissionLink
+
+    check_writable(out)
+    with MissionLink(connect, progress=_progress("items"), **link_options) as link:
+        items, stats = link.download()
+    write_wpl(items, out)
+    click.echo(f"downloaded {len(items)} items in {stats.elapsed_s:.2f} s ({_retries(stats)}); wrote {out}")
 
 
 def _print_summary(p: Plan) -> None:

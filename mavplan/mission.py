@@ -33,6 +33,7 @@ class Command(IntEnum):
     NAV_RETURN_TO_LAUNCH = 20
     NAV_LAND = 21
     NAV_TAKEOFF = 22
+    NAV_FENCE_CIRCLE_EXCLUSION = 5004
 
 
 #: ``--frame`` names to the frame written in files.
@@ -91,16 +92,18 @@ def build_mission(
         raise ValueError(f"end must be one of {END_ACTIONS}, got {end!r}")
     if frame == "terrain" and terrain_amsl_m is None:
         raise ValueError("frame 'terrain' needs terrain heights")
-    lat = [float(v) for v in lat_deg]
-    lon = [float(v) for v in lon_deg]
-    alt = [float(v) for v in alt_amsl_m]
+    # what MISSION_ITEM_INT carries: 1e-7 deg (about 1 cm); altitudes to the centimetre
+    lat = [round(float(v), 7) for v in lat_deg]
+    lon = [round(float(v), 7) for v in lon_deg]
+    alt = [round(float(v), 2) for v in alt_amsl_m]
+    home_alt_amsl_m = round(float(home_alt_amsl_m), 2)
     f = FRAMES[frame]
 
     def to_frame(la: float, lo: float, a: float) -> float:
         if frame == "relative":
-            return a - home_alt_amsl_m
+            return round(a - home_alt_amsl_m, 2)
         if frame == "terrain":
-            return a - terrain_amsl_m(la, lo)
+            return round(a - terrain_amsl_m(la, lo), 2)
         return a
 
     items = [
@@ -111,7 +114,7 @@ def build_mission(
     # ArduPlane takes NAV_TAKEOFF's altitude as height above home and does not resolve a
     # terrain-relative one there, so in a terrain-frame mission the takeoff is written above home.
     takeoff_frame, takeoff_alt = (
-        (Frame.GLOBAL_RELATIVE_ALT, alt[0] - home_alt_amsl_m)
+        (Frame.GLOBAL_RELATIVE_ALT, round(alt[0] - home_alt_amsl_m, 2))
         if frame == "terrain"
         else (f, to_frame(lat[0], lon[0], alt[0]))
     )
@@ -157,3 +160,13 @@ def build_mission(
             )
         )
     return items
+
+
+def fence_items(zones: Sequence) -> list[MissionItem]:
+    """The danger zones as exclusion circles (mission type FENCE): param1 = radius in metres."""
+    return [
+        MissionItem(
+            i, Frame.GLOBAL, Command.NAV_FENCE_CIRCLE_EXCLUSION, param1=z.radius_m, lat_deg=z.lat_deg, lon_deg=z.lon_deg
+        )
+        for i, z in enumerate(zones)
+    ]

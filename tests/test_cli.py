@@ -384,3 +384,26 @@ def test_warnings_for_land_and_an_unneeded_dem_crs(tmp_path, dems):
     )
     assert r.exit_code == 0, r.output
     assert "has its own CRS" in r.output
+
+
+@pytest.mark.parametrize("algorithm", ["ga", "pso", "apso", "de"])
+def test_plan_with_each_algorithm_and_an_evaluation_budget(algorithm, tmp_path):
+    out = tmp_path / "m.waypoints"
+    r = run(
+        "plan",
+        "--scenario",
+        MISSIONS / "daklak.toml",
+        "--out",
+        out,
+        "--algorithm",
+        algorithm,
+        "--evaluations",
+        1200,
+        "--swarm-size",
+        30,
+    )
+    assert r.exit_code == 0, r.output
+    assert f"{algorithm}: " in r.output
+    evaluations = int(r.output.split(" evaluations")[0].rsplit(" ", 1)[-1])
+    assert 1200 - 2 * 30 <= evaluations <= 1200
+    assert read_wpl(out)[-1].command == 17

@@ -1,0 +1,446 @@
+"""The MAVLink link to an autopilot: mission upload, download and verification.
+
+Speaks the MAVLink mission protocol (https://mavlink.io/en/services/mission.html) over any
+pymavlink connection string (``udpout:127.0.0.1:14550``, ``tcp:127.0.0.1:5760``,
+``udpin:0.0.0.0:14550``, ``/dev/ttyACM0``), always as MAVLink 2:
+
+* upload: MISSION_COUNT, then answer each MISSION_REQUEST_INT *or* legacy MISSION_REQUEST
+  (ArduPilot sends the latter) with MISSION_ITEM_INT, until MISSION_ACK;
+* download: MISSION_REQUEST_LIST, MISSION_COUNT, MISSION_REQUEST_INT per item, MISSION_ACK.
+
+On the wire the file frames 0/3/10 become their ``_INT`` twins 5/6/11, and latitude and
+longitude are ``round(deg * 1e7)``. When an expected answer does not come within 1.5 s the
+last message is sent again, at most 5 times (the protocol's defaults), then the transfer
+fails with :class:`LinkError`. A NACK names its MAV_MISSION_RESULT.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+# pymavlink chooses MAVLink 1 or 2 process-wide, from this variable, when a dialect is
+# loaded; set it and reload the dialect so that every pymavlink user in the process agrees.
+os.environ["MAVLINK20"] = "1"
+
+from pymavlink import mavutil  # noqa: E402
+
+mavutil.set_dialect("ardupilotmega")
+from pymavlink.dialects.v20 import ardupilotmega as mavlink  # noqa: E402
+
+from .errors import MavplanError  # noqa: E402
+from .mission import Frame, MissionItem  # noqa: E402
+
+TIMEOUT_S = 1.5
+RETRIES = 5
+#: A vehicle gives up on a transfer after its own retries (MAVSDK after about 2.5 s of
+#: silence); then the whole transfer is started again, at most this many times.
+RESTARTS = 2
+MISSION, FENCE = mavlink.MAV_MISSION_TYPE_MISSION, mavlink.MAV_MISSION_TYPE_FENCE
+#: file frame -> wire frame; the inverse maps both back to the file's
+TO_INT_FRAME = {
+    Frame.GLOBAL: Frame.GLOBAL_INT,
+    Frame.GLOBAL_RELATIVE_ALT: Frame.GLOBAL_RELATIVE_ALT_INT,
+    Frame.GLOBAL_TERRAIN_ALT: Frame.GLOBAL_TERRAIN_ALT_INT,
+}
+FROM_INT_FRAME = {int(v): int(k) for k, v in TO_INT_FRAME.items()}
+
+
+class LinkError(MavplanError):
+    """No heartbeat, a timeout, a NACK, or a vehicle that holds another mission."""
+
+    exit_code = 1
+
+
+class LinkTimeout(LinkError):
+    """The vehicle stopped answering; ``started``: after the transfer had begun (worth a restart)."""
+
+    started = False
+
+
+class MissionMismatch(LinkError):
+    """The mission read back from the vehicle is not the one sent; ``differences`` says how."""
+
+    def __init__(self, what: str, differences: list[str]):
+        super().__init__(f"the vehicle's {what} differs from the one sent ({len(differences)} difference(s))")
+        self.differences = differences
+
+
+@dataclass
+class TransferStats:
+    """What a transfer took: seconds, messages sent, and how many of them were resends."""
+
+    elapsed_s: float = 0.0
+    sent: int = 0
+    resent: int = 0
+    restarts: int = 0
+
+    def add(self, other: TransferStats) -> None:
+        self.elapsed_s += other.elapsed_s
+        self.sent += other.sent
+        self.resent += other.resent
+        self.restarts += other.restarts
+
+
+def result_name(code: int) -> str:
+    """The MAV_MISSION_RESULT name of a MISSION_ACK type (e.g. ``MAV_MISSION_NO_SPACE``)."""
+    entry = mavlink.enums["MAV_MISSION_RESULT"].get(code)
+    return entry.name if entry else f"MAV_MISSION_RESULT {code}"
+
+
+def frame_family(frame: int) -> int:
+    """The file frame of a wire or file frame (5 -> 0, 6 -> 3, 11 -> 10)."""
+    return FROM_INT_FRAME.get(int(frame), int(frame))
+
+
+def to_wire(item: MissionItem, mission_type: int = MISSION) -> dict:
+    """The fields of MISSION_ITEM_INT for a mission item."""
+    return dict(
+        seq=item.seq,
+        frame=int(TO_INT_FRAME.get(item.frame, item.frame)),
+        command=int(item.command),
+        current=int(item.current),
+        autocontinue=int(item.autocontinue),
+        param1=item.param1,
+        param2=item.param2,
+        param3=item.param3,
+        param4=item.param4,
+        x=round(item.lat_deg * 1e7),
+        y=round(item.lon_deg * 1e7),
+        z=item.alt_m,
+        mission_type=mission_type,
+    )
+
+
+def from_wire(msg) -> MissionItem:
+    """A mission item (file frame, degrees) from MISSION_ITEM_INT or legacy MISSION_ITEM."""
+    scale = 1e-7 if msg.get_type() == "MISSION_ITEM_INT" else 1.0
+    return MissionItem(
+        msg.seq,
+        frame_family(msg.frame),
+        msg.command,
+        msg.param1,
+        msg.param2,
+        msg.param3,
+        msg.param4,
+        msg.x * scale,
+        msg.y * scale,
+        msg.z,
+        msg.current,
+        msg.autocontinue,
+    )
+
+
+def compare_missions(
+    sent: Sequence[MissionItem], held: Sequence[MissionItem], *, home_position: bool = False
+) -> list[str]:
+    """Differences between two missions, item by item; empty when they are the same.
+
+    Commands, frame families, lat/lon to 1e-7 deg, altitude to 0.01 m, params to float32
+    precision. Item 0 is home: an autopilot replaces it with its own home position, so
+    only its command is compared unless ``home_position``.
+    """
+    if len(sent) != len(held):
+        return [f"the vehicle holds {len(held)} items, the file has {len(sent)}"]
+    diffs = []
+    for a, b in zip(sent, held):
+        what = []
+        if a.command != b.command:
+            what.append(f"command {a.command} != {b.command}")
+        if a.seq == 0 and not home_position:
+            if what:
+                diffs.append(f"item 0: {', '.join(what)}")
+            continue
+        if frame_family(a.frame) != frame_family(b.frame):
+            what.append(f"frame {a.frame} != {b.frame}")
+        if round(a.lat_deg * 1e7) != round(b.lat_deg * 1e7) or round(a.lon_deg * 1e7) != round(b.lon_deg * 1e7):
+            what.append(f"position {a.lat_deg:.7f},{a.lon_deg:.7f} != {b.lat_deg:.7f},{b.lon_deg:.7f}")
+        if abs(a.alt_m - b.alt_m) > 0.01:
+            what.append(f"altitude {a.alt_m:.2f} != {b.alt_m:.2f}")
+        for i, (p, q) in enumerate(zip(a.params, b.params), start=1):
+            if abs(p - q) > 1e-6 * max(1.0, abs(p)):
+                what.append(f"param{i} {p:g} != {q:g}")
+        if a.current != b.current or a.autocontinue != b.autocontinue:
+            what.append("current/autocontinue differ")
+        if what:
+            diffs.append(f"item {a.seq}: {', '.join(what)}")
+    return diffs
+
+
+class MissionLink:
+    """A MAVLink connection to one vehicle, found by its HEARTBEAT.
+
+    Use as a context manager. ``progress(done, total)`` is called as items move.
+    """
+
+    def __init__(
+        self,
+        connect: str,
+        *,
+        baud: int = 115200,
+        heartbeat_timeout_s: float = 10.0,
+        target_system: int | None = None,
+        target_component: int | None = None,
+        source_system: int = 255,
+        source_component: int = mavlink.MAV_COMP_ID_MISSIONPLANNER,
+        timeout_s: float = TIMEOUT_S,
+        retries: int = RETRIES,
+        progress: Callable[[int, int], None] | None = None,
+    ):
+        self.timeout_s = timeout_s
+        self.retries = retries
+        self.progress = progress
+        try:
+            self.conn = mavutil.mavlink_connection(
+                connect,
+                baud=baud,
+                source_system=source_system,
+                source_component=source_component,
+                dialect="ardupilotmega",
+                autoreconnect=False,
+            )
+        except Exception as exc:  # pymavlink raises many kinds for a bad string or port
+            raise LinkError(f"cannot open {connect!r}: {exc}") from None
+        self.connect_string = connect
+        try:
+            self.target_system, self.target_component = self._wait_heartbeat(heartbeat_timeout_s)
+        except BaseException:
+            self.close()
+            raise
+        if target_system is not None:
+            self.target_system = target_system
+        if target_component is not None:
+            self.target_component = target_component
+
+    def __enter__(self) -> MissionLink:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def close(self) -> None:
+        try:
+            self.conn.close()
+        except Exception:
+            pass
+
+    # ------------------------------------------------------------------ basics
+
+    def _send_heartbeat(self) -> None:
+        self.conn.mav.heartbeat_send(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+
+    def _wait_heartbeat(self, timeout_s: float) -> tuple[int, int]:
+        """The (system, component) of the first vehicle (not a GCS) that sends a HEARTBEAT."""
+        deadline = time.monotonic() + timeout_s
+        next_beat = 0.0
+        while time.monotonic() < deadline:
+            if time.monotonic() >= next_beat:  # a udpout vehicle learns our address from this
+                self._send_heartbeat()
+                next_beat = time.monotonic() + 1.0
+            msg = self.conn.recv_match(type="HEARTBEAT", blocking=True, timeout=0.2)
+            if msg is not None and msg.type != mavlink.MAV_TYPE_GCS:
+                return msg.get_srcSystem(), msg.get_srcComponent()
+        raise LinkError(f"no heartbeat from a vehicle on {self.connect_string} within {timeout_s:g} s")
+
+    def _recv(self, types: Sequence[str], timeout_s: float):
+        """The next message of ``types`` from the target addressed to us (or None on timeout)."""
+        deadline = time.monotonic() + timeout_s
+        while True:
+            left = deadline - time.monotonic()
+            if left <= 0:
+                return None
+            msg = self.conn.recv_match(type=list(types), blocking=True, timeout=left)
+            if msg is None:
+                return None
+            if msg.get_srcSystem() != self.target_system:
+                continue
+            ts = getattr(msg, "target_system", 0)
+            if ts not in (0, self.conn.mav.srcSystem):
+                continue
+            return msg
+
+    def _exchange(
+        self, send: Callable[[], None], types: Sequence[str], accept: Callable, stats: TransferStats, what: str
+    ):
+        """Send, wait for an accepted answer, resend on timeout up to ``retries`` times."""
+        for attempt in range(self.retries + 1):
+            send()
+            stats.sent += 1
+            stats.resent += attempt > 0
+            deadline = time.monotonic() + self.timeout_s
+            while True:
+                msg = self._recv(types, deadline - time.monotonic())
+                if msg is None:
+                    break
+                if accept(msg):
+                    return msg
+        raise LinkTimeout(f"timeout: no answer to {what} after {self.retries} resends of {self.timeout_s:g} s")
+
+    # ------------------------------------------------------------------ transfers
+
+    def upload(self, items: Sequence[MissionItem], mission_type: int = MISSION) -> TransferStats:
+        """Send ``items`` to the vehicle; returns when it has ACCEPTED all of them.
+
+        A transfer that times out is started again from MISSION_COUNT (:data:`RESTARTS`).
+
+        Raises:
+            LinkError: timeout, or the vehicle's NACK by its MAV_MISSION_RESULT name.
+        """
+        total = TransferStats()
+        t0 = time.monotonic()
+        for restart in range(RESTARTS + 1):
+            try:
+                stats = self._upload_once(items, mission_type)
+            except LinkTimeout as err:
+                if restart == RESTARTS or not err.started:
+                    raise
+                total.restarts += 1
+                continue
+            total.add(stats)
+            break
+        total.elapsed_s = time.monotonic() - t0
+        return total
+
+    def _upload_once(self, items: Sequence[MissionItem], mission_type: int) -> TransferStats:
+        """One upload transfer.
+
+        The vehicle leads: it requests items by number (again, if it missed one). When it is
+        silent for ``timeout_s`` the last message (the count, or the last item) is sent again.
+
+        Raises:
+            LinkError: timeout, or the vehicle's NACK by its MAV_MISSION_RESULT name.
+        """
+        stats = TransferStats()
+        t0 = time.monotonic()
+        n = len(items)
+        wire = [to_wire(it, mission_type) for it in items]
+        requested: set[int] = set()
+        types = ["MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK"]
+
+        def send_count() -> None:
+            self.conn.mav.mission_count_send(self.target_system, self.target_component, n, mission_type)
+
+        def send_item(seq: int) -> Callable[[], None]:
+            return lambda: self.conn.mav.mission_item_int_send(self.target_system, self.target_component, **wire[seq])
+
+        last, what, attempts = send_count, "MISSION_COUNT", 0
+        last()
+        stats.sent += 1
+        deadline = time.monotonic() + self.timeout_s
+        while True:
+            msg = self._recv(types, deadline - time.monotonic())
+            if msg is None:
+                if attempts >= self.retries:
+                    err = LinkTimeout(
+                        f"timeout: the vehicle did not answer {what} after {self.retries} resends "
+                        f"({self.timeout_s:g} s each)"
+                    )
+                    err.started = bool(requested)
+                    raise err
+                attempts += 1
+                last()
+                stats.sent += 1
+                stats.resent += 1
+                deadline = time.monotonic() + self.timeout_s
+                continue
+            if getattr(msg, "mission_type", MISSION) != mission_type:
+                continue
+            if msg.get_type() == "MISSION_ACK":
+                if msg.type != mavlink.MAV_MISSION_ACCEPTED:
+                    raise LinkError(f"the vehicle refused the mission: {result_name(msg.type)}")
+                if len(requested) < n:
+                    raise LinkError(f"the vehicle accepted the mission after only {len(requested)} of {n} items")
+                break
+            if not 0 <= msg.seq < n:
+                raise LinkError(f"the vehicle asked for item {msg.seq} of a {n}-item mission")
+            requested.add(msg.seq)
+            if self.progress:
+                self.progress(len(requested), n)
+            last, what, attempts = send_item(msg.seq), f"item {msg.seq}", 0
+            last()
+            stats.sent += 1
+            deadline = time.monotonic() + self.timeout_s
+        stats.elapsed_s = time.monotonic() - t0
+        return stats
+
+    def download(self, mission_type: int = MISSION) -> tuple[list[MissionItem], TransferStats]:
+        """Read the vehicle's mission (or fence) item by item, then acknowledge it.
+
+        A transfer that times out is started again from MISSION_REQUEST_LIST (:data:`RESTARTS`);
+        from its first item, since a strict vehicle (MAVSDK) serves a new transfer in order only.
+        """
+        stats = TransferStats()
+        t0 = time.monotonic()
+        ts, tc = self.target_system, self.target_component
+
+        def ours(msg) -> bool:
+            return getattr(msg, "mission_type", MISSION) == mission_type
+
+        for restart in range(RESTARTS + 1):
+            count = self._exchange(
+                lambda: self.conn.mav.mission_request_list_send(ts, tc, mission_type),
+                ["MISSION_COUNT"],
+                ours,
+                stats,
+                "MISSION_REQUEST_LIST",
+            ).count
+            items: list[MissionItem] = []
+            try:
+                for seq in range(count):
+                    msg = self._exchange(
+                        lambda seq=seq: self.conn.mav.mission_request_int_send(ts, tc, seq, mission_type),
+                        ["MISSION_ITEM_INT", "MISSION_ITEM"],
+                        lambda m, seq=seq: ours(m) and m.seq == seq,
+                        stats,
+                        f"the request for item {seq}",
+                    )
+                    items.append(from_wire(msg))
+                    if self.progress:
+                        self.progress(seq + 1, count)
+                break
+            except LinkTimeout:
+                if restart == RESTARTS:
+                    raise
+                stats.restarts += 1
+        self.conn.mav.mission_ack_send(ts, tc, mavlink.MAV_MISSION_ACCEPTED, mission_type)
+        stats.sent += 1
+        stats.elapsed_s = time.monotonic() - t0
+        return items, stats
+
+
+@dataclass
+class UploadReport:
+    """Transfers of one upload: the mission, the fence, and the read-back verification."""
+
+    mission: TransferStats
+    fence: TransferStats | None = None
+    verify: TransferStats | None = None
+
+
+def upload_mission(
+    link: MissionLink, items: Sequence[MissionItem], *, fence: Sequence[MissionItem] = (), verify: bool = True
+) -> UploadReport:
+    """Upload a mission (and a fence), then read both back and compare them item by item.
+
+    Raises:
+        LinkError: a failed transfer; :class:`MissionMismatch` when the vehicle holds
+            something else than what was sent.
+    """
+    report = UploadReport(link.upload(items, MISSION))
+    if fence:
+        report.fence = link.upload(fence, FENCE)
+    if not verify:
+        return report
+    held, report.verify = link.download(MISSION)
+    differences = compare_missions(items, held)
+    if differences:
+        raise MissionMismatch("mission", differences)
+    if fence:
+        held_fence, stats = link.download(FENCE)
+        report.verify.add(stats)
+        differences = compare_missions(fence, held_fence, home_position=True)
+        if differences:
+            raise MissionMismatch("fence", differences)
+    return report

@@ -1,0 +1,199 @@
+"""Real MAVLink peers for the tests: a MAVSDK vehicle process, MAVProxy, and a lossy UDP relay.
+
+Everything listens on 127.0.0.1 only, and every loop is bounded in time.
+"""
+
+from __future__ import annotations
+
+import json
+import queue
+import random
+import select
+import socket
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+from mavplan.link import mavlink  # the MAVLink 2 dialect; importing mavplan.link selects MAVLink 2
+from mavplan.mission import MissionItem
+
+HERE = Path(__file__).resolve().parent
+
+
+def free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+class Vehicle:
+    """MAVSDK's MissionRawServer as an autopilot on ``udpin://127.0.0.1:port``, in its own process."""
+
+    def __init__(self, port: int | None = None):
+        self.port = port or free_udp_port()
+        self.proc = subprocess.Popen(
+            [sys.executable, str(HERE / "mavsdk_vehicle.py"), str(self.port)],
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.DEVNULL,
+            text=True,
+        )
+        self.missions: queue.Queue = queue.Queue()
+        ready = self.proc.stdout.readline()
+        if not ready.startswith("ready 0"):
+            self.close()
+            raise RuntimeError(f"MAVSDK vehicle did not start: {ready!r}")
+        threading.Thread(target=self._read, daemon=True).start()
+
+    def _read(self) -> None:
+        for line in self.proc.stdout:
+            self.missions.put(json.loads(line))
+
+    def next_mission(self, timeout_s: float = 20.0) -> tuple[str, list[MissionItem], list[list]]:
+        """The next mission the vehicle received: its result, items (file frames kept as sent), raw rows."""
+        got = self.missions.get(timeout=timeout_s)
+        rows = got["items"]
+        items = [
+            MissionItem(r[0], r[1], r[2], r[5], r[6], r[7], r[8], r[9] * 1e-7, r[10] * 1e-7, r[11], r[3], r[4])
+            for r in rows
+        ]
+        return got["result"], items, rows
+
+    def close(self) -> None:
+        try:
+            self.proc.stdin.close()
+            self.proc.wait(timeout=5)
+        except Exception:
+            self.proc.kill()
+            self.proc.wait(timeout=5)
+
+
+class Relay:
+    """A UDP relay between a ground station and a vehicle that can lose or answer messages.
+
+    The ground station connects to ``udpout:127.0.0.1:<relay.port>``. ``loss`` is the chance
+    that a datagram is dropped, each way, drawn from ``random.Random(seed)``. ``nack``: answer
+    MISSION_COUNT with a MISSION_ACK of that MAV_MISSION_RESULT instead of passing it on.
+    ``only_heartbeats_up``: drop every message to the vehicle except HEARTBEAT.
+    ``legacy_requests``: turn the vehicle's MISSION_REQUEST_INT into the legacy
+    MISSION_REQUEST, as ArduPilot sends.
+    """
+
+    def __init__(
+        self,
+        vehicle_port: int,
+        *,
+        loss: float = 0.0,
+        seed: int = 0,
+        nack: int | None = None,
+        only_heartbeats_up: bool = False,
+        legacy_requests: bool = False,
+        max_s: float = 120.0,
+    ):
+        self.vehicle = ("127.0.0.1", vehicle_port)
+        self.loss, self.rng = loss, random.Random(seed)
+        self.nack, self.only_heartbeats_up, self.legacy = nack, only_heartbeats_up, legacy_requests
+        self.front = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.front.bind(("127.0.0.1", 0))
+        self.port = self.front.getsockname()[1]
+        self.back = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.back.bind(("127.0.0.1", 0))
+        self.client = None
+        self.dropped = {"up": 0, "down": 0}
+        self.passed = {"up": 0, "down": 0}
+        self.stop = threading.Event()
+        self.deadline = time.monotonic() + max_s
+        self.up_parser = mavlink.MAVLink(None)
+        self.down_parser = mavlink.MAVLink(None)
+        self.encoder = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+        self.thread = threading.Thread(target=self._loop, daemon=True)
+        self.thread.start()
+
+    def _messages(self, parser, data: bytes):
+        try:
+            return parser.parse_buffer(data) or []
+        except mavlink.MAVError:
+            return []
+
+    def _lost(self, way: str) -> bool:
+        if self.loss and self.rng.random() < self.loss:
+            self.dropped[way] += 1
+            return True
+        self.passed[way] += 1
+        return False
+
+    def _loop(self) -> None:
+        while not self.stop.is_set() and time.monotonic() < self.deadline:
+            ready, _, _ = select.select([self.front, self.back], [], [], 0.05)
+            for sock in ready:
+                data, addr = sock.recvfrom(65535)
+                if sock is self.front:
+                    self.client = addr
+                    msgs = self._messages(self.up_parser, data)
+                    if self.only_heartbeats_up and not all(m.get_type() == "HEARTBEAT" for m in msgs):
+                        self.dropped["up"] += 1
+                        continue
+                    count = next((m for m in msgs if m.get_type() == "MISSION_COUNT"), None)
+                    if self.nack is not None and count is not None:
+                        ack = self.encoder.mission_ack_encode(
+                            count.get_srcSystem(), count.get_srcComponent(), self.nack, count.mission_type
+                        )
+                        self.front.sendto(ack.pack(self.encoder), self.client)
+                        continue
+                    if not self._lost("up"):
+                        self.back.sendto(data, self.vehicle)
+                elif self.client is not None:
+                    if self.legacy:
+                        data = b"".join(self._legacy(m) for m in self._messages(self.down_parser, data)) or data
+                    if not self._lost("down"):
+                        self.front.sendto(data, self.client)
+
+    def _legacy(self, m) -> bytes:
+        if m.get_type() == "MISSION_REQUEST_INT":
+            legacy = self.encoder.mission_request_encode(m.target_system, m.target_component, m.seq, m.mission_type)
+            return legacy.pack(self.encoder)
+        return m.get_msgbuf()
+
+    def close(self) -> None:
+        self.stop.set()
+        self.thread.join(timeout=2)
+        self.front.close()
+        self.back.close()
+
+
+class MAVProxy:
+    """MAVProxy as a ground station on ``udpout:127.0.0.1:port``, driven through its command prompt."""
+
+    def __init__(self, port: int, workdir: Path):
+        self.lines: list[str] = []
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "MAVProxy.mavproxy", f"--master=udpout:127.0.0.1:{port}", "--mav20"],
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+            cwd=workdir,
+        )
+        threading.Thread(target=self._read, daemon=True).start()
+
+    def _read(self) -> None:
+        for line in self.proc.stdout:
+            self.lines.append(line)
+
+    def wait_for(self, text: str, timeout_s: float = 30.0) -> bool:
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            if any(text in line for line in self.lines):
+                return True
+            time.sleep(0.05)
+        return False
+
+    def command(self, line: str) -> None:
+        self.proc.stdin.write(line + "\n")
+        self.proc.stdin.flush()
+
+    def close(self) -> None:
+        self.proc.kill()
+        self.proc.wait(timeout=5)

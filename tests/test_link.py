@@ -1,0 +1,201 @@
+"""Upload and download against real peers: MAVSDK's vehicle-side mission server and MAVProxy."""
+
+from __future__ import annotations
+
+import re
+import subprocess
+import sys
+import time
+
+import pytest
+
+from mavplan.formats import read_wpl, write_wpl
+from mavplan.link import FENCE, MissionLink, compare_missions
+from mavplan.planner import PlanSettings, plan_mission
+from mavplan.scenario import load_scenario
+
+from .conftest import SCENARIOS
+from .peers import MAVProxy, Relay, Vehicle
+
+pytestmark = pytest.mark.filterwarnings("ignore::DeprecationWarning")
+QUICK = PlanSettings(swarm_size=20, iterations=20)
+
+
+@pytest.fixture
+def vehicle():
+    v = Vehicle()
+    yield v
+    v.close()
+
+
+@pytest.fixture(scope="module")
+def missions(tmp_path_factory, dems):
+    """One planned mission file per shipped scenario (small budget: the link is what is tested)."""
+    out = {}
+    for path in SCENARIOS:
+        sc = load_scenario(path)
+        plan = plan_mission(sc.dem_paths, sc.start, sc.goal, sc.zones, QUICK.updated(**sc.settings))
+        f = tmp_path_factory.mktemp("m") / f"{path.stem}.waypoints"
+        write_wpl(plan.items, f)
+        out[path.stem] = (f, sc)
+    return out
+
+
+def mavplan(*args, timeout_s: float = 120):
+    """The CLI in its own process, as a user runs it: (exit code, stdout, stderr, seconds)."""
+    t0 = time.monotonic()
+    p = subprocess.run(
+        [sys.executable, "-m", "mavplan", *map(str, args)], capture_output=True, text=True, timeout=timeout_s
+    )
+    return p.returncode, p.stdout, p.stderr, time.monotonic() - t0
+
+
+@pytest.mark.parametrize("name", [p.stem for p in SCENARIOS])
+def test_upload_delivers_the_file_and_download_reads_it_back(name, missions, vehicle, tmp_path):
+    path, _ = missions[name]
+    items = read_wpl(path)
+    code, out, err, _ = mavplan("upload", path, "--connect", f"udpout:127.0.0.1:{vehicle.port}")
+    assert code == 0, err
+    assert "verified: the vehicle holds exactly this mission" in out
+    result, held, rows = vehicle.next_mission()
+    assert compare_missions(items, held, home_position=True) == []
+    # on the wire: _INT frames and round(deg * 1e7)
+    assert {r[1] for r in rows} <= {5, 6, 11}
+    assert [r[9] for r in rows] == [round(it.lat_deg * 1e7) for it in items]
+    assert [r[10] for r in rows] == [round(it.lon_deg * 1e7) for it in items]
+
+    back = tmp_path / "back.waypoints"
+    code, out, err, _ = mavplan("download", "--connect", f"udpout:127.0.0.1:{vehicle.port}", "--out", back)
+    assert code == 0, err
+    assert compare_missions(items, read_wpl(back), home_position=True) == []
+    assert [it.frame for it in read_wpl(back)] == [it.frame for it in items]  # file frames again
+
+
+def test_mavproxy_delivers_the_same_items_as_our_uploader(missions, vehicle, tmp_path):
+    path, _ = missions["daklak"]
+    assert mavplan("upload", path, "--connect", f"udpout:127.0.0.1:{vehicle.port}")[0] == 0
+    _, ours, _ = vehicle.next_mission()
+    gcs = MAVProxy(vehicle.port, tmp_path)
+    try:
+        assert gcs.wait_for("online system"), "".join(gcs.lines)
+        time.sleep(1.0)  # let MAVProxy finish fetching what the vehicle holds
+        gcs.command(f"wp load {path}")
+        _, theirs, _ = vehicle.next_mission()
+    finally:
+        gcs.close()
+    assert len(theirs) == len(ours)
+    for a, b in zip(ours, theirs):
+        assert (a.seq, a.command, a.current, a.autocontinue, a.params) == (
+            b.seq,
+            b.command,
+            b.current,
+            b.autocontinue,
+            b.params,
+        )
+        assert a.frame in (5, 6, 11) and b.frame in (0, 3, 10) and a.frame == {0: 5, 3: 6, 10: 11}[b.frame]
+        # MAVProxy truncates deg * 1e7 where we round: at most one unit apart
+        assert abs(a.lat_deg - b.lat_deg) <= 1.01e-7 and abs(a.lon_deg - b.lon_deg) <= 1.01e-7
+        assert a.alt_m == b.alt_m
+
+
+def test_upload_survives_20_percent_loss_each_way(missions, vehicle):
+    path, _ = missions["dakrong"]
+    relay = Relay(vehicle.port, loss=0.2, seed=1)
+    try:
+        code, out, err, seconds = mavplan("upload", path, "--connect", f"udpout:127.0.0.1:{relay.port}")
+    finally:
+        relay.close()
+    assert code == 0, err
+    assert "verified" in out
+    assert relay.dropped["up"] > 0 and relay.dropped["down"] > 0
+    retries = re.findall(r"(\d+) resends, (\d+) restarts", out)
+    assert len(retries) == 2
+    print(f"20 % loss: {seconds:.1f} s, dropped {relay.dropped}, (resends, restarts) upload/verify {retries}")
+
+
+def test_legacy_mission_request_is_answered(missions, vehicle):
+    path, _ = missions["langco"]
+    relay = Relay(vehicle.port, legacy_requests=True)
+    try:
+        code, out, err, _ = mavplan("upload", path, "--connect", f"udpout:127.0.0.1:{relay.port}")
+    finally:
+        relay.close()
+    assert code == 0, err
+    assert compare_missions(read_wpl(path), vehicle.next_mission()[1], home_position=True) == []
+
+
+def test_no_vehicle_fails_in_bounded_time(missions, vehicle):
+    path, _ = missions["daklak"]
+    relay = Relay(vehicle.port, loss=1.0)
+    try:
+        code, out, err, seconds = mavplan(
+            "upload", path, "--connect", f"udpout:127.0.0.1:{relay.port}", "--heartbeat-timeout", 3
+        )
+    finally:
+        relay.close()
+    assert code == 1
+    assert err.strip().splitlines() == [
+        f"mavplan: error: no heartbeat from a vehicle on udpout:127.0.0.1:{relay.port} within 3 s"
+    ]
+    assert seconds < 10
+
+
+def test_silent_vehicle_times_out_after_five_resends(missions, vehicle):
+    path, _ = missions["daklak"]
+    relay = Relay(vehicle.port, only_heartbeats_up=True)
+    try:
+        code, _, err, seconds = mavplan("upload", path, "--connect", f"udpout:127.0.0.1:{relay.port}")
+    finally:
+        relay.close()
+    assert code == 1
+    assert "timeout: the vehicle did not answer MISSION_COUNT after 5 resends" in err
+    assert 6 * 1.5 - 0.5 < seconds < 20  # six sends 1.5 s apart, then it gives up
+
+
+def test_nack_is_reported_by_name(missions, vehicle):
+    path, _ = missions["daklak"]
+    relay = Relay(vehicle.port, nack=4)  # MAV_MISSION_NO_SPACE
+    try:
+        code, _, err, _ = mavplan("upload", path, "--connect", f"udpout:127.0.0.1:{relay.port}")
+    finally:
+        relay.close()
+    assert code == 1
+    assert err.strip() == "mavplan: error: the vehicle refused the mission: MAV_MISSION_NO_SPACE"
+
+
+def test_fence_upload_holds_the_zones(missions, vehicle, tmp_path):
+    import json
+
+    from mavplan.zones import zones_to_geojson
+
+    path, sc = missions["daklak"]
+    zones = tmp_path / "zones.geojson"
+    zones.write_text(json.dumps(zones_to_geojson(sc.zones)))
+    code, out, err, _ = mavplan(
+        "upload", path, "--connect", f"udpout:127.0.0.1:{vehicle.port}", "--fence", "--zones", zones
+    )
+    assert code == 0, err
+    assert f"uploaded {len(sc.zones)} fence circles" in out and "mission and fence" in out
+    with MissionLink(f"udpout:127.0.0.1:{vehicle.port}") as link:
+        fence, _ = link.download(FENCE)
+    assert [(f.command, f.param1) for f in fence] == [(5004, pytest.approx(z.radius_m)) for z in sc.zones]
+    assert [(round(f.lat_deg, 7), round(f.lon_deg, 7)) for f in fence] == [(z.lat_deg, z.lon_deg) for z in sc.zones]
+
+
+def test_plan_then_upload(vehicle, tmp_path, dems):
+    out = tmp_path / "m.waypoints"
+    code, stdout, err, _ = mavplan(
+        "plan", "--scenario", SCENARIOS[0], "--out", out, "--upload", f"udpout:127.0.0.1:{vehicle.port}"
+    )
+    assert code == 0, err
+    assert "verified" in stdout
+    assert compare_missions(read_wpl(out), vehicle.next_mission()[1], home_position=True) == []
+
+
+def test_unreadable_mission_file(tmp_path):
+    bad = tmp_path / "bad.waypoints"
+    bad.write_text("QGC WPL 110\n0\t1\t0\n")
+    code, _, err, _ = mavplan("upload", bad, "--connect", "udpout:127.0.0.1:9")
+    assert code == 2 and err.strip().splitlines() == [
+        "mavplan: error: bad.waypoints: line 2 has 3 columns, expected 12"
+    ]
