@@ -14,19 +14,24 @@ The library reads top-down in this order:
 
 __version__ = "0.1.0"
 
-from .errors import InfeasiblePlanError, InputError, MavplanError  # noqa: E402
-from .planner import Plan, PlanSettings, plan_mission  # noqa: E402
-from .problem import GeoPoint  # noqa: E402
-from .zones import DangerZone  # noqa: E402
+#: the public API, imported on first use so that ``mavplan --help`` or ``mavplan upload`` do
+#: not load the terrain and optimiser stack
+_EXPORTS = {
+    "DangerZone": "zones",
+    "GeoPoint": "problem",
+    "InfeasiblePlanError": "errors",
+    "InputError": "errors",
+    "MavplanError": "errors",
+    "Plan": "planner",
+    "PlanSettings": "planner",
+    "plan_mission": "planner",
+}
+__all__ = [*_EXPORTS, "__version__"]
 
-__all__ = [
-    "DangerZone",
-    "GeoPoint",
-    "InfeasiblePlanError",
-    "InputError",
-    "MavplanError",
-    "Plan",
-    "PlanSettings",
-    "__version__",
-    "plan_mission",
-]
+
+def __getattr__(name: str):
+    if name in _EXPORTS:
+        import importlib
+
+        return getattr(importlib.import_module(f".{_EXPORTS[name]}", __name__), name)
+    raise AttributeError(f"module 'mavplan' has no attribute {name!r}")

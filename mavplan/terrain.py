@@ -27,12 +27,21 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+import rasterio
+from pyproj import Transformer
+from rasterio.crs import CRS
+from rasterio.enums import Resampling
+from rasterio.errors import CRSError, RasterioIOError
+from rasterio.transform import from_origin
+from rasterio.warp import reproject, transform_bounds
 
 from .errors import DEMError, MavplanWarning
 from .geodesy import LocalFrame
 
 #: Voids larger than this fraction of the mission area are refused rather than filled.
 MAX_FILL_FRACTION = 0.02
+#: Largest grid side: the kernel's exact fixed-point Bresenham holds below 46341 steps.
+MAX_GRID_CELLS = 40_000
 
 
 @dataclass(frozen=True)
@@ -109,9 +118,7 @@ class TerrainGrid:
         for the terrain between its cells.
         """
         if self._ceiling_m is None:
-            from scipy.ndimage import maximum_filter
-
-            self._ceiling_m = maximum_filter(self.heights_m, size=3, mode="nearest")
+            self._ceiling_m = max_3x3(self.heights_m)
         return self._ceiling_m
 
     def fractional_index(self, x_m, y_m):
@@ -177,8 +184,6 @@ class TerrainGrid:
 
 
 def _open(path: str | Path, dem_crs: str | None):
-    import rasterio
-    from rasterio.errors import RasterioIOError
 
     p = Path(path)
     if not p.exists():
@@ -201,8 +206,6 @@ def _open(path: str | Path, dem_crs: str | None):
 
 def _crs_of(ds, dem_crs: str | None):
     """The tile's own CRS; ``dem_crs`` only for a tile that has none."""
-    from rasterio.crs import CRS
-    from rasterio.errors import CRSError
 
     if dem_crs is None:
         return ds.crs
@@ -224,7 +227,6 @@ def _crs_of(ds, dem_crs: str | None):
 
 def dem_bounds_local(paths: Sequence[str | Path], frame: LocalFrame, dem_crs: str | None = None) -> Bounds:
     """Bounding box in ``frame`` of the union of the tiles' footprints."""
-    from rasterio.warp import transform_bounds
 
     boxes = []
     for p in paths:
@@ -236,7 +238,6 @@ def dem_bounds_local(paths: Sequence[str | Path], frame: LocalFrame, dem_crs: st
 
 def dem_centre_deg(paths: Sequence[str | Path], dem_crs: str | None = None) -> tuple[float, float]:
     """Latitude and longitude of the centre of the tiles' union (to centre a frame on)."""
-    from rasterio.warp import transform_bounds
 
     boxes = []
     for p in paths:
@@ -252,7 +253,6 @@ def native_cell_m(path: str | Path, frame: LocalFrame, dem_crs: str | None = Non
     It depends only on the tile's resolution and the frame, so tiles cut from one raster
     give the same grid as the raster itself.
     """
-    from pyproj import Transformer
 
     with _open(path, dem_crs) as ds:
         to_local = Transformer.from_crs(_crs_of(ds, dem_crs), frame.crs, always_xy=True)
@@ -286,10 +286,6 @@ def load_terrain(
     Raises:
         DEMError: unreadable tile, missing CRS, no coverage of ``area``, or large voids.
     """
-    from rasterio.enums import Resampling
-    from rasterio.errors import RasterioIOError
-    from rasterio.transform import from_origin
-    from rasterio.warp import reproject
 
     if not paths:
         raise DEMError("no DEM given")
@@ -301,48 +297,62 @@ def load_terrain(
     y0 = np.ceil(area.ymax_m / cell_m) * cell_m
     cols = max(int(np.ceil((area.xmax_m - x0) / cell_m)), 2)
     rows = max(int(np.ceil((y0 - area.ymin_m) / cell_m)), 2)
+    if max(rows, cols) > MAX_GRID_CELLS:
+        raise DEMError(f"the mission area is {cols} x {rows} cells of {cell_m:.0f} m; at most {MAX_GRID_CELLS} a side")
     dst_transform = from_origin(x0, y0, cell_m, cell_m)
 
     heights = np.full((rows, cols), np.nan, dtype=np.float64)
     covered = np.zeros((rows, cols), dtype=bool)
     in_bounds = np.zeros((rows, cols), dtype=bool)
+    grid_bounds = (x0, y0 - rows * cell_m, x0 + cols * cell_m, y0)
     for p in paths:
         with _open(p, dem_crs) as ds:
             src_crs = _crs_of(ds, dem_crs)
+            # read only the part of the tile under the grid: the cost follows the mission, not the map
+            win = _window_over(ds, src_crs, frame, grid_bounds)
+            if win is None:
+                continue
             try:
-                src = ds.read(1, masked=True).astype(np.float64).filled(np.nan)
+                src = ds.read(1, window=win, masked=True).astype(np.float64).filled(np.nan)
             except RasterioIOError as exc:
                 raise DEMError(f"cannot read DEM {p}: {str(exc).splitlines()[0]}") from None
-            tile = np.full((rows, cols), np.nan)
+            src_transform = ds.window_transform(win)
+            edges = (
+                win.row_off == 0,
+                win.row_off + win.height == ds.height,
+                win.col_off == 0,
+                win.col_off + win.width == ds.width,
+            )
+        tile = np.full((rows, cols), np.nan)
+        reproject(
+            src,
+            tile,
+            src_transform=src_transform,
+            src_crs=src_crs,
+            src_nodata=np.nan,
+            dst_transform=dst_transform,
+            dst_crs=frame.crs,
+            dst_nodata=np.nan,
+            resampling=Resampling.max,
+        )
+        # Footprint: the cells this tile has data for, its interior voids included (they are
+        # holes to fill); nodata reaching the tile's own border (e.g. the corners of a
+        # reprojected raster) is outside it. ``bounds`` is the tile's whole rectangle.
+        inside = _inside_mask(np.isnan(src), edges)
+        foot = np.zeros((rows, cols), dtype=np.uint8)
+        bounds = np.zeros((rows, cols), dtype=np.uint8)
+        for mask, out in ((inside, foot), (np.ones_like(inside), bounds)):
             reproject(
-                src,
-                tile,
-                src_transform=ds.transform,
+                mask,
+                out,
+                src_transform=src_transform,
                 src_crs=src_crs,
-                src_nodata=np.nan,
+                src_nodata=0,
                 dst_transform=dst_transform,
                 dst_crs=frame.crs,
-                dst_nodata=np.nan,
-                resampling=Resampling.max,
+                dst_nodata=0,
+                resampling=Resampling.nearest,
             )
-            # Footprint: the cells this tile has data for, its interior voids included (they
-            # are holes to fill); nodata reaching the tile's border (e.g. the corners of a
-            # reprojected raster) is outside it. ``bounds`` is the tile's whole rectangle.
-            inside = _inside_mask(np.isnan(src))
-            foot = np.zeros((rows, cols), dtype=np.uint8)
-            bounds = np.zeros((rows, cols), dtype=np.uint8)
-            for mask, out in ((inside, foot), (np.ones_like(inside), bounds)):
-                reproject(
-                    mask,
-                    out,
-                    src_transform=ds.transform,
-                    src_crs=src_crs,
-                    src_nodata=0,
-                    dst_transform=dst_transform,
-                    dst_crs=frame.crs,
-                    dst_nodata=0,
-                    resampling=Resampling.nearest,
-                )
         in_bounds |= bounds.astype(bool)
         covered |= foot.astype(bool)
         heights = np.fmax(heights, tile)  # fmax ignores NaN: overlapping tiles give the higher value
@@ -383,14 +393,46 @@ def load_terrain(
     return TerrainGrid(heights, float(x0), float(y0), float(cell_m), frame, known)
 
 
-def _inside_mask(nodata: np.ndarray) -> np.ndarray:
-    """1 where a tile has data or a void enclosed by data, 0 where nodata touches the border."""
-    from scipy.ndimage import label
+def max_3x3(a: np.ndarray) -> np.ndarray:
+    """Each cell's highest value over its 3 x 3 neighbourhood (edges repeated outward)."""
+    p = np.pad(a, 1, mode="edge")
+    rows, cols = a.shape
+    out = p[1:-1, 1:-1].copy()
+    for dr in range(3):
+        for dc in range(3):
+            np.maximum(out, p[dr : dr + rows, dc : dc + cols], out=out)
+    return out
 
+
+def _window_over(ds, src_crs, frame: LocalFrame, grid_bounds):
+    """The tile's pixel window under ``grid_bounds`` (local frame), grown by 2 pixels; None if disjoint."""
+    from rasterio.windows import Window, from_bounds
+
+    west, south, east, north = transform_bounds(frame.crs, src_crs, *grid_bounds, densify_pts=21)
+    win = from_bounds(west, south, east, north, transform=ds.transform)
+    col0, row0 = int(np.floor(win.col_off)) - 2, int(np.floor(win.row_off)) - 2
+    col1 = int(np.ceil(win.col_off + win.width)) + 2
+    row1 = int(np.ceil(win.row_off + win.height)) + 2
+    col0, row0, col1, row1 = max(col0, 0), max(row0, 0), min(col1, ds.width), min(row1, ds.height)
+    if col1 <= col0 or row1 <= row0:
+        return None
+    return Window(col0, row0, col1 - col0, row1 - row0)
+
+
+def _inside_mask(nodata: np.ndarray, edges=(True, True, True, True)) -> np.ndarray:
+    """1 where a tile has data or a void enclosed by data, 0 where nodata touches the tile's border.
+
+    ``edges`` (top, bottom, left, right) says which sides of the array are the tile's own
+    border; the others are cuts of a window, where a void simply continues.
+    """
     if not nodata.any():
         return np.ones(nodata.shape, dtype=np.uint8)
+    from scipy.ndimage import label  # only rasters with nodata get here
+
     labels, _ = label(nodata)
-    edge = np.unique(np.concatenate([labels[0], labels[-1], labels[:, 0], labels[:, -1]]))
+    sides = [labels[0], labels[-1], labels[:, 0], labels[:, -1]]
+    on_border = [side for side, is_edge in zip(sides, edges) if is_edge]
+    edge = np.unique(np.concatenate(on_border)) if on_border else np.zeros(0, int)
     outside = np.isin(labels, edge[edge > 0])
     return (~outside).astype(np.uint8)
 
@@ -415,9 +457,6 @@ def demo_dem_path(workdir: Path) -> Path:
     can plan without downloading anything.
     """
     import importlib.util
-
-    import rasterio
-    from rasterio.transform import from_origin
 
     spec = importlib.util.find_spec("matplotlib")
     if spec is None or not spec.submodule_search_locations:

@@ -7,10 +7,11 @@ import math
 import numpy as np
 import pytest
 
-from mavplan.cost import PENALTY, PathCost, bresenham_cells
+from mavplan.cost import PENALTY, PathCost
 from mavplan.zones import zone_fractions
 
 from .conftest import flat_terrain, make_problem
+from .reference_cost import ReferenceCost, bresenham_cells
 
 
 def centre(c: float, r: float) -> tuple[float, float]:
@@ -170,3 +171,50 @@ def test_zone_fractions_by_hand():
     assert f[1] == 0.0  # tangent
     assert f[2] == 1.0  # a climb on the spot inside the zone
     assert f[3] == 0.0  # a climb on the spot outside it
+
+
+def random_paths(problem, rng, n, spread=1.3):
+    """Paths whose waypoints may leave the grid (spread > 1), with repeated points and zone-only legs."""
+    lo, hi = problem.lower_m, problem.upper_m
+    centre, half = (lo + hi) / 2, (hi - lo) / 2 * spread
+    paths = centre + half * rng.uniform(-1, 1, (n, problem.n_waypoints + 2, 3))
+    paths[:, 0], paths[:, -1] = problem.start_m, problem.goal_m
+    paths[: n // 4, 2] = paths[: n // 4, 1]  # zero-length legs
+    paths[n // 4 : n // 2, 2, 2] = paths[n // 4 : n // 2, 1, 2] + 50  # climbs on the spot
+    if len(problem.zones_m):
+        zx, zy, d = problem.zones_m[0]
+        k = slice(n // 2, 3 * n // 4)  # a leg wholly inside the first zone
+        paths[k, 1, :2] = (zx - d / 5, zy)
+        paths[k, 2, :2] = (zx + d / 5, zy + d / 6)
+    return paths
+
+
+@pytest.mark.parametrize("corridor", [True, False])
+@pytest.mark.parametrize("scenario", ["daklak", "dakrong", "langco"])
+def test_kernel_equals_the_numpy_reference(scenario, corridor, dems):
+    from mavplan.problem import build_problem
+    from mavplan.scenario import load_scenario
+
+    from .conftest import MISSIONS
+
+    sc = load_scenario(MISSIONS / f"{scenario}.toml")
+    problem = build_problem(sc.dem_paths, sc.start, sc.goal, sc.zones, n_waypoints=5)
+    paths = random_paths(problem, np.random.default_rng(11), 400)
+    fast = PathCost(problem, corridor=corridor).terms(paths)
+    slow = ReferenceCost(problem, corridor=corridor).terms(paths)
+    for name in ("length", "altitude", "collision", "danger"):
+        np.testing.assert_allclose(getattr(fast, name), getattr(slow, name), rtol=0, atol=1e-9, err_msg=name)
+    assert (slow.collision > 0).any() and (slow.collision == 0).any() and (slow.danger > 0).any()
+
+
+def test_kernel_equals_the_reference_on_hand_made_grids():
+    rng = np.random.default_rng(5)
+    t = ridge_terrain()
+    t.heights_m += rng.uniform(0, 80, t.heights_m.shape)
+    p = make_problem(
+        t, (5, -5, 200), (495, -495, 260), zones=[(155, -255, 100), (300, -300, 200)], clearance_m=20, n_waypoints=4
+    )
+    paths = random_paths(p, rng, 300, spread=2.0)
+    for corridor in (True, False):
+        fast, slow = PathCost(p, corridor=corridor).terms(paths), ReferenceCost(p, corridor=corridor).terms(paths)
+        np.testing.assert_allclose(fast.total, slow.total, rtol=0, atol=1e-9)

@@ -230,12 +230,31 @@ def test_nodata_at_the_dem_edge_is_a_wall_with_a_warning(dems, tmp_path):
 
 
 def test_small_chunks_give_the_same_collision_lengths(dems, monkeypatch):
-    import mavplan.cost as cost
+    from . import reference_cost
 
     p = build_problem([dems / "ngoanmuc.tif"], GeoPoint(11.835, 108.560), GeoPoint(11.800, 108.770))
     u = np.random.default_rng(0).random((40, p.dim))
-    whole = cost.PathCost(p).terms(p.decode(u))
-    monkeypatch.setattr(cost, "CHUNK_CELLS", 700)
-    chunked = cost.PathCost(p).terms(p.decode(u))
+    whole = reference_cost.ReferenceCost(p).terms(p.decode(u))
+    monkeypatch.setattr(reference_cost, "CHUNK_CELLS", 700)
+    chunked = reference_cost.ReferenceCost(p).terms(p.decode(u))
     assert np.array_equal(whole.collision, chunked.collision)
     assert (whole.collision > 0).any()
+
+
+def test_max_3x3_equals_scipy():
+    from scipy.ndimage import maximum_filter
+
+    from mavplan.terrain import max_3x3
+
+    a = np.random.default_rng(0).normal(size=(37, 23))
+    assert np.array_equal(max_3x3(a), maximum_filter(a, size=3, mode="nearest"))
+
+
+def test_void_at_a_window_cut_is_a_hole_but_at_the_tile_border_is_outside():
+    from mavplan.terrain import _inside_mask
+
+    nodata = np.zeros((6, 6), bool)
+    nodata[2:4, 0:2] = True  # touches the left side
+    assert _inside_mask(nodata)[2, 0] == 0  # the tile's own border: outside its data
+    assert _inside_mask(nodata, (True, True, False, True))[2, 0] == 1  # a window cut: a void to fill
+    assert _inside_mask(nodata).sum() == 36 - 4
