@@ -1,81 +1,356 @@
-"""Independent safety check of a path: dense terrain clearance and danger-zone incursion.
+"""Is a mission safe to fly over this terrain? The check behind ``mavplan check`` and the planner.
 
-The optimiser's collision term walks a leg one Bresenham cell per step. This check does
-not share that model: it samples every leg at a quarter of a cell and compares the
-altitude with the terrain interpolated bilinearly between cell centres. A mission is
-written or uploaded only when it passes (or with ``--force``).
+:func:`check_mission` takes any mission (QGC WPL items from any tool), resolves its frames
+(0/5 AMSL, 3/6 above home = item 0, 10/11 above terrain from the DEM) and follows what a
+fixed-wing aircraft flies:
+
+* the climb-out from home along the first leg at the TECS climb gradient, which must not
+  meet rising terrain;
+* each leg, and the fillet arc of the minimum turn radius at each waypoint: sampled every
+  quarter cell against the *highest* of the four cells around each sample (conservative
+  between cells), with the required clearance;
+* each turn: the room it needs (``max(R tan(theta/2), WP_RADIUS min(theta/90, 1))``) must
+  fit in both adjacent legs together with the neighbouring turns and the climb-out;
+* each leg's climb or sink gradient against the TECS limits;
+* loiter circles (their radius, or WP_LOITER_RAD), and RTL's return to home at RTL_ALTITUDE;
+* the length of each leg inside danger zones, which must be zero.
+
+The planner's collision term walks Bresenham cells; this check shares none of that code.
 """
 
 from __future__ import annotations
 
+import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
 
+from .kernel import turn_room
+from .mission import Command, Frame, MissionItem
 from .terrain import TerrainGrid
+from .vehicle import VehicleLimits
 from .zones import zone_fractions
 
+#: commands flown to a position
+NAV_POSITION = {16, 17, 18, 19, 21, 22, 31, 82}
+LOITERS = {17, 18, 19, 31}
+
 
 @dataclass
-class LegCheck:
-    """Findings on one leg (from point ``index`` to ``index + 1``)."""
+class Leg:
+    """One flown leg, from mission item ``start_seq`` to ``end_seq`` (points in the local frame)."""
 
     index: int
-    length_m: float
-    min_clearance_m: float
-    #: local (x, y) where the clearance is smallest
-    lowest_at_m: tuple[float, float]
-    zone_m: float
+    kind: str  # "leg", "rtl" or "landing"
+    start_seq: int
+    end_seq: int
+    a_m: np.ndarray
+    b_m: np.ndarray
+    run_m: float = 0.0
+    gradient: float = 0.0
+    gradient_limit: float = 0.0
+    min_clearance_m: float = math.inf
+    lowest_at_m: tuple[float, float] = (0.0, 0.0)
+    zone_m: float = 0.0
+    #: turn at the leg's end: the room it needs and the room this leg leaves it
+    turn_needed_m: float = 0.0
+    turn_room_m: float = math.inf
+
+    @property
+    def turn_ok(self) -> bool:
+        return self.turn_needed_m <= self.turn_room_m + 1e-6
+
+    @property
+    def gradient_ok(self) -> bool:
+        return abs(self.gradient) <= self.gradient_limit + 1e-9
 
 
 @dataclass
-class PathCheck:
-    """Findings on a whole path against the required clearance."""
+class MissionCheck:
+    """Everything found, leg by leg; ``problems`` lists what fails."""
 
-    legs: list[LegCheck]
+    legs: list[Leg]
     clearance_m: float
+    limits: VehicleLimits
     problems: list[str] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)
+    climb_out_clearance_m: float = math.inf
+
+    @property
+    def ok(self) -> bool:
+        return not self.problems
 
     @property
     def min_clearance_m(self) -> float:
-        return min(leg.min_clearance_m for leg in self.legs)
+        return min((leg.min_clearance_m for leg in self.legs if leg.kind != "landing"), default=math.inf)
 
     @property
     def zone_m(self) -> float:
         return sum(leg.zone_m for leg in self.legs)
 
     @property
-    def ok(self) -> bool:
-        return not self.problems
+    def steepest(self) -> Leg | None:
+        return max(self.legs, key=lambda leg: abs(leg.gradient) / max(leg.gradient_limit, 1e-9), default=None)
+
+    @property
+    def tightest_turn(self) -> Leg | None:
+        turns = [leg for leg in self.legs if leg.turn_needed_m > 0]
+        return max(turns, key=lambda leg: leg.turn_needed_m / max(leg.turn_room_m, 1e-9), default=None)
 
 
-def check_path(
+def resolve_path(items: Sequence[MissionItem], terrain_amsl: callable, limits: VehicleLimits):
+    """The flown points ``[(seq, lat, lon, alt AMSL, kind, loiter radius)]`` of a mission, home first."""
+    if not items:
+        raise ValueError("the mission is empty")
+    home = items[0]
+    points = [(home.seq, home.lat_deg, home.lon_deg, home.alt_m, "home", 0.0)]
+    for it in items[1:]:
+        if it.command == Command.NAV_RETURN_TO_LAUNCH:
+            points.append(
+                (it.seq, home.lat_deg, home.lon_deg, home.alt_m + limits.rtl_altitude_m, "rtl", limits.loiter_radius_m)
+            )
+            break
+        if it.command not in NAV_POSITION:
+            continue
+        lat, lon = (it.lat_deg, it.lon_deg) if (it.lat_deg, it.lon_deg) != (0.0, 0.0) else points[-1][1:3]
+        if it.frame in (Frame.GLOBAL_RELATIVE_ALT, Frame.GLOBAL_RELATIVE_ALT_INT):
+            alt = it.alt_m + home.alt_m
+        elif it.frame in (Frame.GLOBAL_TERRAIN_ALT, Frame.GLOBAL_TERRAIN_ALT_INT):
+            alt = it.alt_m + terrain_amsl(lat, lon)
+        else:
+            alt = it.alt_m
+        kind = {22: "takeoff", 21: "landing"}.get(int(it.command), "loiter" if it.command in LOITERS else "wp")
+        radius = (abs(it.param3) or limits.loiter_radius_m) if it.command in LOITERS else 0.0
+        points.append((it.seq, lat, lon, alt, kind, radius))
+        if it.command == Command.NAV_LAND:
+            break
+    return points
+
+
+def check_mission(
+    items: Sequence[MissionItem],
     terrain: TerrainGrid,
-    path_m: np.ndarray,
     zones_m: np.ndarray,
+    limits: VehicleLimits,
     clearance_m: float,
-    step_m: float | None = None,
-) -> PathCheck:
-    """Check a path ``(M, 3)`` in the terrain's frame. ``step_m`` defaults to a quarter cell."""
-    path_m = np.asarray(path_m, float)
-    step_m = terrain.cell_m / 4 if step_m is None else step_m
-    legs = []
-    problems = []
-    for i, (a, b) in enumerate(zip(path_m[:-1], path_m[1:])):
-        horizontal_m = float(np.hypot(*(b[:2] - a[:2])))
-        n = max(int(np.ceil(horizontal_m / step_m)), 1)
-        t = np.linspace(0.0, 1.0, n + 1)
-        pts = a + t[:, None] * (b - a)
-        clearance = pts[:, 2] - terrain.height_at(pts[:, 0], pts[:, 1])
-        j = int(np.argmin(clearance))
-        zone_m = 0.0
+) -> MissionCheck:
+    """Check a mission against terrain, zones and the aircraft's limits (see the module docstring)."""
+    frame = terrain.frame
+
+    def terrain_amsl(lat: float, lon: float) -> float:
+        return float(terrain.height_at(*frame.to_local(lat, lon)))
+
+    points = resolve_path(items, terrain_amsl, limits)
+    xy = [frame.to_local(p[1], p[2]) for p in points]
+    pts = [np.array([float(x), float(y), p[3]]) for (x, y), p in zip(xy, points)]
+    result = MissionCheck([], float(clearance_m), limits)
+    home_m = pts[0]
+
+    # the flown polyline, from the takeoff point at home; a point repeating the previous
+    # position (a loiter at the last waypoint, a takeoff at home) is merged into it
+    flown, seqs, kinds, radii = [], [], [], []
+    for p, (seq, *_latlonalt, kind, radius) in zip(pts[1:], points[1:]):
+        if not flown and kind != "takeoff":  # no NAV_TAKEOFF: the aircraft starts in the air over home
+            flown.append(np.array([home_m[0], home_m[1], p[2]]))
+            seqs.append(points[0][0])
+            kinds.append("start")
+            radii.append(0.0)
+        if flown and np.allclose(flown[-1][:2], p[:2], atol=0.01) and kind != "landing":
+            flown[-1] = p.copy()
+            seqs[-1] = seq
+            kinds[-1] = kinds[-1] if kind == "wp" else kind
+            radii[-1] = max(radii[-1], radius)
+            continue
+        flown.append(p.copy())
+        seqs.append(seq)
+        kinds.append(kind)
+        radii.append(radius)
+    if len(flown) < 2:
+        result.problems.append("the mission has no leg to fly")
+        return result
+
+    takeoff_run = 0.0
+    if kinds[0] == "takeoff":
+        takeoff_run = max(flown[0][2] - home_m[2], 0.0) / limits.climb_gradient
+        result.climb_out_clearance_m = _climb_out(terrain, home_m, flown[0], flown[1], takeoff_run)
+        if result.climb_out_clearance_m < 0:
+            result.problems.append(
+                f"the climb-out from home meets terrain {-result.climb_out_clearance_m:.0f} m above the "
+                f"{100 * limits.climb_gradient:.0f} % climb"
+            )
+
+    # turn room at each interior point
+    rooms = [takeoff_run] + [0.0] * (len(flown) - 1)
+    for j in range(1, len(flown) - 1):
+        u, v = flown[j][:2] - flown[j - 1][:2], flown[j + 1][:2] - flown[j][:2]
+        nu, nv = np.hypot(*u), np.hypot(*v)
+        if nu > 0 and nv > 0 and kinds[j] not in ("landing",):
+            rooms[j] = turn_room(u[0] / nu, u[1] / nu, v[0] / nv, v[1] / nv, limits.turn_radius_m, limits.wp_radius_m)
+
+    step_m = terrain.cell_m / 4
+    for j in range(len(flown) - 1):
+        a, b = flown[j], flown[j + 1]
+        kind = {"rtl": "rtl", "landing": "landing"}.get(kinds[j + 1], "leg")
+        leg = Leg(j + 1, kind, seqs[j], seqs[j + 1], a, b)
+        leg.run_m = float(np.hypot(*(b[:2] - a[:2])))
+        flown_run = max(leg.run_m - (takeoff_run if j == 0 else 0.0), 0.0)
+        dz = float(b[2] - a[2])
+        leg.gradient = dz / flown_run if flown_run > 0 else (math.inf if dz else 0.0) * np.sign(dz)
+        leg.gradient_limit = limits.climb_gradient if dz > 0 else limits.sink_gradient
+        start_room = rooms[j]
+        leg.turn_needed_m = rooms[j + 1]
+        leg.turn_room_m = leg.run_m - start_room
         if len(zones_m):
-            zone_m = float(zone_fractions(a[None, :2], b[None, :2], zones_m).sum() * np.linalg.norm(b - a))
-        legs.append(
-            LegCheck(i, float(np.linalg.norm(b - a)), float(clearance[j]), (float(pts[j, 0]), float(pts[j, 1])), zone_m)
+            leg.zone_m = float(zone_fractions(a[None, :2], b[None, :2], zones_m).sum() * np.linalg.norm(b - a))
+        start = a if j else _point_along(a, b, takeoff_run, a[2])
+        if kind != "landing":
+            _clearance(terrain, leg, _samples(start, b, step_m))
+        result.legs.append(leg)
+
+    # the fillet arcs actually flown at each turn, and the loiter circles
+    for j in range(1, len(flown) - 1):
+        arc = _fillet(flown[j - 1], flown[j], flown[j + 1], limits.turn_radius_m, step_m)
+        if arc is not None and kinds[j + 1] != "landing":
+            _clearance(terrain, result.legs[j - 1], arc)
+    for j, radius in enumerate(radii):
+        if radius > 0:
+            circle = _circle(flown[j], radius, step_m)
+            target = result.legs[j - 1] if j else result.legs[0]
+            _clearance(terrain, target, circle)
+
+    for leg in result.legs:
+        if leg.kind == "landing":
+            result.notes.append(f"leg {leg.index} is the landing approach: its clearance is not checked")
+            continue
+        name = (
+            f"the RTL return (leg {leg.index}, {limits.rtl_altitude_m:g} m above home)"
+            if leg.kind == "rtl"
+            else f"leg {leg.index}"
         )
-        if clearance[j] < clearance_m - 1e-6:
-            problems.append(f"leg {i + 1} passes {clearance[j]:.1f} m above terrain (needs {clearance_m:g} m)")
-        if zone_m > 0:
-            problems.append(f"leg {i + 1} flies {zone_m:.0f} m inside danger zones")
-    return PathCheck(legs, float(clearance_m), problems)
+        if leg.min_clearance_m < clearance_m - 1e-6:
+            result.problems.append(f"{name} passes {leg.min_clearance_m:.1f} m above terrain (needs {clearance_m:g} m)")
+        if leg.zone_m > 0:
+            result.problems.append(f"{name} flies {leg.zone_m:.0f} m inside danger zones")
+        if not leg.gradient_ok:
+            what = "climbs" if leg.gradient > 0 else "sinks"
+            result.problems.append(
+                f"{name} {what} at {100 * abs(leg.gradient):.0f} % (limit {100 * leg.gradient_limit:.0f} %)"
+            )
+        if not leg.turn_ok:
+            need = leg.run_m - leg.turn_room_m + leg.turn_needed_m
+            result.problems.append(
+                f"{name} is too short for the turns (and climb-out) at its ends: they need {need:.0f} m of its "
+                f"{leg.run_m:.0f} m"
+            )
+    return result
+
+
+def _point_along(a: np.ndarray, b: np.ndarray, run_m: float, z: float) -> np.ndarray:
+    d = b[:2] - a[:2]
+    n = np.hypot(*d)
+    f = min(run_m / n, 1.0) if n > 0 else 0.0
+    return np.array([a[0] + d[0] * f, a[1] + d[1] * f, z])
+
+
+def _samples(a: np.ndarray, b: np.ndarray, step_m: float) -> np.ndarray:
+    n = max(int(np.ceil(np.hypot(*(b[:2] - a[:2])) / step_m)), 1)
+    t = np.linspace(0.0, 1.0, n + 1)[:, None]
+    return a + t * (b - a)
+
+
+def _clearance(terrain: TerrainGrid, leg: Leg, pts: np.ndarray) -> None:
+    """Lower ``leg.min_clearance_m`` to the lowest clearance of ``pts`` over the highest nearby cell."""
+    ground = terrain.highest_near(pts[:, 0], pts[:, 1])
+    clearance = pts[:, 2] - ground
+    k = int(np.argmin(clearance))
+    if clearance[k] < leg.min_clearance_m:
+        leg.min_clearance_m = float(clearance[k])
+        leg.lowest_at_m = (float(pts[k, 0]), float(pts[k, 1]))
+
+
+def _climb_out(terrain: TerrainGrid, home: np.ndarray, start: np.ndarray, towards: np.ndarray, run_m: float) -> float:
+    """Lowest height of the climb-out line above the terrain (bilinear), past the first cell."""
+    if run_m <= terrain.cell_m:
+        return math.inf
+    end = _point_along(start, towards, run_m, start[2])
+    pts = _samples(np.array([home[0], home[1], home[2]]), end, terrain.cell_m / 4)
+    far = np.hypot(pts[:, 0] - home[0], pts[:, 1] - home[1]) > terrain.cell_m
+    if not far.any():
+        return math.inf
+    pts = pts[far]
+    return float((pts[:, 2] - terrain.height_at(pts[:, 0], pts[:, 1])).min())
+
+
+def _fillet(a: np.ndarray, w: np.ndarray, b: np.ndarray, radius: float, step_m: float) -> np.ndarray | None:
+    """Points of the arc of ``radius`` tangent to legs a-w and w-b (None for a straight or degenerate turn)."""
+    u, v = w[:2] - a[:2], b[:2] - w[:2]
+    nu, nv = np.hypot(*u), np.hypot(*v)
+    if nu == 0 or nv == 0:
+        return None
+    u, v = u / nu, v / nv
+    cross, dot = u[0] * v[1] - u[1] * v[0], float(u @ v)
+    theta = math.atan2(abs(cross), dot)
+    if theta < 1e-3 or theta > math.pi - 1e-3:
+        return None
+    d = radius * math.tan(theta / 2)
+    if d > min(nu, nv):
+        d = min(nu, nv)  # the turn does not fit (reported apart); still check the ground under it
+    p_in = w[:2] - u * d
+    side = 1.0 if cross > 0 else -1.0
+    normal = np.array([-u[1], u[0]]) * side
+    centre = p_in + normal * (d / math.tan(theta / 2))
+    r = np.hypot(*(p_in - centre))
+    n = max(int(np.ceil(r * theta / step_m)), 2)
+    ang0 = math.atan2(p_in[1] - centre[1], p_in[0] - centre[0])
+    ang = ang0 + side * theta * np.linspace(0.0, 1.0, n + 1)
+    z_in = w[2] + (a[2] - w[2]) * (d / nu)
+    z_out = w[2] + (b[2] - w[2]) * (d / nv)
+    z = z_in + (z_out - z_in) * np.linspace(0.0, 1.0, n + 1)
+    return np.column_stack([centre[0] + r * np.cos(ang), centre[1] + r * np.sin(ang), z])
+
+
+def _circle(centre: np.ndarray, radius: float, step_m: float) -> np.ndarray:
+    n = max(int(np.ceil(2 * math.pi * radius / step_m)), 8)
+    ang = np.linspace(0.0, 2 * math.pi, n, endpoint=False)
+    return np.column_stack([centre[0] + radius * np.cos(ang), centre[1] + radius * np.sin(ang), np.full(n, centre[2])])
+
+
+def check_against_dem(
+    items: Sequence[MissionItem],
+    dem_paths: Sequence,
+    *,
+    zones: Sequence = (),
+    limits: VehicleLimits | None = None,
+    clearance_m: float = 50.0,
+    margin_m: float = 1000.0,
+    dem_crs: str | None = None,
+) -> tuple[MissionCheck, TerrainGrid]:
+    """Read the DEM around a mission (any tool's) and :func:`check_mission` it.
+
+    Raises:
+        DEMError: the DEM cannot be read or does not cover a point of the mission.
+    """
+    from .errors import DEMError, InputError
+    from .geodesy import LocalFrame
+    from .terrain import Bounds, dem_bounds_local, load_terrain
+    from .zones import zones_to_local
+
+    limits = limits or VehicleLimits()
+    if not items:
+        raise InputError("the mission has no items")
+    positioned = [it for it in items if (it.lat_deg, it.lon_deg) != (0.0, 0.0)]
+    if not positioned:
+        raise InputError("the mission has no item with a position")
+    lat = np.array([it.lat_deg for it in positioned])
+    lon = np.array([it.lon_deg for it in positioned])
+    frame = LocalFrame(float((lat.min() + lat.max()) / 2), float((lon.min() + lon.max()) / 2))
+    x, y = frame.to_local(lat, lon)
+    coverage = dem_bounds_local(dem_paths, frame, dem_crs)
+    for it, xi, yi in zip(positioned, x, y):
+        if not coverage.contains(float(xi), float(yi)):
+            raise DEMError(f"item {it.seq} at {it.lat_deg:.6f},{it.lon_deg:.6f} is outside the DEM")
+    reach = margin_m + max(limits.loiter_radius_m, *(abs(it.param3) for it in items if it.command in LOITERS), 0.0)
+    area = Bounds(float(x.min()), float(y.min()), float(x.max()), float(y.max())).expand(reach).intersect(coverage)
+    terrain = load_terrain(dem_paths, frame, area, dem_crs=dem_crs)
+    return check_mission(items, terrain, zones_to_local(zones, frame), limits, clearance_m), terrain

@@ -41,6 +41,47 @@ def _flush_warnings(caught: list) -> None:
     caught.clear()
 
 
+_VEHICLE_OPTIONS = [
+    click.option(
+        "--params",
+        "params_file",
+        type=click.Path(path_type=Path),
+        help="ArduPilot parameter file (NAME VALUE per line) for the aircraft's limits.",
+    ),
+    click.option("--airspeed", "airspeed_mps", type=float, help="Cruise airspeed, m/s [AIRSPEED_CRUISE, 22]."),
+    click.option("--roll-limit", "roll_limit_deg", type=float, help="Bank limit, degrees [ROLL_LIMIT_DEG, 45]."),
+    click.option("--climb-max", "climb_max_mps", type=float, help="Climb rate, m/s [TECS_CLMB_MAX, 5]."),
+    click.option("--sink-max", "sink_max_mps", type=float, help="Sink rate, m/s [TECS_SINK_MAX, 5]."),
+    click.option("--wp-radius", "wp_radius_m", type=float, help="Waypoint radius, m [WP_RADIUS, 90]."),
+    click.option("--wind", "wind_mps", type=float, help="Wind margin added to the airspeed for turns, m/s [0]."),
+]
+
+
+def _vehicle_options(f):
+    for option in reversed(_VEHICLE_OPTIONS):
+        f = option(f)
+    return f
+
+
+def _limits(params_file, **overrides):
+    from .vehicle import limits_from_params, read_params
+
+    return limits_from_params(read_params(params_file) if params_file else None, **overrides)
+
+
+def _pop_vehicle(options: dict) -> dict:
+    names = (
+        "params_file",
+        "airspeed_mps",
+        "roll_limit_deg",
+        "climb_max_mps",
+        "sink_max_mps",
+        "wp_radius_m",
+        "wind_mps",
+    )
+    return {n: options.pop(n) for n in names}
+
+
 @click.group(cls=_Group, context_settings={"help_option_names": ["-h", "--help"]})
 @click.version_option(__version__, prog_name="mavplan")
 def main() -> None:
@@ -119,6 +160,7 @@ def main() -> None:
 )
 @click.option("--fence", is_flag=True, default=False, help="With --upload: also upload the zones as exclusion fences.")
 @click.option("--baud", default=115200, show_default=True, help="With --upload to a serial port.")
+@_vehicle_options
 def plan(dems, dem_crs, scenario, start, goal, zones, out, paper, force, upload_to, fence, baud, **options) -> None:
     """Optimise a path from START to GOAL and write it as a mission file."""
     from .fileio import check_writable
@@ -146,12 +188,14 @@ def plan(dems, dem_crs, scenario, start, goal, zones, out, paper, force, upload_
         if start_pt is None or goal_pt is None:
             raise InputError("give --start and --goal (or a --scenario)")
         zone_list = read_zones_geojson(zones) if zones else (sc.zones if sc else [])
+        limits = _limits(**_pop_vehicle(options))
         if paper:
             options["corridor"] = False
+            options["flyable"] = False
             if options["clearance_m"] is None:
                 options["clearance_m"] = 0.0
         settings = PlanSettings().updated(**(sc.settings if sc else {})).updated(dem_crs=dem_crs, **options)
-        result = plan_mission(dem_paths, start_pt, goal_pt, zone_list, settings)
+        result = plan_mission(dem_paths, start_pt, goal_pt, zone_list, settings, limits)
     _print_summary(result)
     if not result.feasible:
         reasons = "; ".join(result.check.problems) or "it hits terrain"
@@ -315,6 +359,77 @@ def upload(mission, connect, no_verify, fence, zones, **link_options) -> None:
 
 
 @main.command()
+@click.argument("mission", type=click.Path(path_type=Path))
+@click.option(
+    "--dem",
+    "dems",
+    multiple=True,
+    required=True,
+    type=click.Path(path_type=Path),
+    help="DEM tile(s) under the mission; repeat to mosaic.",
+)
+@click.option("--dem-crs", help="CRS for DEM tiles that carry none.")
+@click.option("--zones", type=click.Path(path_type=Path), help="GeoJSON danger zones the mission must avoid.")
+@click.option(
+    "--clearance",
+    "clearance_m",
+    default=50.0,
+    show_default=True,
+    type=float,
+    help="Required height above terrain, metres.",
+)
+@_vehicle_options
+def check(mission, dems, dem_crs, zones, clearance_m, **vehicle) -> None:
+    """Check any QGC WPL 110 MISSION: terrain clearance, zones, turns and climbs. Exit 1 if it fails."""
+    from .check import check_against_dem
+    from .formats import read_wpl
+    from .zones import read_zones_geojson
+
+    if clearance_m < 0:
+        raise InputError(f"clearance must be >= 0 m, got {clearance_m:g}")
+    items = read_wpl(mission)
+    zone_list = read_zones_geojson(zones) if zones else []
+    result, terrain = check_against_dem(
+        items, list(dems), zones=zone_list, limits=_limits(**vehicle), clearance_m=clearance_m, dem_crs=dem_crs
+    )
+    click.echo(
+        f"{'leg':>3} {'items':>7} {'length m':>9} {'gradient':>9} {'limit':>6} {'clearance m':>11}"
+        f" {'lowest at (lat, lon)':>24} {'zone m':>7} {'turn needs/room m':>18}"
+    )
+    for leg in result.legs:
+        lat, lon = terrain.frame.to_geo(*leg.lowest_at_m)
+        turn = f"{leg.turn_needed_m:.0f}/{max(leg.turn_room_m, 0):.0f}" if leg.turn_needed_m else "-"
+        flags = "".join(
+            f
+            for f, bad in (
+                (" CLEARANCE", leg.kind != "landing" and leg.min_clearance_m < clearance_m - 1e-6),
+                (" ZONE", leg.zone_m > 0),
+                (" GRADIENT", not leg.gradient_ok),
+                (" TURN", not leg.turn_ok),
+            )
+            if bad
+        )
+        click.echo(
+            f"{leg.index:3d} {leg.start_seq:>3}-{leg.end_seq:<3} {leg.run_m:9.0f} {100 * leg.gradient:8.1f}%"
+            f" {100 * leg.gradient_limit:5.1f}% {leg.min_clearance_m:11.1f} {float(lat):11.6f},{float(lon):12.6f}"
+            f" {leg.zone_m:7.0f} {turn:>18}{flags}"
+        )
+    for note in result.notes:
+        click.echo(f"note: {note}")
+    click.echo(_flight_line(result))
+    if result.ok:
+        click.echo(
+            f"PASS: clears the terrain by {result.min_clearance_m:.1f} m (>= {clearance_m:g}), enters no zone,"
+            " every turn and climb is within the aircraft's limits"
+        )
+        return
+    for problem in result.problems:
+        click.echo(f"  - {problem}")
+    click.echo(f"FAIL: {len(result.problems)} problem(s)")
+    sys.exit(1)
+
+
+@main.command()
 @_link_options
 @click.option("--out", required=True, type=click.Path(path_type=Path), help="QGC WPL 110 file to write.")
 def download(connect, out, **link_options) -> None:
@@ -330,17 +445,30 @@ def download(connect, out, **link_options) -> None:
     click.echo(f"downloaded {len(items)} items in {stats.elapsed_s:.2f} s ({_retries(stats)}); wrote {out}")
 
 
+def _flight_line(check) -> str:
+    turn, steep = check.tightest_turn, check.steepest
+    parts = []
+    if turn is not None:
+        parts.append(f"tightest turn needs {turn.turn_needed_m:.0f} m of {max(turn.turn_room_m, 0):.0f} m")
+    if steep is not None:
+        parts.append(f"steepest leg {100 * steep.gradient:+.1f} % (limit {100 * steep.gradient_limit:.1f} %)")
+    lim = check.limits
+    return f"aircraft: R {lim.turn_radius_m:.0f} m, climb {100 * lim.climb_gradient:.1f} %; " + "; ".join(parts)
+
+
 def _print_summary(p: Plan) -> None:
     t = p.terms
     click.echo(
         f"cost {t['total']:.4f} = length {t['length']:.4f} + altitude {t['altitude']:.4f}"
         f" + collision {t['collision']:.4f} + danger {t['danger']:.4f}"
+        + (f" + turn {t['turn']:.4f} + climb {t['climb']:.4f}" if p.settings.flyable else " (paper's model)")
     )
     click.echo(
         f"feasible: {'yes' if p.feasible else 'NO'}; path {p.length_m / 1000:.2f} km;"
         f" min clearance {p.check.min_clearance_m:.1f} m (required {p.problem.clearance_m:g} m);"
         f" zone incursion {p.check.zone_m:.0f} m"
     )
+    click.echo(_flight_line(p.check))
     r = p.result
     click.echo(
         f"{p.settings.algorithm}: {r.iterations} iterations, {r.evaluations} evaluations, stopped on {r.stopped};"

@@ -27,7 +27,20 @@
   - ``corridor=False`` (the paper's model): the leg's altitude at the cell's step, against
     that cell's height.
 
-A cost above :data:`INFEASIBLE_COST` (3.5) means the path hits terrain.
+Beyond the paper (off with ``flyable=False``, the CLI's ``--paper``), two constraint terms
+shaped like F_collision make the path one a fixed-wing aircraft can fly
+(:mod:`mavplan.vehicle`):
+
+* ``F_turn = P + overlap / room`` where some leg is too short for the turns at its ends:
+  each turning waypoint needs ``max(R tan(theta/2), WP_RADIUS min(theta/90 deg, 1))`` of
+  both its legs (the fillet of the minimum turn radius R, or ArduPlane's early turn),
+  and the first leg also gives up the climb-out run from home to the start altitude;
+  ``overlap`` sums what the legs lack, ``room`` what they were asked for.
+* ``F_climb = P + excess / climbed`` where a leg climbs or sinks more steeply than the
+  TECS rates allow at cruise airspeed; ``excess`` is the height beyond the gradient over
+  the leg's run, ``climbed`` the total height changed.
+
+A cost above :data:`INFEASIBLE_COST` (3.5) means the path hits terrain or cannot be flown.
 
 The evaluation is the compiled kernel of :mod:`mavplan.kernel`; ``tests/reference_cost.py``
 keeps a plain numpy implementation of the same definitions, and the tests hold the two
@@ -45,42 +58,50 @@ from .problem import Problem
 
 #: The paper's collision penalty P.
 PENALTY = 3.0
+#: The kernel's fixed-point Bresenham is exact below 46341 steps per leg.
+MAX_STEPS = 46_340
 #: Costs above this are infeasible: they contain ``F_collision >= P`` (eq. 11).
 INFEASIBLE_COST = 3.5
 
 
 @dataclass
 class CostTerms:
-    """The four terms of eq. 3, one value per path."""
+    """The four terms of eq. 3 and the two flyability terms, one value per path."""
 
     length: np.ndarray
     altitude: np.ndarray
     collision: np.ndarray
     danger: np.ndarray
+    turn: np.ndarray
+    climb: np.ndarray
 
     @property
     def total(self) -> np.ndarray:
-        return self.length + self.altitude + self.collision + self.danger
+        return self.length + self.altitude + self.collision + self.danger + self.turn + self.climb
+
+    @property
+    def penalised(self) -> np.ndarray:
+        """True where a penalty term (collision, turn, climb) is set: the path cannot be flown."""
+        return (self.collision > 0) | (self.turn > 0) | (self.climb > 0)
 
     def row(self, i: int) -> dict[str, float]:
         """The terms of path ``i`` as a dict (for printing and JSON)."""
-        return {
-            "length": float(self.length[i]),
-            "altitude": float(self.altitude[i]),
-            "collision": float(self.collision[i]),
-            "danger": float(self.danger[i]),
-            "total": float(self.total[i]),
-        }
+        names = ("length", "altitude", "collision", "danger", "turn", "climb", "total")
+        return {name: float(getattr(self, name)[i]) for name in names}
 
 
 class PathCost:
     """The objective: call it with unit-cube positions ``(N, dim)`` to get ``(N,)`` costs."""
 
-    def __init__(self, problem: Problem, *, penalty: float = PENALTY, corridor: bool = True):
+    def __init__(self, problem: Problem, *, penalty: float = PENALTY, corridor: bool = True, flyable: bool = True):
         self.problem = problem
         self.penalty = float(penalty)
         self.corridor = bool(corridor)
+        self.flyable = bool(flyable)
+        self._limits = problem.limits.as_array(problem.takeoff_run_m) if flyable else np.zeros(0)
         t = problem.terrain
+        if max(t.shape) > MAX_STEPS:
+            raise ValueError(f"a {t.shape} grid is larger than the kernel's exact walk allows ({MAX_STEPS} a side)")
         self._surface = t.ceiling_m if corridor else t.heights_m
         self._direct_m = float(np.linalg.norm(problem.goal_m - problem.start_m))
         self._zone_sum_m = float(problem.zones_m[:, 2].sum()) if len(problem.zones_m) else 0.0
@@ -112,5 +133,6 @@ class PathCost:
             p.z_min_m,
             p.z_max_m,
             self.penalty,
+            self._limits,
         )
-        return CostTerms(out[:, 0], out[:, 1], out[:, 2], out[:, 3])
+        return CostTerms(*(out[:, k] for k in range(6)))

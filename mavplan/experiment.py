@@ -5,7 +5,9 @@ pool (every core), :func:`summarise` reduces the runs to the paper's statistics,
 :func:`write_results` writes ``table2.md``, ``table2.csv``, ``runs.csv`` and one
 convergence figure per terrain.
 
-A run is *feasible* when its cost is at most 3.5 (the paper's rule: no collision term).
+A run is *feasible* when its best path has no penalty term (no collision, turn or climb
+violation). The paper's rule, cost <= 3.5, can miss a collision when the other terms are
+small (P + a short under-terrain fraction can stay below 3.5).
 Its wall time is the optimiser's alone; reading the terrain is done once per worker and
 scenario, and is not counted.
 """
@@ -24,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .cost import INFEASIBLE_COST, PathCost
+from .cost import PathCost
 from .optimisers import make_optimiser
 from .planner import PlanSettings
 from .problem import Problem, build_problem
@@ -50,10 +52,8 @@ class RunRecord:
     wall_s: float
     history_evaluations: np.ndarray
     history_cost: np.ndarray
-
-    @property
-    def feasible(self) -> bool:
-        return self.cost <= INFEASIBLE_COST
+    #: no penalty term (collision, turn, climb) in the best path's cost
+    feasible: bool = True
 
 
 @dataclass
@@ -103,7 +103,10 @@ def _run(job: tuple[str, str, int, int, int]) -> RunRecord:
     t0 = time.perf_counter()
     r = optimiser.minimise(cost, problem.dim, seed)
     wall = time.perf_counter() - t0
-    return RunRecord(name, algorithm, seed, r.best_cost, r.evaluations, wall, r.history_evaluations, r.history)
+    feasible = not bool(cost.terms(problem.decode(r.best_x[None])).penalised[0])
+    return RunRecord(
+        name, algorithm, seed, r.best_cost, r.evaluations, wall, r.history_evaluations, r.history, feasible
+    )
 
 
 def run_experiment(
@@ -120,8 +123,15 @@ def run_experiment(
     jobs_list = [
         (str(s), a, int(seed), evaluations, population) for s in scenarios for a in algorithms for seed in seeds
     ]
-    for s in scenarios:  # fail fast, in this process, on a bad scenario
-        load_scenario(s)
+    from .errors import InputError
+
+    for s in scenarios:  # fail fast, in this process, on a bad scenario or budget
+        waypoints = PlanSettings().updated(**load_scenario(s).settings).waypoints
+        for a in algorithms:
+            try:
+                make_optimiser(a, population, evaluations, dim=3 * waypoints)
+            except ValueError as exc:
+                raise InputError(str(exc)) from None
     workers = max(1, min(jobs or os.cpu_count() or 1, len(jobs_list)))
     records: list[RunRecord] = []
     if workers == 1:

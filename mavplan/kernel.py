@@ -111,18 +111,81 @@ def _zone_fraction(ax, ay, bx, by, zx, zy, radius):
     return t2 - t1
 
 
+@njit(cache=True, nogil=True)
+def turn_room(ux, uy, vx, vy, radius, wp_radius):
+    """Distance before a waypoint at which the aircraft leaves the polyline to turn from
+    direction u to direction v (unit vectors): the fillet ``R tan(theta / 2)``, or ArduPlane's
+    early turn ``WP_RADIUS * min(theta / 90 deg, 1)`` (AP_L1_Control::turn_distance) if larger."""
+    cross = ux * vy - uy * vx
+    dot = ux * vx + uy * vy
+    theta = np.arctan2(abs(cross), dot)
+    tan_half = abs(cross) / (1.0 + dot) if dot > -1.0 + 1e-12 else 1e7  # a hairpin: no room is enough
+    return max(radius * tan_half, wp_radius * min(theta / (0.5 * np.pi), 1.0))
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _climb_out_end(ax, ay, bx, by, run_m):
+    """Where the climb-out of ``run_m`` from a towards b ends (at b if the leg is shorter)."""
+    dx, dy = bx - ax, by - ay
+    d = np.sqrt(dx * dx + dy * dy)
+    f = min(run_m / d, 1.0) if d > 0.0 else 0.0
+    return ax + dx * f, ay + dy * f
+
+
+@njit(cache=True, nogil=True)
+def _flyability(path, limits):
+    """Normalised violations (turn, climb) of one path; 0 where the aircraft can fly it.
+
+    ``limits``: turn radius, WP_RADIUS, climb and sink gradients, and the climb-out run
+    from home that the first leg must give up before it starts. A leg must hold the turn
+    room of both its ends; the turn violation is the overlap summed over legs over the
+    room asked for. A leg must not climb or sink more steeply than the gradients over the
+    run it has; the climb violation is the excess height over the height changed.
+    """
+    radius, wp_radius, climb, sink, takeoff = limits[0], limits[1], limits[2], limits[3], limits[4]
+    m = path.shape[0]
+    need_sum = 0.0
+    overlap = 0.0
+    dz_sum = 0.0
+    excess = 0.0
+    e_start = takeoff  # room used at the start of the current leg
+    for j in range(m - 1):
+        dx, dy = path[j + 1, 0] - path[j, 0], path[j + 1, 1] - path[j, 1]
+        run = np.sqrt(dx * dx + dy * dy)
+        e_end = 0.0
+        if j + 2 < m and run > 0.0:
+            nx, ny = path[j + 2, 0] - path[j + 1, 0], path[j + 2, 1] - path[j + 1, 1]
+            nrun = np.sqrt(nx * nx + ny * ny)
+            if nrun > 0.0:
+                e_end = turn_room(dx / run, dy / run, nx / nrun, ny / nrun, radius, wp_radius)
+        need = e_start + e_end
+        need_sum += need
+        overlap += max(0.0, min(need - run, need))
+        dz = path[j + 1, 2] - path[j, 2]
+        flown = max(run - (takeoff if j == 0 else 0.0), 0.0)
+        dz_sum += abs(dz)
+        excess += max(0.0, abs(dz) - (climb if dz > 0.0 else sink) * flown)
+        e_start = e_end
+    v_turn = overlap / need_sum if need_sum > 0.0 and overlap > 0.0 else 0.0
+    v_climb = excess / dz_sum if dz_sum > 0.0 and excess > 0.0 else 0.0
+    return v_turn, v_climb
+
+
 # Explicit signatures: compiled (or loaded from numba's cache) when this module is imported,
 # not at the first evaluation inside a timed plan.
 @njit(
     "float64[:, ::1](float64[:, :, ::1], float32[:, ::1], float64, float64, float64, float64, boolean, "
-    "float64[:, ::1], float64, float64, float64, float64, float64)",
+    "float64[:, ::1], float64, float64, float64, float64, float64, float64[::1])",
     cache=True,
     nogil=True,
 )
-def swarm_terms(paths, surface, x0, y0, cell, clearance, corridor, zones, direct_m, zone_sum_m, z_min, z_max, penalty):
-    """Eq. 3's terms ``(N, 4)``: length, altitude, collision, danger, for paths ``(N, M, 3)``."""
+def swarm_terms(
+    paths, surface, x0, y0, cell, clearance, corridor, zones, direct_m, zone_sum_m, z_min, z_max, penalty, limits
+):
+    """The cost terms ``(N, 6)`` of paths ``(N, M, 3)``: eq. 3's length, altitude, collision and
+    danger, then the turn and climb terms (0 when ``limits`` is empty: the paper's model)."""
     n, m, _ = paths.shape
-    out = np.empty((n, 4))
+    out = np.zeros((n, 6))
     n_zones = zones.shape[0]
     for i in range(n):
         traj = 0.0
@@ -137,6 +200,9 @@ def swarm_terms(paths, surface, x0, y0, cell, clearance, corridor, zones, direct
             alt += leg * (az + bz) / 2.0
             for q in range(n_zones):
                 inside_m += _zone_fraction(ax, ay, bx, by, zones[q, 0], zones[q, 1], zones[q, 2] / 2.0) * leg
+            if j == 0 and limits.shape[0] and limits[4] > 0.0:
+                # the first leg is flown from the end of the climb-out, at the start altitude
+                ax, ay = _climb_out_end(ax, ay, bx, by, limits[4])
             under, cells = _under_cells(surface, x0, y0, cell, clearance, corridor, ax, ay, az, bx, by, bz)
             under_m += under * leg / cells
         safe = traj if traj > 0.0 else 1.0
@@ -144,6 +210,10 @@ def swarm_terms(paths, surface, x0, y0, cell, clearance, corridor, zones, direct
         out[i, 1] = (alt / safe - z_min) / (z_max - z_min)
         out[i, 2] = penalty + under_m / safe if under_m > 0.0 else 0.0
         out[i, 3] = min(1.0, inside_m / zone_sum_m) if zone_sum_m > 0.0 else 0.0
+        if limits.shape[0]:
+            v_turn, v_climb = _flyability(paths[i], limits)
+            out[i, 4] = penalty + v_turn if v_turn > 0.0 else 0.0
+            out[i, 5] = penalty + v_climb if v_climb > 0.0 else 0.0
     return out
 
 

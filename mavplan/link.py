@@ -133,6 +133,13 @@ def from_wire(msg) -> MissionItem:
     )
 
 
+def _close(a: float, b: float, tol: float) -> bool:
+    """Within ``tol``; two NaNs are equal (MAVLink's "unset"), a NaN and a number are not."""
+    if a != a or b != b:
+        return a != a and b != b
+    return abs(a - b) <= tol
+
+
 def compare_missions(
     sent: Sequence[MissionItem], held: Sequence[MissionItem], *, home_position: bool = False
 ) -> list[str]:
@@ -157,10 +164,10 @@ def compare_missions(
             what.append(f"frame {a.frame} != {b.frame}")
         if round(a.lat_deg * 1e7) != round(b.lat_deg * 1e7) or round(a.lon_deg * 1e7) != round(b.lon_deg * 1e7):
             what.append(f"position {a.lat_deg:.7f},{a.lon_deg:.7f} != {b.lat_deg:.7f},{b.lon_deg:.7f}")
-        if abs(a.alt_m - b.alt_m) > 0.01:
+        if not _close(a.alt_m, b.alt_m, 0.01):
             what.append(f"altitude {a.alt_m:.2f} != {b.alt_m:.2f}")
         for i, (p, q) in enumerate(zip(a.params, b.params), start=1):
-            if abs(p - q) > 1e-6 * max(1.0, abs(p)):
+            if not _close(p, q, 1e-6 * max(1.0, abs(p)) if p == p else 0.0):
                 what.append(f"param{i} {p:g} != {q:g}")
         if a.current != b.current or a.autocontinue != b.autocontinue:
             what.append("current/autocontinue differ")
@@ -229,7 +236,10 @@ class MissionLink:
     # ------------------------------------------------------------------ basics
 
     def _send_heartbeat(self) -> None:
-        self.conn.mav.heartbeat_send(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+        try:
+            self.conn.mav.heartbeat_send(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+        except (OSError, ValueError) as exc:  # e.g. --connect naming a regular file
+            raise LinkError(f"cannot send on {self.connect_string}: {exc}") from None
 
     def _wait_heartbeat(self, timeout_s: float) -> tuple[int, int]:
         """The (system, component) of the first vehicle (not a GCS) that sends a HEARTBEAT."""
@@ -239,8 +249,9 @@ class MissionLink:
             if time.monotonic() >= next_beat:  # a udpout vehicle learns our address from this
                 self._send_heartbeat()
                 next_beat = time.monotonic() + 1.0
-            msg = self.conn.recv_match(type="HEARTBEAT", blocking=True, timeout=0.2)
-            if msg is not None and msg.type != mavlink.MAV_TYPE_GCS:
+            msg = self._read(["HEARTBEAT"], 0.2)
+            # an autopilot: not a GCS, nor a camera or gimbal (autopilot "invalid")
+            if msg is not None and msg.type != mavlink.MAV_TYPE_GCS and msg.autopilot != mavlink.MAV_AUTOPILOT_INVALID:
                 return msg.get_srcSystem(), msg.get_srcComponent()
         raise LinkError(f"no heartbeat from a vehicle on {self.connect_string} within {timeout_s:g} s")
 
@@ -251,15 +262,23 @@ class MissionLink:
             left = deadline - time.monotonic()
             if left <= 0:
                 return None
-            msg = self.conn.recv_match(type=list(types), blocking=True, timeout=left)
+            msg = self._read(types, left)
             if msg is None:
                 return None
-            if msg.get_srcSystem() != self.target_system:
+            if msg.get_srcSystem() != self.target_system or msg.get_srcComponent() != self.target_component:
                 continue
-            ts = getattr(msg, "target_system", 0)
-            if ts not in (0, self.conn.mav.srcSystem):
+            # addressed to us or broadcast (MAVLink routing): another GCS's traffic is not ours
+            if getattr(msg, "target_system", 0) not in (0, self.conn.mav.srcSystem):
+                continue
+            if getattr(msg, "target_component", 0) not in (0, self.conn.mav.srcComponent):
                 continue
             return msg
+
+    def _read(self, types, timeout_s: float):
+        try:
+            return self.conn.recv_match(type=list(types), blocking=True, timeout=timeout_s)
+        except (OSError, ValueError) as exc:
+            raise LinkError(f"the connection {self.connect_string} failed: {exc}") from None
 
     def _exchange(
         self, send: Callable[[], None], types: Sequence[str], accept: Callable, stats: TransferStats, what: str
@@ -348,6 +367,8 @@ class MissionLink:
             if getattr(msg, "mission_type", MISSION) != mission_type:
                 continue
             if msg.get_type() == "MISSION_ACK":
+                if msg.type == mavlink.MAV_MISSION_INVALID_SEQUENCE and len(requested) < n:
+                    continue  # ArduPilot's answer to a resent item it already has: it keeps requesting
                 if msg.type != mavlink.MAV_MISSION_ACCEPTED:
                     raise LinkError(f"the vehicle refused the mission: {result_name(msg.type)}")
                 if len(requested) < n:
@@ -376,12 +397,18 @@ class MissionLink:
         ts, tc = self.target_system, self.target_component
 
         def ours(msg) -> bool:
-            return getattr(msg, "mission_type", MISSION) == mission_type
+            if getattr(msg, "mission_type", MISSION) != mission_type:
+                return False
+            if msg.get_type() == "MISSION_ACK":  # the vehicle refuses the download
+                if msg.type == mavlink.MAV_MISSION_ACCEPTED:
+                    return False  # a late ACK of an earlier transfer
+                raise LinkError(f"the vehicle refused the download: {result_name(msg.type)}")
+            return True
 
         for restart in range(RESTARTS + 1):
             count = self._exchange(
                 lambda: self.conn.mav.mission_request_list_send(ts, tc, mission_type),
-                ["MISSION_COUNT"],
+                ["MISSION_COUNT", "MISSION_ACK"],
                 ours,
                 stats,
                 "MISSION_REQUEST_LIST",
@@ -391,7 +418,7 @@ class MissionLink:
                 for seq in range(count):
                     msg = self._exchange(
                         lambda seq=seq: self.conn.mav.mission_request_int_send(ts, tc, seq, mission_type),
-                        ["MISSION_ITEM_INT", "MISSION_ITEM"],
+                        ["MISSION_ITEM_INT", "MISSION_ITEM", "MISSION_ACK"],
                         lambda m, seq=seq: ours(m) and m.seq == seq,
                         stats,
                         f"the request for item {seq}",

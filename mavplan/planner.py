@@ -16,12 +16,13 @@ from pathlib import Path
 
 import numpy as np
 
-from .check import PathCheck, check_path
-from .cost import INFEASIBLE_COST, PathCost
+from .check import MissionCheck, check_mission
+from .cost import PathCost
 from .errors import InputError, MavplanWarning
 from .mission import END_ACTIONS, FRAMES, MissionItem, build_mission
 from .optimisers import ALGORITHMS, OptimiseResult, make_optimiser
 from .problem import GeoPoint, Problem, build_problem
+from .vehicle import VehicleLimits
 from .zones import DangerZone
 
 
@@ -44,6 +45,8 @@ class PlanSettings:
     seed: int = 0
     #: conservative between-cell collision test; False is the paper's exact model
     corridor: bool = True
+    #: turn and climb terms (a mission the aircraft can fly); False is the paper's model
+    flyable: bool = True
     frame: str = "amsl"
     end: str = "loiter"
     dem_crs: str | None = None
@@ -71,8 +74,9 @@ class PlanSettings:
             v = getattr(self, name)
             if not isinstance(v, str) or v not in choices:
                 raise InputError(f"{name} must be one of {', '.join(choices)}, got {v!r}")
-        if not isinstance(self.corridor, bool):
-            raise InputError(f"corridor must be true or false, got {self.corridor!r}")
+        for name in ("corridor", "flyable"):
+            if not isinstance(getattr(self, name), bool):
+                raise InputError(f"{name} must be true or false, got {getattr(self, name)!r}")
         if self.dem_crs is not None and not isinstance(self.dem_crs, str):
             raise InputError(f"dem_crs must be a CRS string such as 'EPSG:4326', got {self.dem_crs!r}")
         limits = (("waypoints", 1, 100), ("swarm_size", 1, 100_000), ("iterations", 0, 1_000_000), ("seed", 0, 2**63))
@@ -102,7 +106,7 @@ class Plan:
     lon_deg: np.ndarray
     alt_amsl_m: np.ndarray
     terms: dict[str, float]
-    check: PathCheck
+    check: MissionCheck
     items: list[MissionItem]
     result: OptimiseResult
     timings_s: dict[str, float] = field(default_factory=dict)
@@ -112,13 +116,9 @@ class Plan:
         return self.terms["total"]
 
     @property
-    def hits_terrain(self) -> bool:
-        return self.cost > INFEASIBLE_COST or self.check.min_clearance_m < self.problem.clearance_m - 1e-6
-
-    @property
     def feasible(self) -> bool:
-        """True when the path clears terrain by the clearance and enters no danger zone."""
-        return not self.hits_terrain and self.check.ok
+        """True when no penalty term is set and the mission passes :func:`check_mission`."""
+        return not any(self.terms[k] > 0 for k in ("collision", "turn", "climb")) and self.check.ok
 
     @property
     def length_m(self) -> float:
@@ -131,8 +131,14 @@ def plan_mission(
     goal: GeoPoint,
     zones: Sequence[DangerZone] = (),
     settings: PlanSettings | None = None,
+    limits: VehicleLimits | None = None,
 ) -> Plan:
-    """Plan a mission; see the module docstring. Raises :class:`~mavplan.errors.MavplanError`."""
+    """Plan a mission; see the module docstring. Raises :class:`~mavplan.errors.MavplanError`.
+
+    ``limits`` are the aircraft's (ArduPlane's defaults if None); the planner honours them
+    unless ``settings.flyable`` is False, and the mission is checked against them always.
+    """
+    limits = limits or VehicleLimits()
     s = settings or PlanSettings()
     s.validate()
     if s.end == "land":
@@ -152,16 +158,19 @@ def plan_mission(
         margin_m=s.margin_m,
         n_waypoints=s.waypoints,
         dem_crs=s.dem_crs,
+        limits=limits,
     )
     t1 = time.perf_counter()
-    cost = PathCost(problem, corridor=s.corridor)
-    optimiser = make_optimiser(s.algorithm, s.swarm_size, s.budget, w=s.w, a1=s.a1, a2=s.a2, dim=problem.dim)
+    cost = PathCost(problem, corridor=s.corridor, flyable=s.flyable)
+    try:
+        optimiser = make_optimiser(s.algorithm, s.swarm_size, s.budget, w=s.w, a1=s.a1, a2=s.a2, dim=problem.dim)
+    except ValueError as exc:
+        raise InputError(str(exc)) from None
     result = optimiser.minimise(cost, problem.dim, s.seed)
     t2 = time.perf_counter()
 
     path_m = problem.decode(result.best_x[None])[0]
     terms = cost.terms(path_m[None]).row(0)
-    check = check_path(problem.terrain, path_m, problem.zones_m, problem.clearance_m)
     lat, lon = problem.frame.to_geo(path_m[:, 0], path_m[:, 1])
     terrain = problem.terrain
 
@@ -178,6 +187,7 @@ def plan_mission(
         end=s.end,
         goal_ground_amsl_m=float(terrain.height_at(path_m[-1, 0], path_m[-1, 1])),
     )
+    check = check_mission(items, terrain, problem.zones_m, limits, problem.clearance_m)
     t3 = time.perf_counter()
     return Plan(
         problem,

@@ -18,6 +18,7 @@ import numpy as np
 from .errors import DEMError, InputError, ZoneError
 from .geodesy import LocalFrame
 from .terrain import Bounds, TerrainGrid, dem_bounds_local, load_terrain
+from .vehicle import VehicleLimits
 from .zones import DangerZone, zones_to_local
 
 #: Without an ALT, start and goal fly at the highest terrain within this radius plus the
@@ -72,6 +73,7 @@ class Problem:
     z_max_m: float
     n_waypoints: int
     home_alt_m: float
+    limits: VehicleLimits = field(default_factory=VehicleLimits)
     lower_m: np.ndarray = field(init=False, repr=False)
     upper_m: np.ndarray = field(init=False, repr=False)
     _axis: np.ndarray = field(init=False, repr=False)
@@ -85,6 +87,11 @@ class Problem:
     @property
     def frame(self) -> LocalFrame:
         return self.terrain.frame
+
+    @property
+    def takeoff_run_m(self) -> float:
+        """Horizontal run of the climb-out from home to the start altitude at the climb gradient."""
+        return max(self.start_m[2] - self.home_alt_m, 0.0) / self.limits.climb_gradient
 
     @property
     def dim(self) -> int:
@@ -116,6 +123,7 @@ def build_problem(
     margin_m: float = 1500.0,
     n_waypoints: int = 5,
     dem_crs: str | None = None,
+    limits: VehicleLimits | None = None,
 ) -> Problem:
     """Read the terrain around start, goal and zones and set up the search space.
 
@@ -196,4 +204,5 @@ def build_problem(
         z_max_m=z_max,
         n_waypoints=int(n_waypoints),
         home_alt_m=float(terrain.height_at(sx, sy)),
+        limits=limits or VehicleLimits(),
     )

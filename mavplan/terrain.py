@@ -142,6 +142,19 @@ class TerrainGrid:
         bottom = h[r0 + 1, c0] * (1 - fc) + h[r0 + 1, c0 + 1] * fc
         return top * (1 - fr) + bottom * fr
 
+    def highest_near(self, x_m, y_m) -> np.ndarray:
+        """The highest of the four cells whose centres surround each point (clamped at the edges).
+
+        Never lower than :meth:`height_at`; a point within a cell of a high cell sees it.
+        """
+        col, row = self.fractional_index(x_m, y_m)
+        rows, cols = self.shape
+        c0 = np.clip(np.floor(col).astype(np.intp), 0, cols - 1)
+        r0 = np.clip(np.floor(row).astype(np.intp), 0, rows - 1)
+        c1, r1 = np.minimum(c0 + 1, cols - 1), np.minimum(r0 + 1, rows - 1)
+        h = self.heights_m
+        return np.maximum(np.maximum(h[r0, c0], h[r0, c1]), np.maximum(h[r1, c0], h[r1, c1]))
+
     def _disc(self, x_m: float, y_m: float, radius_m: float):
         """Row and column indices of the cells whose centres lie within ``radius_m`` (at least one).
 

@@ -60,7 +60,17 @@ def kernel_rates(repeats: int) -> None:
         args = (paths, cost._surface, t.x0_m, t.y0_m, t.cell_m, p.clearance_m)
         cells, _ = bare_walk(*args)
 
-        kernel_args = (*args, True, cost._zones, cost._direct_m, cost._zone_sum_m, p.z_min_m, p.z_max_m, cost.penalty)
+        kernel_args = (
+            *args,
+            True,
+            cost._zones,
+            cost._direct_m,
+            cost._zone_sum_m,
+            p.z_min_m,
+            p.z_max_m,
+            cost.penalty,
+            cost._limits,
+        )
         t_kernel = best_of(repeats, swarm_terms, kernel_args)
         t_walk = best_of(repeats, bare_walk, args)
         print(

@@ -75,7 +75,8 @@ class Relay:
 
     The ground station connects to ``udpout:127.0.0.1:<relay.port>``. ``loss`` is the chance
     that a datagram is dropped, each way, drawn from ``random.Random(seed)``. ``nack``: answer
-    MISSION_COUNT with a MISSION_ACK of that MAV_MISSION_RESULT instead of passing it on.
+    ``nack_on`` (MISSION_COUNT) with a MISSION_ACK of that MAV_MISSION_RESULT instead of passing
+    it on, or, with ``nack_component``, send that NACK to another component and pass it on.
     ``only_heartbeats_up``: drop every message to the vehicle except HEARTBEAT.
     ``legacy_requests``: turn the vehicle's MISSION_REQUEST_INT into the legacy
     MISSION_REQUEST, as ArduPilot sends.
@@ -88,6 +89,8 @@ class Relay:
         loss: float = 0.0,
         seed: int = 0,
         nack: int | None = None,
+        nack_on: str = "MISSION_COUNT",
+        nack_component: int | None = None,
         only_heartbeats_up: bool = False,
         legacy_requests: bool = False,
         max_s: float = 120.0,
@@ -95,6 +98,7 @@ class Relay:
         self.vehicle = ("127.0.0.1", vehicle_port)
         self.loss, self.rng = loss, random.Random(seed)
         self.nack, self.only_heartbeats_up, self.legacy = nack, only_heartbeats_up, legacy_requests
+        self.nack_on, self.nack_component = nack_on, nack_component
         self.front = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.front.bind(("127.0.0.1", 0))
         self.port = self.front.getsockname()[1]
@@ -135,13 +139,15 @@ class Relay:
                     if self.only_heartbeats_up and not all(m.get_type() == "HEARTBEAT" for m in msgs):
                         self.dropped["up"] += 1
                         continue
-                    count = next((m for m in msgs if m.get_type() == "MISSION_COUNT"), None)
-                    if self.nack is not None and count is not None:
+                    hit = next((m for m in msgs if m.get_type() == self.nack_on), None)
+                    if self.nack is not None and hit is not None:
+                        component = hit.get_srcComponent() if self.nack_component is None else self.nack_component
                         ack = self.encoder.mission_ack_encode(
-                            count.get_srcSystem(), count.get_srcComponent(), self.nack, count.mission_type
+                            hit.get_srcSystem(), component, self.nack, getattr(hit, "mission_type", 0)
                         )
                         self.front.sendto(ack.pack(self.encoder), self.client)
-                        continue
+                        if self.nack_component is None:
+                            continue  # answered instead of the vehicle; a NACK to another GCS passes on
                     if not self._lost("up"):
                         self.back.sendto(data, self.vehicle)
                 elif self.client is not None:

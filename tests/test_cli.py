@@ -128,9 +128,13 @@ def test_frames_and_end_actions(tmp_path, dems):
             assert 0 < t.alt_m < a.alt_m - ground + 31  # above terrain, within a cell's relief of the DEM
             assert a.alt_m - t.alt_m == pytest.approx(ground, abs=30)
 
+    # RTL flies straight home at 100 m above it: across this scenario's ridge and zones, so refused
+    out = tmp_path / "refused.waypoints"
+    r = run("plan", "--scenario", sc, "--out", out, "--end", "rtl", *QUICK)
+    assert r.exit_code == 1 and "the RTL return" in r.output and not out.exists()
     for end, cmd in (("rtl", 20), ("land", 21)):
         out = tmp_path / f"{end}.waypoints"
-        assert run("plan", "--scenario", sc, "--out", out, "--end", end, *QUICK).exit_code == 0
+        assert run("plan", "--scenario", sc, "--out", out, "--end", end, "--force", *QUICK).exit_code == 0
         last = read_wpl(out)[-1]
         assert last.command == cmd
         if end == "land":

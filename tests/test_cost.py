@@ -19,8 +19,9 @@ def centre(c: float, r: float) -> tuple[float, float]:
     return 10 * c + 5, -(10 * r + 5)
 
 
-def terms(problem, *paths, corridor=True):
-    return PathCost(problem, corridor=corridor).terms(np.array(paths, float))
+def terms(problem, *paths, corridor=True, flyable=False):
+    """The cost terms of hand-made paths; the paper's model unless ``flyable``."""
+    return PathCost(problem, corridor=corridor, flyable=flyable).terms(np.array(paths, float))
 
 
 def test_length_is_zero_on_the_straight_line_and_matches_a_detour():
@@ -113,8 +114,13 @@ def test_whole_path_below_the_clearance_gives_p_plus_one():
 def test_total_is_the_sum_of_the_terms():
     zones = [(155, -255, 100)]
     p = make_problem(ridge_terrain(), (5, -255, 200), (405, -255, 200), zones=zones)
-    t = terms(p, [(5, -255, 200), (155, -205, 250), (405, -255, 200)])
-    assert t.total[0] == pytest.approx(t.length[0] + t.altitude[0] + t.collision[0] + t.danger[0])
+    t = terms(p, [(5, -255, 200), (155, -205, 250), (405, -255, 200)], flyable=True)
+    assert t.total[0] == pytest.approx(
+        t.length[0] + t.altitude[0] + t.collision[0] + t.danger[0] + t.turn[0] + t.climb[0]
+    )
+    paper = PathCost(p, flyable=False).terms(np.array([[(5, -255, 200), (155, -205, 250), (405, -255, 200)]]))
+    assert paper.turn[0] == paper.climb[0] == 0.0
+    assert paper.total[0] == pytest.approx(t.length[0] + t.altitude[0] + t.collision[0] + t.danger[0])
 
 
 def test_swarm_call_matches_path_by_path():
@@ -202,9 +208,10 @@ def test_kernel_equals_the_numpy_reference(scenario, corridor, dems):
     paths = random_paths(problem, np.random.default_rng(11), 400)
     fast = PathCost(problem, corridor=corridor).terms(paths)
     slow = ReferenceCost(problem, corridor=corridor).terms(paths)
-    for name in ("length", "altitude", "collision", "danger"):
+    for name in ("length", "altitude", "collision", "danger", "turn", "climb"):
         np.testing.assert_allclose(getattr(fast, name), getattr(slow, name), rtol=0, atol=1e-9, err_msg=name)
     assert (slow.collision > 0).any() and (slow.collision == 0).any() and (slow.danger > 0).any()
+    assert (slow.turn > 0).any() and (slow.turn == 0).any() and (slow.climb > 0).any() and (slow.climb == 0).any()
 
 
 def test_kernel_equals_the_reference_on_hand_made_grids():
@@ -218,3 +225,55 @@ def test_kernel_equals_the_reference_on_hand_made_grids():
     for corridor in (True, False):
         fast, slow = PathCost(p, corridor=corridor).terms(paths), ReferenceCost(p, corridor=corridor).terms(paths)
         np.testing.assert_allclose(fast.total, slow.total, rtol=0, atol=1e-9)
+
+
+def test_climb_term_by_hand():
+    from mavplan.vehicle import VehicleLimits
+
+    p = make_problem(flat_terrain(), (5, -5, 100), (2005, -5, 500), z_max_m=2000)
+    gradient = VehicleLimits().climb_gradient
+    assert gradient == pytest.approx(5 / math.sqrt(22**2 - 5**2))  # about 23 %
+    t = terms(p, [(5, -5, 100), (1005, -5, 500), (2005, -5, 500)], flyable=True)
+    assert t.climb[0] == pytest.approx(PENALTY + (400 - gradient * 1000) / 400)
+    ok = terms(p, [(5, -5, 100), (1005, -5, 300), (2005, -5, 500)], flyable=True)  # 20 % climbs
+    assert ok.climb[0] == 0.0
+
+
+def test_turn_term_by_hand():
+    from mavplan.vehicle import VehicleLimits
+
+    lim = VehicleLimits()  # the paths fly at home's height: no climb-out
+    p = make_problem(flat_terrain(), (0, 0, 100), (1000, 1000, 100))
+    square = terms(p, [(0, 0, 100), (1000, 0, 100), (1000, 1000, 100)], flyable=True)
+    assert square.turn[0] == 0.0  # 90 deg needs max(R, WP_RADIUS) = 90 m of each 1 km leg
+    q = make_problem(flat_terrain(), (0, 0, 100), (0, 10, 100))
+    hairpin = [(0, 0, 100), (1000, 0, 100), (0, 10, 100)]
+    theta = math.pi - math.atan2(10, 1000)
+    room = lim.turn_radius_m * math.tan(theta / 2)
+    leg2 = math.hypot(1000, 10)
+    overlap = (room - 1000) + (room - leg2)
+    assert terms(q, hairpin, flyable=True).turn[0] == pytest.approx(PENALTY + overlap / (2 * room))
+    assert lim.turn_radius_m == pytest.approx(22**2 / (9.80665 * math.tan(math.radians(45))))
+
+
+def test_climb_out_takes_room_from_the_first_leg():
+    # home on the ground at 100 m, start 200 m up: the climb-out needs 100 / 0.233 = 428 m of leg 1
+    t = flat_terrain()
+    p = make_problem(t, (0, 0, 300), (2000, 0, 300))
+    assert p.takeoff_run_m == pytest.approx(200 / p.limits.climb_gradient)
+    short = terms(p, [(0, 0, 300), (400, 0, 300), (2000, 0, 300)], flyable=True)
+    assert short.turn[0] > PENALTY  # 857 m of climb-out on a 400 m leg
+    assert terms(p, [(0, 0, 300), (1000, 0, 300), (2000, 0, 300)], flyable=True).turn[0] == 0.0
+
+
+def test_kernel_equals_the_reference_on_exact_ties():
+    """Integer cells, heights and altitudes: many cells sit exactly at terrain + clearance."""
+    rng = np.random.default_rng(9)
+    t = flat_terrain(rows=30, cols=30)
+    t.heights_m[:] = rng.integers(0, 5, t.heights_m.shape) * 10.0
+    p = make_problem(t, (5, -5, 50), (295, -295, 50), clearance_m=10, n_waypoints=3)
+    paths = (rng.integers(0, 30, (3000, 5, 3)) * 10 + np.array([5, 0, 0])).astype(float)
+    paths[..., 1] = -(paths[..., 1] + 5)
+    for corridor in (True, False):
+        fast, slow = PathCost(p, corridor=corridor).terms(paths), ReferenceCost(p, corridor=corridor).terms(paths)
+        np.testing.assert_allclose(fast.collision, slow.collision, rtol=0, atol=1e-9)

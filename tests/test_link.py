@@ -199,3 +199,41 @@ def test_unreadable_mission_file(tmp_path):
     assert code == 2 and err.strip().splitlines() == [
         "mavplan: error: bad.waypoints: line 2 has 3 columns, expected 12"
     ]
+
+
+def test_a_nack_for_another_ground_station_is_ignored(missions, vehicle):
+    path, _ = missions["daklak"]
+    relay = Relay(vehicle.port, nack=4, nack_component=230)  # NO_SPACE addressed to MAVProxy's component
+    try:
+        code, out, err, _ = mavplan("upload", path, "--connect", f"udpout:127.0.0.1:{relay.port}")
+    finally:
+        relay.close()
+    assert code == 0, err
+    assert "verified" in out
+
+
+def test_a_refused_download_is_reported_at_once(vehicle, tmp_path):
+    relay = Relay(vehicle.port, nack=3, nack_on="MISSION_REQUEST_LIST")  # MAV_MISSION_UNSUPPORTED
+    try:
+        code, _, err, seconds = mavplan(
+            "download", "--connect", f"udpout:127.0.0.1:{relay.port}", "--out", tmp_path / "m.waypoints"
+        )
+    finally:
+        relay.close()
+    assert code == 1 and err.strip() == "mavplan: error: the vehicle refused the download: MAV_MISSION_UNSUPPORTED"
+    assert seconds < 5 and not (tmp_path / "m.waypoints").exists()
+
+
+def test_connecting_to_a_regular_file_is_one_line(missions):
+    path, _ = missions["daklak"]
+    code, _, err, _ = mavplan("upload", path, "--connect", path, "--heartbeat-timeout", 1)
+    assert code == 1 and len(err.strip().splitlines()) == 1 and "Traceback" not in err
+
+
+def test_compare_treats_nan_as_different_from_a_number():
+    from mavplan.mission import MissionItem
+
+    a = [MissionItem(0, 0, 16), MissionItem(1, 3, 16, param4=float("nan"), lat_deg=1.0, lon_deg=2.0, alt_m=100.0)]
+    b = [MissionItem(0, 0, 16), MissionItem(1, 6, 16, param4=90.0, lat_deg=1.0, lon_deg=2.0, alt_m=100.0)]
+    assert compare_missions(a, b) == ["item 1: param4 nan != 90"]
+    assert compare_missions(a, a) == []

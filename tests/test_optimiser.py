@@ -94,7 +94,7 @@ def ridge_problem():
         z_max_m=400,
         n_waypoints=3,
     )
-    return p, PathCost(p)
+    return p, PathCost(p, flyable=False)  # the paper's cost: a 300 m ridge in 600 m is no climb for a plane
 
 
 @pytest.mark.parametrize("name", ALL)

@@ -37,6 +37,9 @@ def make_optimiser(
 
     ``dim`` is needed for ``de``, whose population is a multiple of the dimension.
     """
+    if population < 1 or evaluations < 1:
+        raise ValueError("population and evaluations must be positive")
+    population = min(population, evaluations)  # the initial population alone must fit the budget
     if name in ("mpso", "pso", "apso"):
         return ParticleSwarm(
             swarm_size=population,
@@ -52,6 +55,8 @@ def make_optimiser(
     if name == "de":
         if dim is None:
             raise ValueError("de needs the problem's dimension")
-        pop = max(1, -(-population // dim)) * dim
-        return DifferentialEvolution(population=population, generations=iterations_for(evaluations, pop))
+        if evaluations < dim:
+            raise ValueError(f"de needs a budget of at least {dim} evaluations (its population is a multiple of {dim})")
+        pop = max(1, population // dim) * dim  # scipy's population is popsize x dim: round down
+        return DifferentialEvolution(population=pop, generations=iterations_for(evaluations, pop))
     raise ValueError(f"unknown optimiser {name!r}; one of {', '.join(ALGORITHMS)}")

@@ -8,7 +8,6 @@ early stop on its own tolerance, so it spends exactly the budget it is given.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -27,12 +26,16 @@ class DifferentialEvolution:
     def minimise(self, cost: BatchCost, dim: int, seed: int) -> OptimiseResult:
         from scipy.optimize import differential_evolution
 
-        popsize = max(1, math.ceil(self.population / dim))
+        popsize = max(1, self.population // dim)
         pop = popsize * dim
         history: list[float] = []
+        initial: list[float] = []
 
         def batch(xt: np.ndarray) -> np.ndarray:  # scipy passes (dim, S)
-            return np.asarray(cost(np.atleast_2d(xt.T)), float)
+            f = np.asarray(cost(np.atleast_2d(xt.T)), float)
+            if not initial:  # the first call is the initial population
+                initial.append(float(f.min()))
+            return f
 
         def record(intermediate_result) -> None:
             history.append(float(intermediate_result.fun))
@@ -52,9 +55,8 @@ class DifferentialEvolution:
             init="latinhypercube",
         )
         generations = len(history)
-        # the callback runs after each generation; the initial population's best is not reported
-        first = history[0] if history else float(res.fun)
-        history = [first, *history]
+        # the callback runs after each generation; the initial population's best comes from its call
+        history = [initial[0] if initial else float(res.fun), *history]
         return OptimiseResult(
             # (scipy's nfev counts vectorised calls, not evaluations)
             np.asarray(res.x, float),

@@ -1,0 +1,241 @@
+"""`mavplan check` on hand-made missions that each break one rule, and on every planned mission."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import rasterio
+from click.testing import CliRunner
+from rasterio.transform import from_origin
+
+from mavplan.check import check_mission
+from mavplan.cli import main
+from mavplan.cost import PathCost
+from mavplan.formats import write_wpl
+from mavplan.geodesy import LocalFrame
+from mavplan.mission import Command, Frame, MissionItem
+from mavplan.terrain import TerrainGrid
+from mavplan.vehicle import VehicleLimits, limits_from_params, read_params
+
+from .conftest import MISSIONS, SCENARIOS, make_problem
+
+HOME = (10.0, 100.0)
+M_PER_DEG = 110_574.0  # metres per degree of latitude at 10 N (WGS84), close enough for placing points
+
+
+def north(m: float) -> float:
+    return HOME[0] + m / M_PER_DEG
+
+
+def east(m: float) -> float:
+    return HOME[1] + m / (M_PER_DEG * np.cos(np.radians(HOME[0])))
+
+
+@pytest.fixture(scope="module")
+def flat_dem(tmp_path_factory):
+    """A flat 200 m DEM, 1 arc-second pixels, about 12 x 12 km around HOME."""
+    path = tmp_path_factory.mktemp("dem") / "flat.tif"
+    n = 400
+    with rasterio.open(
+        path,
+        "w",
+        driver="GTiff",
+        width=n,
+        height=n,
+        count=1,
+        dtype="int16",
+        crs="EPSG:4326",
+        transform=from_origin(HOME[1] - 0.05, HOME[0] + 0.05, 1 / 3600, 1 / 3600),
+    ) as dst:
+        dst.write(np.full((n, n), 200, np.int16), 1)
+    return path
+
+
+def mission(points, frame=Frame.GLOBAL_RELATIVE_ALT, end=Command.NAV_LOITER_UNLIM):
+    """Home on the ground at HOME (200 m), takeoff to the first altitude, waypoints, an end item."""
+    items = [
+        MissionItem(0, Frame.GLOBAL, Command.NAV_WAYPOINT, lat_deg=HOME[0], lon_deg=HOME[1], alt_m=200.0, current=1)
+    ]
+    items.append(
+        MissionItem(1, frame, Command.NAV_TAKEOFF, param1=15, lat_deg=HOME[0], lon_deg=HOME[1], alt_m=points[0][2])
+    )
+    for la, lo, alt in points[1:]:
+        items.append(MissionItem(len(items), frame, Command.NAV_WAYPOINT, lat_deg=la, lon_deg=lo, alt_m=alt))
+    la, lo, alt = points[-1]
+    items.append(MissionItem(len(items), frame, end, lat_deg=la, lon_deg=lo, alt_m=alt))
+    return items
+
+
+def run_check(tmp_path, items, dem, *extra):
+    path = tmp_path / "m.waypoints"
+    write_wpl(items, path)
+    return CliRunner().invoke(main, ["check", str(path), "--dem", str(dem), *map(str, extra)])
+
+
+GOOD = [
+    (HOME[0], HOME[1], 100),
+    (north(3000), HOME[1], 100),
+    (north(3000), east(3000), 120),
+    (north(500), east(4000), 120),
+]
+
+
+def test_a_good_mission_passes(tmp_path, flat_dem):
+    r = run_check(tmp_path, mission(GOOD), flat_dem)
+    assert r.exit_code == 0, r.output
+    assert "PASS" in r.output and "leg" in r.output.splitlines()[0]
+    assert len([line for line in r.output.splitlines() if line[:3].strip().isdigit()]) == 3
+
+
+def test_relative_altitudes_are_resolved_against_home(tmp_path, flat_dem):
+    # 100 m above home is 300 m AMSL, 100 m above this terrain; read as AMSL it would be underground
+    assert run_check(tmp_path, mission(GOOD), flat_dem).exit_code == 0
+    r = run_check(tmp_path, mission(GOOD, frame=Frame.GLOBAL), flat_dem)
+    assert r.exit_code == 1 and "passes -100.0 m above terrain" in r.output
+    terrain = [(la, lo, 100) for la, lo, _ in GOOD]  # frame 10: above the DEM's terrain, here the same
+    assert run_check(tmp_path, mission(terrain, frame=Frame.GLOBAL_TERRAIN_ALT), flat_dem).exit_code == 0
+
+
+def test_a_hairpin_turn_fails_only_the_turn(tmp_path, flat_dem):
+    hairpin = [(HOME[0], HOME[1], 100), (north(3000), HOME[1], 100), (north(200), east(30), 100)]
+    r = run_check(tmp_path, mission(hairpin), flat_dem)
+    assert r.exit_code == 1
+    problems = [line for line in r.output.splitlines() if line.startswith("  - ")]
+    # the hairpin needs far more than either leg holds: both legs at it are too short, nothing else fails
+    assert len(problems) == 2 and all("too short for the turns" in p for p in problems), r.output
+    assert "leg 1 is too short" in problems[0] and "leg 2 is too short" in problems[1]
+
+
+def test_a_40_percent_climb_fails_only_the_gradient(tmp_path, flat_dem):
+    # 400 m up in 1 km at 22 m/s: TECS allows 5 / sqrt(22^2 - 5^2) = 23 %
+    climb = [
+        (HOME[0], HOME[1], 100),
+        (north(1500), HOME[1], 100),
+        (north(2500), HOME[1], 500),
+        (north(5000), HOME[1], 500),
+    ]
+    r = run_check(tmp_path, mission(climb), flat_dem)
+    assert r.exit_code == 1
+    problems = [line for line in r.output.splitlines() if line.startswith("  - ")]
+    assert problems == ["  - leg 2 climbs at 40 % (limit 23 %)"], r.output
+    # a slower climb rate in a parameter file makes a 20 % climb fail too; a faster one passes it
+    params = tmp_path / "plane.parm"
+    params.write_text("# saved by MAVProxy\nAIRSPEED_CRUISE 22\nTECS_CLMB_MAX,3.0\n")
+    gentle = [
+        (HOME[0], HOME[1], 100),
+        (north(1500), HOME[1], 100),
+        (north(2500), HOME[1], 300),
+        (north(5000), HOME[1], 300),
+    ]
+    assert run_check(tmp_path, mission(gentle), flat_dem).exit_code == 0
+    r = run_check(tmp_path, mission(gentle), flat_dem, "--params", params)
+    assert r.exit_code == 1 and "climbs at 20 % (limit 14 %)" in r.output
+
+
+def test_a_leg_through_a_zone_fails_only_the_zone(tmp_path, flat_dem):
+    zones = tmp_path / "z.geojson"
+    zones.write_text(
+        json.dumps(
+            {
+                "type": "FeatureCollection",
+                "features": [
+                    {
+                        "type": "Feature",
+                        "geometry": {"type": "Point", "coordinates": [HOME[1], north(1500)]},
+                        "properties": {"diameter_m": 600},
+                    }
+                ],
+            }
+        )
+    )
+    r = run_check(tmp_path, mission(GOOD), flat_dem, "--zones", zones)
+    assert r.exit_code == 1
+    problems = [line for line in r.output.splitlines() if line.startswith("  - ")]
+    assert len(problems) == 1 and "leg 1 flies 600 m inside danger zones" in problems[0], r.output
+
+
+def test_a_leg_grazing_a_ridge_between_bresenham_cells():
+    """A high cell the line crosses but Bresenham does not visit: the paper's walk misses it, the check does not."""
+    frame = LocalFrame(*HOME)
+    h = np.full((40, 60), 200.0)
+    # a leg from cell (row 10, col 10) to (row 13, col 20): Bresenham visits (12, 15), the line also crosses (11, 15)
+    h[11, 15] = 290.0
+    t = TerrainGrid(h, 0.0, 0.0, 30.0, frame, np.ones_like(h, bool))
+
+    def centre(r, c):
+        return 30 * c + 15, -(30 * r + 15)
+
+    a, b = centre(10, 10), centre(13, 20)
+    paper = make_problem(t, (*a, 330), (*b, 330), clearance_m=50)
+    line = np.array([[(*a, 330), ((a[0] + b[0]) / 2, (a[1] + b[1]) / 2, 330), (*b, 330)]])
+    assert PathCost(paper, corridor=False, flyable=False).terms(line).collision[0] == 0.0  # missed
+    assert PathCost(paper, corridor=True, flyable=False).terms(line).collision[0] > 3.0  # the corridor sees it
+    lat, lon = frame.to_geo(np.array([a[0], b[0]]), np.array([a[1], b[1]]))
+    items = [
+        MissionItem(0, 0, 16, lat_deg=float(lat[0]), lon_deg=float(lon[0]), alt_m=200.0, current=1),
+        MissionItem(1, 0, 16, lat_deg=float(lat[0]), lon_deg=float(lon[0]), alt_m=330.0),
+        MissionItem(2, 0, 16, lat_deg=float(lat[1]), lon_deg=float(lon[1]), alt_m=330.0),
+    ]
+    result = check_mission(items, t, np.zeros((0, 3)), VehicleLimits(), 50.0)
+    assert [p for p in result.problems] == ["leg 1 passes 40.0 m above terrain (needs 50 m)"]
+
+
+def test_climb_out_into_rising_terrain(tmp_path):
+    frame = LocalFrame(*HOME)
+    h = np.full((40, 40), 200.0)
+    h[:, 25:] = 330.0  # a 130 m cliff 300-400 m east of home
+    t = TerrainGrid(h, -20 * 30.0, 20 * 30.0, 30.0, frame, np.ones_like(h, bool))
+    far = frame.to_geo(3000.0, 0.0)
+    items = [
+        MissionItem(0, 0, 16, lat_deg=HOME[0], lon_deg=HOME[1], alt_m=200.0, current=1),
+        MissionItem(1, 3, 22, param1=15, lat_deg=HOME[0], lon_deg=HOME[1], alt_m=200.0),
+        MissionItem(2, 3, 16, lat_deg=float(far[0]), lon_deg=float(far[1]), alt_m=200.0),
+    ]
+    result = check_mission(items, t, np.zeros((0, 3)), VehicleLimits(), 50.0)
+    assert any("the climb-out from home meets terrain" in p for p in result.problems)
+
+
+def test_vehicle_limits_from_a_parameter_file(tmp_path):
+    f = tmp_path / "p.param"
+    f.write_text("AIRSPEED_CRUISE,25\nROLL_LIMIT_DEG 30\nLIM_ROLL_CD 4500\nTECS_SINK_MAX 4\nWP_RADIUS 60\nOTHER 1\n")
+    lim = limits_from_params(read_params(f), wind_mps=5.0)
+    assert lim.airspeed_mps == 25 and lim.roll_limit_deg == 45  # the later line wins, in its centidegrees
+    assert lim.turn_radius_m == pytest.approx(30**2 / (9.80665 * 1.0))
+    assert lim.sink_gradient == pytest.approx(4 / np.sqrt(25**2 - 16)) and lim.wp_radius_m == 60
+    assert VehicleLimits().turn_radius_m == pytest.approx(49.35, abs=0.01)
+
+
+@pytest.mark.parametrize("scenario", SCENARIOS, ids=lambda p: p.stem)
+def test_every_planned_mission_passes_check(scenario, tmp_path, dems):
+    from mavplan.scenario import load_scenario
+    from mavplan.zones import zones_to_geojson
+
+    out = tmp_path / "m.waypoints"
+    runner = CliRunner()
+    assert runner.invoke(main, ["plan", "--scenario", str(scenario), "--out", str(out)]).exit_code == 0
+    sc = load_scenario(scenario)
+    zones = tmp_path / "z.geojson"
+    zones.write_text(json.dumps(zones_to_geojson(sc.zones)))
+    r = runner.invoke(main, ["check", str(out), "--dem", str(sc.dem_paths[0]), "--zones", str(zones)])
+    assert r.exit_code == 0, r.output
+    assert "PASS" in r.output
+
+
+def test_paper_model_plans_are_unflyable_and_refused(tmp_path, dems):
+    # the paper's model (no clearance, Bresenham cells only, no turn or climb limits) finds a
+    # "feasible" path (cost < 3.5) that dips under the terrain between cells and sinks too steeply
+    out = tmp_path / "m.waypoints"
+    r = CliRunner().invoke(main, ["plan", "--scenario", str(MISSIONS / "dakrong.toml"), "--out", str(out), "--paper"])
+    assert "(paper's model)" in r.output and "collision 0.0000" in r.output
+    assert r.exit_code == 1 and "no safe path found" in r.output and not out.exists()
+    assert "above terrain (needs 0 m)" in r.output and "sinks at" in r.output
+
+
+def test_check_bad_input(tmp_path, flat_dem):
+    r = CliRunner().invoke(main, ["check", str(tmp_path / "none.waypoints"), "--dem", str(flat_dem)])
+    assert r.exit_code == 2 and "mission file not found" in r.output
+    far = mission([(HOME[0], HOME[1], 100), (HOME[0] + 1.0, HOME[1], 100)])
+    r = run_check(tmp_path, far, flat_dem)
+    assert r.exit_code == 2 and "is outside the DEM" in r.output
