@@ -21,7 +21,7 @@ The planner's collision term walks Bresenham cells; this check shares none of th
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -99,7 +99,7 @@ class MissionCheck:
         return max(turns, key=lambda leg: leg.turn_needed_m / max(leg.turn_room_m, 1e-9), default=None)
 
 
-def resolve_path(items: Sequence[MissionItem], terrain_amsl: callable, limits: VehicleLimits):
+def resolve_path(items: Sequence[MissionItem], terrain_amsl: Callable[[float, float], float], limits: VehicleLimits):
     """The flown points ``[(seq, lat, lon, alt AMSL, kind, loiter radius)]`` of a mission, home first."""
     if not items:
         raise ValueError("the mission is empty")

@@ -10,6 +10,19 @@ from pathlib import Path
 from .errors import InputError
 
 
+def read_text(path: str | Path, what: str, error: type[InputError] = InputError) -> str:
+    """The text of a user's file, or ``error`` with a one-line message (``what`` names the file's role)."""
+    p = Path(path)
+    try:
+        return p.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise error(f"{what} not found: {p}") from None
+    except IsADirectoryError:
+        raise error(f"{what} {p} is a directory") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise error(f"cannot read {what} {p}: {getattr(exc, 'strerror', None) or exc}") from None
+
+
 def check_writable(path: str | Path) -> Path:
     """Fail early, before any work, if ``path`` cannot be written; returns the file to replace.
 

@@ -1,10 +1,11 @@
-"""The compiled cost kernel: all four terms of eq. 3 for a whole swarm in one pass.
+"""The compiled cost kernel: every cost term for a whole swarm in one pass.
 
 numba (``@njit(cache=True)``) compiles it the first time this module is imported and caches
-the machine code beside this file, so later processes load it in a fraction of a second. Each leg is walked cell
-by cell with an integer Bresenham loop (no arrays per leg), so the work is the cells the
-legs cross, whatever the size of the map. The definitions, and the numpy reference the
-tests compare it with, are in :mod:`mavplan.cost`'s docstring and ``tests/reference_cost.py``.
+the machine code beside this file, so later processes load it in a fraction of a second.
+Each leg is walked cell by cell with an exact fixed-point Bresenham loop (no arrays per
+leg), so the work is the cells the legs cross, whatever the size of the map. The
+definitions are in :mod:`mavplan.cost`'s docstring; ``tests/reference_cost.py`` is the
+numpy reference the tests hold it equal to.
 """
 
 from __future__ import annotations

@@ -26,6 +26,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from .errors import ScenarioError
+from .fileio import read_text
 from .problem import GeoPoint
 from .zones import DangerZone, read_zones_geojson, zone_from_mapping
 
@@ -50,11 +51,7 @@ def load_scenario(path: str | Path) -> Scenario:
     """Read a scenario TOML file. Raises :class:`ScenarioError` on anything malformed."""
     p = Path(path)
     try:
-        doc = tomllib.loads(p.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise ScenarioError(f"scenario file not found: {p}") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ScenarioError(f"cannot read scenario {p}: {exc}") from None
+        doc = tomllib.loads(read_text(p, "scenario file", ScenarioError))
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(f"{p}: not valid TOML ({exc})") from None
     unknown = sorted(set(doc) - _KEYS)

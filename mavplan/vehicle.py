@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import InputError
+from .fileio import read_text
 
 G_MPS2 = 9.80665
 
@@ -88,12 +89,7 @@ PARAMS = {
 def read_params(path: str | Path) -> dict[str, float]:
     """An ArduPilot parameter file as ``{NAME: value}``."""
     p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8", errors="replace")
-    except FileNotFoundError:
-        raise InputError(f"parameter file not found: {p}") from None
-    except OSError as exc:
-        raise InputError(f"cannot read parameter file {p}: {exc.strerror}") from None
+    text = read_text(p, "parameter file")
     params = {}
     for n, line in enumerate(text.splitlines(), start=1):
         line = line.split("#", 1)[0].strip()

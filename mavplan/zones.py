@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import ZoneError
+from .fileio import read_text
 from .geodesy import LocalFrame
 
 
@@ -59,11 +60,7 @@ def read_zones_geojson(path: str | Path) -> list[DangerZone]:
     """Read a GeoJSON FeatureCollection of Point features with ``radius_m`` or ``diameter_m``."""
     p = Path(path)
     try:
-        doc = json.loads(p.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise ZoneError(f"zones file not found: {p}") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ZoneError(f"cannot read zones file {p}: {exc}") from None
+        doc = json.loads(read_text(p, "zones file", ZoneError))
     except json.JSONDecodeError as exc:
         raise ZoneError(f"{p}: not valid JSON ({exc.msg} at line {exc.lineno})") from None
     if not isinstance(doc, dict) or doc.get("type") != "FeatureCollection":

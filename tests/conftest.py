@@ -24,6 +24,28 @@ def dems() -> Path:
     return DEMS
 
 
+def write_without_crs(src_path: Path, dst_path: Path) -> Path:
+    """A copy of a DEM's heights and transform with no CRS (GDAL's warning about it silenced)."""
+    import warnings
+
+    import rasterio
+
+    with rasterio.open(src_path) as ds, warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        with rasterio.open(
+            dst_path,
+            "w",
+            driver="GTiff",
+            width=ds.width,
+            height=ds.height,
+            count=1,
+            dtype="int16",
+            transform=ds.transform,
+        ) as dst:
+            dst.write(ds.read(1), 1)
+    return dst_path
+
+
 def flat_terrain(rows: int = 50, cols: int = 50, cell_m: float = 10.0, height_m: float = 100.0) -> TerrainGrid:
     """A flat grid whose cell (r, c) has its centre at x = 10 c + 5, y = -(10 r + 5)."""
     return TerrainGrid(np.full((rows, cols), height_m), 0.0, 0.0, cell_m, LocalFrame(0.0, 0.0))

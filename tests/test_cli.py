@@ -6,7 +6,6 @@ import json
 import os
 import subprocess
 import sys
-import warnings
 from pathlib import Path
 
 import numpy as np
@@ -20,7 +19,7 @@ from mavplan.cli import main
 from mavplan.formats import read_wpl
 from mavplan.scenario import load_scenario
 
-from .conftest import MISSIONS, SCENARIOS
+from .conftest import MISSIONS, SCENARIOS, write_without_crs
 
 GEOD = Geod(ellps="WGS84")
 QUICK = ["--swarm-size", "20", "--iterations", "30", "--waypoints", "3"]
@@ -263,19 +262,7 @@ def test_bad_input_is_one_line_exit_2_and_no_file(case, tmp_path, dems):
             }
         )
     )
-    with rasterio.open(dems / "daklak.tif") as ds, warnings.catch_warnings():
-        warnings.simplefilter("ignore")  # GDAL warns that the file has no CRS: that is the point
-        with rasterio.open(
-            tmp_path / "nocrs.tif",
-            "w",
-            driver="GTiff",
-            width=ds.width,
-            height=ds.height,
-            count=1,
-            dtype="int16",
-            transform=ds.transform,
-        ) as dst:
-            dst.write(ds.read(1), 1)
+    write_without_crs(dems / "daklak.tif", tmp_path / "nocrs.tif")
     (tmp_path / "truncated.tif").write_bytes((dems / "daklak.tif").read_bytes()[:100_000])
     common = f'dem = "{dems}/daklak.tif"\nstart = [13.21, 108.005]\ngoal = [13.262, 108.105]\n[planner]\n'
     (tmp_path / "badtype.toml").write_text(common + 'corridor = "false"\n')

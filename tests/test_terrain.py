@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import warnings
-
 import numpy as np
 import pytest
 import rasterio
@@ -18,6 +16,8 @@ from mavplan.geodesy import LocalFrame
 from mavplan.planner import PlanSettings, plan_mission
 from mavplan.problem import GeoPoint, build_problem
 from mavplan.terrain import dem_bounds_local, dem_centre_deg, load_terrain
+
+from .conftest import write_without_crs  # noqa: E402
 
 GEOD = Geod(ellps="WGS84")
 SHIPPED = ["daklak.tif", "ngoanmuc.tif", "danang.tif"]
@@ -167,21 +167,7 @@ def test_srtm_hgt_tile(dems, tmp_path):
 
 
 def test_dem_without_crs_needs_dem_crs(dems, tmp_path):
-    bare = tmp_path / "bare.tif"
-    with rasterio.open(dems / "daklak.tif") as ds:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            with rasterio.open(
-                bare,
-                "w",
-                driver="GTiff",
-                width=ds.width,
-                height=ds.height,
-                count=1,
-                dtype="int16",
-                transform=ds.transform,
-            ) as dst:
-                dst.write(ds.read(1), 1)
+    bare = write_without_crs(dems / "daklak.tif", tmp_path / "bare.tif")
     start, goal = GeoPoint(13.21, 108.005), GeoPoint(13.262, 108.105)
     with pytest.raises(DEMError, match="no CRS"):
         build_problem([bare], start, goal)

@@ -12,7 +12,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from ..errors import InputError
-from ..fileio import write_text_atomic
+from ..fileio import read_text, write_text_atomic
 from ..mission import MissionItem
 
 HEADER = "QGC WPL 110"
@@ -70,10 +70,4 @@ def parse_wpl(text: str, name: str = "mission") -> list[MissionItem]:
 def read_wpl(path: str | Path) -> list[MissionItem]:
     """Read a QGC WPL 110 file."""
     p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise InputError(f"mission file not found: {p}") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise InputError(f"cannot read mission file {p}: {exc}") from None
-    return parse_wpl(text, p.name)
+    return parse_wpl(read_text(p, "mission file"), p.name)
