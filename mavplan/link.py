@@ -207,10 +207,17 @@ class MissionLink:
                 source_component=source_component,
                 dialect="ardupilotmega",
                 autoreconnect=False,
+                retries=1,  # one connection attempt: no "sleeping" retries printed by pymavlink
             )
         except Exception as exc:  # pymavlink raises many kinds for a bad string or port
             raise LinkError(f"cannot open {connect!r}: {exc}") from None
         self.connect_string = connect
+        if isinstance(self.conn, mavutil.mavtcp):  # pymavlink would print and retry forever on a closed peer
+
+            def closed() -> None:
+                raise LinkError(f"the vehicle closed the connection {connect}")
+
+            self.conn.handle_eof = self.conn.handle_disconnect = closed
         try:
             self.target_system, self.target_component = self._wait_heartbeat(heartbeat_timeout_s)
         except BaseException:

@@ -237,3 +237,27 @@ def test_compare_treats_nan_as_different_from_a_number():
     b = [MissionItem(0, 0, 16), MissionItem(1, 6, 16, param4=90.0, lat_deg=1.0, lon_deg=2.0, alt_m=100.0)]
     assert compare_missions(a, b) == ["item 1: param4 nan != 90"]
     assert compare_missions(a, a) == []
+
+
+def test_a_tcp_peer_that_closes_or_refuses_is_one_line(missions):
+    import socket
+    import threading
+
+    path, _ = missions["daklak"]
+    server = socket.socket()
+    server.bind(("127.0.0.1", 0))
+    server.listen(1)
+    port = server.getsockname()[1]
+
+    def accept_and_close():
+        conn, _ = server.accept()
+        time.sleep(0.3)
+        conn.close()
+
+    threading.Thread(target=accept_and_close, daemon=True).start()
+    code, out, err, seconds = mavplan("upload", path, "--connect", f"tcp:127.0.0.1:{port}", "--heartbeat-timeout", 3)
+    assert code == 1 and err == f"mavplan: error: the vehicle closed the connection tcp:127.0.0.1:{port}\n"
+    assert out == "" and seconds < 10
+    server.close()
+    code, _, err, _ = mavplan("upload", path, "--connect", f"tcp:127.0.0.1:{port}")
+    assert code == 1 and err.startswith("mavplan: error: cannot open") and len(err.splitlines()) == 1
