@@ -56,6 +56,8 @@ class Leg:
     #: turn at the leg's end: the room it needs and the room this leg leaves it
     turn_needed_m: float = 0.0
     turn_room_m: float = math.inf
+    #: some of what the aircraft flies on this leg lies where the DEM has no data
+    off_dem: bool = False
 
     @property
     def turn_ok(self) -> bool:
@@ -91,7 +93,8 @@ class MissionCheck:
 
     @property
     def steepest(self) -> Leg | None:
-        return max(self.legs, key=lambda leg: abs(leg.gradient) / max(leg.gradient_limit, 1e-9), default=None)
+        flown = [leg for leg in self.legs if leg.kind != "landing"]
+        return max(flown, key=lambda leg: abs(leg.gradient) / max(leg.gradient_limit, 1e-9), default=None)
 
     @property
     def tightest_turn(self) -> Leg | None:
@@ -99,29 +102,63 @@ class MissionCheck:
         return max(turns, key=lambda leg: leg.turn_needed_m / max(leg.turn_room_m, 1e-9), default=None)
 
 
+#: frames a position may be given in: GLOBAL (2 = MISSION, read as GLOBAL as ArduPilot does),
+#: above home, above terrain, and their _INT twins
+POSITION_FRAMES = {0, 2, 3, 5, 6, 10, 11}
+DO_JUMP = 177
+
+
 def resolve_path(items: Sequence[MissionItem], terrain_amsl: Callable[[float, float], float], limits: VehicleLimits):
-    """The flown points ``[(seq, lat, lon, alt AMSL, kind, loiter radius)]`` of a mission, home first."""
+    """The flown points ``[(seq, lat, lon, alt AMSL, kind, loiter radius)]`` of a mission, home first.
+
+    Stops at RTL (a return to home at RTL_ALTITUDE, or the current altitude if that is
+    negative) or NAV_LAND. A NAV_TAKEOFF climbs over home whatever its lat/lon, as ArduPlane does.
+
+    Raises:
+        InputError: a position or altitude that is not a finite number, an unsupported frame,
+            a home without position.
+    """
+    from .errors import InputError
+
     if not items:
-        raise ValueError("the mission is empty")
+        raise InputError("the mission is empty")
     home = items[0]
-    points = [(home.seq, home.lat_deg, home.lon_deg, home.alt_m, "home", 0.0)]
+    if (home.lat_deg, home.lon_deg) == (0.0, 0.0) or not all(
+        map(math.isfinite, (home.lat_deg, home.lon_deg, home.alt_m))
+    ):
+        raise InputError("item 0 (home) has no valid position")
+    # home's altitude is item 0's when absolute; a home written "0 m above home" (some tools)
+    # is taken to be on the ground the DEM gives there
+    home_alt = home.alt_m if home.frame in (0, 2, 5) else terrain_amsl(home.lat_deg, home.lon_deg)
+    points = [(home.seq, home.lat_deg, home.lon_deg, home_alt, "home", 0.0)]
     for it in items[1:]:
         if it.command == Command.NAV_RETURN_TO_LAUNCH:
-            points.append(
-                (it.seq, home.lat_deg, home.lon_deg, home.alt_m + limits.rtl_altitude_m, "rtl", limits.loiter_radius_m)
-            )
+            alt = points[-1][3] if limits.rtl_altitude_m < 0 else home_alt + limits.rtl_altitude_m
+            points.append((it.seq, home.lat_deg, home.lon_deg, alt, "rtl", limits.loiter_radius_m))
             break
         if it.command not in NAV_POSITION:
             continue
-        lat, lon = (it.lat_deg, it.lon_deg) if (it.lat_deg, it.lon_deg) != (0.0, 0.0) else points[-1][1:3]
+        values = (it.lat_deg, it.lon_deg, it.alt_m, it.param2, it.param3)
+        if not all(map(math.isfinite, values)) or abs(it.lat_deg) > 90 or abs(it.lon_deg) > 180:
+            raise InputError(f"item {it.seq} has a position, altitude or radius that is not a valid number")
+        if it.frame not in POSITION_FRAMES:
+            raise InputError(f"item {it.seq} uses frame {it.frame}, which an autopilot does not fly to")
+        if it.command == Command.NAV_TAKEOFF:
+            lat, lon = home.lat_deg, home.lon_deg
+        elif (it.lat_deg, it.lon_deg) == (0.0, 0.0):  # "here": the previous position
+            lat, lon = points[-1][1], points[-1][2]
+        else:
+            lat, lon = it.lat_deg, it.lon_deg
         if it.frame in (Frame.GLOBAL_RELATIVE_ALT, Frame.GLOBAL_RELATIVE_ALT_INT):
-            alt = it.alt_m + home.alt_m
+            alt = it.alt_m + home_alt
         elif it.frame in (Frame.GLOBAL_TERRAIN_ALT, Frame.GLOBAL_TERRAIN_ALT_INT):
             alt = it.alt_m + terrain_amsl(lat, lon)
         else:
             alt = it.alt_m
         kind = {22: "takeoff", 21: "landing"}.get(int(it.command), "loiter" if it.command in LOITERS else "wp")
-        radius = (abs(it.param3) or limits.loiter_radius_m) if it.command in LOITERS else 0.0
+        radius = 0.0
+        if it.command in LOITERS:  # LOITER_TO_ALT keeps its radius in param 2, the others in param 3
+            radius = abs(it.param2 if it.command == 31 else it.param3) or limits.loiter_radius_m
         points.append((it.seq, lat, lon, alt, kind, radius))
         if it.command == Command.NAV_LAND:
             break
@@ -146,23 +183,27 @@ def check_mission(
     pts = [np.array([float(x), float(y), p[3]]) for (x, y), p in zip(xy, points)]
     result = MissionCheck([], float(clearance_m), limits)
     home_m = pts[0]
+    if any(it.command == DO_JUMP for it in items):
+        result.problems.append("the mission has DO_JUMP (177) items: the check does not follow jumps")
 
-    # the flown polyline, from the takeoff point at home; a point repeating the previous
-    # position (a loiter at the last waypoint, a takeoff at home) is merged into it
-    flown, seqs, kinds, radii = [], [], [], []
+    # The flown polyline from the takeoff point at home. A point that repeats the previous
+    # position (a loiter at the last waypoint, a takeoff at home) is merged into it: the
+    # aircraft arrives at the first altitude (z_in) and leaves at the last (z_out).
+    flown, seqs, kinds, radii = [], [], [], []  # flown: [x, y, z_in, z_out]
     for p, (seq, *_latlonalt, kind, radius) in zip(pts[1:], points[1:]):
         if not flown and kind != "takeoff":  # no NAV_TAKEOFF: the aircraft starts in the air over home
-            flown.append(np.array([home_m[0], home_m[1], p[2]]))
+            flown.append(np.array([home_m[0], home_m[1], p[2], p[2]]))
             seqs.append(points[0][0])
             kinds.append("start")
             radii.append(0.0)
         if flown and np.allclose(flown[-1][:2], p[:2], atol=0.01) and kind != "landing":
-            flown[-1] = p.copy()
+            flown[-1][3] = p[2]
             seqs[-1] = seq
-            kinds[-1] = kinds[-1] if kind == "wp" else kind
+            if kinds[-1] not in ("takeoff", "start") and kind != "wp":
+                kinds[-1] = kind
             radii[-1] = max(radii[-1], radius)
             continue
-        flown.append(p.copy())
+        flown.append(np.array([p[0], p[1], p[2], p[2]]))
         seqs.append(seq)
         kinds.append(kind)
         radii.append(radius)
@@ -172,8 +213,9 @@ def check_mission(
 
     takeoff_run = 0.0
     if kinds[0] == "takeoff":
-        takeoff_run = max(flown[0][2] - home_m[2], 0.0) / limits.climb_gradient
-        result.climb_out_clearance_m = _climb_out(terrain, home_m, flown[0], flown[1], takeoff_run)
+        first = np.array([flown[0][0], flown[0][1], flown[0][2]])
+        takeoff_run = max(first[2] - home_m[2], 0.0) / limits.climb_gradient
+        result.climb_out_clearance_m = _climb_out(terrain, home_m, first, flown[1][:3], takeoff_run)
         if result.climb_out_clearance_m < 0:
             result.problems.append(
                 f"the climb-out from home meets terrain {-result.climb_out_clearance_m:.0f} m above the "
@@ -190,7 +232,8 @@ def check_mission(
 
     step_m = terrain.cell_m / 4
     for j in range(len(flown) - 1):
-        a, b = flown[j], flown[j + 1]
+        a = np.array([flown[j][0], flown[j][1], flown[j][3]])  # leaves at z_out
+        b = np.array([flown[j + 1][0], flown[j + 1][1], flown[j + 1][2]])  # arrives at z_in
         kind = {"rtl": "rtl", "landing": "landing"}.get(kinds[j + 1], "leg")
         leg = Leg(j + 1, kind, seqs[j], seqs[j + 1], a, b)
         leg.run_m = float(np.hypot(*(b[:2] - a[:2])))
@@ -198,9 +241,8 @@ def check_mission(
         dz = float(b[2] - a[2])
         leg.gradient = dz / flown_run if flown_run > 0 else (math.inf if dz else 0.0) * np.sign(dz)
         leg.gradient_limit = limits.climb_gradient if dz > 0 else limits.sink_gradient
-        start_room = rooms[j]
         leg.turn_needed_m = rooms[j + 1]
-        leg.turn_room_m = leg.run_m - start_room
+        leg.turn_room_m = leg.run_m - rooms[j]
         if len(zones_m):
             leg.zone_m = float(zone_fractions(a[None, :2], b[None, :2], zones_m).sum() * np.linalg.norm(b - a))
         start = a if j else _point_along(a, b, takeoff_run, a[2])
@@ -208,26 +250,34 @@ def check_mission(
             _clearance(terrain, leg, _samples(start, b, step_m))
         result.legs.append(leg)
 
-    # the fillet arcs actually flown at each turn, and the loiter circles
+    # the fillet arcs flown at each turn, and the loiter circles (never tighter than R), at
+    # the lower of the altitudes they join; both also for zones
     for j in range(1, len(flown) - 1):
-        arc = _fillet(flown[j - 1], flown[j], flown[j + 1], limits.turn_radius_m, step_m)
+        a3 = np.array([flown[j - 1][0], flown[j - 1][1], flown[j - 1][3]])
+        w3 = np.array([flown[j][0], flown[j][1], min(flown[j][2], flown[j][3])])
+        b3 = np.array([flown[j + 1][0], flown[j + 1][1], flown[j + 1][2]])
+        arc = _fillet(a3, w3, b3, limits.turn_radius_m, step_m)
         if arc is not None and kinds[j + 1] != "landing":
             _clearance(terrain, result.legs[j - 1], arc)
+            result.legs[j - 1].zone_m += _zone_length(arc, zones_m, step_m)
     for j, radius in enumerate(radii):
         if radius > 0:
-            circle = _circle(flown[j], radius, step_m)
+            centre = np.array([flown[j][0], flown[j][1], min(flown[j][2], flown[j][3])])
+            circle = _circle(centre, max(radius, limits.turn_radius_m), step_m)
             target = result.legs[j - 1] if j else result.legs[0]
             _clearance(terrain, target, circle)
+            target.zone_m += _zone_length(circle, zones_m, step_m)
 
     for leg in result.legs:
         if leg.kind == "landing":
             result.notes.append(f"leg {leg.index} is the landing approach: its clearance is not checked")
             continue
-        name = (
-            f"the RTL return (leg {leg.index}, {limits.rtl_altitude_m:g} m above home)"
-            if leg.kind == "rtl"
-            else f"leg {leg.index}"
-        )
+        name = f"leg {leg.index}"
+        if leg.kind == "rtl":
+            at = "its altitude" if limits.rtl_altitude_m < 0 else f"{limits.rtl_altitude_m:g} m above home"
+            name = f"the RTL return (leg {leg.index}, at {at})"
+        if leg.off_dem:
+            result.problems.append(f"{name} (or its turn or loiter) leaves the area the DEM covers")
         if leg.min_clearance_m < clearance_m - 1e-6:
             result.problems.append(f"{name} passes {leg.min_clearance_m:.1f} m above terrain (needs {clearance_m:g} m)")
         if leg.zone_m > 0:
@@ -246,6 +296,14 @@ def check_mission(
     return result
 
 
+def _zone_length(pts: np.ndarray, zones_m: np.ndarray, step_m: float) -> float:
+    """About how much of a sampled curve lies inside the zones (samples inside times the step)."""
+    if not len(zones_m):
+        return 0.0
+    d = np.hypot(pts[:, None, 0] - zones_m[None, :, 0], pts[:, None, 1] - zones_m[None, :, 1])
+    return float((d < zones_m[None, :, 2] / 2).any(axis=1).sum() * step_m)
+
+
 def _point_along(a: np.ndarray, b: np.ndarray, run_m: float, z: float) -> np.ndarray:
     d = b[:2] - a[:2]
     n = np.hypot(*d)
@@ -261,6 +319,16 @@ def _samples(a: np.ndarray, b: np.ndarray, step_m: float) -> np.ndarray:
 
 def _clearance(terrain: TerrainGrid, leg: Leg, pts: np.ndarray) -> None:
     """Lower ``leg.min_clearance_m`` to the lowest clearance of ``pts`` over the highest nearby cell."""
+    col, row = terrain.fractional_index(pts[:, 0], pts[:, 1])
+    rows, cols = terrain.shape
+    on_grid = (col >= -0.5) & (col <= cols - 0.5) & (row >= -0.5) & (row <= rows - 0.5)
+    if not on_grid.all() or (
+        terrain.known is not None
+        and not terrain.known[
+            np.clip(np.round(row).astype(int), 0, rows - 1), np.clip(np.round(col).astype(int), 0, cols - 1)
+        ].all()
+    ):
+        leg.off_dem = True
     ground = terrain.highest_near(pts[:, 0], pts[:, 1])
     clearance = pts[:, 2] - ground
     k = int(np.argmin(clearance))
@@ -339,9 +407,17 @@ def check_against_dem(
     limits = limits or VehicleLimits()
     if not items:
         raise InputError("the mission has no items")
-    positioned = [it for it in items if (it.lat_deg, it.lon_deg) != (0.0, 0.0)]
-    if not positioned:
-        raise InputError("the mission has no item with a position")
+    flown = []
+    for it in items:  # what the aircraft flies to: home, NAV commands, up to RTL or NAV_LAND
+        if it.seq == items[0].seq or it.command in NAV_POSITION:
+            if (it.lat_deg, it.lon_deg) != (0.0, 0.0) and it.command != Command.NAV_TAKEOFF:
+                flown.append(it)
+        if it.command in (Command.NAV_RETURN_TO_LAUNCH, Command.NAV_LAND):
+            break
+    resolve_path(items, lambda lat, lon: 0.0, limits)  # refuses bad numbers and frames before any reading
+    if len(flown) < 2 and not any(it.command == Command.NAV_RETURN_TO_LAUNCH for it in items):
+        raise InputError("the mission has no leg to fly (it needs home and a position to fly to)")
+    positioned = flown
     lat = np.array([it.lat_deg for it in positioned])
     lon = np.array([it.lon_deg for it in positioned])
     frame = LocalFrame(float((lat.min() + lat.max()) / 2), float((lon.min() + lon.max()) / 2))
@@ -350,7 +426,8 @@ def check_against_dem(
     for it, xi, yi in zip(positioned, x, y):
         if not coverage.contains(float(xi), float(yi)):
             raise DEMError(f"item {it.seq} at {it.lat_deg:.6f},{it.lon_deg:.6f} is outside the DEM")
-    reach = margin_m + max(limits.loiter_radius_m, *(abs(it.param3) for it in items if it.command in LOITERS), 0.0)
+    radii = [abs(it.param2 if it.command == 31 else it.param3) for it in items if it.command in LOITERS]
+    reach = margin_m + max(limits.loiter_radius_m, limits.turn_radius_m, *radii, 0.0)
     area = Bounds(float(x.min()), float(y.min()), float(x.max()), float(y.max())).expand(reach).intersect(coverage)
     terrain = load_terrain(dem_paths, frame, area, dem_crs=dem_crs)
     return check_mission(items, terrain, zones_to_local(zones, frame), limits, clearance_m), terrain

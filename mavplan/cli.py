@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import sys
 import tempfile
 import time
@@ -385,8 +386,8 @@ def check(mission, dems, dem_crs, zones, clearance_m, **vehicle) -> None:
     from .formats import read_wpl
     from .zones import read_zones_geojson
 
-    if clearance_m < 0:
-        raise InputError(f"clearance must be >= 0 m, got {clearance_m:g}")
+    if not (clearance_m >= 0 and math.isfinite(clearance_m)):
+        raise InputError(f"clearance must be a number >= 0 m, got {clearance_m:g}")
     items = read_wpl(mission)
     zone_list = read_zones_geojson(zones) if zones else []
     result, terrain = check_against_dem(
@@ -399,15 +400,20 @@ def check(mission, dems, dem_crs, zones, clearance_m, **vehicle) -> None:
     for leg in result.legs:
         lat, lon = terrain.frame.to_geo(*leg.lowest_at_m)
         turn = f"{leg.turn_needed_m:.0f}/{max(leg.turn_room_m, 0):.0f}" if leg.turn_needed_m else "-"
-        flags = "".join(
-            f
-            for f, bad in (
-                (" CLEARANCE", leg.kind != "landing" and leg.min_clearance_m < clearance_m - 1e-6),
-                (" ZONE", leg.zone_m > 0),
-                (" GRADIENT", not leg.gradient_ok),
-                (" TURN", not leg.turn_ok),
+        flags = (
+            ""
+            if leg.kind == "landing"
+            else "".join(
+                f
+                for f, bad in (
+                    (" CLEARANCE", leg.kind != "landing" and leg.min_clearance_m < clearance_m - 1e-6),
+                    (" ZONE", leg.zone_m > 0),
+                    (" OFF-DEM", leg.off_dem),
+                    (" GRADIENT", not leg.gradient_ok),
+                    (" TURN", not leg.turn_ok),
+                )
+                if bad
             )
-            if bad
         )
         click.echo(
             f"{leg.index:3d} {leg.start_seq:>3}-{leg.end_seq:<3} {leg.run_m:9.0f} {100 * leg.gradient:8.1f}%"

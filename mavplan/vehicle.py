@@ -31,12 +31,15 @@ class VehicleLimits:
     sink_max_mps: float = 5.0
     wp_radius_m: float = 90.0
     loiter_radius_m: float = 60.0
+    #: RTL's altitude above home; negative: return at the current altitude (ArduPilot's -1)
     rtl_altitude_m: float = 100.0
     wind_mps: float = 0.0
 
     def __post_init__(self) -> None:
         for f in fields(self):
             v = getattr(self, f.name)
+            if f.name == "rtl_altitude_m" and isinstance(v, (int, float)) and v < 0:
+                continue  # ArduPilot's -1: return at the current altitude
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
                 raise InputError(f"{f.name} must be a non-negative number, got {v!r}")
         if self.airspeed_mps <= 0:
@@ -111,7 +114,5 @@ def limits_from_params(params: dict[str, float] | None = None, **overrides) -> V
     for name, value in (params or {}).items():
         if name in PARAMS:
             field, scale = PARAMS[name]
-            if field == "rtl_altitude_m" and name == "RTL_ALTITUDE" and value < 0:
-                continue  # -1: "keep the current altitude"
             values[field] = value * scale
     return VehicleLimits().updated(**values).updated(**overrides)

@@ -239,3 +239,83 @@ def test_check_bad_input(tmp_path, flat_dem):
     far = mission([(HOME[0], HOME[1], 100), (HOME[0] + 1.0, HOME[1], 100)])
     r = run_check(tmp_path, far, flat_dem)
     assert r.exit_code == 2 and "is outside the DEM" in r.output
+
+
+def test_a_loiter_climb_at_the_last_waypoint_keeps_the_arriving_altitude(tmp_path, flat_dem):
+    items = mission(GOOD[:3])
+    la, lo, alt = GOOD[2]
+    items.insert(-1, MissionItem(len(items) - 1, Frame.GLOBAL_RELATIVE_ALT, 31, lat_deg=la, lon_deg=lo, alt_m=700))
+    items = [
+        MissionItem(
+            i,
+            *(
+                getattr(it, f)
+                for f in (
+                    "frame",
+                    "command",
+                    "param1",
+                    "param2",
+                    "param3",
+                    "param4",
+                    "lat_deg",
+                    "lon_deg",
+                    "alt_m",
+                    "current",
+                    "autocontinue",
+                )
+            ),
+        )
+        for i, it in enumerate(items)
+    ]
+    r = run_check(tmp_path, items, flat_dem)
+    assert r.exit_code == 0, r.output  # climbing 580 m in the loiter is no 20 % climb on leg 2
+
+
+def test_jumps_unknown_frames_and_bad_numbers(tmp_path, flat_dem):
+    jump = mission(GOOD) + [MissionItem(6, 0, 177, param1=2, param2=1)]
+    r = run_check(tmp_path, jump, flat_dem)
+    assert r.exit_code == 1 and "DO_JUMP" in r.output
+    local = mission(GOOD, frame=4)
+    r = run_check(tmp_path, local, flat_dem)
+    assert r.exit_code == 2 and "frame 4" in r.output
+    nan = mission([(HOME[0], HOME[1], 100), (north(3000), HOME[1], float("nan"))])
+    r = run_check(tmp_path, nan, flat_dem)
+    assert r.exit_code == 2 and "not a valid number" in r.output
+    r = run_check(tmp_path, mission(GOOD), flat_dem, "--clearance", "nan")
+    assert r.exit_code == 2
+    roi = mission(GOOD) + [MissionItem(6, 0, 201, lat_deg=HOME[0] + 3, lon_deg=HOME[1])]  # never flown to
+    assert run_check(tmp_path, roi, flat_dem).exit_code == 0
+
+
+def test_a_loiter_tighter_than_the_turn_radius_is_checked_at_the_radius(tmp_path, flat_dem):
+    la, lo, _ = GOOD[-1]
+    zone = {
+        "type": "FeatureCollection",
+        "features": [
+            {
+                "type": "Feature",
+                "properties": {"diameter_m": 20},
+                "geometry": {"type": "Point", "coordinates": [lo, la + 46 / M_PER_DEG]},
+            }
+        ],
+    }
+    zones = tmp_path / "z.geojson"
+    zones.write_text(json.dumps(zone))
+    items = mission(GOOD)
+    last = items[-1]
+    items[-1] = MissionItem(
+        last.seq, last.frame, last.command, param3=30, lat_deg=last.lat_deg, lon_deg=last.lon_deg, alt_m=last.alt_m
+    )
+    r = run_check(tmp_path, items, flat_dem, "--zones", zones)
+    assert r.exit_code == 1 and "inside danger zones" in r.output  # flown at R = 49 m, not 30 m
+
+
+def test_rtl_at_the_current_altitude(tmp_path, flat_dem):
+    params = tmp_path / "p.parm"
+    params.write_text("RTL_ALTITUDE -1\n")
+    items = mission(GOOD, end=Command.NAV_RETURN_TO_LAUNCH)
+    assert run_check(tmp_path, items, flat_dem, "--params", params).exit_code == 0
+    low = tmp_path / "low.parm"
+    low.write_text("RTL_ALTITUDE 20\n")  # 20 m above home: under the 50 m clearance on the way back
+    r = run_check(tmp_path, items, flat_dem, "--params", low)
+    assert r.exit_code == 1 and "the RTL return" in r.output
