@@ -431,3 +431,18 @@ def check_against_dem(
     area = Bounds(float(x.min()), float(y.min()), float(x.max()), float(y.max())).expand(reach).intersect(coverage)
     terrain = load_terrain(dem_paths, frame, area, dem_crs=dem_crs)
     return check_mission(items, terrain, zones_to_local(zones, frame), limits, clearance_m), terrain
+
+
+def terrain_lookup(items: Sequence[MissionItem], dem_paths: Sequence, margin_m: float = 500.0):
+    """``f(lat, lon) -> terrain AMSL`` from the DEM around a mission's positions."""
+    from .geodesy import LocalFrame
+    from .terrain import Bounds, dem_bounds_local, load_terrain
+
+    pos = [it for it in items if (it.lat_deg, it.lon_deg) != (0.0, 0.0)]
+    lat = np.array([it.lat_deg for it in pos])
+    lon = np.array([it.lon_deg for it in pos])
+    frame = LocalFrame(float((lat.min() + lat.max()) / 2), float((lon.min() + lon.max()) / 2))
+    x, y = frame.to_local(lat, lon)
+    area = Bounds(float(x.min()), float(y.min()), float(x.max()), float(y.max())).expand(margin_m)
+    terrain = load_terrain(dem_paths, frame, area.intersect(dem_bounds_local(dem_paths, frame)))
+    return lambda la, lo: float(terrain.height_at(*frame.to_local(la, lo)))

@@ -58,6 +58,14 @@ _VEHICLE_OPTIONS = [
 ]
 
 
+_format_option = click.option(
+    "--format",
+    "out_format",
+    type=click.Choice(["wpl", "plan", "geojson", "kml"]),
+    help="Output format [default: from the extension: .waypoints/.txt QGC WPL 110, .plan, .geojson, .kml].",
+)
+
+
 def _vehicle_options(f):
     for option in reversed(_VEHICLE_OPTIONS):
         f = option(f)
@@ -162,10 +170,13 @@ def main() -> None:
 @click.option("--fence", is_flag=True, default=False, help="With --upload: also upload the zones as exclusion fences.")
 @click.option("--baud", default=115200, show_default=True, help="With --upload to a serial port.")
 @_vehicle_options
-def plan(dems, dem_crs, scenario, start, goal, zones, out, paper, force, upload_to, fence, baud, **options) -> None:
+@_format_option
+def plan(
+    dems, dem_crs, scenario, start, goal, zones, out, paper, force, upload_to, fence, baud, out_format, **options
+) -> None:
     """Optimise a path from START to GOAL and write it as a mission file."""
     from .fileio import check_writable
-    from .formats import write_wpl
+    from .formats import format_of, write_mission
     from .planner import PlanSettings, plan_mission
     from .problem import GeoPoint
     from .scenario import demo_scenario, load_scenario
@@ -173,6 +184,7 @@ def plan(dems, dem_crs, scenario, start, goal, zones, out, paper, force, upload_
 
     t0 = time.perf_counter()
     check_writable(out)
+    format_of(out, out_format)  # an unknown --format fails before the work
     with tempfile.TemporaryDirectory(prefix="mavplan-") as tmp:
         if scenario is not None:
             sc = load_scenario(scenario)
@@ -205,8 +217,16 @@ def plan(dems, dem_crs, scenario, start, goal, zones, out, paper, force, upload_
                 f"no safe path found ({reasons}); nothing written (use --force to write it anyway)"
             )
         click.echo(f"mavplan: warning: writing an UNSAFE mission because of --force: {reasons}", err=True)
-    write_wpl(result.items, out)
-    click.echo(f"wrote {out} ({len(result.items)} items) in {time.perf_counter() - t0:.2f} s")
+    terrain, frame = result.problem.terrain, result.problem.frame
+    fmt = write_mission(
+        result.items,
+        out,
+        out_format,
+        zones=result.problem.zones,
+        terrain_amsl=lambda la, lo: float(terrain.height_at(*frame.to_local(la, lo))),
+        cruise_speed_mps=limits.airspeed_mps,
+    )
+    click.echo(f"wrote {out} ({fmt}, {len(result.items)} items) in {time.perf_counter() - t0:.2f} s")
     if upload_to:
         _upload(result.items, upload_to, fence=result.problem.zones if fence else (), baud=baud)
 
@@ -349,10 +369,10 @@ def _upload(items, connect, *, fence=(), verify=True, **link_options) -> None:
 @click.option("--zones", type=click.Path(path_type=Path), help="GeoJSON danger zones for --fence.")
 def upload(mission, connect, no_verify, fence, zones, **link_options) -> None:
     """Upload a QGC WPL 110 MISSION to a vehicle and verify it by reading it back."""
-    from .formats import read_wpl
+    from .formats import read_mission
     from .zones import read_zones_geojson
 
-    items = read_wpl(mission)
+    items = read_mission(mission)
     if fence and zones is None:
         raise InputError("--fence needs --zones (the danger zones to upload)")
     zone_list = read_zones_geojson(zones) if fence else []
@@ -383,12 +403,12 @@ def upload(mission, connect, no_verify, fence, zones, **link_options) -> None:
 def check(mission, dems, dem_crs, zones, clearance_m, **vehicle) -> None:
     """Check any QGC WPL 110 MISSION: terrain clearance, zones, turns and climbs. Exit 1 if it fails."""
     from .check import check_against_dem
-    from .formats import read_wpl
+    from .formats import read_mission
     from .zones import read_zones_geojson
 
     if not (clearance_m >= 0 and math.isfinite(clearance_m)):
         raise InputError(f"clearance must be a number >= 0 m, got {clearance_m:g}")
-    items = read_wpl(mission)
+    items = read_mission(mission)
     zone_list = read_zones_geojson(zones) if zones else []
     result, terrain = check_against_dem(
         items, list(dems), zones=zone_list, limits=_limits(**vehicle), clearance_m=clearance_m, dem_crs=dem_crs
@@ -437,18 +457,55 @@ def check(mission, dems, dem_crs, zones, clearance_m, **vehicle) -> None:
 
 @main.command()
 @_link_options
-@click.option("--out", required=True, type=click.Path(path_type=Path), help="QGC WPL 110 file to write.")
-def download(connect, out, **link_options) -> None:
-    """Read the mission on board a vehicle into a QGC WPL 110 file."""
+@click.option(
+    "--out",
+    required=True,
+    type=click.Path(path_type=Path),
+    help="File to write: QGC WPL 110, or .plan, .geojson, .kml by extension or --format.",
+)
+@_format_option
+def download(connect, out, out_format, **link_options) -> None:
+    """Read the mission on board a vehicle into a mission file."""
     from .fileio import check_writable
-    from .formats import write_wpl
+    from .formats import format_of, write_mission
     from .link import MissionLink
 
     check_writable(out)
+    format_of(out, out_format)
     with MissionLink(connect, progress=_progress("items"), **link_options) as link:
         items, stats = link.download()
-    write_wpl(items, out)
+    write_mission(items, out, out_format)
     click.echo(f"downloaded {len(items)} items in {stats.elapsed_s:.2f} s ({_retries(stats)}); wrote {out}")
+
+
+@main.command()
+@click.argument("source", type=click.Path(path_type=Path))
+@click.argument("target", type=click.Path(path_type=Path))
+@_format_option
+@click.option("--zones", type=click.Path(path_type=Path), help="GeoJSON danger zones to include (.plan fence, maps).")
+@click.option(
+    "--dem",
+    "dems",
+    multiple=True,
+    type=click.Path(path_type=Path),
+    help="DEM, for absolute altitudes of terrain-relative items in GeoJSON and KML.",
+)
+def convert(source, target, out_format, zones, dems) -> None:
+    """Convert a mission between QGC WPL 110 and .plan, or draw it as GeoJSON or KML."""
+    from .fileio import check_writable
+    from .formats import format_of, read_mission, write_mission
+    from .zones import read_zones_geojson
+
+    check_writable(target)
+    fmt = format_of(target, out_format)
+    items = read_mission(source)
+    terrain_amsl = None
+    if dems:
+        from .check import terrain_lookup
+
+        terrain_amsl = terrain_lookup(items, list(dems))
+    write_mission(items, target, fmt, zones=read_zones_geojson(zones) if zones else [], terrain_amsl=terrain_amsl)
+    click.echo(f"wrote {target} ({fmt}, {len(items)} items)")
 
 
 def _flight_line(check) -> str:

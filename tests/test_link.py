@@ -261,3 +261,17 @@ def test_a_tcp_peer_that_closes_or_refuses_is_one_line(missions):
     server.close()
     code, _, err, _ = mavplan("upload", path, "--connect", f"tcp:127.0.0.1:{port}")
     assert code == 1 and err.startswith("mavplan: error: cannot open") and len(err.splitlines()) == 1
+
+
+def test_upload_a_plan_file_and_download_as_plan(missions, vehicle, tmp_path):
+    path, _ = missions["langco"]
+    plan = tmp_path / "m.plan"
+    assert mavplan("convert", path, plan)[0] == 0
+    code, out, err, _ = mavplan("upload", plan, "--connect", f"udpout:127.0.0.1:{vehicle.port}")
+    assert code == 0 and "verified" in out, err
+    back = tmp_path / "back.plan"
+    code, _, err, _ = mavplan("download", "--connect", f"udpout:127.0.0.1:{vehicle.port}", "--out", back)
+    assert code == 0, err
+    from mavplan.formats import read_mission
+
+    assert compare_missions(read_wpl(path), read_mission(back), home_position=True) == []

@@ -1,0 +1,148 @@
+"""QGroundControl .plan, GeoJSON and KML: written, read back, and held to their specifications."""
+
+from __future__ import annotations
+
+import json
+import xml.etree.ElementTree as ET
+
+import pytest
+from click.testing import CliRunner
+
+from mavplan.cli import main
+from mavplan.errors import InputError
+from mavplan.formats import read_mission, read_wpl
+from mavplan.formats.qgcplan import parse_plan
+from mavplan.scenario import load_scenario
+from mavplan.zones import zones_to_geojson
+
+from .conftest import MISSIONS
+
+
+@pytest.fixture(scope="module")
+def planned(tmp_path_factory, dems):
+    """The Daklak mission as .waypoints and .plan (with its zones), from `mavplan plan`."""
+    d = tmp_path_factory.mktemp("f")
+    runner = CliRunner()
+    for name in ("m.waypoints", "m.plan"):
+        r = runner.invoke(main, ["plan", "--scenario", str(MISSIONS / "daklak.toml"), "--out", str(d / name)])
+        assert r.exit_code == 0, r.output
+    zones = d / "zones.geojson"
+    zones.write_text(json.dumps(zones_to_geojson(load_scenario(MISSIONS / "daklak.toml").zones)))
+    return d
+
+
+def test_plan_round_trip_equals_the_wpl_mission(planned):
+    assert read_mission(planned / "m.plan") == read_wpl(planned / "m.waypoints")
+
+
+def test_plan_has_the_fields_qgroundcontrol_documents(planned):
+    doc = json.loads((planned / "m.plan").read_text())
+    assert (doc["fileType"], doc["version"], type(doc["groundStation"])) == ("Plan", 1, str)
+    m = doc["mission"]
+    assert (m["version"], m["firmwareType"], m["vehicleType"]) == (2, 3, 1)
+    assert isinstance(m["cruiseSpeed"], float) and isinstance(m["hoverSpeed"], (int, float))
+    home = m["plannedHomePosition"]
+    assert len(home) == 3 and all(isinstance(v, float) for v in home)
+    wpl = read_wpl(planned / "m.waypoints")
+    assert home == [wpl[0].lat_deg, wpl[0].lon_deg, wpl[0].alt_m]
+    assert [it["doJumpId"] for it in m["items"]] == list(range(1, len(wpl)))
+    for item, ref in zip(m["items"], wpl[1:]):
+        assert item["type"] == "SimpleItem" and item["autoContinue"] is True
+        assert isinstance(item["command"], int) and isinstance(item["frame"], int)
+        assert item["params"] == [ref.param1, ref.param2, ref.param3, ref.param4, ref.lat_deg, ref.lon_deg, ref.alt_m]
+        assert item["AltitudeMode"] == 2 and item["Altitude"] == ref.alt_m and item["AMSLAltAboveTerrain"] is None
+    fence = doc["geoFence"]
+    assert fence["version"] == 2 and fence["polygons"] == []
+    assert doc["rallyPoints"] == {"version": 2, "points": []}
+
+
+def test_plan_fence_holds_the_zones(planned, tmp_path):
+    out = tmp_path / "z.plan"
+    r = CliRunner().invoke(
+        main, ["convert", str(planned / "m.waypoints"), str(out), "--zones", str(planned / "zones.geojson")]
+    )
+    assert r.exit_code == 0, r.output
+    circles = json.loads(out.read_text())["geoFence"]["circles"]
+    zones = load_scenario(MISSIONS / "daklak.toml").zones
+    assert [(c["circle"]["center"], c["circle"]["radius"], c["inclusion"], c["version"]) for c in circles] == [
+        ([z.lat_deg, z.lon_deg], z.radius_m, False, 1) for z in zones
+    ]
+
+
+def test_relative_frames_map_to_qgc_altitude_modes(tmp_path, dems):
+    out = tmp_path / "rel.plan"
+    r = CliRunner().invoke(
+        main, ["plan", "--scenario", str(MISSIONS / "daklak.toml"), "--out", str(out), "--frame", "relative"]
+    )
+    assert r.exit_code == 0, r.output
+    items = json.loads(out.read_text())["mission"]["items"]
+    assert {(i["frame"], i["AltitudeMode"]) for i in items} == {(3, 1)}
+
+
+def test_bad_plans_are_refused():
+    with pytest.raises(InputError, match="not a QGroundControl plan"):
+        parse_plan({"fileType": "Other"})
+    good_home = {"fileType": "Plan", "mission": {"plannedHomePosition": [1, 2, 3], "items": [{"type": "ComplexItem"}]}}
+    with pytest.raises(InputError, match="complex items"):
+        parse_plan(good_home)
+
+
+def test_geojson_is_rfc7946(planned, tmp_path):
+    out = tmp_path / "m.geojson"
+    r = CliRunner().invoke(
+        main, ["convert", str(planned / "m.waypoints"), str(out), "--zones", str(planned / "zones.geojson")]
+    )
+    assert r.exit_code == 0, r.output
+    doc = json.loads(out.read_text())
+    assert doc["type"] == "FeatureCollection"
+    wpl = read_wpl(planned / "m.waypoints")
+    line = doc["features"][0]["geometry"]
+    assert line["type"] == "LineString"
+    lon, lat, alt = line["coordinates"][0]
+    assert (lon, lat, alt) == (wpl[0].lon_deg, wpl[0].lat_deg, wpl[0].alt_m)  # [lon, lat, alt]
+    for f in doc["features"]:
+        assert f["type"] == "Feature" and isinstance(f["properties"], dict)
+        g = f["geometry"]
+        rings = (
+            g["coordinates"]
+            if g["type"] == "Polygon"
+            else [g["coordinates"]]
+            if g["type"] == "LineString"
+            else [[g["coordinates"]]]
+        )
+        for ring in rings:
+            for pos in ring:
+                assert -180 <= pos[0] <= 180 and -90 <= pos[1] <= 90 and len(pos) in (2, 3)
+        if g["type"] == "Polygon":
+            ring = g["coordinates"][0]
+            area2 = sum(x0 * y1 - x1 * y0 for (x0, y0), (x1, y1) in zip(ring[:-1], ring[1:]))
+            assert ring[0] == ring[-1] and len(ring) >= 4 and area2 > 0  # closed, counter-clockwise
+    assert sum(f["geometry"]["type"] == "Polygon" for f in doc["features"]) == 5
+
+
+def test_kml_parses_and_has_absolute_altitudes(planned, tmp_path):
+    out = tmp_path / "m.kml"
+    assert CliRunner().invoke(main, ["convert", str(planned / "m.plan"), str(out)]).exit_code == 0
+    ns = {"k": "http://www.opengis.net/kml/2.2"}
+    root = ET.parse(out).getroot()
+    line = root.find(".//k:LineString", ns)
+    assert line.find("k:altitudeMode", ns).text == "absolute" and line.find("k:extrude", ns).text == "1"
+    coords = [tuple(map(float, c.split(","))) for c in line.find("k:coordinates", ns).text.split()]
+    wpl = read_wpl(planned / "m.waypoints")
+    assert coords[0] == pytest.approx((wpl[0].lon_deg, wpl[0].lat_deg, wpl[0].alt_m), abs=1e-6)
+    assert min(c[2] for c in coords[1:]) > wpl[0].alt_m  # the flown points are above home's ground
+
+
+def test_check_reads_plan_files(planned, dems):
+    r = CliRunner().invoke(
+        main,
+        [
+            "check",
+            str(planned / "m.plan"),
+            "--dem",
+            str(dems / "daklak.tif"),
+            "--zones",
+            str(planned / "zones.geojson"),
+        ],
+    )
+    assert r.exit_code == 0 and "PASS" in r.output, r.output
