@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import math
 import sys
 import tempfile
@@ -171,8 +172,38 @@ def main() -> None:
 @click.option("--baud", default=115200, show_default=True, help="With --upload to a serial port.")
 @_vehicle_options
 @_format_option
+@click.option(
+    "--plot",
+    "plot_dir",
+    type=click.Path(path_type=Path),
+    help="Also draw the plan view, profile, 3D view and convergence into this folder.",
+)
+@click.option("--quiet", is_flag=True, default=False, help="No progress bar on stderr.")
+@click.option(
+    "--json",
+    "as_json",
+    is_flag=True,
+    default=False,
+    help="Print a machine-readable summary (costs, checks, timings, outputs) on stdout instead of text.",
+)
 def plan(
-    dems, dem_crs, scenario, start, goal, zones, out, paper, force, upload_to, fence, baud, out_format, **options
+    dems,
+    dem_crs,
+    scenario,
+    start,
+    goal,
+    zones,
+    out,
+    paper,
+    force,
+    upload_to,
+    fence,
+    baud,
+    out_format,
+    plot_dir,
+    quiet,
+    as_json,
+    **options,
 ) -> None:
     """Optimise a path from START to GOAL and write it as a mission file."""
     from .fileio import check_writable
@@ -208,11 +239,16 @@ def plan(
             if options["clearance_m"] is None:
                 options["clearance_m"] = 0.0
         settings = PlanSettings().updated(**(sc.settings if sc else {})).updated(dem_crs=dem_crs, **options)
-        result = plan_mission(dem_paths, start_pt, goal_pt, zone_list, settings, limits)
-    _print_summary(result)
+        bar = None if quiet else _optimise_progress()
+        result = plan_mission(dem_paths, start_pt, goal_pt, zone_list, settings, limits, progress=bar)
+    say = (lambda *a, **k: None) if as_json else click.echo
+    outputs: list[str] = []
+    _print_summary(result, say)
     if not result.feasible:
         reasons = "; ".join(result.check.problems) or "it hits terrain"
         if not force:
+            if as_json:
+                click.echo(json.dumps(_summary_json(result, outputs, written=False), indent=2))
             raise InfeasiblePlanError(
                 f"no safe path found ({reasons}); nothing written (use --force to write it anyway)"
             )
@@ -226,9 +262,27 @@ def plan(
         terrain_amsl=lambda la, lo: float(terrain.height_at(*frame.to_local(la, lo))),
         cruise_speed_mps=limits.airspeed_mps,
     )
-    click.echo(f"wrote {out} ({fmt}, {len(result.items)} items) in {time.perf_counter() - t0:.2f} s")
+    outputs.append(str(out))
+    say(f"wrote {out} ({fmt}, {len(result.items)} items) in {time.perf_counter() - t0:.2f} s")
+    if plot_dir is not None:
+        from .plots import mission_figures
+
+        r = result.result
+        files = mission_figures(
+            terrain,
+            result.path_m,
+            result.problem.zones_m,
+            result.problem.clearance_m,
+            plot_dir,
+            Path(out).stem,
+            history=(r.history_evaluations, r.history),
+        )
+        outputs += [str(f) for f in files]
+        say("wrote " + ", ".join(str(f) for f in files))
+    if as_json:
+        click.echo(json.dumps(_summary_json(result, outputs, written=True), indent=2))
     if upload_to:
-        _upload(result.items, upload_to, fence=result.problem.zones if fence else (), baud=baud)
+        _upload(result.items, upload_to, fence=result.problem.zones if fence else (), baud=baud, quiet=quiet)
 
 
 @main.command()
@@ -315,14 +369,16 @@ _LINK_OPTIONS = [
 
 
 def _link_options(f):
-    for option in reversed(_LINK_OPTIONS):
+    for option in reversed(
+        [*_LINK_OPTIONS, click.option("--quiet", is_flag=True, default=False, help="No progress line on stderr.")]
+    ):
         f = option(f)
     return f
 
 
-def _progress(label: str):
-    """An items-done/total line on stderr, redrawn in place on a terminal."""
-    tty = sys.stderr.isatty()
+def _progress(label: str, quiet: bool = False):
+    """An items-done/total line on stderr, redrawn in place on a terminal (none if ``quiet``)."""
+    tty = sys.stderr.isatty() and not quiet
 
     def show(done: int, total: int) -> None:
         if tty:
@@ -335,12 +391,12 @@ def _retries(stats) -> str:
     return f"{stats.resent} resends, {stats.restarts} restarts"
 
 
-def _upload(items, connect, *, fence=(), verify=True, **link_options) -> None:
+def _upload(items, connect, *, fence=(), verify=True, quiet=False, **link_options) -> None:
     from .link import MissionLink, MissionMismatch, upload_mission
     from .mission import fence_items
 
     fence = fence_items(fence)
-    with MissionLink(connect, progress=_progress("items"), **link_options) as link:
+    with MissionLink(connect, progress=_progress("items", quiet), **link_options) as link:
         click.echo(f"vehicle {link.target_system}:{link.target_component} on {connect}")
         try:
             report = upload_mission(link, items, fence=fence, verify=verify)
@@ -368,7 +424,7 @@ def _upload(items, connect, *, fence=(), verify=True, **link_options) -> None:
 @click.option("--fence", is_flag=True, default=False, help="Also upload the --zones as exclusion circle fences.")
 @click.option("--zones", type=click.Path(path_type=Path), help="GeoJSON danger zones for --fence.")
 def upload(mission, connect, no_verify, fence, zones, **link_options) -> None:
-    """Upload a QGC WPL 110 MISSION to a vehicle and verify it by reading it back."""
+    """Upload a MISSION (QGC WPL 110 or .plan) to a vehicle and verify it by reading it back."""
     from .formats import read_mission
     from .zones import read_zones_geojson
 
@@ -464,7 +520,7 @@ def check(mission, dems, dem_crs, zones, clearance_m, **vehicle) -> None:
     help="File to write: QGC WPL 110, or .plan, .geojson, .kml by extension or --format.",
 )
 @_format_option
-def download(connect, out, out_format, **link_options) -> None:
+def download(connect, out, out_format, quiet, **link_options) -> None:
     """Read the mission on board a vehicle into a mission file."""
     from .fileio import check_writable
     from .formats import format_of, write_mission
@@ -472,7 +528,7 @@ def download(connect, out, out_format, **link_options) -> None:
 
     check_writable(out)
     format_of(out, out_format)
-    with MissionLink(connect, progress=_progress("items"), **link_options) as link:
+    with MissionLink(connect, progress=_progress("items", quiet), **link_options) as link:
         items, stats = link.download()
     write_mission(items, out, out_format)
     click.echo(f"downloaded {len(items)} items in {stats.elapsed_s:.2f} s ({_retries(stats)}); wrote {out}")
@@ -508,6 +564,37 @@ def convert(source, target, out_format, zones, dems) -> None:
     click.echo(f"wrote {target} ({fmt}, {len(items)} items)")
 
 
+@main.command()
+@click.argument("mission", type=click.Path(path_type=Path))
+@click.option("--dem", "dems", multiple=True, required=True, type=click.Path(path_type=Path), help="DEM tile(s).")
+@click.option("--zones", type=click.Path(path_type=Path), help="GeoJSON danger zones.")
+@click.option("--clearance", "clearance_m", default=50.0, show_default=True, type=float, help="Clearance band, m.")
+@click.option("--out-dir", default="figures", show_default=True, type=click.Path(path_type=Path))
+def plot(mission, dems, zones, clearance_m, out_dir) -> None:
+    """Draw a MISSION over its terrain: plan view, elevation profile and 3D view (PNG and SVG)."""
+    from .check import check_against_dem
+    from .formats import read_mission
+    from .plots import mission_figures
+    from .zones import read_zones_geojson, zones_to_local
+
+    items = read_mission(mission)
+    zone_list = read_zones_geojson(zones) if zones else []
+    result, terrain = check_against_dem(items, list(dems), zones=zone_list, clearance_m=clearance_m)
+    path_m = _flown_path(result)
+    files = mission_figures(
+        terrain, path_m, zones_to_local(zone_list, terrain.frame), clearance_m, out_dir, Path(mission).stem
+    )
+    click.echo("wrote " + ", ".join(str(f) for f in files))
+
+
+def _flown_path(result):
+    import numpy as np
+
+    if not result.legs:
+        raise InputError("the mission has no leg to draw")
+    return np.array([result.legs[0].a_m, *(leg.b_m for leg in result.legs)])
+
+
 def _flight_line(check) -> str:
     turn, steep = check.tightest_turn, check.steepest
     parts = []
@@ -519,21 +606,72 @@ def _flight_line(check) -> str:
     return f"aircraft: R {lim.turn_radius_m:.0f} m, climb {100 * lim.climb_gradient:.1f} %; " + "; ".join(parts)
 
 
-def _print_summary(p: Plan) -> None:
+def _summary_json(p: Plan, outputs: list[str], written: bool) -> dict:
+    """The plan's summary for --json."""
+    c = p.check
+    turn, steep = c.tightest_turn, c.steepest
+    return {
+        "cost": p.terms,
+        "feasible": p.feasible,
+        "written": written,
+        "outputs": outputs,
+        "path_km": p.length_m / 1000,
+        "algorithm": p.settings.algorithm,
+        "seed": p.settings.seed,
+        "evaluations": p.result.evaluations,
+        "iterations": p.result.iterations,
+        "check": {
+            "ok": c.ok,
+            "problems": c.problems,
+            "min_clearance_m": c.min_clearance_m,
+            "required_clearance_m": c.clearance_m,
+            "zone_incursion_m": c.zone_m,
+            "tightest_turn_m": None if turn is None else {"needed": turn.turn_needed_m, "room": turn.turn_room_m},
+            "steepest_gradient": None if steep is None else steep.gradient,
+        },
+        "timings_s": p.timings_s,
+    }
+
+
+def _optimise_progress():
+    """A one-line progress bar on stderr while optimising, or None when stderr is not a terminal."""
+    if not sys.stderr.isatty():
+        return None
+    state = {"last": 0.0}
+
+    def show(done: int, total: int, best: float) -> None:
+        now = time.monotonic()
+        if now - state["last"] < 0.1 and done < total:
+            return
+        state["last"] = now
+        width = 30
+        filled = int(width * min(done / max(total, 1), 1.0))
+        feasible = "yes" if best < 3.0 else "not yet"
+        click.echo(
+            f"\r[{'#' * filled}{'.' * (width - filled)}] {done}/{total} evaluations, best {best:.4f},"
+            f" feasible {feasible}",
+            err=True,
+            nl=done >= total,
+        )
+
+    return show
+
+
+def _print_summary(p: Plan, say=click.echo) -> None:
     t = p.terms
-    click.echo(
+    say(
         f"cost {t['total']:.4f} = length {t['length']:.4f} + altitude {t['altitude']:.4f}"
         f" + collision {t['collision']:.4f} + danger {t['danger']:.4f}"
         + (f" + turn {t['turn']:.4f} + climb {t['climb']:.4f}" if p.settings.flyable else " (paper's model)")
     )
-    click.echo(
+    say(
         f"feasible: {'yes' if p.feasible else 'NO'}; path {p.length_m / 1000:.2f} km;"
         f" min clearance {p.check.min_clearance_m:.1f} m (required {p.problem.clearance_m:g} m);"
         f" zone incursion {p.check.zone_m:.0f} m"
     )
-    click.echo(_flight_line(p.check))
+    say(_flight_line(p.check))
     r = p.result
-    click.echo(
+    say(
         f"{p.settings.algorithm}: {r.iterations} iterations, {r.evaluations} evaluations, stopped on {r.stopped};"
         f" seed {p.settings.seed}; plan time {p.timings_s['total']:.2f} s"
     )

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import time
 import warnings
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 
@@ -132,11 +132,13 @@ def plan_mission(
     zones: Sequence[DangerZone] = (),
     settings: PlanSettings | None = None,
     limits: VehicleLimits | None = None,
+    progress: Callable[[int, int, float], None] | None = None,
 ) -> Plan:
     """Plan a mission; see the module docstring. Raises :class:`~mavplan.errors.MavplanError`.
 
     ``limits`` are the aircraft's (ArduPlane's defaults if None); the planner honours them
     unless ``settings.flyable`` is False, and the mission is checked against them always.
+    ``progress(evaluations, budget, best cost)`` is called after each batch of evaluations.
     """
     limits = limits or VehicleLimits()
     s = settings or PlanSettings()
@@ -166,7 +168,17 @@ def plan_mission(
         optimiser = make_optimiser(s.algorithm, s.swarm_size, s.budget, w=s.w, a1=s.a1, a2=s.a2, dim=problem.dim)
     except ValueError as exc:
         raise InputError(str(exc)) from None
-    result = optimiser.minimise(cost, problem.dim, s.seed)
+    objective = cost
+    if progress is not None:
+        best = [float("inf")]
+
+        def objective(u: np.ndarray) -> np.ndarray:
+            f = cost(u)
+            best[0] = min(best[0], float(np.min(f)))
+            progress(cost.evaluations, s.budget, best[0])
+            return f
+
+    result = optimiser.minimise(objective, problem.dim, s.seed)
     t2 = time.perf_counter()
 
     path_m = problem.decode(result.best_x[None])[0]

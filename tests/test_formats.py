@@ -146,3 +146,73 @@ def test_check_reads_plan_files(planned, dems):
         ],
     )
     assert r.exit_code == 0 and "PASS" in r.output, r.output
+
+
+def test_plot_command_and_plan_plot_write_every_figure(planned, tmp_path, dems):
+    import matplotlib.image
+
+    out = tmp_path / "figs"
+    r = CliRunner().invoke(
+        main,
+        [
+            "plot",
+            str(planned / "m.plan"),
+            "--dem",
+            str(dems / "daklak.tif"),
+            "--zones",
+            str(planned / "zones.geojson"),
+            "--out-dir",
+            str(out),
+        ],
+    )
+    assert r.exit_code == 0, r.output
+    for kind in ("plan", "profile", "3d"):
+        png, svg = out / f"m_{kind}.png", out / f"m_{kind}.svg"
+        assert svg.stat().st_size > 10_000 and svg.read_text().lstrip().startswith("<?xml")
+        h, w = matplotlib.image.imread(png).shape[:2]
+        assert w >= 700 and h >= 400 and png.stat().st_size > 20_000
+    r = CliRunner().invoke(
+        main,
+        [
+            "plan",
+            "--scenario",
+            str(MISSIONS / "daklak.toml"),
+            "--out",
+            str(tmp_path / "p.waypoints"),
+            "--plot",
+            str(tmp_path / "p"),
+            "--quiet",
+        ],
+    )
+    assert r.exit_code == 0, r.output
+    assert {p.name for p in (tmp_path / "p").glob("*.png")} == {
+        "p_plan.png",
+        "p_profile.png",
+        "p_3d.png",
+        "p_convergence.png",
+    }
+
+
+def test_json_summary(tmp_path, dems):
+    out = tmp_path / "m.waypoints"
+    r = CliRunner().invoke(main, ["plan", "--scenario", str(MISSIONS / "daklak.toml"), "--out", str(out), "--json"])
+    assert r.exit_code == 0, r.output
+    doc = json.loads(r.output)
+    assert doc["feasible"] is True and doc["written"] is True and doc["outputs"] == [str(out)]
+    assert set(doc["cost"]) == {"length", "altitude", "collision", "danger", "turn", "climb", "total"}
+    assert doc["check"]["ok"] and doc["check"]["min_clearance_m"] >= 50 and doc["evaluations"] == 9060
+    assert doc["timings_s"]["total"] > 0
+
+
+def test_progress_bar_only_on_a_terminal(monkeypatch, capsys):
+    import sys
+
+    from mavplan import cli
+
+    monkeypatch.setattr(sys.stderr, "isatty", lambda: False, raising=False)
+    assert cli._optimise_progress() is None
+    monkeypatch.setattr(sys.stderr, "isatty", lambda: True, raising=False)
+    bar = cli._optimise_progress()
+    bar(9060, 9060, 0.41)
+    err = capsys.readouterr().err
+    assert "9060/9060 evaluations, best 0.4100, feasible yes" in err and "#" * 30 in err
