@@ -384,6 +384,42 @@ def _circle(centre: np.ndarray, radius: float, step_m: float) -> np.ndarray:
     return np.column_stack([centre[0] + radius * np.cos(ang), centre[1] + radius * np.sin(ang), np.full(n, centre[2])])
 
 
+def flown_items(items: Sequence[MissionItem]) -> list[MissionItem]:
+    """Home and the items the aircraft flies to a position, up to RTL or NAV_LAND (takeoff excluded)."""
+    flown = []
+    for it in items:
+        if it.seq == items[0].seq or it.command in NAV_POSITION:
+            if (it.lat_deg, it.lon_deg) != (0.0, 0.0) and it.command != Command.NAV_TAKEOFF:
+                flown.append(it)
+        if it.command in (Command.NAV_RETURN_TO_LAUNCH, Command.NAV_LAND):
+            break
+    return flown
+
+
+def terrain_around(
+    points: Sequence[MissionItem], dem_paths: Sequence, reach_m: float, dem_crs: str | None = None
+) -> TerrainGrid:
+    """The DEM on a local grid around the given mission points, ``reach_m`` beyond them.
+
+    Raises:
+        DEMError: the DEM cannot be read or does not cover one of the points.
+    """
+    from .errors import DEMError
+    from .geodesy import LocalFrame
+    from .terrain import Bounds, dem_bounds_local, load_terrain
+
+    lat = np.array([it.lat_deg for it in points])
+    lon = np.array([it.lon_deg for it in points])
+    frame = LocalFrame(float((lat.min() + lat.max()) / 2), float((lon.min() + lon.max()) / 2))
+    x, y = frame.to_local(lat, lon)
+    coverage = dem_bounds_local(dem_paths, frame, dem_crs)
+    for it, xi, yi in zip(points, x, y):
+        if not coverage.contains(float(xi), float(yi)):
+            raise DEMError(f"item {it.seq} at {it.lat_deg:.6f},{it.lon_deg:.6f} is outside the DEM")
+    area = Bounds(float(x.min()), float(y.min()), float(x.max()), float(y.max())).expand(reach_m).intersect(coverage)
+    return load_terrain(dem_paths, frame, area, dem_crs=dem_crs)
+
+
 def check_against_dem(
     items: Sequence[MissionItem],
     dem_paths: Sequence,
@@ -397,52 +433,26 @@ def check_against_dem(
     """Read the DEM around a mission (any tool's) and :func:`check_mission` it.
 
     Raises:
-        DEMError: the DEM cannot be read or does not cover a point of the mission.
+        DEMError: the DEM cannot be read or does not cover a point the aircraft flies to.
+        InputError: the mission has nothing to fly, or bad numbers or frames.
     """
-    from .errors import DEMError, InputError
-    from .geodesy import LocalFrame
-    from .terrain import Bounds, dem_bounds_local, load_terrain
+    from .errors import InputError
     from .zones import zones_to_local
 
     limits = limits or VehicleLimits()
     if not items:
         raise InputError("the mission has no items")
-    flown = []
-    for it in items:  # what the aircraft flies to: home, NAV commands, up to RTL or NAV_LAND
-        if it.seq == items[0].seq or it.command in NAV_POSITION:
-            if (it.lat_deg, it.lon_deg) != (0.0, 0.0) and it.command != Command.NAV_TAKEOFF:
-                flown.append(it)
-        if it.command in (Command.NAV_RETURN_TO_LAUNCH, Command.NAV_LAND):
-            break
     resolve_path(items, lambda lat, lon: 0.0, limits)  # refuses bad numbers and frames before any reading
+    flown = flown_items(items)
     if len(flown) < 2 and not any(it.command == Command.NAV_RETURN_TO_LAUNCH for it in items):
         raise InputError("the mission has no leg to fly (it needs home and a position to fly to)")
-    positioned = flown
-    lat = np.array([it.lat_deg for it in positioned])
-    lon = np.array([it.lon_deg for it in positioned])
-    frame = LocalFrame(float((lat.min() + lat.max()) / 2), float((lon.min() + lon.max()) / 2))
-    x, y = frame.to_local(lat, lon)
-    coverage = dem_bounds_local(dem_paths, frame, dem_crs)
-    for it, xi, yi in zip(positioned, x, y):
-        if not coverage.contains(float(xi), float(yi)):
-            raise DEMError(f"item {it.seq} at {it.lat_deg:.6f},{it.lon_deg:.6f} is outside the DEM")
     radii = [abs(it.param2 if it.command == 31 else it.param3) for it in items if it.command in LOITERS]
     reach = margin_m + max(limits.loiter_radius_m, limits.turn_radius_m, *radii, 0.0)
-    area = Bounds(float(x.min()), float(y.min()), float(x.max()), float(y.max())).expand(reach).intersect(coverage)
-    terrain = load_terrain(dem_paths, frame, area, dem_crs=dem_crs)
-    return check_mission(items, terrain, zones_to_local(zones, frame), limits, clearance_m), terrain
+    terrain = terrain_around(flown, dem_paths, reach, dem_crs)
+    return check_mission(items, terrain, zones_to_local(zones, terrain.frame), limits, clearance_m), terrain
 
 
 def terrain_lookup(items: Sequence[MissionItem], dem_paths: Sequence, margin_m: float = 500.0):
-    """``f(lat, lon) -> terrain AMSL`` from the DEM around a mission's positions."""
-    from .geodesy import LocalFrame
-    from .terrain import Bounds, dem_bounds_local, load_terrain
-
-    pos = [it for it in items if (it.lat_deg, it.lon_deg) != (0.0, 0.0)]
-    lat = np.array([it.lat_deg for it in pos])
-    lon = np.array([it.lon_deg for it in pos])
-    frame = LocalFrame(float((lat.min() + lat.max()) / 2), float((lon.min() + lon.max()) / 2))
-    x, y = frame.to_local(lat, lon)
-    area = Bounds(float(x.min()), float(y.min()), float(x.max()), float(y.max())).expand(margin_m)
-    terrain = load_terrain(dem_paths, frame, area.intersect(dem_bounds_local(dem_paths, frame)))
-    return lambda la, lo: float(terrain.height_at(*frame.to_local(la, lo)))
+    """``f(lat, lon) -> terrain AMSL`` from the DEM around a mission's flown positions."""
+    terrain = terrain_around(flown_items(items), dem_paths, margin_m)
+    return lambda la, lo: float(terrain.height_at(*terrain.frame.to_local(la, lo)))
