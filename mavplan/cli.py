@@ -457,7 +457,7 @@ def upload(mission, connect, no_verify, fence, zones, **link_options) -> None:
 )
 @_vehicle_options
 def check(mission, dems, dem_crs, zones, clearance_m, **vehicle) -> None:
-    """Check any QGC WPL 110 MISSION: terrain clearance, zones, turns and climbs. Exit 1 if it fails."""
+    """Check any MISSION (QGC WPL 110 or .plan): terrain clearance, zones, turns, climbs. Exit 1 if it fails."""
     from .check import check_against_dem
     from .formats import read_mission
     from .zones import read_zones_geojson
