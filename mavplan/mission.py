@@ -133,32 +133,18 @@ def build_mission(
         items.append(
             MissionItem(len(items), f, Command.NAV_WAYPOINT, lat_deg=la, lon_deg=lo, alt_m=to_frame(la, lo, a))
         )
-    if end == "loiter":
-        # param3 = 0: loiter radius from the autopilot's WP_LOITER_RAD
-        items.append(
-            MissionItem(
-                len(items),
-                f,
-                Command.NAV_LOITER_UNLIM,
-                lat_deg=lat[-1],
-                lon_deg=lon[-1],
-                alt_m=to_frame(lat[-1], lon[-1], alt[-1]),
-            )
+
+    def at_goal(command: int, alt_amsl: float) -> MissionItem:
+        return MissionItem(
+            len(items), f, command, lat_deg=lat[-1], lon_deg=lon[-1], alt_m=to_frame(lat[-1], lon[-1], alt_amsl)
         )
+
+    if end == "loiter":  # param3 = 0: loiter radius from the autopilot's WP_LOITER_RAD
+        items.append(at_goal(Command.NAV_LOITER_UNLIM, alt[-1]))
     elif end == "rtl":
         items.append(MissionItem(len(items), f, Command.NAV_RETURN_TO_LAUNCH))
     else:
-        ground = alt[-1] if goal_ground_amsl_m is None else goal_ground_amsl_m
-        items.append(
-            MissionItem(
-                len(items),
-                f,
-                Command.NAV_LAND,
-                lat_deg=lat[-1],
-                lon_deg=lon[-1],
-                alt_m=to_frame(lat[-1], lon[-1], ground),
-            )
-        )
+        items.append(at_goal(Command.NAV_LAND, alt[-1] if goal_ground_amsl_m is None else goal_ground_amsl_m))
     return items
 
 

@@ -15,6 +15,38 @@ from .fileio import replace_atomically
 COLOURS = {"mpso": "tab:red", "apso": "tab:blue", "pso": "tab:green", "ga": "tab:orange", "de": "tab:purple"}
 
 
+def _pyplot():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _save(fig, path: Path, formats: Sequence[str], dpi: int = 110) -> list[Path]:
+    """Write ``fig`` once per format beside ``path`` (atomically), close it, and return the files."""
+    plt = _pyplot()
+    out = []
+    for ext in formats:
+        p = Path(path).with_suffix(f".{ext}")
+        replace_atomically(p, lambda tmp, ext=ext: fig.savefig(tmp, dpi=dpi, format=ext))
+        out.append(p)
+    plt.close(fig)
+    return out
+
+
+def _cost_axes(ax, x0: float, title: str) -> None:
+    """The axes of a convergence plot: log cost against evaluations, the infeasibility line."""
+    ax.axhline(INFEASIBLE_COST, color="0.3", ls="--", lw=0.8)
+    ax.text(x0, INFEASIBLE_COST, "infeasible above 3.5", va="bottom", ha="left", fontsize=8, color="0.3")
+    ax.set_yscale("log")
+    ax.set_xlabel("cost evaluations")
+    ax.set_ylabel("best cost F (log scale)")
+    ax.set_title(title)
+    ax.grid(True, which="both", lw=0.3, alpha=0.5)
+
+
 def best_so_far(history_evaluations: np.ndarray, history_cost: np.ndarray, grid: np.ndarray) -> np.ndarray:
     """The best cost known after each number of evaluations in ``grid`` (NaN before the first)."""
     idx = np.searchsorted(history_evaluations, grid, side="right") - 1
@@ -24,11 +56,7 @@ def best_so_far(history_evaluations: np.ndarray, history_cost: np.ndarray, grid:
 
 def convergence_figure(records: Sequence, path: str | Path, title: str = "") -> None:
     """Best cost against evaluations: mean over the runs of each algorithm, band from best to worst run."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = _pyplot()
     top = max(int(r.history_evaluations[-1]) for r in records)
     grid = np.linspace(0, top, 300)
     fig, ax = plt.subplots(figsize=(7.5, 4.5), layout="constrained")
@@ -39,38 +67,14 @@ def convergence_figure(records: Sequence, path: str | Path, title: str = "") -> 
         colour = COLOURS.get(algorithm)
         ax.plot(grid[ok], curves[:, ok].mean(axis=0), color=colour, lw=1.8, label=f"{algorithm} (mean of {len(runs)})")
         ax.fill_between(grid[ok], curves[:, ok].min(axis=0), curves[:, ok].max(axis=0), color=colour, alpha=0.15, lw=0)
-    ax.axhline(INFEASIBLE_COST, color="0.3", ls="--", lw=0.8)
-    ax.text(grid[0], INFEASIBLE_COST, "infeasible above 3.5", va="bottom", ha="left", fontsize=8, color="0.3")
-    ax.set_yscale("log")
-    ax.set_xlabel("cost evaluations")
-    ax.set_ylabel("best cost F (log scale)")
-    ax.set_title(f"{title}: best cost against evaluations (band: best to worst run)" if title else "Convergence")
-    ax.grid(True, which="both", lw=0.3, alpha=0.5)
+    _cost_axes(
+        ax, grid[0], f"{title}: best cost against evaluations (band: best to worst run)" if title else "Convergence"
+    )
     ax.legend(fontsize=8, loc="upper right")
-    suffix = Path(path).suffix.lstrip(".") or "png"
-    replace_atomically(path, lambda tmp: fig.savefig(tmp, dpi=120, format=suffix))
-    plt.close(fig)
+    _save(fig, Path(path), (Path(path).suffix.lstrip(".") or "png",), dpi=120)
 
 
 # ----------------------------------------------------------------------------- mission figures
-
-
-def _pyplot():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
-def _save(fig, path: Path, formats: Sequence[str]) -> list[Path]:
-    out = []
-    for ext in formats:
-        p = Path(path).with_suffix(f".{ext}")
-        replace_atomically(p, lambda tmp, ext=ext: fig.savefig(tmp, dpi=110, format=ext))
-        out.append(p)
-    return out
 
 
 def _extent_km(terrain):
@@ -159,9 +163,7 @@ def plan_view(
     fig.colorbar(sm, ax=ax, shrink=0.7, label="terrain (m AMSL)")
     ax.legend(loc="lower right", fontsize=8)
     ax.set_title(title or "Plan view")
-    out = _save(fig, path, formats)
-    plt.close(fig)
-    return out
+    return _save(fig, path, formats)
 
 
 def profile(
@@ -234,9 +236,7 @@ def profile(
     ax.set_title(title or "Elevation profile", pad=14)
     ax.legend(loc="upper right", fontsize=8)
     ax.grid(True, lw=0.3, alpha=0.5)
-    out = _save(fig, path, formats)
-    plt.close(fig)
-    return out
+    return _save(fig, path, formats)
 
 
 def view_3d(
@@ -284,9 +284,7 @@ def view_3d(
     ax.view_init(elev=35, azim=-60)
     ax.set_title(title or "3D view")
     ax.legend(loc="upper left", fontsize=8)
-    out = _save(fig, path, formats)
-    plt.close(fig)
-    return out
+    return _save(fig, path, formats)
 
 
 def run_convergence(
@@ -296,16 +294,8 @@ def run_convergence(
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(7, 4), layout="constrained")
     ax.step(history_evaluations, np.minimum.accumulate(history_cost), where="post", color="tab:red", lw=1.8)
-    ax.axhline(INFEASIBLE_COST, color="0.3", ls="--", lw=0.8)
-    ax.text(history_evaluations[0], INFEASIBLE_COST, "infeasible above 3.5", va="bottom", fontsize=8, color="0.3")
-    ax.set_yscale("log")
-    ax.set_xlabel("cost evaluations")
-    ax.set_ylabel("best cost F (log scale)")
-    ax.set_title(title or "Convergence")
-    ax.grid(True, which="both", lw=0.3, alpha=0.5)
-    out = _save(fig, path, formats)
-    plt.close(fig)
-    return out
+    _cost_axes(ax, history_evaluations[0], title or "Convergence")
+    return _save(fig, path, formats)
 
 
 def mission_figures(
