@@ -2,12 +2,15 @@
 
 The library reads top-down in this order:
 
-* :mod:`mavplan.geodesy` and :mod:`mavplan.terrain`: the space (local frame, terrain grid);
+* :mod:`mavplan.geodesy`, :mod:`mavplan.dem` and :mod:`mavplan.terrain`: the space (local
+  frame, DEM tiles with their heights in metres, terrain grid);
 * :mod:`mavplan.zones` and :mod:`mavplan.problem`: the problem (start, goal, danger zones);
 * :mod:`mavplan.cost`: the objective (the paper's eqs. 3-11);
 * :mod:`mavplan.optimisers`: the planners (mutation-PSO of eqs. 12-14, ...);
-* :mod:`mavplan.check`: an independent safety check of a path;
-* :mod:`mavplan.mission` and :mod:`mavplan.formats`: mission items and files;
+* :mod:`mavplan.mission`: mission items and their one validation;
+* :mod:`mavplan.flight` and :mod:`mavplan.check`: what ArduPlane flies for a mission, and an
+  independent safety check of it;
+* :mod:`mavplan.formats` and :mod:`mavplan.link`: mission files and the MAVLink link;
 * :mod:`mavplan.planner`: :func:`plan_mission`, which ties them together;
 * :mod:`mavplan.scenario` and :mod:`mavplan.cli`: scenario files and the command line.
 """

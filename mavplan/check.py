@@ -1,8 +1,9 @@
 """Is a mission safe to fly over this terrain? The check behind ``mavplan check`` and the planner.
 
-:func:`check_mission` takes any mission (QGC WPL items from any tool), resolves its frames
-(0/5 AMSL, 3/6 above home = item 0, 10/11 above terrain from the DEM) and follows what a
-fixed-wing aircraft flies:
+:func:`check_mission` takes any mission (QGC WPL items from any tool), resolves it with
+:func:`mavplan.flight.resolve_mission` (frames 0/5 AMSL, 3/6 above home, 10/11 above terrain
+from the DEM; the commands that change altitude, home, speed or path; any command it cannot
+model makes the mission fail) and follows what a fixed-wing aircraft flies:
 
 * the climb-out from home along the first leg at the TECS climb gradient, which must not
   meet rising terrain;
@@ -21,20 +22,18 @@ The planner's collision term walks Bresenham cells; this check shares none of th
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
 
+from .fileio import shown
+from .flight import FlownPoint, resolve_mission
 from .kernel import turn_room
-from .mission import Command, Frame, MissionItem
+from .mission import MissionItem
 from .terrain import TerrainGrid
 from .vehicle import VehicleLimits
 from .zones import zone_fractions
-
-#: commands flown to a position
-NAV_POSITION = {16, 17, 18, 19, 21, 22, 31, 82}
-LOITERS = {17, 18, 19, 31}
 
 
 @dataclass
@@ -102,69 +101,6 @@ class MissionCheck:
         return max(turns, key=lambda leg: leg.turn_needed_m / max(leg.turn_room_m, 1e-9), default=None)
 
 
-#: frames a position may be given in: GLOBAL (2 = MISSION, read as GLOBAL as ArduPilot does),
-#: above home, above terrain, and their _INT twins
-POSITION_FRAMES = {0, 2, 3, 5, 6, 10, 11}
-DO_JUMP = 177
-
-
-def resolve_path(items: Sequence[MissionItem], terrain_amsl: Callable[[float, float], float], limits: VehicleLimits):
-    """The flown points ``[(seq, lat, lon, alt AMSL, kind, loiter radius)]`` of a mission, home first.
-
-    Stops at RTL (a return to home at RTL_ALTITUDE, or the current altitude if that is
-    negative) or NAV_LAND. A NAV_TAKEOFF climbs over home whatever its lat/lon, as ArduPlane does.
-
-    Raises:
-        InputError: a position or altitude that is not a finite number, an unsupported frame,
-            a home without position.
-    """
-    from .errors import InputError
-
-    if not items:
-        raise InputError("the mission is empty")
-    home = items[0]
-    if (home.lat_deg, home.lon_deg) == (0.0, 0.0) or not all(
-        map(math.isfinite, (home.lat_deg, home.lon_deg, home.alt_m))
-    ):
-        raise InputError("item 0 (home) has no valid position")
-    # home's altitude is item 0's when absolute; a home written "0 m above home" (some tools)
-    # is taken to be on the ground the DEM gives there
-    home_alt = home.alt_m if home.frame in (0, 2, 5) else terrain_amsl(home.lat_deg, home.lon_deg)
-    points = [(home.seq, home.lat_deg, home.lon_deg, home_alt, "home", 0.0)]
-    for it in items[1:]:
-        if it.command == Command.NAV_RETURN_TO_LAUNCH:
-            alt = points[-1][3] if limits.rtl_altitude_m < 0 else home_alt + limits.rtl_altitude_m
-            points.append((it.seq, home.lat_deg, home.lon_deg, alt, "rtl", limits.loiter_radius_m))
-            break
-        if it.command not in NAV_POSITION:
-            continue
-        values = (it.lat_deg, it.lon_deg, it.alt_m, it.param2, it.param3)
-        if not all(map(math.isfinite, values)) or abs(it.lat_deg) > 90 or abs(it.lon_deg) > 180:
-            raise InputError(f"item {it.seq} has a position, altitude or radius that is not a valid number")
-        if it.frame not in POSITION_FRAMES:
-            raise InputError(f"item {it.seq} uses frame {it.frame}, which an autopilot does not fly to")
-        if it.command == Command.NAV_TAKEOFF:
-            lat, lon = home.lat_deg, home.lon_deg
-        elif (it.lat_deg, it.lon_deg) == (0.0, 0.0):  # "here": the previous position
-            lat, lon = points[-1][1], points[-1][2]
-        else:
-            lat, lon = it.lat_deg, it.lon_deg
-        if it.frame in (Frame.GLOBAL_RELATIVE_ALT, Frame.GLOBAL_RELATIVE_ALT_INT):
-            alt = it.alt_m + home_alt
-        elif it.frame in (Frame.GLOBAL_TERRAIN_ALT, Frame.GLOBAL_TERRAIN_ALT_INT):
-            alt = it.alt_m + terrain_amsl(lat, lon)
-        else:
-            alt = it.alt_m
-        kind = {22: "takeoff", 21: "landing"}.get(int(it.command), "loiter" if it.command in LOITERS else "wp")
-        radius = 0.0
-        if it.command in LOITERS:  # LOITER_TO_ALT keeps its radius in param 2, the others in param 3
-            radius = abs(it.param2 if it.command == 31 else it.param3) or limits.loiter_radius_m
-        points.append((it.seq, lat, lon, alt, kind, radius))
-        if it.command == Command.NAV_LAND:
-            break
-    return points
-
-
 def check_mission(
     items: Sequence[MissionItem],
     terrain: TerrainGrid,
@@ -172,54 +108,67 @@ def check_mission(
     limits: VehicleLimits,
     clearance_m: float,
 ) -> MissionCheck:
-    """Check a mission against terrain, zones and the aircraft's limits (see the module docstring)."""
+    """Check a mission against terrain, zones and the aircraft's limits (see the module docstring).
+
+    Raises:
+        InputError: items MAVLink cannot carry, a frame no autopilot flies to, a bad clearance.
+    """
+    from .errors import InputError
+
+    if isinstance(clearance_m, bool) or not isinstance(clearance_m, (int, float)) or not 0 <= clearance_m <= 10_000:
+        raise InputError(f"the clearance must be a number from 0 to 10000 m, got {shown(clearance_m)}")
     frame = terrain.frame
 
     def terrain_amsl(lat: float, lon: float) -> float:
         return float(terrain.height_at(*frame.to_local(lat, lon)))
 
-    points = resolve_path(items, terrain_amsl, limits)
-    xy = [frame.to_local(p[1], p[2]) for p in points]
-    pts = [np.array([float(x), float(y), p[3]]) for (x, y), p in zip(xy, points)]
-    result = MissionCheck([], float(clearance_m), limits)
-    home_m = pts[0]
-    if any(it.command == DO_JUMP for it in items):
-        result.problems.append("the mission has DO_JUMP (177) items: the check does not follow jumps")
+    resolved = resolve_mission(items, terrain_amsl, limits)
+    points = resolved.points
+    result = MissionCheck([], float(clearance_m), limits, list(resolved.problems), list(resolved.notes))
+    xy = [frame.to_local(p.lat_deg, p.lon_deg) for p in points]
+    home_m = np.array([float(xy[0][0]), float(xy[0][1]), points[0].alt_m])
 
     # The flown polyline from the takeoff point at home. A point that repeats the previous
     # position (a loiter at the last waypoint, a takeoff at home) is merged into it: the
     # aircraft arrives at the first altitude (z_in) and leaves at the last (z_out).
-    flown, seqs, kinds, radii = [], [], [], []  # flown: [x, y, z_in, z_out]
-    for p, (seq, *_latlonalt, kind, radius) in zip(pts[1:], points[1:]):
-        if not flown and kind != "takeoff":  # no NAV_TAKEOFF: the aircraft starts in the air over home
-            flown.append(np.array([home_m[0], home_m[1], p[2], p[2]]))
-            seqs.append(points[0][0])
+    flown: list[np.ndarray] = []  # [x, y, z_in, z_out]
+    at: list[FlownPoint] = []  # the point each flown entry stands for (the last one merged)
+    kinds, radii = [], []
+    for (x, y), p in zip(xy[1:], points[1:]):
+        x, y = float(x), float(y)
+        if not flown and p.kind != "takeoff":  # no NAV_TAKEOFF: the aircraft starts in the air over home
+            flown.append(np.array([home_m[0], home_m[1], p.alt_m, p.alt_m]))
+            at.append(points[0])
             kinds.append("start")
             radii.append(0.0)
-        if flown and np.allclose(flown[-1][:2], p[:2], atol=0.01) and kind != "landing":
-            flown[-1][3] = p[2]
-            seqs[-1] = seq
-            if kinds[-1] not in ("takeoff", "start") and kind != "wp":
-                kinds[-1] = kind
-            radii[-1] = max(radii[-1], radius)
+        if flown and np.allclose(flown[-1][:2], (x, y), atol=0.01) and p.kind != "landing":
+            flown[-1][3] = p.alt_m
+            at[-1] = p
+            if kinds[-1] not in ("takeoff", "start") and p.kind != "wp":
+                kinds[-1] = p.kind
+            radii[-1] = max(radii[-1], p.radius_m)
             continue
-        flown.append(np.array([p[0], p[1], p[2], p[2]]))
-        seqs.append(seq)
-        kinds.append(kind)
-        radii.append(radius)
+        flown.append(np.array([x, y, p.alt_m, p.alt_m]))
+        at.append(p)
+        kinds.append(p.kind)
+        radii.append(p.radius_m)
     if len(flown) < 2:
         result.problems.append("the mission has no leg to fly")
         return result
+    seqs = [p.seq for p in at]
+    lims = [p.limits for p in at]
+    # a turn is flown partly before a speed change listed at the next waypoint takes hold
+    turn_radius = [max(lims[j].turn_radius_m, lims[min(j + 1, len(lims) - 1)].turn_radius_m) for j in range(len(lims))]
 
     takeoff_run = 0.0
     if kinds[0] == "takeoff":
         first = np.array([flown[0][0], flown[0][1], flown[0][2]])
-        takeoff_run = max(first[2] - home_m[2], 0.0) / limits.climb_gradient
+        takeoff_run = max(first[2] - home_m[2], 0.0) / lims[0].climb_gradient
         result.climb_out_clearance_m = _climb_out(terrain, home_m, first, flown[1][:3], takeoff_run)
         if result.climb_out_clearance_m < 0:
             result.problems.append(
                 f"the climb-out from home meets terrain {-result.climb_out_clearance_m:.0f} m above the "
-                f"{100 * limits.climb_gradient:.0f} % climb"
+                f"{100 * lims[0].climb_gradient:.0f} % climb"
             )
 
     # turn room at each interior point
@@ -228,7 +177,7 @@ def check_mission(
         u, v = flown[j][:2] - flown[j - 1][:2], flown[j + 1][:2] - flown[j][:2]
         nu, nv = np.hypot(*u), np.hypot(*v)
         if nu > 0 and nv > 0 and kinds[j] not in ("landing",):
-            rooms[j] = turn_room(u[0] / nu, u[1] / nu, v[0] / nv, v[1] / nv, limits.turn_radius_m, limits.wp_radius_m)
+            rooms[j] = turn_room(u[0] / nu, u[1] / nu, v[0] / nv, v[1] / nv, turn_radius[j], at[j].accept_m)
 
     step_m = terrain.cell_m / 4
     for j in range(len(flown) - 1):
@@ -240,7 +189,7 @@ def check_mission(
         flown_run = max(leg.run_m - (takeoff_run if j == 0 else 0.0), 0.0)
         dz = float(b[2] - a[2])
         leg.gradient = dz / flown_run if flown_run > 0 else (math.inf if dz else 0.0) * np.sign(dz)
-        leg.gradient_limit = limits.climb_gradient if dz > 0 else limits.sink_gradient
+        leg.gradient_limit = lims[j + 1].climb_gradient if dz > 0 else lims[j + 1].sink_gradient
         leg.turn_needed_m = rooms[j + 1]
         leg.turn_room_m = leg.run_m - rooms[j]
         if len(zones_m):
@@ -256,15 +205,19 @@ def check_mission(
         a3 = np.array([flown[j - 1][0], flown[j - 1][1], flown[j - 1][3]])
         w3 = np.array([flown[j][0], flown[j][1], min(flown[j][2], flown[j][3])])
         b3 = np.array([flown[j + 1][0], flown[j + 1][1], flown[j + 1][2]])
-        arc = _fillet(a3, w3, b3, limits.turn_radius_m, step_m)
+        arc = _fillet(a3, w3, b3, turn_radius[j], step_m)
         if arc is not None and kinds[j + 1] != "landing":
             _clearance(terrain, result.legs[j - 1], arc)
             result.legs[j - 1].zone_m += _zone_length(arc, zones_m, step_m)
     for j, radius in enumerate(radii):
         if radius > 0:
             centre = np.array([flown[j][0], flown[j][1], min(flown[j][2], flown[j][3])])
-            circle = _circle(centre, max(radius, limits.turn_radius_m), step_m)
+            r = max(radius, lims[j].turn_radius_m)
             target = result.legs[j - 1] if j else result.legs[0]
+            if not terrain.centre_bounds.expand(terrain.cell_m / 2).contains_disc(centre[0], centre[1], r):
+                target.off_dem = True  # no need to sample a circle that leaves the grid
+                continue
+            circle = _circle(centre, r, step_m)
             _clearance(terrain, target, circle)
             target.zone_m += _zone_length(circle, zones_m, step_m)
 
@@ -384,22 +337,10 @@ def _circle(centre: np.ndarray, radius: float, step_m: float) -> np.ndarray:
     return np.column_stack([centre[0] + radius * np.cos(ang), centre[1] + radius * np.sin(ang), np.full(n, centre[2])])
 
 
-def flown_items(items: Sequence[MissionItem]) -> list[MissionItem]:
-    """Home and the items the aircraft flies to a position, up to RTL or NAV_LAND (takeoff excluded)."""
-    flown = []
-    for it in items:
-        if it.seq == items[0].seq or it.command in NAV_POSITION:
-            if (it.lat_deg, it.lon_deg) != (0.0, 0.0) and it.command != Command.NAV_TAKEOFF:
-                flown.append(it)
-        if it.command in (Command.NAV_RETURN_TO_LAUNCH, Command.NAV_LAND):
-            break
-    return flown
-
-
 def terrain_around(
-    points: Sequence[MissionItem], dem_paths: Sequence, reach_m: float, dem_crs: str | None = None
+    points: Sequence[FlownPoint], dem_paths: Sequence, reach_m: float, dem_crs: str | None = None
 ) -> TerrainGrid:
-    """The DEM on a local grid around the given mission points, ``reach_m`` beyond them.
+    """The DEM on a local grid around the given flown points, ``reach_m`` beyond them.
 
     Raises:
         DEMError: the DEM cannot be read or does not cover one of the points.
@@ -408,16 +349,30 @@ def terrain_around(
     from .geodesy import LocalFrame
     from .terrain import Bounds, dem_bounds_local, load_terrain
 
-    lat = np.array([it.lat_deg for it in points])
-    lon = np.array([it.lon_deg for it in points])
+    lat = np.array([p.lat_deg for p in points])
+    lon = np.array([p.lon_deg for p in points])
     frame = LocalFrame(float((lat.min() + lat.max()) / 2), float((lon.min() + lon.max()) / 2))
     x, y = frame.to_local(lat, lon)
     coverage = dem_bounds_local(dem_paths, frame, dem_crs)
-    for it, xi, yi in zip(points, x, y):
+    for p, xi, yi in zip(points, x, y):
         if not coverage.contains(float(xi), float(yi)):
-            raise DEMError(f"item {it.seq} at {it.lat_deg:.6f},{it.lon_deg:.6f} is outside the DEM")
+            raise DEMError(f"item {p.seq} at {p.lat_deg:.6f},{p.lon_deg:.6f} is outside the DEM")
     area = Bounds(float(x.min()), float(y.min()), float(x.max()), float(y.max())).expand(reach_m).intersect(coverage)
     return load_terrain(dem_paths, frame, area, dem_crs=dem_crs)
+
+
+def _positions(items: Sequence[MissionItem], limits: VehicleLimits) -> list[FlownPoint]:
+    """Where the aircraft flies, before any terrain is read (frame-10 heights taken as 0 here).
+
+    Raises:
+        InputError: bad numbers or frames, or nothing to fly.
+    """
+    from .errors import InputError
+
+    points = resolve_mission(items, lambda lat, lon: 0.0, limits).points
+    if len(points) < 2:
+        raise InputError("the mission has no leg to fly (it needs home and a position to fly to)")
+    return points
 
 
 def check_against_dem(
@@ -436,23 +391,18 @@ def check_against_dem(
         DEMError: the DEM cannot be read or does not cover a point the aircraft flies to.
         InputError: the mission has nothing to fly, or bad numbers or frames.
     """
-    from .errors import InputError
     from .zones import zones_to_local
 
     limits = limits or VehicleLimits()
-    if not items:
-        raise InputError("the mission has no items")
-    resolve_path(items, lambda lat, lon: 0.0, limits)  # refuses bad numbers and frames before any reading
-    flown = flown_items(items)
-    if len(flown) < 2 and not any(it.command == Command.NAV_RETURN_TO_LAUNCH for it in items):
-        raise InputError("the mission has no leg to fly (it needs home and a position to fly to)")
-    radii = [abs(it.param2 if it.command == 31 else it.param3) for it in items if it.command in LOITERS]
-    reach = margin_m + max(limits.loiter_radius_m, limits.turn_radius_m, *radii, 0.0)
-    terrain = terrain_around(flown, dem_paths, reach, dem_crs)
+    points = _positions(items, limits)  # refuses bad numbers and frames before any reading
+    reach = margin_m + max(p.limits.turn_radius_m for p in points) + max(p.radius_m for p in points)
+    reach = max(reach, margin_m + limits.loiter_radius_m)
+    terrain = terrain_around([p for p in points if p.kind != "takeoff"], dem_paths, reach, dem_crs)
     return check_mission(items, terrain, zones_to_local(zones, terrain.frame), limits, clearance_m), terrain
 
 
 def terrain_lookup(items: Sequence[MissionItem], dem_paths: Sequence, margin_m: float = 500.0):
     """``f(lat, lon) -> terrain AMSL`` from the DEM around a mission's flown positions."""
-    terrain = terrain_around(flown_items(items), dem_paths, margin_m)
+    points = _positions(items, VehicleLimits())
+    terrain = terrain_around(points, dem_paths, margin_m)
     return lambda la, lo: float(terrain.height_at(*terrain.frame.to_local(la, lo)))

@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 import json
-import math
+import os
+import signal
 import sys
-import tempfile
+import threading
 import time
+import traceback
 import warnings
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -21,7 +23,34 @@ if TYPE_CHECKING:
 
 
 class _Group(click.Group):
-    """Turns every :class:`MavplanError` into one line on stderr and its exit code."""
+    """The one place where outcomes become exit codes; every message is one line on stderr.
+
+    0 done; 1 no safe path, a failed check or a failed link; 2 bad input (including a
+    malformed option); 3 an internal error (a bug: ``--debug`` shows its trace); 130
+    interrupted (Ctrl-C or SIGTERM). Output files are written at one commit point, so an
+    exit other than 0 or 1 leaves none behind.
+    """
+
+    def main(self, args=None, prog_name=None, complete_var=None, standalone_mode=True, **extra):
+        previous = _handle_sigterm()
+        try:
+            code = super().main(args, prog_name, complete_var, standalone_mode=False, **extra)
+        except click.exceptions.NoArgsIsHelpError as exc:
+            exc.show()
+            code = 0
+        except click.UsageError as exc:
+            where = exc.ctx.command_path if exc.ctx is not None else "mavplan"
+            click.echo(f"mavplan: error: {_one_line(exc.format_message())} (see '{where} --help')", err=True)
+            code = exc.exit_code
+        except click.ClickException as exc:
+            click.echo(f"mavplan: error: {_one_line(exc.format_message())}", err=True)
+            code = exc.exit_code
+        except (click.exceptions.Abort, KeyboardInterrupt):
+            click.echo("mavplan: interrupted", err=True)
+            code = EXIT_INTERRUPTED
+        finally:
+            _restore_sigterm(previous)
+        sys.exit(code if isinstance(code, int) else 0)
 
     def invoke(self, ctx: click.Context):
         with warnings.catch_warnings(record=True) as caught:
@@ -31,15 +60,54 @@ class _Group(click.Group):
                 return super().invoke(ctx)
             except MavplanError as exc:
                 _flush_warnings(caught)
-                click.echo(f"mavplan: error: {exc}", err=True)
+                click.echo(f"mavplan: error: {_one_line(str(exc))}", err=True)
                 ctx.exit(exc.exit_code)
+            except KeyboardInterrupt:
+                _flush_warnings(caught)
+                click.echo("mavplan: interrupted", err=True)
+                ctx.exit(EXIT_INTERRUPTED)
+            except (click.exceptions.Exit, click.exceptions.Abort, click.ClickException):
+                raise
+            except Exception as exc:  # a bug: say so in one line, never a bare traceback
+                _flush_warnings(caught)
+                if ctx.params.get("debug") or os.environ.get("MAVPLAN_DEBUG"):
+                    traceback.print_exc()
+                    hint = "please report it with the trace above"
+                else:
+                    hint = "run 'mavplan --debug ...' for the trace, and please report it"
+                click.echo(f"mavplan: internal error: {type(exc).__name__}: {_one_line(str(exc))} ({hint})", err=True)
+                ctx.exit(EXIT_INTERNAL)
             finally:
                 _flush_warnings(caught)
 
 
+EXIT_INTERNAL, EXIT_INTERRUPTED = 3, 130
+
+
+def _one_line(text: str) -> str:
+    lines = [line.strip() for line in str(text).splitlines() if line.strip()]
+    return "; ".join(lines)[:500] or "(no message)"
+
+
+def _raise_interrupt(signum, frame):
+    raise KeyboardInterrupt
+
+
+def _handle_sigterm():
+    """SIGTERM is handled like Ctrl-C (staged output discarded, exit 130); returns the old handler."""
+    if threading.current_thread() is not threading.main_thread():
+        return None
+    return signal.signal(signal.SIGTERM, _raise_interrupt)
+
+
+def _restore_sigterm(previous) -> None:
+    if previous is not None:
+        signal.signal(signal.SIGTERM, previous)
+
+
 def _flush_warnings(caught: list) -> None:
     for w in caught:
-        click.echo(f"mavplan: warning: {w.message}", err=True)
+        click.echo(f"mavplan: warning: {_one_line(str(w.message))}", err=True)
     caught.clear()
 
 
@@ -94,7 +162,8 @@ def _pop_vehicle(options: dict) -> dict:
 
 @click.group(cls=_Group, context_settings={"help_option_names": ["-h", "--help"]})
 @click.version_option(__version__, prog_name="mavplan")
-def main() -> None:
+@click.option("--debug", is_flag=True, default=False, help="Show the Python trace of an internal error.")
+def main(debug: bool) -> None:
     """Plan terrain-safe fixed-wing missions from DEM tiles and danger zones."""
 
 
@@ -206,41 +275,46 @@ def plan(
     **options,
 ) -> None:
     """Optimise a path from START to GOAL and write it as a mission file."""
-    from .fileio import check_writable
-    from .formats import format_of, write_mission
+    from .fileio import OutputSet, check_folder, check_writable
+    from .formats import format_of, mission_text
+    from .link import LinkError, parse_connection
     from .planner import PlanSettings, plan_mission
     from .problem import GeoPoint
     from .scenario import demo_scenario, load_scenario
     from .zones import read_zones_geojson
 
     t0 = time.perf_counter()
+    # everything that can be refused is refused before the work
     check_writable(out)
-    format_of(out, out_format)  # an unknown --format fails before the work
-    with tempfile.TemporaryDirectory(prefix="mavplan-") as tmp:
-        if scenario is not None:
-            sc = load_scenario(scenario)
-        elif dems:
-            sc = None
-        elif start or goal:
-            raise InputError("--start and --goal need --dem (or use --scenario)")
-        else:
-            sc = demo_scenario(Path(tmp))
-            click.echo(f"no --dem or --scenario: planning the built-in demo on {sc.name}", err=True)
-        dem_paths = list(dems) or sc.dem_paths
-        start_pt = GeoPoint.parse(start, "start") if start else (sc.start if sc else None)
-        goal_pt = GeoPoint.parse(goal, "goal") if goal else (sc.goal if sc else None)
-        if start_pt is None or goal_pt is None:
-            raise InputError("give --start and --goal (or a --scenario)")
-        zone_list = read_zones_geojson(zones) if zones else (sc.zones if sc else [])
-        limits = _limits(**_pop_vehicle(options))
-        if paper:
-            options["corridor"] = False
-            options["flyable"] = False
-            if options["clearance_m"] is None:
-                options["clearance_m"] = 0.0
-        settings = PlanSettings().updated(**(sc.settings if sc else {})).updated(dem_crs=dem_crs, **options)
-        bar = None if quiet else _optimise_progress()
-        result = plan_mission(dem_paths, start_pt, goal_pt, zone_list, settings, limits, progress=bar)
+    fmt = format_of(out, out_format)
+    if plot_dir is not None:
+        check_folder(plot_dir, "--plot folder")
+    if upload_to:
+        parse_connection(upload_to)
+    if scenario is not None:
+        sc = load_scenario(scenario)
+    elif dems:
+        sc = None
+    elif start or goal:
+        raise InputError("--start and --goal need --dem (or use --scenario)")
+    else:
+        sc = demo_scenario()
+        click.echo(f"no --dem or --scenario: planning the built-in demo on {sc.name}", err=True)
+    dem_paths = list(dems) or sc.dem_paths
+    start_pt = GeoPoint.parse(start, "start") if start else (sc.start if sc else None)
+    goal_pt = GeoPoint.parse(goal, "goal") if goal else (sc.goal if sc else None)
+    if start_pt is None or goal_pt is None:
+        raise InputError("give --start and --goal (or a --scenario)")
+    zone_list = read_zones_geojson(zones) if zones else (sc.zones if sc else [])
+    limits = _limits(**_pop_vehicle(options))
+    if paper:
+        options["corridor"] = False
+        options["flyable"] = False
+        if options["clearance_m"] is None:
+            options["clearance_m"] = 0.0
+    settings = PlanSettings().updated(**(sc.settings if sc else {})).updated(dem_crs=dem_crs, **options)
+    bar = None if quiet else _optimise_progress()
+    result = plan_mission(dem_paths, start_pt, goal_pt, zone_list, settings, limits, progress=bar)
     say = (lambda *a, **k: None) if as_json else click.echo
     outputs: list[str] = []
     _print_summary(result, say)
@@ -254,35 +328,49 @@ def plan(
             )
         click.echo(f"mavplan: warning: writing an UNSAFE mission because of --force: {reasons}", err=True)
     terrain, frame = result.problem.terrain, result.problem.frame
-    fmt = write_mission(
-        result.items,
-        out,
-        out_format,
-        zones=result.problem.zones,
-        terrain_amsl=lambda la, lo: float(terrain.height_at(*frame.to_local(la, lo))),
-        cruise_speed_mps=limits.airspeed_mps,
-    )
-    outputs.append(str(out))
-    say(f"wrote {out} ({fmt}, {len(result.items)} items) in {time.perf_counter() - t0:.2f} s")
-    if plot_dir is not None:
-        from .plots import mission_figures
-
-        r = result.result
-        files = mission_figures(
-            terrain,
-            result.path_m,
-            result.problem.zones_m,
-            result.problem.clearance_m,
-            plot_dir,
-            Path(out).stem,
-            history=(r.history_evaluations, r.history),
+    link_error = None
+    # one commit point: the mission and the figures appear together after all of them are
+    # written (and after an upload), or none of them does
+    with OutputSet() as staged:
+        text = mission_text(
+            result.items,
+            fmt,
+            name=Path(out).stem,
+            zones=result.problem.zones,
+            terrain_amsl=lambda la, lo: float(terrain.height_at(*frame.to_local(la, lo))),
+            cruise_speed_mps=limits.airspeed_mps,
         )
-        outputs += [str(f) for f in files]
-        say("wrote " + ", ".join(str(f) for f in files))
+        staged.add_text(out, text)
+        outputs.append(str(out))
+        figures = []
+        if plot_dir is not None:
+            from .plots import mission_figures
+
+            r = result.result
+            figures = mission_figures(
+                terrain,
+                result.path_m,
+                result.problem.zones_m,
+                result.problem.clearance_m,
+                plot_dir,
+                Path(out).stem,
+                history=(r.history_evaluations, r.history),
+                outputs=staged,
+            )
+            outputs += [str(f) for f in figures]
+        if upload_to:
+            try:
+                _upload(result.items, upload_to, fence=result.problem.zones if fence else (), baud=baud, quiet=quiet)
+            except LinkError as exc:  # the mission is good: write it, then report the link's failure
+                link_error = exc
+        staged.commit()
+    say(f"wrote {out} ({fmt}, {len(result.items)} items) in {time.perf_counter() - t0:.2f} s")
+    if figures:
+        say("wrote " + ", ".join(str(f) for f in figures))
     if as_json:
         click.echo(json.dumps(_summary_json(result, outputs, written=True), indent=2))
-    if upload_to:
-        _upload(result.items, upload_to, fence=result.problem.zones if fence else (), baud=baud, quiet=quiet)
+    if link_error is not None:
+        raise link_error
 
 
 @main.command()
@@ -322,8 +410,10 @@ def plan(
 def experiment(scenarios, algorithms, runs, evaluations, swarm_size, jobs, out_dir) -> None:
     """Reproduce the paper's Table 2 and Figure 5: every algorithm, seeded runs, equal budgets."""
     from .experiment import run_experiment, summarise, table_markdown, write_results
+    from .fileio import check_folder
     from .optimisers import ALGORITHMS
 
+    check_folder(out_dir, "--out folder")
     names = [a.strip() for a in algorithms.split(",") if a.strip()]
     unknown = [a for a in names if a not in ALGORITHMS]
     if unknown or not names:
@@ -363,8 +453,14 @@ _LINK_OPTIONS = [
         show_default=True,
         help="Seconds to wait for the vehicle's HEARTBEAT.",
     ),
-    click.option("--target-system", type=int, help="Vehicle system id [default: from its heartbeat]."),
-    click.option("--target-component", type=int, help="Vehicle component id [default: from its heartbeat]."),
+    click.option("--target-system", type=int, help="Vehicle system id, 1-255 [default: from its heartbeat]."),
+    click.option("--target-component", type=int, help="Vehicle component id, 1-255 [default: from its heartbeat]."),
+    click.option(
+        "--timeout",
+        "deadline_s",
+        type=float,
+        help="Seconds each transfer (upload, download, read-back) may take in all [default: 30 + 2 per item].",
+    ),
 ]
 
 
@@ -393,9 +489,10 @@ def _retries(stats) -> str:
 
 def _upload(items, connect, *, fence=(), verify=True, quiet=False, **link_options) -> None:
     from .link import MissionLink, MissionMismatch, upload_mission
-    from .mission import fence_items
+    from .mission import fence_items, validate_items
 
     fence = fence_items(fence)
+    validate_items(items, "the mission to upload")  # before any connection is made
     with MissionLink(connect, progress=_progress("items", quiet), **link_options) as link:
         click.echo(f"vehicle {link.target_system}:{link.target_component} on {connect}")
         try:
@@ -462,8 +559,6 @@ def check(mission, dems, dem_crs, zones, clearance_m, **vehicle) -> None:
     from .formats import read_mission
     from .zones import read_zones_geojson
 
-    if not (clearance_m >= 0 and math.isfinite(clearance_m)):
-        raise InputError(f"clearance must be a number >= 0 m, got {clearance_m:g}")
     items = read_mission(mission)
     zone_list = read_zones_geojson(zones) if zones else []
     result, terrain = check_against_dem(
@@ -573,10 +668,12 @@ def convert(source, target, out_format, zones, dems) -> None:
 def plot(mission, dems, zones, clearance_m, out_dir) -> None:
     """Draw a MISSION over its terrain: plan view, elevation profile and 3D view (PNG and SVG)."""
     from .check import check_against_dem
+    from .fileio import check_folder
     from .formats import read_mission
     from .plots import mission_figures
     from .zones import read_zones_geojson, zones_to_local
 
+    check_folder(out_dir, "--out-dir folder")
     items = read_mission(mission)
     zone_list = read_zones_geojson(zones) if zones else []
     result, terrain = check_against_dem(items, list(dems), zones=zone_list, clearance_m=clearance_m)

@@ -233,23 +233,20 @@ def runs_csv(records: Sequence[RunRecord]) -> str:
 
 
 def write_results(records: Sequence[RunRecord], out_dir: str | Path) -> list[Path]:
-    """Write the tables and one Figure 5 style PNG per terrain into ``out_dir``."""
-    from .fileio import write_text_atomic
+    """Write the tables and one Figure 5 style PNG per terrain into ``out_dir`` (all of them, or none)."""
+    from .fileio import OutputSet, check_folder
     from .plots import convergence_figure
 
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    out = check_folder(out_dir, "--out folder")
     summaries = summarise(records)
-    written = []
-    for name, text in (
-        ("table2.md", table_markdown(summaries)),
-        ("table2.csv", table_csv(summaries)),
-        ("runs.csv", runs_csv(records)),
-    ):
-        write_text_atomic(out / name, text)
-        written.append(out / name)
-    for scenario in dict.fromkeys(r.scenario for r in records):
-        path = out / f"fig5_{scenario.lower().replace(' ', '')}.png"
-        convergence_figure([r for r in records if r.scenario == scenario], path, title=scenario)
-        written.append(path)
-    return written
+    with OutputSet() as files:
+        for name, text in (
+            ("table2.md", table_markdown(summaries)),
+            ("table2.csv", table_csv(summaries)),
+            ("runs.csv", runs_csv(records)),
+        ):
+            files.add_text(out / name, text)
+        for scenario in dict.fromkeys(r.scenario for r in records):
+            path = out / f"fig5_{scenario.lower().replace(' ', '')}.png"
+            convergence_figure([r for r in records if r.scenario == scenario], path, title=scenario, outputs=files)
+        return files.commit()

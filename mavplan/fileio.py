@@ -1,82 +1,369 @@
-"""Writing output files atomically: a reader sees the old file or the whole new one."""
+"""User files in and out: bounded, strict reading and atomic writing with one commit point.
+
+Reading never trusts a file: it must be a regular file below a size limit (``/dev/zero`` or
+a 10 GB file is refused before it is read), UTF-8 (a byte-order mark is dropped), and JSON
+may not nest deeper than :data:`MAX_NESTING` or use the non-standard ``NaN``/``Infinity``.
+Numbers are parsed strictly: no ``5_00``, no booleans taken for numbers, no overflow.
+
+Writing goes through an :class:`OutputSet`: every file is first written in full to an
+anonymous temporary file beside its target (Linux ``O_TMPFILE``: it has no name, so even a
+SIGKILL leaves nothing behind), then all of them are renamed over their targets at
+:meth:`OutputSet.commit`. Until then no target is touched; on an error or a signal nothing
+remains. A reader sees the old file or the whole new one.
+
+Replacing a file keeps its permission bits but never its setuid, setgid or sticky bits; a
+file we may not write (e.g. mode 0444) is refused, not replaced.
+"""
 
 from __future__ import annotations
 
+import json
+import math
 import os
+import re
+import secrets
+import stat
 import tempfile
+import tomllib
 from collections.abc import Callable
 from pathlib import Path
+from typing import BinaryIO
 
 from .errors import InputError
 
+#: Largest user file read (a 65535-item mission is about 10 MB).
+MAX_FILE_BYTES = 32 * 1024 * 1024
+#: Deepest JSON nesting accepted (a .plan needs 5).
+MAX_NESTING = 64
 
-def read_text(path: str | Path, what: str, error: type[InputError] = InputError) -> str:
+# ----------------------------------------------------------------------------- reading
+
+
+def read_text(
+    path: str | Path, what: str, error: type[InputError] = InputError, max_bytes: int = MAX_FILE_BYTES
+) -> str:
     """The text of a user's file, or ``error`` with a one-line message (``what`` names the file's role)."""
     p = Path(path)
     try:
-        return p.read_text(encoding="utf-8")
+        st = p.stat()
     except FileNotFoundError:
         raise error(f"{what} not found: {p}") from None
-    except IsADirectoryError:
-        raise error(f"{what} {p} is a directory") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise error(f"cannot read {what} {p}: {getattr(exc, 'strerror', None) or exc}") from None
+    except (OSError, ValueError) as exc:
+        raise error(f"cannot read {what} {p}: {_reason(exc)}") from None
+    if stat.S_ISDIR(st.st_mode):
+        raise error(f"{what} {p} is a directory")
+    if not stat.S_ISREG(st.st_mode):
+        raise error(f"{what} {p} is not a regular file")
+    if st.st_size > max_bytes:
+        raise error(f"{what} {p} is {_mb(st.st_size)}; at most {_mb(max_bytes)} is read")
+    try:
+        with open(p, "rb") as f:
+            data = f.read(max_bytes + 1)
+    except OSError as exc:
+        raise error(f"cannot read {what} {p}: {_reason(exc)}") from None
+    if len(data) > max_bytes:
+        raise error(f"{what} {p} is larger than {_mb(max_bytes)}")
+    try:
+        return data.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise error(f"{what} {p} is not UTF-8 text (byte {exc.start})") from None
+
+
+def _mb(n: int) -> str:
+    return f"{n / 2**20:.1f} MB"
+
+
+def _reason(exc: BaseException) -> str:
+    return getattr(exc, "strerror", None) or str(exc) or type(exc).__name__
+
+
+def _reject_constant(name: str):
+    raise ValueError(f"{name} is not a JSON number")
+
+
+_JSON_STRING = re.compile(r'"(?:[^"\\]|\\.)*"', re.DOTALL)
+
+
+def json_depth(text: str) -> int:
+    """How deeply ``[`` and ``{`` nest in JSON text (strings ignored); bounded work for any input."""
+    depth = deepest = 0
+    for ch in re.findall(r"[\[\]{}]", _JSON_STRING.sub("", text)):
+        depth += 1 if ch in "[{" else -1
+        deepest = max(deepest, depth)
+    return deepest
+
+
+def load_json(text: str, name: str, error: type[InputError] = InputError):
+    """Parse JSON strictly: one-line ``error`` for bad syntax, NaN/Infinity, or nesting beyond :data:`MAX_NESTING`."""
+    if json_depth(text) > MAX_NESTING:
+        raise error(f"{name}: JSON nested more than {MAX_NESTING} levels deep")
+    try:
+        return json.loads(text, parse_constant=_reject_constant)
+    except json.JSONDecodeError as exc:
+        raise error(f"{name}: not valid JSON ({exc.msg} at line {exc.lineno})") from None
+    except (ValueError, RecursionError) as exc:  # NaN/Infinity, or a huge integer literal
+        raise error(f"{name}: not valid JSON ({str(exc).splitlines()[0][:80]})") from None
+
+
+def load_toml(text: str, name: str, error: type[InputError] = InputError) -> dict:
+    """Parse TOML; bad syntax or absurd nesting gives one line."""
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise error(f"{name}: not valid TOML ({exc})") from None
+    except RecursionError:
+        raise error(f"{name}: TOML nested too deeply") from None
+
+
+# ----------------------------------------------------------------------------- strict values
+
+#: a decimal number as people and ground stations write it: no underscores, no hex, no words
+_NUMBER = re.compile(r"[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?")
+_INTEGER = re.compile(r"[+-]?\d+")
+
+
+def parse_float(token: str, *, allow_nan: bool = False) -> float | None:
+    """``token`` as a finite float (or NaN if ``allow_nan`` and it says nan), else None."""
+    t = token.strip()
+    if allow_nan and t.lower() == "nan":
+        return math.nan
+    if not _NUMBER.fullmatch(t):
+        return None
+    v = float(t)
+    return v if math.isfinite(v) else None
+
+
+def parse_int(token: str) -> int | None:
+    """``token`` as an integer written in decimal digits, else None."""
+    t = token.strip()
+    return int(t) if _INTEGER.fullmatch(t) and len(t) < 40 else None
+
+
+def as_number(value, what: str, error: type[InputError] = InputError) -> float:
+    """A JSON/TOML value as a finite float; booleans, strings, huge integers and non-finite values refused."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise error(f"{what} must be a number, got {shown(value)}")
+    try:
+        v = float(value)
+    except OverflowError:
+        raise error(f"{what} is too large: {shown(value)}") from None
+    if not math.isfinite(v):
+        raise error(f"{what} must be a finite number, got {shown(value)}")
+    return v
+
+
+def as_integer(value, what: str, least: int, most: int, error: type[InputError] = InputError) -> int:
+    """A JSON/TOML value as an integer in ``[least, most]`` (3.0 is 3; 3.7, true and "3" are refused)."""
+    if isinstance(value, float) and math.isfinite(value) and value.is_integer():
+        value = int(value)
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise error(f"{what} must be an integer, got {shown(value)}")
+    if not least <= value <= most:
+        raise error(f"{what} must be from {least} to {most}, got {shown(value)}")
+    return value
+
+
+def shown(value, limit: int = 40) -> str:
+    """A value for an error message: its repr, cut to ``limit`` characters (a hostile file can hold anything)."""
+    text = repr(value)
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+# ----------------------------------------------------------------------------- writing
 
 
 def check_writable(path: str | Path) -> Path:
     """Fail early, before any work, if ``path`` cannot be written; returns the file to replace.
 
-    A symbolic link is followed (its target is replaced). Anything that exists and is not a
-    regular file (a directory, a device such as /dev/null) is refused rather than replaced.
+    A symbolic link is followed (its target is replaced). Refused: anything that exists and
+    is not a regular file (a directory, a device such as /dev/null), a file we may not
+    write (read-only), a missing or read-only folder, a symlink loop, a name too long.
     """
     p = Path(path)
-    if p.is_symlink():
-        p = p.resolve()
-    folder = p.parent
-    if not folder.is_dir():
-        raise InputError(f"cannot write {path}: folder {folder} does not exist")
-    if p.exists() and not p.is_file():
-        raise InputError(f"cannot write {path}: it exists and is not a regular file")
-    if not os.access(folder, os.W_OK):
-        raise InputError(f"cannot write {path}: folder {folder} is not writable")
+    try:
+        if p.is_symlink():
+            p = p.resolve(strict=False)
+        folder = p.parent
+        if not folder.is_dir():
+            raise InputError(f"cannot write {path}: folder {folder} does not exist")
+        if p.exists() and not p.is_file():
+            raise InputError(f"cannot write {path}: it exists and is not a regular file")
+        if p.exists() and (not os.access(p, os.W_OK) or not p.stat().st_mode & 0o222):  # 0444 even for root
+            raise InputError(f"cannot write {path}: it is read-only (mavplan does not replace read-only files)")
+        if not os.access(folder, os.W_OK):
+            raise InputError(f"cannot write {path}: folder {folder} is not writable")
+        name_max = os.pathconf(folder, "PC_NAME_MAX")
+    except (OSError, RuntimeError, ValueError) as exc:  # RuntimeError: a symlink loop (Python 3.11)
+        raise InputError(f"cannot write {path}: {_reason(exc)}") from None
+    if len(os.fsencode(p.name)) > name_max:
+        raise InputError(f"cannot write {path}: the file name is longer than {name_max} bytes")
     return p
 
 
-def replace_atomically(path: str | Path, write: Callable[[Path], None]) -> None:
-    """Call ``write(tmp)`` on a temporary path beside ``path``, then rename it over ``path``.
+def check_folder(path: str | Path, what: str = "output folder") -> Path:
+    """Fail early if ``path`` cannot be (or become) a folder to write into; it is created at commit."""
+    p = Path(path)
+    try:
+        if p.exists():
+            if not p.is_dir():
+                raise InputError(f"{what} {p} exists and is not a folder")
+            if not os.access(p, os.W_OK):
+                raise InputError(f"{what} {p} is not writable")
+            return p
+        parent = p.parent
+        while not parent.exists():
+            parent = parent.parent
+        if not parent.is_dir() or not os.access(parent, os.W_OK):
+            raise InputError(f"cannot create {what} {p}: {parent} is not a writable folder")
+    except (OSError, RuntimeError, ValueError) as exc:
+        raise InputError(f"cannot use {what} {p}: {_reason(exc)}") from None
+    return p
 
-    A reader sees the old file or the whole new one, never a part. The new file gets the
-    old one's permissions, or the usual ``0666 & ~umask`` for a new file.
+
+class _Staged:
+    """One file written in full but not yet in place: an anonymous temporary file (or a hidden one)."""
+
+    def __init__(self, target: Path, mode: int):
+        self.target, self.mode = target, mode
+        self.fd: int | None = None
+        self.named: Path | None = None
+        folder = str(target.parent)
+        try:
+            self.fd = os.open(folder, os.O_TMPFILE | os.O_WRONLY, 0o600)
+        except (AttributeError, OSError):  # no O_TMPFILE here: a hidden named file, removed on failure
+            fd, name = tempfile.mkstemp(prefix=".mavplan-", suffix=".tmp", dir=folder)
+            self.fd, self.named = fd, Path(name)
+
+    def write(self, write: Callable[[BinaryIO], None]) -> None:
+        with os.fdopen(os.dup(self.fd), "wb") as f:
+            write(f)
+            f.flush()
+            os.fsync(f.fileno())
+        os.fchmod(self.fd, self.mode)
+
+    def commit(self) -> None:
+        if self.named is None:  # give the anonymous file a name beside its target, then rename it over
+            folder = os.open(self.target.parent, os.O_RDONLY | os.O_DIRECTORY)
+            try:
+                while True:
+                    name = f".mavplan-{secrets.token_hex(6)}.tmp"
+                    try:
+                        # a dir fd makes Python call linkat(..., AT_SYMLINK_FOLLOW), which links the
+                        # file /proc's magic link points to (plain link() would try the link itself)
+                        os.link(f"/proc/self/fd/{self.fd}", name, src_dir_fd=folder, dst_dir_fd=folder)
+                        break
+                    except FileExistsError:
+                        continue
+            finally:
+                os.close(folder)
+            self.named = self.target.parent / name
+        os.replace(self.named, self.target)
+        self.named = None
+        self.close()
+
+    def discard(self) -> None:
+        if self.named is not None:
+            self.named.unlink(missing_ok=True)
+            self.named = None
+        self.close()
+
+    def close(self) -> None:
+        if self.fd is not None:
+            os.close(self.fd)
+            self.fd = None
+
+
+def _mode_for(target: Path) -> int:
+    """The new file's mode: the old file's permission bits without setuid/setgid/sticky, or 0666 & ~umask."""
+    if target.exists():
+        return target.stat().st_mode & 0o777
+    umask = os.umask(0)
+    os.umask(umask)
+    return 0o666 & ~umask
+
+
+class OutputSet:
+    """Files written together: staged one by one, put in place all at once by :meth:`commit`.
+
+    Use as a context manager; leaving it without a commit (an error, Ctrl-C, SIGTERM)
+    discards every staged file and any folder it created, so no output and no temporary
+    file remains.
     """
-    p = check_writable(path)
-    if p.exists():
-        mode = p.stat().st_mode & 0o7777
-    else:
-        umask = os.umask(0)
-        os.umask(umask)
-        mode = 0o666 & ~umask
-    try:
-        fd, name = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent)
-    except OSError as exc:
-        raise InputError(f"cannot write {path}: {exc.strerror}") from None
-    os.close(fd)
-    tmp = Path(name)
-    try:
-        write(tmp)
-        os.chmod(tmp, mode)
-        os.replace(tmp, p)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
+
+    def __init__(self) -> None:
+        self._staged: list[_Staged] = []
+        self._made: list[Path] = []
+
+    def __enter__(self) -> OutputSet:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.discard()
+
+    def add(self, path: str | Path, write: Callable[[BinaryIO], None]) -> Path:
+        """Write a file's whole content now (``write`` gets a binary file); it appears at commit."""
+        target = check_writable(path) if Path(path).parent.is_dir() else self._folder_for(Path(path))
+        try:
+            staged = _Staged(target, _mode_for(target))
+        except OSError as exc:
+            raise InputError(f"cannot write {path}: {_reason(exc)}") from None
+        self._staged.append(staged)
+        try:
+            staged.write(write)
+        except OSError as exc:
+            raise InputError(f"cannot write {path}: {_reason(exc)}") from None
+        return Path(path)
+
+    def add_text(self, path: str | Path, text: str) -> Path:
+        """Stage a UTF-8 text file (``\\n`` line ends)."""
+        data = text.encode("utf-8")
+        return self.add(path, lambda f: f.write(data))
+
+    def _folder_for(self, path: Path) -> Path:
+        """Create the missing folders of ``path`` (removed again on discard)."""
+        check_folder(path.parent)
+        missing = []
+        parent = path.parent
+        while not parent.exists():
+            missing.append(parent)
+            parent = parent.parent
+        for folder in reversed(missing):
+            try:
+                folder.mkdir()
+            except OSError as exc:
+                raise InputError(f"cannot create folder {folder}: {_reason(exc)}") from None
+            self._made.append(folder)
+        return check_writable(path)
+
+    def commit(self) -> list[Path]:
+        """Put every staged file in place; returns their paths."""
+        done = []
+        try:
+            for staged in self._staged:
+                staged.commit()
+                done.append(staged.target)
+        except OSError as exc:
+            raise InputError(f"cannot write {staged.target}: {_reason(exc)}") from None
+        finally:
+            self._staged = [s for s in self._staged if s.fd is not None or s.named is not None]
+        self._made = []
+        return done
+
+    def discard(self) -> None:
+        """Drop every staged file (and the folders made for them)."""
+        for staged in self._staged:
+            staged.discard()
+        self._staged = []
+        for folder in reversed(self._made):
+            try:
+                folder.rmdir()
+            except OSError:
+                pass
+        self._made = []
 
 
 def write_text_atomic(path: str | Path, text: str) -> None:
-    """Write ``text`` to ``path`` atomically (see :func:`replace_atomically`)."""
-
-    def write(tmp: Path) -> None:
-        with open(tmp, "w", encoding="utf-8", newline="\n") as f:
-            f.write(text)
-            f.flush()
-            os.fsync(f.fileno())
-
-    replace_atomically(path, write)
+    """Write ``text`` to ``path`` atomically (an :class:`OutputSet` of one file)."""
+    with OutputSet() as out:
+        out.add_text(path, text)
+        out.commit()

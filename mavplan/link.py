@@ -9,17 +9,29 @@ pymavlink connection string (``udpout:127.0.0.1:14550``, ``tcp:127.0.0.1:5760``,
 * download: MISSION_REQUEST_LIST, MISSION_COUNT, MISSION_REQUEST_INT per item, MISSION_ACK.
 
 On the wire the file frames 0/3/10 become their ``_INT`` twins 5/6/11, and latitude and
-longitude are ``round(deg * 1e7)``. When an expected answer does not come within 1.5 s the
-last message is sent again, at most 5 times (the protocol's defaults), then the transfer
-fails with :class:`LinkError`. A NACK names its MAV_MISSION_RESULT.
+longitude are ``round(deg * 1e7)`` (for the few commands whose x/y are not a position,
+:data:`~mavplan.mission.RAW_XY_COMMANDS`, they go as they are, as ArduPilot expects). When
+an expected answer does not come within 1.5 s the last message is sent again, at most 5
+times (the protocol's defaults), then the transfer fails with :class:`LinkError`. A NACK
+names its MAV_MISSION_RESULT.
+
+Bounded, whatever the vehicle does: nothing is sent unless it passes
+:func:`~mavplan.mission.validate_items`; every transfer has an overall deadline
+(:func:`transfer_deadline_s`, or ``deadline_s``); a vehicle that requests an item more
+than :data:`MAX_REQUESTS` times, or one outside the mission, is given up on; and after any
+failure of ours the vehicle is sent MISSION_ACK ``MAV_MISSION_OPERATION_CANCELLED`` so that
+it returns to idle instead of waiting out its own timeouts.
 """
 
 from __future__ import annotations
 
+import math
 import os
+import re
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 
 # pymavlink chooses MAVLink 1 or 2 process-wide, from this variable, when a dialect is
 # loaded; set it and reload the dialect so that every pymavlink user in the process agrees.
@@ -30,14 +42,17 @@ from pymavlink import mavutil  # noqa: E402
 mavutil.set_dialect("ardupilotmega")
 from pymavlink.dialects.v20 import ardupilotmega as mavlink  # noqa: E402
 
-from .errors import MavplanError  # noqa: E402
-from .mission import Frame, MissionItem  # noqa: E402
+from .errors import InputError, MavplanError  # noqa: E402
+from .fileio import shown  # noqa: E402
+from .mission import MAX_ITEMS, Frame, MissionItem, validate_items, x_is_degrees  # noqa: E402
 
 TIMEOUT_S = 1.5
 RETRIES = 5
 #: A vehicle gives up on a transfer after its own retries (MAVSDK after about 2.5 s of
 #: silence); then the whole transfer is started again, at most this many times.
 RESTARTS = 2
+#: A vehicle that requests one item more often than this in one transfer is looping.
+MAX_REQUESTS = 2 * (RETRIES + 1)
 MISSION, FENCE = mavlink.MAV_MISSION_TYPE_MISSION, mavlink.MAV_MISSION_TYPE_FENCE
 #: file frame -> wire frame; the inverse maps both back to the file's
 TO_INT_FRAME = {
@@ -58,6 +73,64 @@ class LinkTimeout(LinkError):
     """The vehicle stopped answering; ``started``: after the transfer had begun (worth a restart)."""
 
     started = False
+
+
+class DeadlineExceeded(LinkError):
+    """A transfer did not finish within its overall deadline."""
+
+
+class VehicleRefused(LinkError):
+    """The vehicle ended the transfer with a NACK (it is idle again: no cancel is needed)."""
+
+
+def transfer_deadline_s(count: int) -> float:
+    """The default overall deadline of one transfer of ``count`` items: 30 s plus 2 s an item.
+
+    Generous for a lossy radio (at 20 % loss each way a 9-item upload takes 5-25 s), yet a
+    vehicle that never finishes is given up on.
+    """
+    return 30.0 + 2.0 * count
+
+
+_NETWORK = re.compile(r"(udpin|udpout|udp|udpbcast|tcp|tcpin):([A-Za-z0-9._-]+):(\d{1,5})")
+
+
+def parse_connection(text: str) -> str:
+    """Check a pymavlink connection string; returns it, or raises :class:`InputError` (bad input).
+
+    Accepted: ``udpin:HOST:PORT`` (listen), ``udpout:HOST:PORT`` (send), ``udp:``, ``udpbcast:``,
+    ``tcp:HOST:PORT``, ``tcpin:HOST:PORT`` with a port 1-65535, or a serial device
+    (``/dev/ttyACM0``, ``COM3``). A bare ``HOST:PORT`` is refused: it would listen silently.
+    """
+    t = str(text).strip()
+    m = _NETWORK.fullmatch(t)
+    if m:
+        if not 1 <= int(m[3]) <= 65535:
+            raise InputError(f"connection {shown(t, 120)}: port {int(m[3])} is not 1-65535")
+        return t
+    if re.fullmatch(r"COM\d{1,3}", t):
+        return t
+    if t.startswith("/"):
+        p = Path(t)
+        if not p.exists():
+            raise InputError(f"connection {shown(t, 120)}: no such serial device")
+        if not p.is_char_device():
+            raise InputError(f"connection {shown(t, 120)} is not a serial device")
+        return t
+    if re.fullmatch(r"[A-Za-z0-9._-]+:\d+", t):
+        hint = f"say udpin:{t} to listen for the vehicle, udpout:{t} to send to it"
+        raise InputError(f"connection {shown(t, 120)}: {hint}")
+    raise InputError(
+        f"connection {shown(t, 120)} is not udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT or a serial device"
+    )
+
+
+def _check_range(name: str, value, least: float, most: float, integer: bool = False) -> None:
+    ok = isinstance(value, (int, float)) and not isinstance(value, bool)
+    ok = ok and math.isfinite(value) and least <= value <= most and (not integer or float(value).is_integer())
+    if not ok:
+        kind = "an integer" if integer else "a number"
+        raise InputError(f"{name} must be {kind} from {least:g} to {most:g}, got {shown(value)}")
 
 
 class MissionMismatch(LinkError):
@@ -96,7 +169,8 @@ def frame_family(frame: int) -> int:
 
 
 def to_wire(item: MissionItem, mission_type: int = MISSION) -> dict:
-    """The fields of MISSION_ITEM_INT for a mission item."""
+    """The fields of MISSION_ITEM_INT for a (validated) mission item."""
+    scale = 1e7 if x_is_degrees(item.command) else 1.0
     return dict(
         seq=item.seq,
         frame=int(TO_INT_FRAME.get(item.frame, item.frame)),
@@ -107,8 +181,8 @@ def to_wire(item: MissionItem, mission_type: int = MISSION) -> dict:
         param2=item.param2,
         param3=item.param3,
         param4=item.param4,
-        x=round(item.lat_deg * 1e7),
-        y=round(item.lon_deg * 1e7),
+        x=round(item.lat_deg * scale),
+        y=round(item.lon_deg * scale),
         z=item.alt_m,
         mission_type=mission_type,
     )
@@ -116,7 +190,7 @@ def to_wire(item: MissionItem, mission_type: int = MISSION) -> dict:
 
 def from_wire(msg) -> MissionItem:
     """A mission item (file frame, degrees) from MISSION_ITEM_INT or legacy MISSION_ITEM."""
-    scale = 1e-7 if msg.get_type() == "MISSION_ITEM_INT" else 1.0
+    scale = 1e-7 if msg.get_type() == "MISSION_ITEM_INT" and x_is_degrees(msg.command) else 1.0
     return MissionItem(
         msg.seq,
         frame_family(msg.frame),
@@ -194,11 +268,25 @@ class MissionLink:
         source_component: int = mavlink.MAV_COMP_ID_MISSIONPLANNER,
         timeout_s: float = TIMEOUT_S,
         retries: int = RETRIES,
+        deadline_s: float | None = None,
         progress: Callable[[int, int], None] | None = None,
     ):
+        connect = parse_connection(connect)
+        _check_range("--heartbeat-timeout", heartbeat_timeout_s, 0.01, 3600)
+        _check_range("--baud", baud, 1, 10_000_000, integer=True)
+        for name, v in (("--target-system", target_system), ("--target-component", target_component)):
+            if v is not None:
+                _check_range(name, v, 1, 255, integer=True)
+        _check_range("the resend timeout", timeout_s, 0.001, 60)
+        _check_range("the number of retries", retries, 0, 100, integer=True)
+        if deadline_s is not None:
+            _check_range("--timeout", deadline_s, 0.01, 7 * 86400)
+        #: each transfer's overall deadline (None: :func:`transfer_deadline_s` of its items)
+        self.deadline_s = deadline_s
         self.timeout_s = timeout_s
         self.retries = retries
         self.progress = progress
+        self._deadline = math.inf  # of the transfer under way (monotonic seconds)
         try:
             self.conn = mavutil.mavlink_connection(
                 connect,
@@ -210,7 +298,7 @@ class MissionLink:
                 retries=1,  # one connection attempt: no "sleeping" retries printed by pymavlink
             )
         except Exception as exc:  # pymavlink raises many kinds for a bad string or port
-            raise LinkError(f"cannot open {connect!r}: {exc}") from None
+            raise LinkError(f"cannot open {shown(connect)}: {exc}") from None
         self.connect_string = connect
         if isinstance(self.conn, mavutil.mavtcp):  # pymavlink would print and retry forever on a closed peer
 
@@ -245,7 +333,7 @@ class MissionLink:
     def _send_heartbeat(self) -> None:
         try:
             self.conn.mav.heartbeat_send(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
-        except (OSError, ValueError) as exc:  # e.g. --connect naming a regular file
+        except (OSError, ValueError, OverflowError) as exc:
             raise LinkError(f"cannot send on {self.connect_string}: {exc}") from None
 
     def _wait_heartbeat(self, timeout_s: float) -> tuple[int, int]:
@@ -263,11 +351,18 @@ class MissionLink:
         raise LinkError(f"no heartbeat from a vehicle on {self.connect_string} within {timeout_s:g} s")
 
     def _recv(self, types: Sequence[str], timeout_s: float):
-        """The next message of ``types`` from the target addressed to us (or None on timeout)."""
+        """The next message of ``types`` from the target addressed to us (or None on timeout).
+
+        Raises:
+            DeadlineExceeded: the transfer's overall deadline has passed.
+        """
         deadline = time.monotonic() + timeout_s
         while True:
-            left = deadline - time.monotonic()
-            if left <= 0:
+            now = time.monotonic()
+            if now >= self._deadline:
+                raise DeadlineExceeded(f"the transfer did not finish within its deadline of {self._deadline_s:g} s")
+            left = min(deadline, self._deadline) - now
+            if deadline - now <= 0:
                 return None
             msg = self._read(types, left)
             if msg is None:
@@ -306,26 +401,63 @@ class MissionLink:
 
     # ------------------------------------------------------------------ transfers
 
-    def upload(self, items: Sequence[MissionItem], mission_type: int = MISSION) -> TransferStats:
+    def _transfer(self, run: Callable[[], object], deadline_s: float, mission_type: int):
+        """Run one transfer under an overall deadline; after a failure of ours, cancel it on the vehicle."""
+        _check_range("--timeout", deadline_s, 0.01, 7 * 86400)
+        self._deadline_s = deadline_s
+        self._deadline = time.monotonic() + deadline_s
+        try:
+            return run()
+        except VehicleRefused:
+            raise  # the vehicle ended it; it is idle
+        except BaseException:  # our timeout, a bad request, Ctrl-C: tell the vehicle to return to idle
+            self._cancel(mission_type)
+            raise
+        finally:
+            self._deadline = math.inf
+
+    def _cancel(self, mission_type: int) -> None:
+        """MISSION_ACK with MAV_MISSION_OPERATION_CANCELLED (the protocol's cancel), best effort."""
+        try:
+            self.conn.mav.mission_ack_send(
+                self.target_system, self.target_component, mavlink.MAV_MISSION_OPERATION_CANCELLED, mission_type
+            )
+        except Exception:  # the link may be what failed
+            pass
+
+    def upload(
+        self, items: Sequence[MissionItem], mission_type: int = MISSION, deadline_s: float | None = None
+    ) -> TransferStats:
         """Send ``items`` to the vehicle; returns when it has ACCEPTED all of them.
 
         A transfer that times out is started again from MISSION_COUNT (:data:`RESTARTS`).
+        The whole upload must finish within ``deadline_s`` (default: the link's ``deadline_s``,
+        else :func:`transfer_deadline_s` of the items).
 
         Raises:
-            LinkError: timeout, or the vehicle's NACK by its MAV_MISSION_RESULT name.
+            InputError: items MAVLink cannot carry (nothing is sent).
+            LinkError: timeout, deadline, a looping vehicle, or its NACK by MAV_MISSION_RESULT name.
         """
+        validate_items(items, "the mission to upload")
+        if not items:
+            raise InputError("the mission to upload is empty")
         total = TransferStats()
         t0 = time.monotonic()
-        for restart in range(RESTARTS + 1):
-            try:
-                stats = self._upload_once(items, mission_type)
-            except LinkTimeout as err:
-                if restart == RESTARTS or not err.started:
-                    raise
-                total.restarts += 1
-                continue
-            total.add(stats)
-            break
+
+        def run() -> None:
+            for restart in range(RESTARTS + 1):
+                try:
+                    stats = self._upload_once(items, mission_type)
+                except LinkTimeout as err:
+                    if restart == RESTARTS or not err.started:
+                        raise
+                    total.restarts += 1
+                    continue
+                total.add(stats)
+                return
+
+        deadline_s = deadline_s if deadline_s is not None else self.deadline_s
+        self._transfer(run, transfer_deadline_s(len(items)) if deadline_s is None else deadline_s, mission_type)
         total.elapsed_s = time.monotonic() - t0
         return total
 
@@ -336,13 +468,14 @@ class MissionLink:
         silent for ``timeout_s`` the last message (the count, or the last item) is sent again.
 
         Raises:
-            LinkError: timeout, or the vehicle's NACK by its MAV_MISSION_RESULT name.
+            LinkError: timeout, a request outside the mission or repeated beyond
+                :data:`MAX_REQUESTS`, or the vehicle's NACK by its MAV_MISSION_RESULT name.
         """
         stats = TransferStats()
         t0 = time.monotonic()
         n = len(items)
         wire = [to_wire(it, mission_type) for it in items]
-        requested: set[int] = set()
+        requests = [0] * n
         types = ["MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK"]
 
         def send_count() -> None:
@@ -363,7 +496,7 @@ class MissionLink:
                         f"timeout: the vehicle did not answer {what} after {self.retries} resends "
                         f"({self.timeout_s:g} s each)"
                     )
-                    err.started = bool(requested)
+                    err.started = any(requests)
                     raise err
                 attempts += 1
                 last()
@@ -373,19 +506,24 @@ class MissionLink:
                 continue
             if getattr(msg, "mission_type", MISSION) != mission_type:
                 continue
+            requested = sum(1 for r in requests if r)
             if msg.get_type() == "MISSION_ACK":
-                if msg.type == mavlink.MAV_MISSION_INVALID_SEQUENCE and len(requested) < n:
+                if msg.type == mavlink.MAV_MISSION_INVALID_SEQUENCE and requested < n:
                     continue  # ArduPilot's answer to a resent item it already has: it keeps requesting
                 if msg.type != mavlink.MAV_MISSION_ACCEPTED:
-                    raise LinkError(f"the vehicle refused the mission: {result_name(msg.type)}")
-                if len(requested) < n:
-                    raise LinkError(f"the vehicle accepted the mission after only {len(requested)} of {n} items")
+                    raise VehicleRefused(f"the vehicle refused the mission: {result_name(msg.type)}")
+                if requested < n:
+                    raise LinkError(f"the vehicle accepted the mission after only {requested} of {n} items")
                 break
             if not 0 <= msg.seq < n:
                 raise LinkError(f"the vehicle asked for item {msg.seq} of a {n}-item mission")
-            requested.add(msg.seq)
+            requests[msg.seq] += 1
+            if requests[msg.seq] > MAX_REQUESTS:
+                raise LinkError(
+                    f"the vehicle requested item {msg.seq} {requests[msg.seq]} times in one transfer; it is looping"
+                )
             if self.progress:
-                self.progress(len(requested), n)
+                self.progress(sum(1 for r in requests if r), n)
             last, what, attempts = send_item(msg.seq), f"item {msg.seq}", 0
             last()
             stats.sent += 1
@@ -393,15 +531,23 @@ class MissionLink:
         stats.elapsed_s = time.monotonic() - t0
         return stats
 
-    def download(self, mission_type: int = MISSION) -> tuple[list[MissionItem], TransferStats]:
+    def download(
+        self, mission_type: int = MISSION, deadline_s: float | None = None
+    ) -> tuple[list[MissionItem], TransferStats]:
         """Read the vehicle's mission (or fence) item by item, then acknowledge it.
 
         A transfer that times out is started again from MISSION_REQUEST_LIST (:data:`RESTARTS`);
         from its first item, since a strict vehicle (MAVSDK) serves a new transfer in order only.
+        The whole download must finish within ``deadline_s`` (default: :func:`transfer_deadline_s`
+        of the count the vehicle gives).
+
+        Raises:
+            LinkError: timeout, deadline, the vehicle's NACK, or items MAVLink cannot carry.
         """
         stats = TransferStats()
         t0 = time.monotonic()
         ts, tc = self.target_system, self.target_component
+        deadline_s = deadline_s if deadline_s is not None else self.deadline_s
 
         def ours(msg) -> bool:
             if getattr(msg, "mission_type", MISSION) != mission_type:
@@ -409,35 +555,46 @@ class MissionLink:
             if msg.get_type() == "MISSION_ACK":  # the vehicle refuses the download
                 if msg.type == mavlink.MAV_MISSION_ACCEPTED:
                     return False  # a late ACK of an earlier transfer
-                raise LinkError(f"the vehicle refused the download: {result_name(msg.type)}")
+                raise VehicleRefused(f"the vehicle refused the download: {result_name(msg.type)}")
             return True
 
-        for restart in range(RESTARTS + 1):
-            count = self._exchange(
-                lambda: self.conn.mav.mission_request_list_send(ts, tc, mission_type),
-                ["MISSION_COUNT", "MISSION_ACK"],
-                ours,
-                stats,
-                "MISSION_REQUEST_LIST",
-            ).count
-            items: list[MissionItem] = []
+        def run() -> list[MissionItem]:
+            for restart in range(RESTARTS + 1):
+                count = self._exchange(
+                    lambda: self.conn.mav.mission_request_list_send(ts, tc, mission_type),
+                    ["MISSION_COUNT", "MISSION_ACK"],
+                    ours,
+                    stats,
+                    "MISSION_REQUEST_LIST",
+                ).count
+                if deadline_s is None:  # now that the size is known
+                    self._deadline_s = transfer_deadline_s(count)
+                    self._deadline = t0 + self._deadline_s
+                items: list[MissionItem] = []
+                try:
+                    for seq in range(count):
+                        msg = self._exchange(
+                            lambda seq=seq: self.conn.mav.mission_request_int_send(ts, tc, seq, mission_type),
+                            ["MISSION_ITEM_INT", "MISSION_ITEM", "MISSION_ACK"],
+                            lambda m, seq=seq: ours(m) and m.seq == seq,
+                            stats,
+                            f"the request for item {seq}",
+                        )
+                        items.append(from_wire(msg))
+                        if self.progress:
+                            self.progress(seq + 1, count)
+                    break
+                except LinkTimeout:
+                    if restart == RESTARTS:
+                        raise
+                    stats.restarts += 1
             try:
-                for seq in range(count):
-                    msg = self._exchange(
-                        lambda seq=seq: self.conn.mav.mission_request_int_send(ts, tc, seq, mission_type),
-                        ["MISSION_ITEM_INT", "MISSION_ITEM", "MISSION_ACK"],
-                        lambda m, seq=seq: ours(m) and m.seq == seq,
-                        stats,
-                        f"the request for item {seq}",
-                    )
-                    items.append(from_wire(msg))
-                    if self.progress:
-                        self.progress(seq + 1, count)
-                break
-            except LinkTimeout:
-                if restart == RESTARTS:
-                    raise
-                stats.restarts += 1
+                validate_items(items, "the vehicle's mission")
+            except InputError as exc:
+                raise LinkError(f"the vehicle sent an item MAVLink cannot carry: {exc}") from None
+            return items
+
+        items = self._transfer(run, transfer_deadline_s(MAX_ITEMS) if deadline_s is None else deadline_s, mission_type)
         self.conn.mav.mission_ack_send(ts, tc, mavlink.MAV_MISSION_ACCEPTED, mission_type)
         stats.sent += 1
         stats.elapsed_s = time.monotonic() - t0
@@ -454,25 +611,36 @@ class UploadReport:
 
 
 def upload_mission(
-    link: MissionLink, items: Sequence[MissionItem], *, fence: Sequence[MissionItem] = (), verify: bool = True
+    link: MissionLink,
+    items: Sequence[MissionItem],
+    *,
+    fence: Sequence[MissionItem] = (),
+    verify: bool = True,
+    deadline_s: float | None = None,
 ) -> UploadReport:
     """Upload a mission (and a fence), then read both back and compare them item by item.
 
+    ``deadline_s`` bounds each transfer (default: :func:`transfer_deadline_s` of its items).
+    Both are validated before anything is sent.
+
     Raises:
+        InputError: items MAVLink cannot carry.
         LinkError: a failed transfer; :class:`MissionMismatch` when the vehicle holds
             something else than what was sent.
     """
-    report = UploadReport(link.upload(items, MISSION))
+    validate_items(items, "the mission to upload")
+    validate_items(fence, "the fence to upload")
+    report = UploadReport(link.upload(items, MISSION, deadline_s))
     if fence:
-        report.fence = link.upload(fence, FENCE)
+        report.fence = link.upload(fence, FENCE, deadline_s)
     if not verify:
         return report
-    held, report.verify = link.download(MISSION)
+    held, report.verify = link.download(MISSION, deadline_s)
     differences = compare_missions(items, held)
     if differences:
         raise MissionMismatch("mission", differences)
     if fence:
-        held_fence, stats = link.download(FENCE)
+        held_fence, stats = link.download(FENCE, deadline_s)
         report.verify.add(stats)
         differences = compare_missions(fence, held_fence, home_position=True)
         if differences:

@@ -5,13 +5,21 @@ twelve columns of a QGC WPL 110 file). For ArduPilot, item 0 is the home positio
 :func:`build_mission` lays out: home (frame GLOBAL, the ground at the start), NAV_TAKEOFF
 to the path's first altitude, NAV_WAYPOINT for each optimised waypoint and the goal, and
 an end action.
+
+:func:`validate_items` is the one validation of mission items: every reader calls it on
+what it read, every writer and the MAVLink link on what they are about to write or send.
+It holds the items to what MISSION_ITEM_INT can carry and what the fields mean.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from enum import IntEnum
+
+from .errors import InputError
+from .fileio import shown
 
 
 class Frame(IntEnum):
@@ -63,6 +71,84 @@ class MissionItem:
     @property
     def params(self) -> tuple[float, float, float, float]:
         return (self.param1, self.param2, self.param3, self.param4)
+
+
+# ----------------------------------------------------------------------------- validation
+
+#: MISSION_COUNT.count is a uint16
+MAX_ITEMS = 65535
+#: largest float32: params 1-4 and the altitude travel as float32
+FLOAT32_MAX = 3.4028234663852886e38
+INT32_MAX = 2**31 - 1
+#: commands whose x/y are not latitude/longitude: ArduPilot passes them through MISSION_ITEM_INT
+#: unscaled (AP_Mission's MISSION_ITEM conversions); every other command's are degrees, sent * 1e7
+RAW_XY_COMMANDS = frozenset({202, 203, 1000, 42703})  # DIGICAM_CONFIGURE/CONTROL, GIMBAL_PITCHYAW, ATTITUDE_TIME
+
+
+def command_name(command: int) -> str:
+    """MAV_CMD name without its prefix (``NAV_WAYPOINT``), or ``command 1234`` for an unknown one."""
+    try:
+        from pymavlink.dialects.v20 import ardupilotmega  # names only; loaded on first use
+
+        entry = ardupilotmega.enums["MAV_CMD"].get(int(command))
+    except (ImportError, ValueError, OverflowError):
+        entry = None
+    if entry is None or entry.name.endswith("ENUM_END"):
+        return f"command {command}"
+    return entry.name.removeprefix("MAV_CMD_")
+
+
+def x_is_degrees(command: int) -> bool:
+    """True when a command's x/y are latitude/longitude in degrees (scaled by 1e7 on the wire)."""
+    return int(command) not in RAW_XY_COMMANDS
+
+
+def validate_items(items: Sequence[MissionItem], name: str = "mission") -> None:
+    """Refuse, with one line naming the item and field, a mission MAVLink cannot carry as it is.
+
+    * at most :data:`MAX_ITEMS` items, numbered 0..N-1 in order;
+    * ``frame``, ``current``, ``autocontinue`` uint8 (``current`` and ``autocontinue`` 0 or 1),
+      ``command`` uint16;
+    * params 1-4 float32: finite, or NaN (MAVLink's "unset"), never infinite;
+    * altitude finite float32; latitude within +-90 and longitude within +-180 degrees, or, for
+      the commands whose x/y are raw integers, int32 integers.
+
+    Raises:
+        InputError: the first field that does not pass.
+    """
+    if len(items) > MAX_ITEMS:
+        raise InputError(f"{name}: {len(items)} items; a MAVLink mission holds at most {MAX_ITEMS}")
+    for index, it in enumerate(items):
+        where = f"{name}: item {index}"
+        for f in fields(it):
+            v = getattr(it, f.name)
+            if f.type == "int" and (isinstance(v, bool) or not isinstance(v, int)):
+                raise InputError(f"{where}: {f.name} must be an integer, got {shown(v)}")
+            if f.type == "float" and (isinstance(v, bool) or not isinstance(v, (int, float))):
+                raise InputError(f"{where}: {f.name} must be a number, got {shown(v)}")
+        if it.seq != index:
+            raise InputError(f"{where} has seq {it.seq}; items must be numbered 0..{len(items) - 1} in order")
+        if not 0 <= it.frame <= 255:
+            raise InputError(f"{where}: frame {it.frame} is not a MAVLink frame (0-255)")
+        if not 0 <= it.command <= 65535:
+            raise InputError(f"{where}: command {it.command} is not a MAVLink command (0-65535)")
+        for field_name in ("current", "autocontinue"):
+            if getattr(it, field_name) not in (0, 1):
+                raise InputError(f"{where}: {field_name} must be 0 or 1, got {getattr(it, field_name)}")
+        for k, p in enumerate(it.params, start=1):
+            if math.isinf(p) or (math.isfinite(p) and abs(p) > FLOAT32_MAX):
+                raise InputError(f"{where}: param{k} {p:g} is out of float32 range")
+        if not math.isfinite(it.alt_m) or abs(it.alt_m) > FLOAT32_MAX:
+            raise InputError(f"{where}: altitude {it.alt_m:g} is not a finite float32")
+        if x_is_degrees(it.command):
+            if not (math.isfinite(it.lat_deg) and abs(it.lat_deg) <= 90):
+                raise InputError(f"{where}: latitude {it.lat_deg:g} is outside -90..90 degrees")
+            if not (math.isfinite(it.lon_deg) and abs(it.lon_deg) <= 180):
+                raise InputError(f"{where}: longitude {it.lon_deg:g} is outside -180..180 degrees")
+        else:
+            for label, v in (("param5 (x)", it.lat_deg), ("param6 (y)", it.lon_deg)):
+                if not (math.isfinite(v) and float(v).is_integer() and abs(v) <= INT32_MAX):
+                    raise InputError(f"{where}: {label} of {command_name(it.command)} must be an int32, got {v:g}")
 
 
 def build_mission(

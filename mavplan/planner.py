@@ -19,6 +19,7 @@ import numpy as np
 from .check import MissionCheck, check_mission
 from .cost import PathCost
 from .errors import InputError, MavplanWarning
+from .fileio import shown
 from .mission import END_ACTIONS, FRAMES, MissionItem, build_mission
 from .optimisers import ALGORITHMS, OptimiseResult, make_optimiser
 from .problem import GeoPoint, Problem, build_problem
@@ -73,25 +74,25 @@ class PlanSettings:
         for name, choices in (("algorithm", ALGORITHMS), ("frame", tuple(FRAMES)), ("end", END_ACTIONS)):
             v = getattr(self, name)
             if not isinstance(v, str) or v not in choices:
-                raise InputError(f"{name} must be one of {', '.join(choices)}, got {v!r}")
+                raise InputError(f"{name} must be one of {', '.join(choices)}, got {shown(v)}")
         for name in ("corridor", "flyable"):
             if not isinstance(getattr(self, name), bool):
-                raise InputError(f"{name} must be true or false, got {getattr(self, name)!r}")
+                raise InputError(f"{name} must be true or false, got {shown(getattr(self, name))}")
         if self.dem_crs is not None and not isinstance(self.dem_crs, str):
-            raise InputError(f"dem_crs must be a CRS string such as 'EPSG:4326', got {self.dem_crs!r}")
+            raise InputError(f"dem_crs must be a CRS string such as 'EPSG:4326', got {shown(self.dem_crs)}")
         limits = (("waypoints", 1, 100), ("swarm_size", 1, 100_000), ("iterations", 0, 1_000_000), ("seed", 0, 2**63))
         for name, least, most in limits:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or not least <= v <= most:
-                raise InputError(f"{name} must be an integer from {least} to {most}, got {v!r}")
+                raise InputError(f"{name} must be an integer from {least} to {most}, got {shown(v)}")
         if self.evaluations is not None and (
             isinstance(self.evaluations, bool) or not isinstance(self.evaluations, int) or self.evaluations < 1
         ):
-            raise InputError(f"evaluations must be a positive integer, got {self.evaluations!r}")
+            raise InputError(f"evaluations must be a positive integer, got {shown(self.evaluations)}")
         for name in ("clearance_m", "margin_m", "w", "a1", "a2"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v) or v < 0:
-                raise InputError(f"{name} must be a non-negative number, got {v!r}")
+                raise InputError(f"{name} must be a non-negative number, got {shown(v)}")
 
 
 @dataclass

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from .cost import INFEASIBLE_COST
-from .fileio import replace_atomically
+from .fileio import OutputSet
 
 #: colours fixed per algorithm so figures of different terrains read alike
 COLOURS = {"mpso": "tab:red", "apso": "tab:blue", "pso": "tab:green", "ga": "tab:orange", "de": "tab:purple"}
@@ -24,15 +24,24 @@ def _pyplot():
     return plt
 
 
-def _save(fig, path: Path, formats: Sequence[str], dpi: int = 110) -> list[Path]:
-    """Write ``fig`` once per format beside ``path`` (atomically), close it, and return the files."""
+def _save(fig, path: Path, formats: Sequence[str], dpi: int = 110, outputs: OutputSet | None = None) -> list[Path]:
+    """Write ``fig`` once per format beside ``path``, close it, and return the files.
+
+    With ``outputs`` the files are staged there (they appear at its commit); without, they
+    are written atomically now.
+    """
     plt = _pyplot()
     out = []
-    for ext in formats:
-        p = Path(path).with_suffix(f".{ext}")
-        replace_atomically(p, lambda tmp, ext=ext: fig.savefig(tmp, dpi=dpi, format=ext))
-        out.append(p)
-    plt.close(fig)
+    try:
+        with OutputSet() as own:
+            target = outputs if outputs is not None else own
+            for ext in formats:
+                p = Path(path).with_suffix(f".{ext}")
+                target.add(p, lambda f, ext=ext: fig.savefig(f, dpi=dpi, format=ext))
+                out.append(p)
+            own.commit()
+    finally:
+        plt.close(fig)
     return out
 
 
@@ -54,7 +63,7 @@ def best_so_far(history_evaluations: np.ndarray, history_cost: np.ndarray, grid:
     return np.where(idx >= 0, best[np.clip(idx, 0, None)], np.nan)
 
 
-def convergence_figure(records: Sequence, path: str | Path, title: str = "") -> None:
+def convergence_figure(records: Sequence, path: str | Path, title: str = "", outputs: OutputSet | None = None) -> None:
     """Best cost against evaluations: mean over the runs of each algorithm, band from best to worst run."""
     plt = _pyplot()
     top = max(int(r.history_evaluations[-1]) for r in records)
@@ -71,7 +80,7 @@ def convergence_figure(records: Sequence, path: str | Path, title: str = "") -> 
         ax, grid[0], f"{title}: best cost against evaluations (band: best to worst run)" if title else "Convergence"
     )
     ax.legend(fontsize=8, loc="upper right")
-    _save(fig, Path(path), (Path(path).suffix.lstrip(".") or "png",), dpi=120)
+    _save(fig, Path(path), (Path(path).suffix.lstrip(".") or "png",), dpi=120, outputs=outputs)
 
 
 # ----------------------------------------------------------------------------- mission figures
@@ -84,7 +93,13 @@ def _extent_km(terrain):
 
 
 def plan_view(
-    terrain, path_m: np.ndarray, zones_m: np.ndarray, path: Path, formats=("png", "svg"), title: str = ""
+    terrain,
+    path_m: np.ndarray,
+    zones_m: np.ndarray,
+    path: Path,
+    formats=("png", "svg"),
+    title: str = "",
+    outputs: OutputSet | None = None,
 ) -> list[Path]:
     """Hillshaded terrain with contours, danger zones, the path and numbered waypoints, scale bar, north arrow."""
     plt = _pyplot()
@@ -163,7 +178,7 @@ def plan_view(
     fig.colorbar(sm, ax=ax, shrink=0.7, label="terrain (m AMSL)")
     ax.legend(loc="lower right", fontsize=8)
     ax.set_title(title or "Plan view")
-    return _save(fig, path, formats)
+    return _save(fig, path, formats, outputs=outputs)
 
 
 def profile(
@@ -174,6 +189,7 @@ def profile(
     path: Path,
     formats=("png", "svg"),
     title: str = "",
+    outputs: OutputSet | None = None,
 ) -> list[Path]:
     """Flight altitude and terrain along the path, the clearance band, zone crossings shaded."""
     plt = _pyplot()
@@ -236,11 +252,17 @@ def profile(
     ax.set_title(title or "Elevation profile", pad=14)
     ax.legend(loc="upper right", fontsize=8)
     ax.grid(True, lw=0.3, alpha=0.5)
-    return _save(fig, path, formats)
+    return _save(fig, path, formats, outputs=outputs)
 
 
 def view_3d(
-    terrain, path_m: np.ndarray, zones_m: np.ndarray, path: Path, formats=("png", "svg"), title: str = ""
+    terrain,
+    path_m: np.ndarray,
+    zones_m: np.ndarray,
+    path: Path,
+    formats=("png", "svg"),
+    title: str = "",
+    outputs: OutputSet | None = None,
 ) -> list[Path]:
     """The terrain surface with the path, waypoints and danger cylinders (the paper's Figure 4)."""
     plt = _pyplot()
@@ -284,18 +306,23 @@ def view_3d(
     ax.view_init(elev=35, azim=-60)
     ax.set_title(title or "3D view")
     ax.legend(loc="upper left", fontsize=8)
-    return _save(fig, path, formats)
+    return _save(fig, path, formats, outputs=outputs)
 
 
 def run_convergence(
-    history_evaluations: np.ndarray, history_cost: np.ndarray, path: Path, formats=("png", "svg"), title: str = ""
+    history_evaluations: np.ndarray,
+    history_cost: np.ndarray,
+    path: Path,
+    formats=("png", "svg"),
+    title: str = "",
+    outputs: OutputSet | None = None,
 ) -> list[Path]:
     """Best cost of one run against evaluations (the paper's Figure 5 for a single plan)."""
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(7, 4), layout="constrained")
     ax.step(history_evaluations, np.minimum.accumulate(history_cost), where="post", color="tab:red", lw=1.8)
     _cost_axes(ax, history_evaluations[0], title or "Convergence")
-    return _save(fig, path, formats)
+    return _save(fig, path, formats, outputs=outputs)
 
 
 def mission_figures(
@@ -307,15 +334,29 @@ def mission_figures(
     name: str = "mission",
     history=None,
     formats=("png", "svg"),
+    outputs: OutputSet | None = None,
 ) -> list[Path]:
-    """All figures of a mission into ``out_dir``: plan view, profile, 3D view and (given a run) convergence."""
+    """All figures of a mission into ``out_dir``: plan view, profile, 3D view and (given a run) convergence.
+
+    With ``outputs`` the files are staged there and appear at its commit (the folder too, if
+    it has to be made); without, they are written now, all or none.
+    """
     out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    files = plan_view(terrain, path_m, zones_m, out_dir / f"{name}_plan", formats, f"{name}: plan view")
-    files += profile(
-        terrain, path_m, zones_m, clearance_m, out_dir / f"{name}_profile", formats, f"{name}: elevation profile"
-    )
-    files += view_3d(terrain, path_m, zones_m, out_dir / f"{name}_3d", formats, f"{name}: 3D view")
-    if history is not None:
-        files += run_convergence(*history, out_dir / f"{name}_convergence", formats, f"{name}: convergence")
+    with OutputSet() as own:
+        out = outputs if outputs is not None else own
+        files = plan_view(terrain, path_m, zones_m, out_dir / f"{name}_plan", formats, f"{name}: plan view", out)
+        files += profile(
+            terrain,
+            path_m,
+            zones_m,
+            clearance_m,
+            out_dir / f"{name}_profile",
+            formats,
+            f"{name}: elevation profile",
+            out,
+        )
+        files += view_3d(terrain, path_m, zones_m, out_dir / f"{name}_3d", formats, f"{name}: 3D view", out)
+        if history is not None:
+            files += run_convergence(*history, out_dir / f"{name}_convergence", formats, f"{name}: convergence", out)
+        own.commit()
     return files

@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import DEMError, InputError, ZoneError
+from .fileio import as_number, parse_float, shown
 from .geodesy import LocalFrame
 from .terrain import Bounds, TerrainGrid, dem_bounds_local, load_terrain
 from .vehicle import VehicleLimits
@@ -24,6 +25,10 @@ from .zones import DangerZone, zones_to_local
 #: Without an ALT, start and goal fly at the highest terrain within this radius plus the
 #: clearance: enough room for the climb-out at home and the loiter circle at the goal.
 ENDPOINT_FOOTPRINT_M = 150.0
+#: The altitude band reaches at least this far above the lowest ground plus the clearance.
+MIN_HEADROOM_M = 100.0
+#: Altitudes a start or goal may be given at, metres AMSL.
+MIN_ALT_M, MAX_ALT_M = -500.0, 20_000.0
 
 
 @dataclass(frozen=True)
@@ -37,25 +42,23 @@ class GeoPoint:
     @classmethod
     def parse(cls, text: str, what: str = "point") -> GeoPoint:
         """Parse ``LAT,LON`` or ``LAT,LON,ALT`` (degrees, metres AMSL)."""
-        parts = [p.strip() for p in str(text).split(",")]
-        if len(parts) not in (2, 3):
-            raise InputError(f"{what} must be LAT,LON or LAT,LON,ALT, got {text!r}")
-        try:
-            values = [float(p) for p in parts]
-        except ValueError:
-            raise InputError(f"{what} must be LAT,LON or LAT,LON,ALT with numbers, got {text!r}") from None
+        parts = str(text).split(",")
+        values = [parse_float(p) for p in parts]
+        if len(parts) not in (2, 3) or None in values:
+            raise InputError(f"{what} must be LAT,LON or LAT,LON,ALT with decimal numbers, got {str(text)[:60]!r}")
         return cls.from_sequence(values, what)
 
     @classmethod
     def from_sequence(cls, values: Sequence[float], what: str = "point") -> GeoPoint:
-        if len(values) not in (2, 3) or not all(
-            isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in values
-        ):
-            raise InputError(f"{what} must be [lat, lon] or [lat, lon, alt] numbers, got {values!r}")
-        lat, lon = float(values[0]), float(values[1])
+        """From ``[lat, lon]`` or ``[lat, lon, alt]`` (a scenario file's array)."""
+        if not isinstance(values, (list, tuple)) or len(values) not in (2, 3):
+            raise InputError(f"{what} must be [lat, lon] or [lat, lon, alt] numbers, got {shown(values)}")
+        lat, lon, *alt = (as_number(v, what) for v in values)
         if not (-90 <= lat <= 90 and -180 <= lon <= 180):
             raise InputError(f"{what}: latitude {lat:g} / longitude {lon:g} out of range")
-        return cls(lat, lon, float(values[2]) if len(values) == 3 else None)
+        if alt and not MIN_ALT_M <= alt[0] <= MAX_ALT_M:
+            raise InputError(f"{what}: altitude {alt[0]:g} m is outside {MIN_ALT_M:g} .. {MAX_ALT_M:g} m AMSL")
+        return cls(lat, lon, alt[0] if alt else None)
 
 
 @dataclass
@@ -161,7 +164,20 @@ def build_problem(
 
     xs = [sx, gx, *(zones_m[:, 0] - zones_m[:, 2] / 2), *(zones_m[:, 0] + zones_m[:, 2] / 2)]
     ys = [sy, gy, *(zones_m[:, 1] - zones_m[:, 2] / 2), *(zones_m[:, 1] + zones_m[:, 2] / 2)]
-    area = Bounds(min(xs), min(ys), max(xs), max(ys)).expand(margin_m).intersect(coverage)
+    # whatever the margin, the grid holds the ground around start and goal that the climb-out
+    # and the loiter need (and that is checked below)
+    lim = limits or VehicleLimits()
+    room = ENDPOINT_FOOTPRINT_M + max(lim.loiter_radius_m, lim.turn_radius_m) + 100.0
+    area = Bounds(min(xs), min(ys), max(xs), max(ys)).expand(margin_m)
+    for x, y in ((sx, sy), (gx, gy)):
+        around = Bounds(x, y, x, y).expand(room)
+        area = Bounds(
+            min(area.xmin_m, around.xmin_m),
+            min(area.ymin_m, around.ymin_m),
+            max(area.xmax_m, around.xmax_m),
+            max(area.ymax_m, around.ymax_m),
+        )
+    area = area.intersect(coverage)
     terrain = load_terrain(dem_paths, frame, area, dem_crs=dem_crs)
 
     ends = []
@@ -188,10 +204,17 @@ def build_problem(
 
     h_min, h_max = terrain.known_range_m()
     # Eq. 6's band "just outside the terrain's range"; it must reach above the highest terrain
-    # by the clearance, or no path over the highest ridge would be feasible.
+    # by the clearance, or no path over the highest ridge would be feasible. On flat ground
+    # that alone leaves a sliver (1 m) of flyable altitudes: the band then reaches at least
+    # MIN_HEADROOM_M, or the clearance, above the lowest ground's clearance line.
     delta = max(1.0, 0.01 * (h_max - h_min))
     z_min = h_min - delta
-    z_max = max(h_max + clearance_m, ends[0][2], ends[1][2]) + delta
+    z_max = max(
+        h_max + clearance_m + delta,
+        ends[0][2] + delta,
+        ends[1][2] + delta,
+        h_min + clearance_m + max(clearance_m, MIN_HEADROOM_M),
+    )
     return Problem(
         terrain=terrain,
         start_m=ends[0],

@@ -21,12 +21,12 @@ Example (paths are relative to the scenario file)::
 
 from __future__ import annotations
 
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from .dem import is_vsi
 from .errors import ScenarioError
-from .fileio import read_text
+from .fileio import as_number, load_toml, read_text
 from .problem import GeoPoint
 from .zones import DangerZone, read_zones_geojson, zone_from_mapping
 
@@ -38,7 +38,8 @@ class Scenario:
     """A mission to plan: where the terrain is and what to fly."""
 
     name: str
-    dem_paths: list[Path]
+    #: DEM tiles; GDAL virtual paths (``/vsicurl/...``) are kept as strings
+    dem_paths: list[str | Path]
     start: GeoPoint
     goal: GeoPoint
     zones: list[DangerZone] = field(default_factory=list)
@@ -50,10 +51,13 @@ class Scenario:
 def load_scenario(path: str | Path) -> Scenario:
     """Read a scenario TOML file. Raises :class:`ScenarioError` on anything malformed."""
     p = Path(path)
-    try:
-        doc = tomllib.loads(read_text(p, "scenario file", ScenarioError))
-    except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(f"{p}: not valid TOML ({exc})") from None
+    return parse_scenario(read_text(p, "scenario file", ScenarioError, max_bytes=2**20), p)
+
+
+def parse_scenario(text: str, path: str | Path) -> Scenario:
+    """A scenario from TOML text; ``path`` is where it stands (relative paths in it start there)."""
+    p = Path(path)
+    doc = load_toml(text, str(p), ScenarioError)
     unknown = sorted(set(doc) - _KEYS)
     if unknown:
         raise ScenarioError(f"{p}: unknown key(s) {', '.join(unknown)}")
@@ -76,9 +80,8 @@ def load_scenario(path: str | Path) -> Scenario:
         where = f"{p.name}: zone {i}"
         if not isinstance(z, dict) or not all(k in z for k in ("lat", "lon")):
             raise ScenarioError(f"{where}: needs lat, lon and radius_m or diameter_m")
-        if not all(isinstance(z[k], (int, float)) and not isinstance(z[k], bool) for k in ("lat", "lon")):
-            raise ScenarioError(f"{where}: lat and lon must be numbers")
-        zones.append(zone_from_mapping(z, float(z["lat"]), float(z["lon"]), where))
+        lat, lon = (as_number(z[k], f"{where}: {k}", ScenarioError) for k in ("lat", "lon"))
+        zones.append(zone_from_mapping(z, lat, lon, where))
     planner = doc.get("planner", {})
     if not isinstance(planner, dict):
         raise ScenarioError(f"{p}: [planner] must be a table")
@@ -87,7 +90,7 @@ def load_scenario(path: str | Path) -> Scenario:
         settings["dem_crs"] = doc["dem_crs"]
     return Scenario(
         name=str(doc.get("name", p.stem)),
-        dem_paths=[base / d for d in dems],
+        dem_paths=[d if is_vsi(d) else base / d for d in dems],
         start=_point(doc["start"], f"{p.name}: start"),
         goal=_point(doc["goal"], f"{p.name}: goal"),
         zones=zones,
@@ -104,17 +107,17 @@ def _point(value, what: str) -> GeoPoint:
     return GeoPoint.from_sequence(value, what)
 
 
-def demo_scenario(workdir: Path) -> Scenario:
+def demo_scenario() -> Scenario:
     """The built-in scenario on matplotlib's sample DEM, for a fresh install with no DEM.
 
     The DEM is a real 3-arc-second grid of the Cumberland Mountains, Tennessee (around the
-    Jacksboro fault); it is written as a GeoTIFF into ``workdir``.
+    Jacksboro fault), held in memory as a GeoTIFF (:func:`mavplan.dem.demo_dem_path`).
     """
-    from .terrain import demo_dem_path
+    from .dem import demo_dem_path
 
     return Scenario(
         name="Jacksboro fault (matplotlib sample DEM)",
-        dem_paths=[demo_dem_path(workdir)],
+        dem_paths=[demo_dem_path()],
         start=GeoPoint(36.500, -84.330),
         goal=GeoPoint(36.660, -84.140),
         zones=[

@@ -14,9 +14,9 @@ Choices that matter for safety:
 * Cells outside every tile's coverage are unknown terrain. They are set to a wall above
   any altitude the planner may choose, so no path is ever planned over them.
 
-Heights are taken as they are in the file: SRTM-class DEMs are orthometric (EGM96),
-which is what MAVLink's GLOBAL frame and ArduPilot call AMSL. No vertical datum
-conversion is made.
+Heights come from :mod:`mavplan.dem` in metres, scale, offset and units applied.
+SRTM-class DEMs are orthometric (EGM96), which is what MAVLink's GLOBAL frame and
+ArduPilot call AMSL; no datum conversion is made, and ellipsoidal heights are refused.
 """
 
 from __future__ import annotations
@@ -27,14 +27,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-import rasterio
-from pyproj import Transformer
-from rasterio.crs import CRS
 from rasterio.enums import Resampling
-from rasterio.errors import CRSError, RasterioIOError
 from rasterio.transform import from_origin
-from rasterio.warp import reproject, transform_bounds
+from rasterio.warp import reproject
 
+from .dem import open_dem, pixel_size_m, union_bounds
 from .errors import DEMError, MavplanWarning
 from .geodesy import LocalFrame
 
@@ -55,6 +52,10 @@ class Bounds:
 
     def contains(self, x_m: float, y_m: float) -> bool:
         return self.xmin_m <= x_m <= self.xmax_m and self.ymin_m <= y_m <= self.ymax_m
+
+    def contains_disc(self, x_m: float, y_m: float, radius_m: float) -> bool:
+        """True when the whole disc of ``radius_m`` around a point lies inside."""
+        return self.expand(-radius_m).contains(x_m, y_m)
 
     def intersect(self, other: Bounds) -> Bounds:
         return Bounds(
@@ -196,83 +197,9 @@ class TerrainGrid:
 # ----------------------------------------------------------------------------- reading
 
 
-def _open(path: str | Path, dem_crs: str | None):
-
-    p = Path(path)
-    if not p.exists():
-        raise DEMError(f"DEM file not found: {p}")
-    try:
-        ds = rasterio.open(p)
-    except (RasterioIOError, OSError) as exc:
-        raise DEMError(f"cannot read DEM {p}: {str(exc).splitlines()[0]}") from None
-    if ds.count < 1:
-        ds.close()
-        raise DEMError(f"DEM {p} has no raster band")
-    if ds.crs is None and dem_crs is None:
-        ds.close()
-        raise DEMError(f"DEM {p} has no CRS; give it with --dem-crs (e.g. --dem-crs EPSG:4326)")
-    if ds.transform.is_identity:
-        ds.close()
-        raise DEMError(f"DEM {p} has no georeference (identity transform)")
-    return ds
-
-
-def _crs_of(ds, dem_crs: str | None):
-    """The tile's own CRS; ``dem_crs`` only for a tile that has none."""
-
-    if dem_crs is None:
-        return ds.crs
-    try:
-        given = CRS.from_user_input(dem_crs)
-    except (CRSError, ValueError) as exc:
-        raise DEMError(f"--dem-crs {dem_crs!r} is not a CRS: {str(exc).splitlines()[0]}") from None
-    if ds.crs is None:
-        return given
-    if ds.crs != given:
-        warnings.warn(
-            f"{Path(ds.name).name} has its own CRS ({ds.crs.to_string()}); --dem-crs {dem_crs} is only "
-            "used for tiles without one",
-            MavplanWarning,
-            stacklevel=3,
-        )
-    return ds.crs
-
-
 def dem_bounds_local(paths: Sequence[str | Path], frame: LocalFrame, dem_crs: str | None = None) -> Bounds:
     """Bounding box in ``frame`` of the union of the tiles' footprints."""
-
-    boxes = []
-    for p in paths:
-        with _open(p, dem_crs) as ds:
-            boxes.append(transform_bounds(_crs_of(ds, dem_crs), frame.crs, *ds.bounds, densify_pts=21))
-    b = np.array(boxes)
-    return Bounds(b[:, 0].min(), b[:, 1].min(), b[:, 2].max(), b[:, 3].max())
-
-
-def dem_centre_deg(paths: Sequence[str | Path], dem_crs: str | None = None) -> tuple[float, float]:
-    """Latitude and longitude of the centre of the tiles' union (to centre a frame on)."""
-
-    boxes = []
-    for p in paths:
-        with _open(p, dem_crs) as ds:
-            boxes.append(transform_bounds(_crs_of(ds, dem_crs), "EPSG:4326", *ds.bounds, densify_pts=21))
-    b = np.array(boxes)
-    return float((b[:, 1].min() + b[:, 3].max()) / 2), float((b[:, 0].min() + b[:, 2].max()) / 2)
-
-
-def native_cell_m(path: str | Path, frame: LocalFrame, dem_crs: str | None = None) -> float:
-    """The tile's pixel size in metres at the frame's origin (the smaller of its two sides).
-
-    It depends only on the tile's resolution and the frame, so tiles cut from one raster
-    give the same grid as the raster itself.
-    """
-
-    with _open(path, dem_crs) as ds:
-        to_local = Transformer.from_crs(_crs_of(ds, dem_crs), frame.crs, always_xy=True)
-        ox, oy = Transformer.from_crs(frame.crs, _crs_of(ds, dem_crs), always_xy=True).transform(0.0, 0.0)
-        a, e = ds.transform.a, ds.transform.e
-    xs, ys = to_local.transform([ox - a / 2, ox + a / 2, ox, ox], [oy, oy, oy - e / 2, oy + e / 2])
-    return float(min(np.hypot(xs[1] - xs[0], ys[1] - ys[0]), np.hypot(xs[3] - xs[2], ys[3] - ys[2])))
+    return Bounds(*union_bounds(paths, frame.crs, dem_crs))
 
 
 def load_terrain(
@@ -305,7 +232,7 @@ def load_terrain(
     if area.is_empty:
         raise DEMError("the mission area does not overlap the DEM")
     if cell_m is None:
-        cell_m = native_cell_m(paths[0], frame, dem_crs)
+        cell_m = pixel_size_m(paths[0], frame.crs, dem_crs)
     x0 = np.floor(area.xmin_m / cell_m) * cell_m
     y0 = np.ceil(area.ymax_m / cell_m) * cell_m
     cols = max(int(np.ceil((area.xmax_m - x0) / cell_m)), 2)
@@ -319,17 +246,15 @@ def load_terrain(
     in_bounds = np.zeros((rows, cols), dtype=bool)
     grid_bounds = (x0, y0 - rows * cell_m, x0 + cols * cell_m, y0)
     for p in paths:
-        with _open(p, dem_crs) as ds:
-            src_crs = _crs_of(ds, dem_crs)
+        with open_dem(p, dem_crs) as dem:
+            src_crs = dem.crs
             # read only the part of the tile under the grid: the cost follows the mission, not the map
-            win = _window_over(ds, src_crs, frame, grid_bounds)
+            win = dem.window_over(frame.crs, grid_bounds)
             if win is None:
                 continue
-            try:
-                src = ds.read(1, window=win, masked=True).astype(np.float64).filled(np.nan)
-            except RasterioIOError as exc:
-                raise DEMError(f"cannot read DEM {p}: {str(exc).splitlines()[0]}") from None
-            src_transform = ds.window_transform(win)
+            src = dem.read_metres(win)
+            src_transform = dem.ds.window_transform(win)
+            ds = dem.ds
             edges = (
                 win.row_off == 0,
                 win.row_off + win.height == ds.height,
@@ -417,21 +342,6 @@ def max_3x3(a: np.ndarray) -> np.ndarray:
     return out
 
 
-def _window_over(ds, src_crs, frame: LocalFrame, grid_bounds):
-    """The tile's pixel window under ``grid_bounds`` (local frame), grown by 2 pixels; None if disjoint."""
-    from rasterio.windows import Window, from_bounds
-
-    west, south, east, north = transform_bounds(frame.crs, src_crs, *grid_bounds, densify_pts=21)
-    win = from_bounds(west, south, east, north, transform=ds.transform)
-    col0, row0 = int(np.floor(win.col_off)) - 2, int(np.floor(win.row_off)) - 2
-    col1 = int(np.ceil(win.col_off + win.width)) + 2
-    row1 = int(np.ceil(win.row_off + win.height)) + 2
-    col0, row0, col1, row1 = max(col0, 0), max(row0, 0), min(col1, ds.width), min(row1, ds.height)
-    if col1 <= col0 or row1 <= row0:
-        return None
-    return Window(col0, row0, col1 - col0, row1 - row0)
-
-
 def _inside_mask(nodata: np.ndarray, edges=(True, True, True, True)) -> np.ndarray:
     """1 where a tile has data or a void enclosed by data, 0 where nodata touches the tile's border.
 
@@ -456,42 +366,3 @@ def _fill_from_neighbours(heights: np.ndarray, valid: np.ndarray) -> np.ndarray:
 
     _, (ri, ci) = distance_transform_edt(~valid, return_indices=True)
     return heights[ri, ci]
-
-
-# ----------------------------------------------------------------------------- demo DEM
-
-DEMO_DEM_NAME = "jacksboro_fault_dem.npz"
-
-
-def demo_dem_path(workdir: Path) -> Path:
-    """Write matplotlib's sample DEM (Jacksboro fault, Tennessee) as a GeoTIFF in ``workdir``.
-
-    It is a real 3-arc-second USGS DEM that ships inside matplotlib, so a fresh install
-    can plan without downloading anything.
-    """
-    import importlib.util
-
-    spec = importlib.util.find_spec("matplotlib")
-    if spec is None or not spec.submodule_search_locations:
-        raise DEMError("no --dem given and matplotlib's sample DEM is not installed")
-    npz = Path(spec.submodule_search_locations[0]) / "mpl-data" / "sample_data" / DEMO_DEM_NAME
-    if not npz.exists():
-        raise DEMError(f"no --dem given and the sample DEM {npz} is missing")
-    with np.load(npz) as d:
-        elev = d["elevation"].astype(np.int16)
-        # The file's 'ymin' is the northern edge: row 0 is north (the Pine Mountain ridge runs SW-NE).
-        west, north = float(d["xmin"]), float(max(d["ymin"], d["ymax"]))
-        dx, dy = float(d["dx"]), float(d["dy"])
-    out = workdir / "jacksboro_fault_dem.tif"
-    profile = dict(
-        driver="GTiff",
-        width=elev.shape[1],
-        height=elev.shape[0],
-        count=1,
-        dtype="int16",
-        crs="EPSG:4326",
-        transform=from_origin(west, north, dx, dy),
-    )
-    with rasterio.open(out, "w", **profile) as dst:
-        dst.write(elev, 1)
-    return out

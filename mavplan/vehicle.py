@@ -1,7 +1,7 @@
 """The aircraft's limits, from ArduPlane parameters: turn radius, climb and sink gradients.
 
 Defaults are ArduPlane's: AIRSPEED_CRUISE 22 m/s, ROLL_LIMIT_DEG 45, TECS_CLMB_MAX and
-TECS_SINK_MAX 5 m/s, WP_RADIUS 90 m, WP_LOITER_RAD 60 m, RTL_ALTITUDE 100 m. A parameter
+TECS_SINK_MAX 5 m/s, WP_RADIUS 90 m, WP_LOITER_RAD 60 m, RTL_ALTITUDE 100 m, RTL_AUTOLAND 0. A parameter
 file as MAVProxy or Mission Planner saves it (``NAME VALUE`` per line, comma or white
 space separated, ``#`` comments) overrides them; older names (TRIM_ARSPD_CM, LIM_ROLL_CD,
 ALT_HOLD_RTL) are understood.
@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import InputError
-from .fileio import read_text
+from .fileio import parse_float, read_text
 
 G_MPS2 = 9.80665
 
@@ -35,19 +35,21 @@ class VehicleLimits:
     rtl_altitude_m: float = 100.0
     wind_mps: float = 0.0
 
+    #: RTL_AUTOLAND: non-zero lets an RTL divert to a DO_LAND_START sequence (the check refuses that)
+    rtl_autoland: float = 0.0
+
     def __post_init__(self) -> None:
         for f in fields(self):
             v = getattr(self, f.name)
-            if f.name == "rtl_altitude_m" and isinstance(v, (int, float)) and v < 0:
-                continue  # ArduPilot's -1: return at the current altitude
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
-                raise InputError(f"{f.name} must be a non-negative number, got {v!r}")
+            least, most, unit = LIMITS[f.name]
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or not least <= v <= most:
+                raise InputError(f"{NAMES[f.name]} must be a number from {least:g} to {most:g}{unit}, got {v!r}"[:200])
         if self.airspeed_mps <= 0:
-            raise InputError("airspeed must be positive")
+            raise InputError("airspeed (--airspeed, AIRSPEED_CRUISE) must be positive")
         if not 0 < self.roll_limit_deg < 90:
-            raise InputError(f"roll limit must be between 0 and 90 degrees, got {self.roll_limit_deg:g}")
+            raise InputError(f"roll limit (--roll-limit) must be between 0 and 90 degrees, got {self.roll_limit_deg:g}")
         if self.climb_max_mps >= self.airspeed_mps or self.sink_max_mps >= self.airspeed_mps:
-            raise InputError("climb and sink rates must be below the airspeed")
+            raise InputError("climb and sink rates (--climb-max, --sink-max) must be below the airspeed")
 
     @property
     def turn_radius_m(self) -> float:
@@ -74,6 +76,31 @@ class VehicleLimits:
         return replace(self, **{k: v for k, v in changes.items() if v is not None})
 
 
+#: each limit's range (ArduPilot's parameter ranges, or what a fixed-wing aircraft can be) and unit
+LIMITS = {
+    "airspeed_mps": (0.0, 150.0, " m/s"),
+    "roll_limit_deg": (0.0, 90.0, " degrees"),
+    "climb_max_mps": (0.0, 100.0, " m/s"),
+    "sink_max_mps": (0.0, 100.0, " m/s"),
+    "wp_radius_m": (0.0, 32767.0, " m"),
+    "loiter_radius_m": (0.0, 32767.0, " m"),
+    "rtl_altitude_m": (-1.0, 32767.0, " m (-1: the current altitude)"),
+    "wind_mps": (0.0, 100.0, " m/s"),
+    "rtl_autoland": (0.0, 3.0, ""),
+}
+#: how a user names each limit: the option and the ArduPilot parameter
+NAMES = {
+    "airspeed_mps": "airspeed (--airspeed, AIRSPEED_CRUISE)",
+    "roll_limit_deg": "roll limit (--roll-limit, ROLL_LIMIT_DEG)",
+    "climb_max_mps": "climb rate (--climb-max, TECS_CLMB_MAX)",
+    "sink_max_mps": "sink rate (--sink-max, TECS_SINK_MAX)",
+    "wp_radius_m": "waypoint radius (--wp-radius, WP_RADIUS)",
+    "loiter_radius_m": "loiter radius (WP_LOITER_RAD)",
+    "rtl_altitude_m": "RTL altitude (RTL_ALTITUDE)",
+    "wind_mps": "wind margin (--wind)",
+    "rtl_autoland": "RTL_AUTOLAND",
+}
+
 #: ArduPilot parameter -> (field, scale to SI)
 PARAMS = {
     "AIRSPEED_CRUISE": ("airspeed_mps", 1.0),
@@ -86,13 +113,18 @@ PARAMS = {
     "WP_LOITER_RAD": ("loiter_radius_m", 1.0),
     "RTL_ALTITUDE": ("rtl_altitude_m", 1.0),
     "ALT_HOLD_RTL": ("rtl_altitude_m", 0.01),
+    "RTL_AUTOLAND": ("rtl_autoland", 1.0),
 }
 
 
 def read_params(path: str | Path) -> dict[str, float]:
     """An ArduPilot parameter file as ``{NAME: value}``."""
     p = Path(path)
-    text = read_text(p, "parameter file")
+    return parse_params(read_text(p, "parameter file", max_bytes=4 * 2**20), p.name)
+
+
+def parse_params(text: str, name: str = "parameters") -> dict[str, float]:
+    """Parameter file text (``NAME VALUE`` or ``NAME,VALUE`` per line, ``#`` comments) as ``{NAME: value}``."""
     params = {}
     for n, line in enumerate(text.splitlines(), start=1):
         line = line.split("#", 1)[0].strip()
@@ -100,11 +132,11 @@ def read_params(path: str | Path) -> dict[str, float]:
             continue
         parts = line.replace(",", " ").split()
         if len(parts) < 2:
-            raise InputError(f"{p.name}: line {n} is not 'NAME VALUE'")
-        try:
-            params[parts[0].upper()] = float(parts[1])
-        except ValueError:
-            raise InputError(f"{p.name}: line {n}: {parts[1]!r} is not a number") from None
+            raise InputError(f"{name}: line {n} is not 'NAME VALUE'")
+        value = parse_float(parts[1])
+        if value is None:
+            raise InputError(f"{name}: line {n}: {parts[1][:30]!r} is not a finite decimal number")
+        params[parts[0].upper()] = value
     return params
 
 

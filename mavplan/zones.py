@@ -6,8 +6,6 @@ wherever its horizontal position is, whatever its altitude.
 
 from __future__ import annotations
 
-import json
-import math
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -15,8 +13,11 @@ from pathlib import Path
 import numpy as np
 
 from .errors import ZoneError
-from .fileio import read_text
+from .fileio import as_number, load_json, read_text
 from .geodesy import LocalFrame
+
+#: Largest zone diameter accepted, metres: a zone larger than this is surely a unit mistake.
+MAX_DIAMETER_M = 1_000_000.0
 
 
 @dataclass(frozen=True)
@@ -43,34 +44,34 @@ def zone_from_mapping(props: Mapping, lat_deg: float, lon_deg: float, where: str
         d = 2 * _number(props["radius_m"], f"{where}: radius_m")
     else:
         raise ZoneError(f"{where}: needs a radius_m or diameter_m property")
-    if not d > 0:
-        raise ZoneError(f"{where}: the diameter must be positive, got {d:g} m")
+    if not 0 < d <= MAX_DIAMETER_M:
+        raise ZoneError(f"{where}: the diameter must be positive and at most {MAX_DIAMETER_M:g} m, got {d:g} m")
     if not (-90 <= lat_deg <= 90 and -180 <= lon_deg <= 180):
         raise ZoneError(f"{where}: latitude {lat_deg:g} / longitude {lon_deg:g} out of range")
     return DangerZone(lat_deg, lon_deg, d, str(props.get("name", "")))
 
 
 def _number(value, what: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise ZoneError(f"{what} must be a number, got {value!r}")
-    return float(value)
+    return as_number(value, what, ZoneError)
 
 
 def read_zones_geojson(path: str | Path) -> list[DangerZone]:
     """Read a GeoJSON FeatureCollection of Point features with ``radius_m`` or ``diameter_m``."""
     p = Path(path)
-    try:
-        doc = json.loads(read_text(p, "zones file", ZoneError))
-    except json.JSONDecodeError as exc:
-        raise ZoneError(f"{p}: not valid JSON ({exc.msg} at line {exc.lineno})") from None
+    return parse_zones_geojson(read_text(p, "zones file", ZoneError, max_bytes=16 * 2**20), str(p))
+
+
+def parse_zones_geojson(text: str, name: str = "zones") -> list[DangerZone]:
+    """The zones of GeoJSON text (see :func:`read_zones_geojson`); ``name`` labels errors."""
+    doc = load_json(text, name, ZoneError)
     if not isinstance(doc, dict) or doc.get("type") != "FeatureCollection":
-        raise ZoneError(f"{p}: expected a GeoJSON FeatureCollection")
+        raise ZoneError(f"{name}: expected a GeoJSON FeatureCollection")
     features = doc.get("features")
     if not isinstance(features, list):
-        raise ZoneError(f"{p}: 'features' must be a list")
+        raise ZoneError(f"{name}: 'features' must be a list")
     zones = []
     for i, f in enumerate(features):
-        where = f"{p.name}: feature {i}"
+        where = f"{Path(name).name}: feature {i}"
         geom = f.get("geometry") if isinstance(f, dict) else None
         if not isinstance(geom, dict) or geom.get("type") != "Point":
             raise ZoneError(f"{where}: expected a Point geometry")

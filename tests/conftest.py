@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from mavplan.geodesy import LocalFrame
+from mavplan.mission import Command, Frame, MissionItem
 from mavplan.problem import Problem
 from mavplan.terrain import Bounds, TerrainGrid
 
@@ -46,6 +47,19 @@ def write_without_crs(src_path: Path, dst_path: Path) -> Path:
     return dst_path
 
 
+def assert_mavwp_reads(path, items) -> None:
+    """pymavlink's own QGC WPL reader (``mavwp``) reads ``path`` as exactly ``items``."""
+    from pymavlink import mavwp
+
+    loader = mavwp.MAVWPLoader()
+    assert loader.load(str(path)) == len(items)
+    for it in items:
+        w = loader.wp(it.seq)
+        fields = (w.seq, w.current, w.frame, w.command, w.autocontinue, w.param1, w.param2, w.param3, w.param4)
+        assert fields == (it.seq, it.current, it.frame, it.command, it.autocontinue, *it.params)
+        assert (w.x, w.y, w.z) == (it.lat_deg, it.lon_deg, it.alt_m)
+
+
 def flat_terrain(rows: int = 50, cols: int = 50, cell_m: float = 10.0, height_m: float = 100.0) -> TerrainGrid:
     """A flat grid whose cell (r, c) has its centre at x = 10 c + 5, y = -(10 r + 5)."""
     return TerrainGrid(np.full((rows, cols), height_m), 0.0, 0.0, cell_m, LocalFrame(0.0, 0.0))
@@ -70,3 +84,75 @@ def make_problem(
         n_waypoints=n_waypoints,
         home_alt_m=float(terrain.heights_m[0, 0]),
     )
+
+
+# ----------------------------------------------------------------------------- hand-made missions
+
+HOME = (10.0, 100.0)
+M_PER_DEG = 110_574.0  # metres per degree of latitude at 10 N (WGS84), close enough for placing points
+
+
+def north(m: float) -> float:
+    return HOME[0] + m / M_PER_DEG
+
+
+def east(m: float) -> float:
+    return HOME[1] + m / (M_PER_DEG * np.cos(np.radians(HOME[0])))
+
+
+@pytest.fixture(scope="module")
+def flat_dem(tmp_path_factory):
+    """A flat 200 m DEM, 1 arc-second pixels, about 12 x 12 km around HOME."""
+    import rasterio
+    from rasterio.transform import from_origin
+
+    path = tmp_path_factory.mktemp("dem") / "flat.tif"
+    n = 400
+    with rasterio.open(
+        path,
+        "w",
+        driver="GTiff",
+        width=n,
+        height=n,
+        count=1,
+        dtype="int16",
+        crs="EPSG:4326",
+        transform=from_origin(HOME[1] - 0.05, HOME[0] + 0.05, 1 / 3600, 1 / 3600),
+    ) as dst:
+        dst.write(np.full((n, n), 200, np.int16), 1)
+    return path
+
+
+def mission(points, frame=Frame.GLOBAL_RELATIVE_ALT, end=Command.NAV_LOITER_UNLIM):
+    """Home on the ground at HOME (200 m), takeoff to the first altitude, waypoints, an end item."""
+    items = [
+        MissionItem(0, Frame.GLOBAL, Command.NAV_WAYPOINT, lat_deg=HOME[0], lon_deg=HOME[1], alt_m=200.0, current=1)
+    ]
+    items.append(
+        MissionItem(1, frame, Command.NAV_TAKEOFF, param1=15, lat_deg=HOME[0], lon_deg=HOME[1], alt_m=points[0][2])
+    )
+    for la, lo, alt in points[1:]:
+        items.append(MissionItem(len(items), frame, Command.NAV_WAYPOINT, lat_deg=la, lon_deg=lo, alt_m=alt))
+    la, lo, alt = points[-1]
+    items.append(MissionItem(len(items), frame, end, lat_deg=la, lon_deg=lo, alt_m=alt))
+    return items
+
+
+def run_check(tmp_path, items, dem, *extra):
+    """``mavplan check`` (in process) of ``items`` written as a QGC WPL file."""
+    from click.testing import CliRunner
+
+    from mavplan.cli import main
+    from mavplan.formats import write_mission
+
+    path = tmp_path / "m.waypoints"
+    write_mission(items, path)
+    return CliRunner().invoke(main, ["check", str(path), "--dem", str(dem), *map(str, extra)])
+
+
+GOOD = [
+    (HOME[0], HOME[1], 100),
+    (north(3000), HOME[1], 100),
+    (north(3000), east(3000), 120),
+    (north(500), east(4000), 120),
+]

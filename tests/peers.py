@@ -203,3 +203,87 @@ class MAVProxy:
     def close(self) -> None:
         self.proc.kill()
         self.proc.wait(timeout=5)
+
+
+class ScriptedVehicle:
+    """A misbehaving vehicle on ``udpin:127.0.0.1:port`` (pymavlink, in a thread), for fault cases.
+
+    It sends HEARTBEATs and, to each MISSION_COUNT, answers as ``behaviour`` says:
+
+    * ``"loop"``: requests items 0, 1, 2, 0, 1, 2, ... and never accepts;
+    * ``"out_of_range"``: requests item ``count + 5``;
+    * ``"slow"``: requests the items in order, one every ``delay_s``, then accepts;
+    * ``"wrong_items"`` (for downloads): answers MISSION_REQUEST_LIST with a count of 5 and
+      every MISSION_REQUEST_INT with item 99.
+
+    ``acks`` collects the MISSION_ACK types the ground station sent (a cancel is 15).
+    """
+
+    def __init__(self, behaviour: str, delay_s: float = 0.4, max_s: float = 60.0):
+        from pymavlink import mavutil
+
+        self.port = free_udp_port()
+        self.behaviour, self.delay_s = behaviour, delay_s
+        self.conn = mavutil.mavlink_connection(
+            f"udpin:127.0.0.1:{self.port}", source_system=1, source_component=1, dialect="ardupilotmega"
+        )
+        self.acks: list[int] = []
+        self.requests_sent = 0
+        self.stop = threading.Event()
+        self.deadline = time.monotonic() + max_s
+        self.thread = threading.Thread(target=self._loop, daemon=True)
+        self.thread.start()
+
+    def _loop(self) -> None:
+        next_beat, plan, count = 0.0, [], 0
+        while not self.stop.is_set() and time.monotonic() < self.deadline:
+            now = time.monotonic()
+            if now >= next_beat:
+                try:
+                    plane, ardupilot = mavlink.MAV_TYPE_FIXED_WING, mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA
+                    self.conn.mav.heartbeat_send(plane, ardupilot, 0, 0, 0)
+                except OSError:
+                    pass  # no ground station address yet
+                next_beat = now + 0.5
+            if plan and now >= plan[0][0]:
+                _, send = plan.pop(0)
+                send()
+                continue
+            msg = self.conn.recv_match(blocking=True, timeout=0.02)
+            if msg is None:
+                continue
+            kind = msg.get_type()
+            if kind == "MISSION_ACK":
+                self.acks.append(msg.type)
+                plan.clear()
+            elif kind == "MISSION_COUNT":
+                count, plan = msg.count, self._answers(msg.count, now)
+            elif kind == "MISSION_REQUEST_LIST" and self.behaviour == "wrong_items":
+                self.conn.mav.mission_count_send(msg.get_srcSystem(), msg.get_srcComponent(), 5, msg.mission_type)
+            elif kind == "MISSION_REQUEST_INT" and self.behaviour == "wrong_items":
+                self.conn.mav.mission_item_int_send(
+                    msg.get_srcSystem(), msg.get_srcComponent(), 99, 6, 16, 0, 1, 0, 0, 0, 0, 0, 0, 0, msg.mission_type
+                )
+            elif kind == "MISSION_ITEM_INT" and self.behaviour == "slow" and msg.seq == count - 1:
+                self.conn.mav.mission_ack_send(msg.get_srcSystem(), msg.get_srcComponent(), 0, msg.mission_type)
+
+    def _request(self, seq: int):
+        def send() -> None:
+            self.requests_sent += 1
+            self.conn.mav.mission_request_int_send(255, 190, seq, 0)
+
+        return send
+
+    def _answers(self, count: int, now: float) -> list:
+        if self.behaviour == "loop":
+            return [(now + 0.01 * k, self._request(k % min(count, 3))) for k in range(2000)]
+        if self.behaviour == "out_of_range":
+            return [(now, self._request(count + 5))]
+        if self.behaviour == "slow":
+            return [(now + self.delay_s * k, self._request(k)) for k in range(count)]
+        return []
+
+    def close(self) -> None:
+        self.stop.set()
+        self.thread.join(timeout=2)
+        self.conn.close()

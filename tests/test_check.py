@@ -6,80 +6,18 @@ import json
 
 import numpy as np
 import pytest
-import rasterio
 from click.testing import CliRunner
-from rasterio.transform import from_origin
 
 from mavplan.check import check_mission
 from mavplan.cli import main
 from mavplan.cost import PathCost
-from mavplan.formats import write_wpl
+from mavplan.formats import format_wpl
 from mavplan.geodesy import LocalFrame
 from mavplan.mission import Command, Frame, MissionItem
 from mavplan.terrain import TerrainGrid
 from mavplan.vehicle import VehicleLimits, limits_from_params, read_params
 
-from .conftest import MISSIONS, SCENARIOS, make_problem
-
-HOME = (10.0, 100.0)
-M_PER_DEG = 110_574.0  # metres per degree of latitude at 10 N (WGS84), close enough for placing points
-
-
-def north(m: float) -> float:
-    return HOME[0] + m / M_PER_DEG
-
-
-def east(m: float) -> float:
-    return HOME[1] + m / (M_PER_DEG * np.cos(np.radians(HOME[0])))
-
-
-@pytest.fixture(scope="module")
-def flat_dem(tmp_path_factory):
-    """A flat 200 m DEM, 1 arc-second pixels, about 12 x 12 km around HOME."""
-    path = tmp_path_factory.mktemp("dem") / "flat.tif"
-    n = 400
-    with rasterio.open(
-        path,
-        "w",
-        driver="GTiff",
-        width=n,
-        height=n,
-        count=1,
-        dtype="int16",
-        crs="EPSG:4326",
-        transform=from_origin(HOME[1] - 0.05, HOME[0] + 0.05, 1 / 3600, 1 / 3600),
-    ) as dst:
-        dst.write(np.full((n, n), 200, np.int16), 1)
-    return path
-
-
-def mission(points, frame=Frame.GLOBAL_RELATIVE_ALT, end=Command.NAV_LOITER_UNLIM):
-    """Home on the ground at HOME (200 m), takeoff to the first altitude, waypoints, an end item."""
-    items = [
-        MissionItem(0, Frame.GLOBAL, Command.NAV_WAYPOINT, lat_deg=HOME[0], lon_deg=HOME[1], alt_m=200.0, current=1)
-    ]
-    items.append(
-        MissionItem(1, frame, Command.NAV_TAKEOFF, param1=15, lat_deg=HOME[0], lon_deg=HOME[1], alt_m=points[0][2])
-    )
-    for la, lo, alt in points[1:]:
-        items.append(MissionItem(len(items), frame, Command.NAV_WAYPOINT, lat_deg=la, lon_deg=lo, alt_m=alt))
-    la, lo, alt = points[-1]
-    items.append(MissionItem(len(items), frame, end, lat_deg=la, lon_deg=lo, alt_m=alt))
-    return items
-
-
-def run_check(tmp_path, items, dem, *extra):
-    path = tmp_path / "m.waypoints"
-    write_wpl(items, path)
-    return CliRunner().invoke(main, ["check", str(path), "--dem", str(dem), *map(str, extra)])
-
-
-GOOD = [
-    (HOME[0], HOME[1], 100),
-    (north(3000), HOME[1], 100),
-    (north(3000), east(3000), 120),
-    (north(500), east(4000), 120),
-]
+from .conftest import GOOD, HOME, M_PER_DEG, MISSIONS, SCENARIOS, east, make_problem, mission, north, run_check
 
 
 def test_a_good_mission_passes(tmp_path, flat_dem):
@@ -278,9 +216,10 @@ def test_jumps_unknown_frames_and_bad_numbers(tmp_path, flat_dem):
     local = mission(GOOD, frame=4)
     r = run_check(tmp_path, local, flat_dem)
     assert r.exit_code == 2 and "frame 4" in r.output
-    nan = mission([(HOME[0], HOME[1], 100), (north(3000), HOME[1], float("nan"))])
-    r = run_check(tmp_path, nan, flat_dem)
-    assert r.exit_code == 2 and "not a valid number" in r.output
+    nan = tmp_path / "nan.waypoints"  # written by hand: mavplan's own writers refuse it
+    nan.write_text(format_wpl(mission(GOOD)).replace("\t120.000000\t1\n", "\tnan\t1\n", 1))
+    r = CliRunner().invoke(main, ["check", str(nan), "--dem", str(flat_dem)])
+    assert r.exit_code == 2 and "'nan' is not a finite number" in r.output
     r = run_check(tmp_path, mission(GOOD), flat_dem, "--clearance", "nan")
     assert r.exit_code == 2
     roi = mission(GOOD) + [MissionItem(6, 0, 201, lat_deg=HOME[0] + 3, lon_deg=HOME[1])]  # never flown to

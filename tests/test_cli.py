@@ -12,14 +12,13 @@ import numpy as np
 import pytest
 import rasterio
 from click.testing import CliRunner
-from pymavlink import mavwp
 from pyproj import Geod
 
 from mavplan.cli import main
 from mavplan.formats import read_wpl
 from mavplan.scenario import load_scenario
 
-from .conftest import MISSIONS, SCENARIOS, write_without_crs
+from .conftest import MISSIONS, SCENARIOS, assert_mavwp_reads, write_without_crs
 
 GEOD = Geod(ellps="WGS84")
 QUICK = ["--swarm-size", "20", "--iterations", "30", "--waypoints", "3"]
@@ -49,19 +48,7 @@ def test_scenario_mission_is_read_by_mavwp_clears_terrain_and_zones(scenario, tm
     assert "feasible: yes" in r.output
     items = read_wpl(out)
 
-    loader = mavwp.MAVWPLoader()
-    assert loader.load(str(out)) == len(items)
-    for it in items:
-        w = loader.wp(it.seq)
-        assert (w.seq, w.current, w.frame, w.command, w.autocontinue) == (
-            it.seq,
-            it.current,
-            it.frame,
-            it.command,
-            it.autocontinue,
-        )
-        assert (w.x, w.y, w.z) == pytest.approx((it.lat_deg, it.lon_deg, it.alt_m), abs=1e-8)
-        assert (w.param1, w.param2, w.param3, w.param4) == it.params
+    assert_mavwp_reads(out, items)
     assert [it.command for it in items][:2] == [16, 22] and items[-1].command == 17
     assert items[0].frame == 0 and items[0].current == 1
 

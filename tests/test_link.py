@@ -9,7 +9,7 @@ import time
 
 import pytest
 
-from mavplan.formats import read_wpl, write_wpl
+from mavplan.formats import read_wpl, write_mission
 from mavplan.link import FENCE, MissionLink, compare_missions
 from mavplan.planner import PlanSettings, plan_mission
 from mavplan.scenario import load_scenario
@@ -36,7 +36,7 @@ def missions(tmp_path_factory, dems):
         sc = load_scenario(path)
         plan = plan_mission(sc.dem_paths, sc.start, sc.goal, sc.zones, QUICK.updated(**sc.settings))
         f = tmp_path_factory.mktemp("m") / f"{path.stem}.waypoints"
-        write_wpl(plan.items, f)
+        write_mission(plan.items, f)
         out[path.stem] = (f, sc)
     return out
 
@@ -224,10 +224,10 @@ def test_a_refused_download_is_reported_at_once(vehicle, tmp_path):
     assert seconds < 5 and not (tmp_path / "m.waypoints").exists()
 
 
-def test_connecting_to_a_regular_file_is_one_line(missions):
+def test_connecting_to_a_regular_file_is_bad_input(missions):
     path, _ = missions["daklak"]
     code, _, err, _ = mavplan("upload", path, "--connect", path, "--heartbeat-timeout", 1)
-    assert code == 1 and len(err.strip().splitlines()) == 1 and "Traceback" not in err
+    assert code == 2 and err.strip().splitlines() == [f"mavplan: error: connection '{path}' is not a serial device"]
 
 
 def test_compare_treats_nan_as_different_from_a_number():
@@ -275,3 +275,24 @@ def test_upload_a_plan_file_and_download_as_plan(missions, vehicle, tmp_path):
     from mavplan.formats import read_mission
 
     assert compare_missions(read_wpl(path), read_mission(back), home_position=True) == []
+
+
+def test_an_unset_param_travels_as_nan_and_comes_back_as_null(missions, vehicle, tmp_path):
+    """QGroundControl writes an unset param (e.g. a waypoint's yaw) as null: it must stay unset."""
+    import json
+    import math
+
+    path, _ = missions["daklak"]
+    plan = tmp_path / "m.plan"
+    assert mavplan("convert", path, plan)[0] == 0
+    doc = json.loads(plan.read_text())
+    doc["mission"]["items"][1]["params"][3] = None  # the first waypoint's yaw
+    plan.write_text(json.dumps(doc))
+    code, out, err, _ = mavplan("upload", plan, "--connect", f"udpout:127.0.0.1:{vehicle.port}")
+    assert code == 0 and "verified" in out, err
+    _, held, _ = vehicle.next_mission()
+    assert math.isnan(held[2].param4) and held[2].param1 == 0.0
+    back = tmp_path / "back.plan"
+    assert mavplan("download", "--connect", f"udpout:127.0.0.1:{vehicle.port}", "--out", back)[0] == 0
+    text = back.read_text()
+    assert "NaN" not in text and json.loads(text)["mission"]["items"][1]["params"][3] is None

@@ -11,11 +11,12 @@ from rasterio.transform import from_origin
 from rasterio.warp import Resampling, calculate_default_transform, reproject
 from rasterio.windows import Window
 
+from mavplan.dem import centre_deg as dem_centre_deg
 from mavplan.errors import DEMError, MavplanWarning
 from mavplan.geodesy import LocalFrame
 from mavplan.planner import PlanSettings, plan_mission
 from mavplan.problem import GeoPoint, build_problem
-from mavplan.terrain import dem_bounds_local, dem_centre_deg, load_terrain
+from mavplan.terrain import dem_bounds_local, load_terrain
 
 from .conftest import write_without_crs  # noqa: E402
 

@@ -11,11 +11,21 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from ..errors import InputError
-from .geo import write_geojson, write_kml
-from .qgcplan import read_plan, write_plan
-from .wpl import format_wpl, parse_wpl, read_wpl, write_wpl
+from ..fileio import shown, write_text_atomic
+from .geo import geojson_text, kml_document
+from .qgcplan import plan_text, read_plan
+from .wpl import format_wpl, parse_wpl, read_wpl
 
-__all__ = ["FORMATS", "format_of", "format_wpl", "parse_wpl", "read_mission", "read_wpl", "write_mission", "write_wpl"]
+__all__ = [
+    "FORMATS",
+    "format_of",
+    "format_wpl",
+    "mission_text",
+    "parse_wpl",
+    "read_mission",
+    "read_wpl",
+    "write_mission",
+]
 
 FORMATS = ("wpl", "plan", "geojson", "kml")
 EXTENSIONS = {
@@ -34,7 +44,7 @@ def format_of(path: str | Path, fmt: str | None = None) -> str:
     """The format named, or the one the extension implies (QGC WPL for an unknown one)."""
     if fmt is not None:
         if fmt not in FORMATS:
-            raise InputError(f"format must be one of {', '.join(FORMATS)}, got {fmt!r}")
+            raise InputError(f"format must be one of {', '.join(FORMATS)}, got {shown(fmt)}")
         return fmt
     return EXTENSIONS.get(Path(path).suffix.lower(), "wpl")
 
@@ -49,6 +59,25 @@ def read_mission(path: str | Path):
     return read_wpl(p)
 
 
+def mission_text(
+    items,
+    fmt: str,
+    *,
+    name: str = "mission",
+    zones: Sequence = (),
+    terrain_amsl=None,
+    cruise_speed_mps: float = 22.0,
+) -> str:
+    """The file text of ``items`` in ``fmt``; every format validates the items first."""
+    if fmt == "plan":
+        return plan_text(items, zones, cruise_speed_mps)
+    if fmt == "geojson":
+        return geojson_text(items, zones, terrain_amsl)
+    if fmt == "kml":
+        return kml_document(items, zones, terrain_amsl, name=name)
+    return format_wpl(items, name)
+
+
 def write_mission(
     items,
     path: str | Path,
@@ -58,14 +87,10 @@ def write_mission(
     terrain_amsl=None,
     cruise_speed_mps: float = 22.0,
 ) -> str:
-    """Write ``items`` in ``fmt`` (or by extension); returns the format used."""
+    """Write ``items`` in ``fmt`` (or by extension) atomically; returns the format used."""
     fmt = format_of(path, fmt)
-    if fmt == "plan":
-        write_plan(items, path, zones, cruise_speed_mps)
-    elif fmt == "geojson":
-        write_geojson(items, path, zones, terrain_amsl)
-    elif fmt == "kml":
-        write_kml(items, path, zones, terrain_amsl)
-    else:
-        write_wpl(items, path)
+    text = mission_text(
+        items, fmt, name=Path(path).stem, zones=zones, terrain_amsl=terrain_amsl, cruise_speed_mps=cruise_speed_mps
+    )
+    write_text_atomic(path, text)
     return fmt

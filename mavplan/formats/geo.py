@@ -9,34 +9,22 @@ from __future__ import annotations
 import json
 import math
 from collections.abc import Callable, Sequence
-from pathlib import Path
 from xml.sax.saxutils import escape
 
 from ..errors import InputError
-from ..fileio import write_text_atomic
+from ..flight import resolve_mission
 from ..mission import MissionItem
-
-POSITIONED = {16, 17, 18, 19, 21, 22, 31, 82}
+from ..vehicle import VehicleLimits
 
 
 def flown_points(items: Sequence[MissionItem], terrain_amsl: Callable[[float, float], float] | None = None):
-    """``[(seq, command, lat, lon, alt AMSL)]`` of home and the items flown to a position."""
-    home = items[0]
-    out = [(home.seq, int(home.command), home.lat_deg, home.lon_deg, home.alt_m)]
-    for it in items[1:]:
-        if it.command not in POSITIONED:
-            continue
-        lat, lon = (it.lat_deg, it.lon_deg) if (it.lat_deg, it.lon_deg) != (0, 0) else out[-1][2:4]
-        if it.frame in (3, 6):
-            alt = it.alt_m + home.alt_m
-        elif it.frame in (10, 11):
-            if terrain_amsl is None:
-                raise InputError("terrain-relative items need the DEM (--dem) to give absolute altitudes")
-            alt = it.alt_m + terrain_amsl(lat, lon)
-        else:
-            alt = it.alt_m
-        out.append((it.seq, int(it.command), lat, lon, alt))
-    return out
+    """``[(seq, command, lat, lon, alt AMSL)]`` of home and each point flown (see ``flight.resolve_mission``)."""
+
+    def no_terrain(lat: float, lon: float) -> float:
+        raise InputError("terrain-relative items need the DEM (--dem) to give absolute altitudes")
+
+    flown = resolve_mission(items, terrain_amsl or no_terrain, VehicleLimits())
+    return [(p.seq, int(items[p.seq].command), p.lat_deg, p.lon_deg, p.alt_m) for p in flown.points]
 
 
 def _circle(lat: float, lon: float, radius_m: float, n: int = 64) -> list[list[float]]:
@@ -111,9 +99,5 @@ def kml_document(items: Sequence[MissionItem], zones: Sequence = (), terrain_ams
     )
 
 
-def write_geojson(items, path: str | Path, zones: Sequence = (), terrain_amsl=None) -> None:
-    write_text_atomic(path, json.dumps(geojson_document(items, zones, terrain_amsl), indent=1) + "\n")
-
-
-def write_kml(items, path: str | Path, zones: Sequence = (), terrain_amsl=None) -> None:
-    write_text_atomic(path, kml_document(items, zones, terrain_amsl, name=Path(path).stem))
+def geojson_text(items, zones: Sequence = (), terrain_amsl=None) -> str:
+    return json.dumps(geojson_document(items, zones, terrain_amsl), indent=1, allow_nan=False) + "\n"

@@ -5,27 +5,37 @@ Written as QGroundControl's file-format documentation describes it: ``fileType``
 (``vehicleType`` 1) with ``cruiseSpeed``, ``plannedHomePosition`` ``[lat, lon, AMSL]`` and
 ``SimpleItem`` entries; ``geoFence`` version 2 with each danger zone as an exclusion circle;
 ``rallyPoints`` version 2. Item 0 of a mission (home) is the planned home position.
+
+An unset param (NaN, MAVLink's "unset") is ``null`` in the file, as QGroundControl writes
+it; the JSON never holds a bare ``NaN``. Reading is strict: integers where QGC writes
+integers, numbers or ``null`` in params 1-4, numbers in params 5-7.
 """
 
 from __future__ import annotations
 
 import json
+import math
 from collections.abc import Sequence
 from pathlib import Path
 
 from ..errors import InputError
-from ..fileio import read_text, write_text_atomic
-from ..mission import Frame, MissionItem
+from ..fileio import as_integer, as_number, load_json, read_text, shown
+from ..mission import Frame, MissionItem, validate_items
 
 #: MAV_FRAME -> QGroundControl AltitudeMode (1 relative, 2 absolute, 4 terrain frame)
 ALTITUDE_MODES = {0: 2, 5: 2, 3: 1, 6: 1, 10: 4, 11: 4}
 FIRMWARE_ARDUPILOT, VEHICLE_FIXED_WING = 3, 1
 
 
+def _null(v: float):
+    return None if math.isnan(v) else v
+
+
 def plan_document(items: Sequence[MissionItem], zones: Sequence = (), cruise_speed_mps: float = 22.0) -> dict:
     """The .plan JSON object of a mission (item 0 = home) and its danger zones."""
     if not items:
         raise InputError("an empty mission cannot be written as a .plan")
+    validate_items(items)
     home, rest = items[0], items[1:]
     simple = []
     for n, it in enumerate(rest, start=1):
@@ -35,7 +45,7 @@ def plan_document(items: Sequence[MissionItem], zones: Sequence = (), cruise_spe
             "command": int(it.command),
             "doJumpId": n,
             "frame": int(it.frame),
-            "params": [it.param1, it.param2, it.param3, it.param4, it.lat_deg, it.lon_deg, it.alt_m],
+            "params": [*(_null(p) for p in it.params), it.lat_deg, it.lon_deg, it.alt_m],
         }
         if int(it.frame) in ALTITUDE_MODES:
             entry.update(
@@ -67,9 +77,9 @@ def plan_document(items: Sequence[MissionItem], zones: Sequence = (), cruise_spe
     }
 
 
-def write_plan(items: Sequence[MissionItem], path: str | Path, zones: Sequence = (), cruise_speed_mps: float = 22.0):
-    """Write a .plan atomically."""
-    write_text_atomic(path, json.dumps(plan_document(items, zones, cruise_speed_mps), indent=4) + "\n")
+def plan_text(items: Sequence[MissionItem], zones: Sequence = (), cruise_speed_mps: float = 22.0) -> str:
+    """The text of a .plan file (strict JSON: no NaN or Infinity)."""
+    return json.dumps(plan_document(items, zones, cruise_speed_mps), indent=4, allow_nan=False) + "\n"
 
 
 def parse_plan(doc, name: str = "plan") -> list[MissionItem]:
@@ -78,44 +88,36 @@ def parse_plan(doc, name: str = "plan") -> list[MissionItem]:
         raise InputError(f"{name}: not a QGroundControl plan (fileType 'Plan' with a mission)")
     mission = doc["mission"]
     home = mission.get("plannedHomePosition")
-    if not (isinstance(home, list) and len(home) == 3 and all(isinstance(v, (int, float)) for v in home)):
+    if not (isinstance(home, list) and len(home) == 3):
         raise InputError(f"{name}: mission.plannedHomePosition must be [lat, lon, alt]")
-    items = [
-        MissionItem(
-            0, Frame.GLOBAL, 16, lat_deg=float(home[0]), lon_deg=float(home[1]), alt_m=float(home[2]), current=1
-        )
-    ]
-    for n, entry in enumerate(mission.get("items", []), start=1):
+    lat, lon, alt = (as_number(v, f"{name}: plannedHomePosition[{i}]") for i, v in enumerate(home))
+    items = [MissionItem(0, Frame.GLOBAL, 16, lat_deg=lat, lon_deg=lon, alt_m=alt, current=1)]
+    entries = mission.get("items", [])
+    if not isinstance(entries, list):
+        raise InputError(f"{name}: mission.items must be a list")
+    for n, entry in enumerate(entries, start=1):
+        where = f"{name}: item {n}"
         if not isinstance(entry, dict) or entry.get("type") != "SimpleItem":
-            raise InputError(f"{name}: item {n} is not a SimpleItem (complex items such as surveys are not read)")
+            raise InputError(f"{where} is not a SimpleItem (complex items such as surveys are not read)")
         params = entry.get("params")
         if not (isinstance(params, list) and len(params) == 7):
-            raise InputError(f"{name}: item {n} needs 7 params")
-        try:
-            p = [float("nan") if v is None else float(v) for v in params]
-            items.append(
-                MissionItem(
-                    len(items),
-                    int(entry["frame"]),
-                    int(entry["command"]),
-                    *p[:4],
-                    p[4],
-                    p[5],
-                    p[6],
-                    0,
-                    int(bool(entry.get("autoContinue", True))),
-                )
-            )
-        except (KeyError, TypeError, ValueError):
-            raise InputError(f"{name}: item {n} has a missing or non-numeric field") from None
+            raise InputError(f"{where} needs 7 params")
+        for key in ("frame", "command"):
+            if key not in entry:
+                raise InputError(f"{where} has no {key}")
+        frame = as_integer(entry["frame"], f"{where}: frame", 0, 255, InputError)
+        command = as_integer(entry["command"], f"{where}: command", 0, 65535, InputError)
+        auto = entry.get("autoContinue", True)
+        if not isinstance(auto, bool):
+            raise InputError(f"{where}: autoContinue must be true or false, got {shown(auto)}")
+        p = [math.nan if v is None else as_number(v, f"{where}: param{k}") for k, v in enumerate(params[:4], start=1)]
+        pos = [as_number(v, f"{where}: param{k}") for k, v in enumerate(params[4:], start=5)]
+        items.append(MissionItem(len(items), frame, command, *p, *pos, 0, int(auto)))
+    validate_items(items, name)
     return items
 
 
 def read_plan(path: str | Path) -> list[MissionItem]:
     """Read the mission of a .plan file."""
     p = Path(path)
-    try:
-        doc = json.loads(read_text(p, "plan file"))
-    except json.JSONDecodeError as exc:
-        raise InputError(f"{p.name}: not valid JSON ({exc.msg} at line {exc.lineno})") from None
-    return parse_plan(doc, p.name)
+    return parse_plan(load_json(read_text(p, "plan file"), p.name), p.name)

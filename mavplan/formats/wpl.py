@@ -4,45 +4,53 @@ A header line ``QGC WPL 110``, then one line per item with twelve tab-separated 
 ``INDEX CURRENT FRAME COMMAND P1 P2 P3 P4 LAT LON ALT AUTOCONTINUE``. Latitude and
 longitude are written with 8 decimals (about 1 mm), as Mission Planner does; altitude
 and params with 6.
+
+Reading is strict: integers in the integer columns, decimal numbers elsewhere (``nan`` only
+in P1-P4, MAVLink's "unset"; no ``inf``, no ``5_00``), then :func:`~mavplan.mission.validate_items`.
+Writing refuses an unset (NaN) param: Mission Planner refuses such a line (pymavlink
+issue 1096); a ``.plan`` carries it as ``null``.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from pathlib import Path
 
 from ..errors import InputError
-from ..fileio import read_text, write_text_atomic
-from ..mission import MissionItem
+from ..fileio import parse_float, parse_int, read_text
+from ..mission import MissionItem, validate_items
 
 HEADER = "QGC WPL 110"
 
 
-def format_wpl(items: Sequence[MissionItem]) -> str:
-    """The text of a QGC WPL 110 file holding ``items``."""
+def format_wpl(items: Sequence[MissionItem], name: str = "mission") -> str:
+    """The text of a QGC WPL 110 file holding ``items`` (validated first)."""
+    validate_items(items, name)
     lines = [HEADER]
     for it in items:
+        for k, p in enumerate(it.params, start=1):
+            if math.isnan(p):
+                raise InputError(
+                    f"{name}: item {it.seq}: param{k} is unset (NaN), which Mission Planner cannot read in a "
+                    "QGC WPL file; write a .plan instead"
+                )
         lines.append(
             "\t".join(
                 [
                     str(it.seq),
-                    str(int(it.current)),
-                    str(int(it.frame)),
-                    str(int(it.command)),
+                    str(it.current),
+                    str(it.frame),
+                    str(it.command),
                     *(f"{p:.6f}" for p in it.params),
                     f"{it.lat_deg:.8f}",
                     f"{it.lon_deg:.8f}",
                     f"{it.alt_m:.6f}",
-                    str(int(it.autocontinue)),
+                    str(it.autocontinue),
                 ]
             )
         )
     return "\n".join(lines) + "\n"
-
-
-def write_wpl(items: Sequence[MissionItem], path: str | Path) -> None:
-    """Write ``items`` to ``path`` atomically."""
-    write_text_atomic(path, format_wpl(items))
 
 
 def parse_wpl(text: str, name: str = "mission") -> list[MissionItem]:
@@ -57,13 +65,20 @@ def parse_wpl(text: str, name: str = "mission") -> list[MissionItem]:
         cols = line.split()
         if len(cols) != 12:
             raise InputError(f"{name}: line {n} has {len(cols)} columns, expected 12")
-        try:
-            seq, cur, frame, cmd = (int(c) for c in cols[:4])
-            p1, p2, p3, p4, lat, lon, alt = (float(c) for c in cols[4:11])
-            auto = int(cols[11])
-        except ValueError:
-            raise InputError(f"{name}: line {n} has a value that is not a number") from None
-        items.append(MissionItem(seq, frame, cmd, p1, p2, p3, p4, lat, lon, alt, cur, auto))
+        ints = [parse_int(c) for c in (*cols[:4], cols[11])]
+        params = [parse_float(c, allow_nan=True) for c in cols[4:8]]
+        position = [parse_float(c) for c in cols[8:11]]
+        for label, values, tokens in (
+            ("an integer", ints, (*cols[:4], cols[11])),
+            ("a number", params, cols[4:8]),
+            ("a finite number", position, cols[8:11]),
+        ):
+            for v, token in zip(values, tokens):
+                if v is None:
+                    raise InputError(f"{name}: line {n}: {token[:20]!r} is not {label}")
+        seq, cur, frame, cmd, auto = ints
+        items.append(MissionItem(seq, frame, cmd, *params, *position, cur, auto))
+    validate_items(items, name)
     return items
 
 
