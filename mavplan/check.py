@@ -13,7 +13,11 @@ model makes the mission fail) and follows what a fixed-wing aircraft flies:
 * each turn: the room it needs (``max(R tan(theta/2), WP_RADIUS min(theta/90, 1))``) must
   fit in both adjacent legs together with the neighbouring turns and the climb-out;
 * each leg's climb or sink gradient against the TECS limits;
-* loiter circles (their radius, or WP_LOITER_RAD), and RTL's return to home at RTL_ALTITUDE;
+* loiter circles (the radius ArduPlane flies, never tighter than R), and RTL's return to
+  home at RTL_ALTITUDE (also where the mission ends on an item that completes);
+* a landing approach keeps as much clearance as its height above the touchdown point (at
+  most the full clearance), down to :data:`LANDING_FINAL_M` above it (below that a DEM
+  cannot judge a landing), and may not sink faster than the sink gradient;
 * the length of each leg inside danger zones, which must be zero.
 
 The planner's collision term walks Bresenham cells; this check shares none of that code.
@@ -35,6 +39,12 @@ from .terrain import TerrainGrid
 from .vehicle import VehicleLimits
 from .zones import zone_fractions
 
+#: A turn needing this much room is a reversal (``kernel.turn_room`` gives 1e7 R for one).
+REVERSAL_M = 1e6
+#: The last metres of height of a landing approach, not judged against the DEM (SRTM-class
+#: heights are good to about this much; the flare and the runway are the pilot's).
+LANDING_FINAL_M = 15.0
+
 
 @dataclass
 class Leg:
@@ -51,6 +61,11 @@ class Leg:
     gradient_limit: float = 0.0
     min_clearance_m: float = math.inf
     lowest_at_m: tuple[float, float] = (0.0, 0.0)
+    #: the most the leg falls short of the clearance it needs there (<= 0: never), and that
+    #: point's clearance and need (a landing approach needs less and less towards touchdown)
+    shortfall_m: float = -math.inf
+    short_clearance_m: float = math.inf
+    short_needed_m: float = 0.0
     zone_m: float = 0.0
     #: turn at the leg's end: the room it needs and the room this leg leaves it
     turn_needed_m: float = 0.0
@@ -65,6 +80,22 @@ class Leg:
     @property
     def gradient_ok(self) -> bool:
         return abs(self.gradient) <= self.gradient_limit + 1e-9
+
+    @property
+    def clearance_ok(self) -> bool:
+        return self.shortfall_m <= 1e-6
+
+    @property
+    def flags(self) -> list[str]:
+        """What fails on this leg: CLEARANCE, ZONE, OFF-DEM, GRADIENT, TURN (empty when it passes)."""
+        checks = (
+            ("CLEARANCE", self.clearance_ok),
+            ("ZONE", self.zone_m <= 0),
+            ("OFF-DEM", not self.off_dem),
+            ("GRADIENT", self.gradient_ok),
+            ("TURN", self.turn_ok),
+        )
+        return [name for name, ok in checks if not ok]
 
 
 @dataclass
@@ -118,11 +149,7 @@ def check_mission(
     if isinstance(clearance_m, bool) or not isinstance(clearance_m, (int, float)) or not 0 <= clearance_m <= 10_000:
         raise InputError(f"the clearance must be a number from 0 to 10000 m, got {shown(clearance_m)}")
     frame = terrain.frame
-
-    def terrain_amsl(lat: float, lon: float) -> float:
-        return float(terrain.height_at(*frame.to_local(lat, lon)))
-
-    resolved = resolve_mission(items, terrain_amsl, limits)
+    resolved = resolve_mission(items, terrain.amsl_at, limits)
     points = resolved.points
     result = MissionCheck([], float(clearance_m), limits, list(resolved.problems), list(resolved.notes))
     xy = [frame.to_local(p.lat_deg, p.lon_deg) for p in points]
@@ -176,8 +203,16 @@ def check_mission(
     for j in range(1, len(flown) - 1):
         u, v = flown[j][:2] - flown[j - 1][:2], flown[j + 1][:2] - flown[j][:2]
         nu, nv = np.hypot(*u), np.hypot(*v)
-        if nu > 0 and nv > 0 and kinds[j] not in ("landing",):
-            rooms[j] = turn_room(u[0] / nu, u[1] / nu, v[0] / nv, v[1] / nv, turn_radius[j], at[j].accept_m)
+        if nu == 0 or nv == 0 or kinds[j] == "landing" or radii[j] > 0:
+            continue  # a loiter turns on its circle (checked below), whatever the legs' directions
+        if kinds[j + 1] == "rtl":  # RTL mode turns for home on a circle: checked as one, below
+            radii[j] = lims[j].turn_radius_m
+            continue
+        ux, uy, vx, vy = u[0] / nu, u[1] / nu, v[0] / nv, v[1] / nv
+        if at[j].accept_given:  # an item's own acceptance radius is used in full, whatever the angle
+            rooms[j] = max(turn_room(ux, uy, vx, vy, turn_radius[j], 0.0), at[j].accept_m)
+        else:
+            rooms[j] = turn_room(ux, uy, vx, vy, turn_radius[j], at[j].accept_m)
 
     step_m = terrain.cell_m / 4
     for j in range(len(flown) - 1):
@@ -195,8 +230,20 @@ def check_mission(
         if len(zones_m):
             leg.zone_m = float(zone_fractions(a[None, :2], b[None, :2], zones_m).sum() * np.linalg.norm(b - a))
         start = a if j else _point_along(a, b, takeoff_run, a[2])
-        if kind != "landing":
-            _clearance(terrain, leg, _samples(start, b, step_m))
+        pts = _samples(start, b, step_m)
+        if kind == "landing":
+            # as much clearance as the approach's height above touchdown (at most the full
+            # clearance); its last LANDING_FINAL_M are below what a DEM can judge
+            height = pts[:, 2] - b[2]
+            judged = height >= LANDING_FINAL_M
+            if judged.any():
+                _clearance(terrain, leg, pts[judged], np.minimum(clearance_m, height[judged]))
+            result.notes.append(
+                f"the last {LANDING_FINAL_M:g} m of height of the landing approach (leg {leg.index}) are not judged "
+                "at the DEM's resolution"
+            )
+        else:
+            _clearance(terrain, leg, pts, clearance_m)
         result.legs.append(leg)
 
     # the fillet arcs flown at each turn, and the loiter circles (never tighter than R), at
@@ -206,8 +253,8 @@ def check_mission(
         w3 = np.array([flown[j][0], flown[j][1], min(flown[j][2], flown[j][3])])
         b3 = np.array([flown[j + 1][0], flown[j + 1][1], flown[j + 1][2]])
         arc = _fillet(a3, w3, b3, turn_radius[j], step_m)
-        if arc is not None and kinds[j + 1] != "landing":
-            _clearance(terrain, result.legs[j - 1], arc)
+        if arc is not None:
+            _clearance(terrain, result.legs[j - 1], arc, clearance_m)
             result.legs[j - 1].zone_m += _zone_length(arc, zones_m, step_m)
     for j, radius in enumerate(radii):
         if radius > 0:
@@ -218,21 +265,23 @@ def check_mission(
                 target.off_dem = True  # no need to sample a circle that leaves the grid
                 continue
             circle = _circle(centre, r, step_m)
-            _clearance(terrain, target, circle)
+            _clearance(terrain, target, circle, clearance_m)
             target.zone_m += _zone_length(circle, zones_m, step_m)
 
     for leg in result.legs:
-        if leg.kind == "landing":
-            result.notes.append(f"leg {leg.index} is the landing approach: its clearance is not checked")
-            continue
         name = f"leg {leg.index}"
         if leg.kind == "rtl":
-            at = "its altitude" if limits.rtl_altitude_m < 0 else f"{limits.rtl_altitude_m:g} m above home"
+            at = "its altitude" if limits.rtl_at_current_altitude else f"{limits.rtl_altitude_m:g} m above home"
             name = f"the RTL return (leg {leg.index}, at {at})"
+        elif leg.kind == "landing":
+            name = f"the landing approach (leg {leg.index})"
         if leg.off_dem:
             result.problems.append(f"{name} (or its turn or loiter) leaves the area the DEM covers")
-        if leg.min_clearance_m < clearance_m - 1e-6:
-            result.problems.append(f"{name} passes {leg.min_clearance_m:.1f} m above terrain (needs {clearance_m:g} m)")
+        if not leg.clearance_ok:
+            needs = f"{clearance_m:g} m"
+            if leg.kind == "landing":
+                needs = f"{leg.short_needed_m:.1f} m there: its height above touchdown, at most {clearance_m:g} m"
+            result.problems.append(f"{name} passes {leg.short_clearance_m:.1f} m above terrain (needs {needs})")
         if leg.zone_m > 0:
             result.problems.append(f"{name} flies {leg.zone_m:.0f} m inside danger zones")
         if not leg.gradient_ok:
@@ -240,7 +289,9 @@ def check_mission(
             result.problems.append(
                 f"{name} {what} at {100 * abs(leg.gradient):.0f} % (limit {100 * leg.gradient_limit:.0f} %)"
             )
-        if not leg.turn_ok:
+        if not leg.turn_ok and leg.turn_needed_m >= REVERSAL_M:
+            result.problems.append(f"{name} ends in a reversal (a hairpin) that no leg has room to turn in")
+        elif not leg.turn_ok:
             need = leg.run_m - leg.turn_room_m + leg.turn_needed_m
             result.problems.append(
                 f"{name} is too short for the turns (and climb-out) at its ends: they need {need:.0f} m of its "
@@ -270,8 +321,12 @@ def _samples(a: np.ndarray, b: np.ndarray, step_m: float) -> np.ndarray:
     return a + t * (b - a)
 
 
-def _clearance(terrain: TerrainGrid, leg: Leg, pts: np.ndarray) -> None:
-    """Lower ``leg.min_clearance_m`` to the lowest clearance of ``pts`` over the highest nearby cell."""
+def _clearance(terrain: TerrainGrid, leg: Leg, pts: np.ndarray, needed_m) -> None:
+    """Fold the clearance of ``pts`` over the highest nearby cell into ``leg``.
+
+    ``needed_m`` (a number, or one per point) is the clearance each point must keep: the
+    leg records its lowest clearance and where it falls shortest of the need.
+    """
     col, row = terrain.fractional_index(pts[:, 0], pts[:, 1])
     rows, cols = terrain.shape
     on_grid = (col >= -0.5) & (col <= cols - 0.5) & (row >= -0.5) & (row <= rows - 0.5)
@@ -288,6 +343,12 @@ def _clearance(terrain: TerrainGrid, leg: Leg, pts: np.ndarray) -> None:
     if clearance[k] < leg.min_clearance_m:
         leg.min_clearance_m = float(clearance[k])
         leg.lowest_at_m = (float(pts[k, 0]), float(pts[k, 1]))
+    needed = np.broadcast_to(np.asarray(needed_m, float), clearance.shape)
+    short = needed - clearance
+    k = int(np.argmax(short))
+    if short[k] > leg.shortfall_m:
+        leg.shortfall_m = float(short[k])
+        leg.short_clearance_m, leg.short_needed_m = float(clearance[k]), float(needed[k])
 
 
 def _climb_out(terrain: TerrainGrid, home: np.ndarray, start: np.ndarray, towards: np.ndarray, run_m: float) -> float:
@@ -401,8 +462,7 @@ def check_against_dem(
     return check_mission(items, terrain, zones_to_local(zones, terrain.frame), limits, clearance_m), terrain
 
 
-def terrain_lookup(items: Sequence[MissionItem], dem_paths: Sequence, margin_m: float = 500.0):
+def terrain_lookup(items: Sequence[MissionItem], dem_paths: Sequence, margin_m: float = 500.0, dem_crs=None):
     """``f(lat, lon) -> terrain AMSL`` from the DEM around a mission's flown positions."""
     points = _positions(items, VehicleLimits())
-    terrain = terrain_around(points, dem_paths, margin_m)
-    return lambda la, lo: float(terrain.height_at(*terrain.frame.to_local(la, lo)))
+    return terrain_around(points, dem_paths, margin_m, dem_crs).amsl_at

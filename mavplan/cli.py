@@ -35,7 +35,7 @@ class _Group(click.Group):
         previous = _handle_sigterm()
         try:
             code = super().main(args, prog_name, complete_var, standalone_mode=False, **extra)
-        except click.exceptions.NoArgsIsHelpError as exc:
+        except _NO_ARGS_IS_HELP as exc:
             exc.show()
             code = 0
         except click.UsageError as exc:
@@ -82,6 +82,8 @@ class _Group(click.Group):
 
 
 EXIT_INTERNAL, EXIT_INTERRUPTED = 3, 130
+#: click >= 8.2 raises this for a bare ``mavplan``; older versions print the help themselves
+_NO_ARGS_IS_HELP = getattr(click.exceptions, "NoArgsIsHelpError", ())
 
 
 def _one_line(text: str) -> str:
@@ -291,6 +293,8 @@ def plan(
         check_folder(plot_dir, "--plot folder")
     if upload_to:
         parse_connection(upload_to)
+        if force:
+            raise InputError("--force writes an unsafe mission to a file only; it is never uploaded (drop --upload)")
     if scenario is not None:
         sc = load_scenario(scenario)
     elif dems:
@@ -327,7 +331,7 @@ def plan(
                 f"no safe path found ({reasons}); nothing written (use --force to write it anyway)"
             )
         click.echo(f"mavplan: warning: writing an UNSAFE mission because of --force: {reasons}", err=True)
-    terrain, frame = result.problem.terrain, result.problem.frame
+    terrain = result.problem.terrain
     link_error = None
     # one commit point: the mission and the figures appear together after all of them are
     # written (and after an upload), or none of them does
@@ -337,7 +341,7 @@ def plan(
             fmt,
             name=Path(out).stem,
             zones=result.problem.zones,
-            terrain_amsl=lambda la, lo: float(terrain.height_at(*frame.to_local(la, lo))),
+            terrain_amsl=terrain.amsl_at,
             cruise_speed_mps=limits.airspeed_mps,
         )
         staged.add_text(out, text)
@@ -571,21 +575,7 @@ def check(mission, dems, dem_crs, zones, clearance_m, **vehicle) -> None:
     for leg in result.legs:
         lat, lon = terrain.frame.to_geo(*leg.lowest_at_m)
         turn = f"{leg.turn_needed_m:.0f}/{max(leg.turn_room_m, 0):.0f}" if leg.turn_needed_m else "-"
-        flags = (
-            ""
-            if leg.kind == "landing"
-            else "".join(
-                f
-                for f, bad in (
-                    (" CLEARANCE", leg.kind != "landing" and leg.min_clearance_m < clearance_m - 1e-6),
-                    (" ZONE", leg.zone_m > 0),
-                    (" OFF-DEM", leg.off_dem),
-                    (" GRADIENT", not leg.gradient_ok),
-                    (" TURN", not leg.turn_ok),
-                )
-                if bad
-            )
-        )
+        flags = "".join(f" {flag}" for flag in leg.flags)
         click.echo(
             f"{leg.index:3d} {leg.start_seq:>3}-{leg.end_seq:<3} {leg.run_m:9.0f} {100 * leg.gradient:8.1f}%"
             f" {100 * leg.gradient_limit:5.1f}% {leg.min_clearance_m:11.1f} {float(lat):11.6f},{float(lon):12.6f}"
@@ -641,7 +631,8 @@ def download(connect, out, out_format, quiet, **link_options) -> None:
     type=click.Path(path_type=Path),
     help="DEM, for absolute altitudes of terrain-relative items in GeoJSON and KML.",
 )
-def convert(source, target, out_format, zones, dems) -> None:
+@click.option("--dem-crs", help="CRS for DEM tiles that carry none.")
+def convert(source, target, out_format, zones, dems, dem_crs) -> None:
     """Convert a mission between QGC WPL 110 and .plan, or draw it as GeoJSON or KML."""
     from .fileio import check_writable
     from .formats import format_of, read_mission, write_mission
@@ -654,7 +645,7 @@ def convert(source, target, out_format, zones, dems) -> None:
     if dems:
         from .check import terrain_lookup
 
-        terrain_amsl = terrain_lookup(items, list(dems))
+        terrain_amsl = terrain_lookup(items, list(dems), dem_crs=dem_crs)
     write_mission(items, target, fmt, zones=read_zones_geojson(zones) if zones else [], terrain_amsl=terrain_amsl)
     click.echo(f"wrote {target} ({fmt}, {len(items)} items)")
 
@@ -662,10 +653,11 @@ def convert(source, target, out_format, zones, dems) -> None:
 @main.command()
 @click.argument("mission", type=click.Path(path_type=Path))
 @click.option("--dem", "dems", multiple=True, required=True, type=click.Path(path_type=Path), help="DEM tile(s).")
+@click.option("--dem-crs", help="CRS for DEM tiles that carry none.")
 @click.option("--zones", type=click.Path(path_type=Path), help="GeoJSON danger zones.")
 @click.option("--clearance", "clearance_m", default=50.0, show_default=True, type=float, help="Clearance band, m.")
 @click.option("--out-dir", default="figures", show_default=True, type=click.Path(path_type=Path))
-def plot(mission, dems, zones, clearance_m, out_dir) -> None:
+def plot(mission, dems, dem_crs, zones, clearance_m, out_dir) -> None:
     """Draw a MISSION over its terrain: plan view, elevation profile and 3D view (PNG and SVG)."""
     from .check import check_against_dem
     from .fileio import check_folder
@@ -676,7 +668,7 @@ def plot(mission, dems, zones, clearance_m, out_dir) -> None:
     check_folder(out_dir, "--out-dir folder")
     items = read_mission(mission)
     zone_list = read_zones_geojson(zones) if zones else []
-    result, terrain = check_against_dem(items, list(dems), zones=zone_list, clearance_m=clearance_m)
+    result, terrain = check_against_dem(items, list(dems), zones=zone_list, clearance_m=clearance_m, dem_crs=dem_crs)
     path_m = _flown_path(result)
     files = mission_figures(
         terrain, path_m, zones_to_local(zone_list, terrain.frame), clearance_m, out_dir, Path(mission).stem

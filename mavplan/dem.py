@@ -10,8 +10,8 @@ CRS (``--dem-crs`` only for a tile that has none), its footprint, its pixel size
 * the vertical unit comes from the band's unit type or, failing that, from the CRS's
   vertical axis; feet and US survey feet are converted, an unknown unit is refused, and a
   tile in a CRS measured in feet that does not say its height unit is refused too;
-* ellipsoidal heights (a 3D geographic CRS) are refused: mavplan needs heights above the
-  geoid (SRTM's EGM96), which is what ArduPilot calls AMSL;
+* ellipsoidal heights (a 3D geographic or projected CRS) and depths are refused: mavplan
+  needs heights above the geoid (SRTM's EGM96), which is what ArduPilot calls AMSL;
 * heights outside :data:`PLAUSIBLE_M` after conversion (a wrong scale, a spike, ``inf``)
   refuse the tile with one line.
 """
@@ -19,6 +19,7 @@ CRS (``--dem-crs`` only for a tile that has none), its footprint, its pixel size
 from __future__ import annotations
 
 import math
+import stat
 import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -161,10 +162,16 @@ def open_dem(path: str | Path, dem_crs: str | None = None) -> DemSource:
     name = str(path)
     if not is_vsi(name):
         p = Path(path)
-        if not p.exists():
-            raise DEMError(f"DEM file not found: {p}")
-        if p.is_dir():
+        try:
+            st = p.stat()
+        except FileNotFoundError:
+            raise DEMError(f"DEM file not found: {p}") from None
+        except (OSError, ValueError) as exc:
+            raise DEMError(f"cannot read DEM {p}: {getattr(exc, 'strerror', None) or exc}") from None
+        if stat.S_ISDIR(st.st_mode):
             raise DEMError(f"DEM {p} is a directory")
+        if not stat.S_ISREG(st.st_mode):  # a FIFO would block GDAL forever, a device is no raster
+            raise DEMError(f"DEM {p} is not a regular file")
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # GDAL's NotGeoreferencedWarning: handled below
@@ -228,10 +235,17 @@ def _split_crs(crs: CRS, name: str) -> tuple[CRS, tuple[str, float] | None]:
             f"DEM {name} holds ellipsoidal heights ({pc.name}); mavplan needs heights above the geoid "
             "(EGM96, what ArduPilot calls AMSL): convert them first"
         )
-    vertical = [ax for part in parts for ax in part.axis_info if ax.direction == "up"]
+    vertical = [ax for part in parts for ax in part.axis_info if ax.direction in ("up", "down")]
     horizontal = CRS.from_wkt(parts[0].to_wkt()) if pc.is_compound else crs
     if vertical:
         ax = vertical[0]
+        if "ellipsoid" in ax.name.lower():
+            raise DEMError(
+                f"DEM {name} holds ellipsoidal heights ({pc.name}); mavplan needs heights above the geoid "
+                "(EGM96, what ArduPilot calls AMSL): convert them first"
+            )
+        if ax.direction == "down":
+            raise DEMError(f"DEM {name} holds depths ({ax.name}, positive down), not heights")
         return horizontal, (ax.unit_name, float(ax.unit_conversion_factor))
     linear = [ax for ax in parts[0].axis_info if ax.direction in ("east", "north")]
     if pc.is_projected and linear and abs(linear[0].unit_conversion_factor - 1.0) > 1e-9:

@@ -140,12 +140,25 @@ def run_experiment(
             if progress:
                 progress(i + 1, len(jobs_list))
         return records
-    with ProcessPoolExecutor(max_workers=workers) as pool:
+    pool = ProcessPoolExecutor(max_workers=workers, initializer=_worker_signals)
+    try:
         for i, rec in enumerate(pool.map(_run, jobs_list, chunksize=1)):
             records.append(rec)
             if progress:
                 progress(i + 1, len(jobs_list))
+    except BaseException:  # Ctrl-C or an error: drop the queued runs instead of finishing them
+        pool.shutdown(wait=False, cancel_futures=True)
+        raise
+    pool.shutdown()
     return records
+
+
+def _worker_signals() -> None:
+    """Workers leave Ctrl-C to the parent (which cancels them) and die quietly on SIGTERM."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
 
 
 def summarise(records: Sequence[RunRecord]) -> list[Summary]:

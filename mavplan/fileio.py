@@ -6,8 +6,8 @@ may not nest deeper than :data:`MAX_NESTING` or use the non-standard ``NaN``/``I
 Numbers are parsed strictly: no ``5_00``, no booleans taken for numbers, no overflow.
 
 Writing goes through an :class:`OutputSet`: every file is first written in full to an
-anonymous temporary file beside its target (Linux ``O_TMPFILE``: it has no name, so even a
-SIGKILL leaves nothing behind), then all of them are renamed over their targets at
+anonymous temporary file (Linux ``O_TMPFILE``: it has no name, so even a SIGKILL leaves
+nothing behind), then all of them are renamed over their targets at
 :meth:`OutputSet.commit`. Until then no target is touched; on an error or a signal nothing
 remains. A reader sees the old file or the whole new one.
 
@@ -28,6 +28,8 @@ import tomllib
 from collections.abc import Callable
 from pathlib import Path
 from typing import BinaryIO
+
+import numpy as np
 
 from .errors import InputError
 
@@ -81,16 +83,16 @@ def _reject_constant(name: str):
     raise ValueError(f"{name} is not a JSON number")
 
 
-_JSON_STRING = re.compile(r'"(?:[^"\\]|\\.)*"', re.DOTALL)
-
-
 def json_depth(text: str) -> int:
-    """How deeply ``[`` and ``{`` nest in JSON text (strings ignored); bounded work for any input."""
-    depth = deepest = 0
-    for ch in re.findall(r"[\[\]{}]", _JSON_STRING.sub("", text)):
-        depth += 1 if ch in "[{" else -1
-        deepest = max(deepest, depth)
-    return deepest
+    """How deeply ``[`` and ``{`` nest in JSON text, strings ignored; linear time for any input.
+
+    Escapes go first (``\\.``, left to right), so that no quote inside a string is left; then
+    strings (``"[^"]*"``: each quote is scanned once); the brackets left are counted at once.
+    """
+    bare = re.sub(r'"[^"]*"?', "", re.sub(r"\\.", "", text, flags=re.DOTALL))
+    codes = np.frombuffer(bare.encode("utf-8", "surrogatepass"), dtype=np.uint8)
+    step = (np.isin(codes, (91, 123)).astype(np.int64)) - np.isin(codes, (93, 125))
+    return int(np.cumsum(step).max(initial=0))
 
 
 def load_json(text: str, name: str, error: type[InputError] = InputError):
@@ -201,7 +203,7 @@ def check_writable(path: str | Path) -> Path:
 
 
 def check_folder(path: str | Path, what: str = "output folder") -> Path:
-    """Fail early if ``path`` cannot be (or become) a folder to write into; it is created at commit."""
+    """Fail early if ``path`` cannot be (or become) a folder to write into (:class:`OutputSet` makes it)."""
     p = Path(path)
     try:
         if p.exists():
@@ -221,15 +223,21 @@ def check_folder(path: str | Path, what: str = "output folder") -> Path:
 
 
 class _Staged:
-    """One file written in full but not yet in place: an anonymous temporary file (or a hidden one)."""
+    """One file written in full but not yet in place.
+
+    It is an anonymous ``O_TMPFILE`` in the nearest existing folder of its target (a hidden
+    named file where that is not supported), given its name only at :meth:`commit`.
+    """
 
     def __init__(self, target: Path, mode: int):
         self.target, self.mode = target, mode
         self.fd: int | None = None
         self.named: Path | None = None
-        folder = str(target.parent)
+        folder = target.parent
+        while not folder.exists():
+            folder = folder.parent
         try:
-            self.fd = os.open(folder, os.O_TMPFILE | os.O_WRONLY, 0o600)
+            self.fd = os.open(folder, os.O_TMPFILE | os.O_RDWR, 0o600)
         except (AttributeError, OSError):  # no O_TMPFILE here: a hidden named file, removed on failure
             fd, name = tempfile.mkstemp(prefix=".mavplan-", suffix=".tmp", dir=folder)
             self.fd, self.named = fd, Path(name)
@@ -242,24 +250,48 @@ class _Staged:
         os.fchmod(self.fd, self.mode)
 
     def commit(self) -> None:
-        if self.named is None:  # give the anonymous file a name beside its target, then rename it over
-            folder = os.open(self.target.parent, os.O_RDONLY | os.O_DIRECTORY)
-            try:
-                while True:
-                    name = f".mavplan-{secrets.token_hex(6)}.tmp"
-                    try:
-                        # a dir fd makes Python call linkat(..., AT_SYMLINK_FOLLOW), which links the
-                        # file /proc's magic link points to (plain link() would try the link itself)
-                        os.link(f"/proc/self/fd/{self.fd}", name, src_dir_fd=folder, dst_dir_fd=folder)
-                        break
-                    except FileExistsError:
-                        continue
-            finally:
-                os.close(folder)
-            self.named = self.target.parent / name
+        folder = self.target.parent
+        folder.mkdir(parents=True, exist_ok=True)  # a new folder appears with its files, not before
+        if self.named is None or self.named.parent != folder:
+            self.named = self._name_in(folder)
         os.replace(self.named, self.target)
         self.named = None
         self.close()
+
+    def _name_in(self, folder: Path) -> Path:
+        """Give the staged content a hidden name in ``folder`` (a hard link, or a copy)."""
+        dir_fd = os.open(folder, os.O_RDONLY | os.O_DIRECTORY)
+        try:
+            while True:
+                name = f".mavplan-{secrets.token_hex(6)}.tmp"
+                try:
+                    if self.named is None:
+                        # a dir fd makes Python call linkat(..., AT_SYMLINK_FOLLOW), which links the
+                        # file /proc's magic link points to (plain link() would try the link itself)
+                        os.link(f"/proc/self/fd/{self.fd}", name, src_dir_fd=dir_fd, dst_dir_fd=dir_fd)
+                    else:
+                        os.rename(self.named, name, dst_dir_fd=dir_fd)
+                    return folder / name
+                except FileExistsError:
+                    continue
+                except OSError:  # no /proc, or another file system: copy the bytes instead
+                    return self._copy_into(folder)
+        finally:
+            os.close(dir_fd)
+
+    def _copy_into(self, folder: Path) -> Path:
+        fd, name = tempfile.mkstemp(prefix=".mavplan-", suffix=".tmp", dir=folder)
+        try:
+            os.lseek(self.fd, 0, os.SEEK_SET)
+            while chunk := os.read(self.fd, 1 << 20):
+                os.write(fd, chunk)
+            os.fchmod(fd, self.mode)
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+        if self.named is not None:
+            self.named.unlink(missing_ok=True)
+        return Path(name)
 
     def discard(self) -> None:
         if self.named is not None:
@@ -283,16 +315,17 @@ def _mode_for(target: Path) -> int:
 
 
 class OutputSet:
-    """Files written together: staged one by one, put in place all at once by :meth:`commit`.
+    """Files written together: staged one by one, renamed into place at :meth:`commit`.
 
     Use as a context manager; leaving it without a commit (an error, Ctrl-C, SIGTERM)
-    discards every staged file and any folder it created, so no output and no temporary
-    file remains.
+    discards every staged file, so no output and no temporary file remains (with
+    ``O_TMPFILE`` not even after SIGKILL). Folders that do not exist yet are made at the
+    commit. Each file is replaced atomically; the set is renamed file after file in one
+    pass at the end, so only a failure of a rename itself can leave part of it in place.
     """
 
     def __init__(self) -> None:
         self._staged: list[_Staged] = []
-        self._made: list[Path] = []
 
     def __enter__(self) -> OutputSet:
         return self
@@ -302,7 +335,12 @@ class OutputSet:
 
     def add(self, path: str | Path, write: Callable[[BinaryIO], None]) -> Path:
         """Write a file's whole content now (``write`` gets a binary file); it appears at commit."""
-        target = check_writable(path) if Path(path).parent.is_dir() else self._folder_for(Path(path))
+        p = Path(path)
+        if p.parent.is_dir():
+            target = check_writable(p)
+        else:
+            check_folder(p.parent)
+            target = p
         try:
             staged = _Staged(target, _mode_for(target))
         except OSError as exc:
@@ -312,28 +350,12 @@ class OutputSet:
             staged.write(write)
         except OSError as exc:
             raise InputError(f"cannot write {path}: {_reason(exc)}") from None
-        return Path(path)
+        return p
 
     def add_text(self, path: str | Path, text: str) -> Path:
         """Stage a UTF-8 text file (``\\n`` line ends)."""
         data = text.encode("utf-8")
         return self.add(path, lambda f: f.write(data))
-
-    def _folder_for(self, path: Path) -> Path:
-        """Create the missing folders of ``path`` (removed again on discard)."""
-        check_folder(path.parent)
-        missing = []
-        parent = path.parent
-        while not parent.exists():
-            missing.append(parent)
-            parent = parent.parent
-        for folder in reversed(missing):
-            try:
-                folder.mkdir()
-            except OSError as exc:
-                raise InputError(f"cannot create folder {folder}: {_reason(exc)}") from None
-            self._made.append(folder)
-        return check_writable(path)
 
     def commit(self) -> list[Path]:
         """Put every staged file in place; returns their paths."""
@@ -346,20 +368,13 @@ class OutputSet:
             raise InputError(f"cannot write {staged.target}: {_reason(exc)}") from None
         finally:
             self._staged = [s for s in self._staged if s.fd is not None or s.named is not None]
-        self._made = []
         return done
 
     def discard(self) -> None:
-        """Drop every staged file (and the folders made for them)."""
+        """Drop every staged file."""
         for staged in self._staged:
             staged.discard()
         self._staged = []
-        for folder in reversed(self._made):
-            try:
-                folder.rmdir()
-            except OSError:
-                pass
-        self._made = []
 
 
 def write_text_atomic(path: str | Path, text: str) -> None:

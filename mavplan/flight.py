@@ -5,19 +5,26 @@ the points the aircraft flies to, each with its altitude AMSL and the aircraft's
 force there. It is the one reading of mission semantics: :mod:`mavplan.check` judges the
 geometry between these points, and the GeoJSON/KML writers draw them.
 
-Modelled commands (ArduPlane's behaviour, from its ``commands_logic.cpp``):
+Modelled (ArduPlane's ``commands_logic.cpp``; radii as AP_Mission stores them):
 
+* home: item 0's position; relative (frame 3/6) altitudes are taken above the *lower* of
+  item 0's altitude and the DEM's ground there, since ArduPlane's home is where it arms;
 * NAV_TAKEOFF climbs over home, whatever its lat/lon;
-* NAV_WAYPOINT, with its acceptance radius (param 2) replacing WP_RADIUS in its turn;
-* the loiters (UNLIM, TURNS, TIME, TO_ALT) on their radius (param 3; param 2 for TO_ALT);
+* NAV_WAYPOINT; an acceptance radius in param 2 (whole metres, at most 255) replaces
+  WP_RADIUS as where its turn starts;
+* loiters: UNLIM on its param-3 radius, TURNS on param 3 (whole metres up to 255, then tens
+  of metres up to 2550), TO_ALT on param 2, TIME always on WP_LOITER_RAD; 0 means WP_LOITER_RAD;
 * NAV_CONTINUE_AND_CHANGE_ALT: straight on along the previous leg's course until the new
   altitude is reached at the climb or sink gradient (param 1 = 1 or 2 may skip it);
-* NAV_RETURN_TO_LAUNCH: back to home at RTL_ALTITUDE (the end); NAV_LAND (the end);
+* NAV_RETURN_TO_LAUNCH: back to home at RTL_ALTITUDE; NAV_LAND. Either ends the mission;
+  so does the last item completing (a waypoint, a timed loiter, ...), after which ArduPlane
+  switches to RTL: that return is added. Only LOITER_UNLIM holds the aircraft at the end;
 * DO_SET_HOME (param 1 = 1: where the aircraft is; else the item's position): later frame-3
   altitudes and RTL use the new home;
 * DO_CHANGE_SPEED: a speed above the cruise airspeed widens the turns and flattens the
   climb and sink gradients from the leg where it takes effect; a slower one is not credited;
-* DO_LAND_START: a marker; with RTL_AUTOLAND set, an RTL would divert to it (refused).
+* DO_LAND_START: a marker. With RTL_AUTOLAND set, an RTL (explicit or at the end) would
+  divert to the landing sequence, which is not followed: refused.
 
 Commands that only work the payload or bookkeeping (:data:`NO_PATH_EFFECT`) are passed over.
 Every other command makes the mission fail with "item N: COMMAND is not modelled": the
@@ -33,17 +40,15 @@ from dataclasses import dataclass, field
 from pyproj import Geod
 
 from .errors import InputError
-from .mission import MissionItem, command_name, validate_items
+from .mission import Command, MissionItem, command_name, validate_items
 from .vehicle import VehicleLimits
 
 GEOD = Geod(ellps="WGS84")
 
-NAV_WAYPOINT, LOITER_UNLIM, LOITER_TURNS, LOITER_TIME = 16, 17, 18, 19
-RTL, LAND, TAKEOFF, CONTINUE_AND_CHANGE_ALT, LOITER_TO_ALT = 20, 21, 22, 30, 31
-DO_CHANGE_SPEED, DO_SET_HOME, DO_LAND_START = 178, 179, 189
-LOITERS = frozenset({LOITER_UNLIM, LOITER_TURNS, LOITER_TIME, LOITER_TO_ALT})
+C = Command
+LOITERS = frozenset({C.NAV_LOITER_UNLIM, C.NAV_LOITER_TURNS, C.NAV_LOITER_TIME, C.NAV_LOITER_TO_ALT})
 #: commands flown to a position
-NAV_POSITION = frozenset({NAV_WAYPOINT, LAND, TAKEOFF, *LOITERS})
+NAV_POSITION = frozenset({C.NAV_WAYPOINT, C.NAV_LAND, C.NAV_TAKEOFF, *LOITERS})
 #: commands with no effect on the path, altitude, home or speed: conditions, camera, gimbal,
 #: servos and relays, ROI, fence enable, resume distance, jump tags
 NO_PATH_EFFECT = frozenset(
@@ -52,11 +57,12 @@ NO_PATH_EFFECT = frozenset(
 )
 #: frames a position may be given in: GLOBAL (2 = MISSION, read as GLOBAL as ArduPilot does),
 #: above home, above terrain, and their _INT twins
-POSITION_FRAMES = frozenset({0, 2, 3, 5, 6, 10, 11})
+ABSOLUTE_FRAMES = frozenset({0, 2, 5})
 RELATIVE_FRAMES = frozenset({3, 6})
-#: ArduPlane keeps a loiter radius in a uint16 (AP_Mission)
-MAX_LOITER_RADIUS_M = 65535.0
 TERRAIN_FRAMES = frozenset({10, 11})
+POSITION_FRAMES = ABSOLUTE_FRAMES | RELATIVE_FRAMES | TERRAIN_FRAMES
+#: item 0 and the DEM may disagree this much about home's altitude before it is noted, metres
+HOME_DISAGREEMENT_M = 10.0
 
 
 @dataclass
@@ -73,8 +79,10 @@ class FlownPoint:
     radius_m: float
     #: the aircraft's limits on the leg to this point and in its turn
     limits: VehicleLimits
-    #: the radius at which the autopilot starts the turn here (WP_RADIUS, or the item's param 2)
+    #: where the autopilot starts the turn here: WP_RADIUS (scaled by the turn angle), or an
+    #: item's own acceptance radius, used in full (``accept_given``)
     accept_m: float
+    accept_given: bool = False
 
 
 @dataclass
@@ -88,12 +96,14 @@ class FlownMission:
 
 
 def resolve_mission(
-    items: Sequence[MissionItem], terrain_amsl: Callable[[float, float], float], limits: VehicleLimits
+    items: Sequence[MissionItem], terrain_amsl: Callable[[float, float], float] | None, limits: VehicleLimits
 ) -> FlownMission:
     """Follow a mission as ArduPlane flies it (see the module docstring).
 
-    ``terrain_amsl(lat, lon)`` gives the terrain for frame-10 altitudes (and a home written
-    above home). Stops at RTL or NAV_LAND; what follows is noted, not flown.
+    ``terrain_amsl(lat, lon)`` gives the terrain (for frame-10 altitudes and the ground at
+    home); without it (None) home is item 0 as written and frame-10 items are refused.
+    Ends at RTL, NAV_LAND or the last item; what follows an RTL or a landing is noted, not
+    flown.
 
     Raises:
         InputError: items MAVLink cannot carry (:func:`~mavplan.mission.validate_items`), a
@@ -102,15 +112,21 @@ def resolve_mission(
     if not items:
         raise InputError("the mission is empty")
     validate_items(items)
-    home_item = items[0]
-    if (home_item.lat_deg, home_item.lon_deg) == (0.0, 0.0):
+    first = items[0]
+    if (first.lat_deg, first.lon_deg) == (0.0, 0.0):
         raise InputError("item 0 (home) has no position")
-    # home's altitude is item 0's when absolute; a home written "0 m above home" (some tools)
-    # is taken to be on the ground the DEM gives there
-    home_alt = home_item.alt_m if home_item.frame in (0, 2, 5) else terrain_amsl(home_item.lat_deg, home_item.lon_deg)
-    home = (home_item.lat_deg, home_item.lon_deg, home_alt)
-    out = FlownMission([FlownPoint(0, *home, "home", 0.0, limits, limits.wp_radius_m)])
+    out = FlownMission([])
+    if terrain_amsl is None:
+
+        def terrain_amsl(lat: float, lon: float) -> float:
+            raise InputError("this mission's altitudes need the terrain (frame 10, or a home given above home)")
+
+        home = (first.lat_deg, first.lon_deg, first.alt_m if first.frame in ABSOLUTE_FRAMES else terrain_amsl(0, 0))
+    else:
+        home = (first.lat_deg, first.lon_deg, _home_altitude(first, terrain_amsl, items, out))
+    out.points.append(FlownPoint(0, *home, "home", 0.0, limits, limits.wp_radius_m))
     now = limits  # the limits in force: a DO_CHANGE_SPEED changes them from the next leg on
+    has_land_start = any(it.command == C.DO_LAND_START for it in items)
 
     def altitude(it: MissionItem, lat: float, lon: float) -> float:
         if it.frame not in POSITION_FRAMES:
@@ -124,15 +140,27 @@ def resolve_mission(
     def not_modelled(it: MissionItem, why: str = "") -> None:
         out.problems.append(f"item {it.seq}: {command_name(it.command)} is not modelled{why}")
 
+    def return_home(it: MissionItem) -> None:
+        if limits.rtl_autoland and has_land_start:
+            not_modelled(
+                it, f": with RTL_AUTOLAND {limits.rtl_autoland:g} its RTL diverts to the DO_LAND_START sequence"
+            )
+        last = out.points[-1]
+        alt = last.alt_m if limits.rtl_at_current_altitude else home[2] + limits.rtl_altitude_m
+        out.points.append(
+            FlownPoint(it.seq, home[0], home[1], alt, "rtl", limits.loiter_radius_m, now, now.wp_radius_m)
+        )
+
+    ended = False
     for k, it in enumerate(items[1:], start=1):
         last = out.points[-1]
         cmd = int(it.command)
-        if cmd in NO_PATH_EFFECT:
+        if cmd in NO_PATH_EFFECT or cmd == C.DO_LAND_START:
             continue
-        if cmd == DO_CHANGE_SPEED:
+        if cmd == C.DO_CHANGE_SPEED:
             now = _changed_speed(it, now, limits, not_modelled)
             continue
-        if cmd == DO_SET_HOME:
+        if cmd == C.DO_SET_HOME:
             if it.param1 == 1:
                 home = (last.lat_deg, last.lon_deg, last.alt_m)
             elif (it.lat_deg, it.lon_deg) == (0.0, 0.0):
@@ -140,18 +168,12 @@ def resolve_mission(
             else:
                 home = (it.lat_deg, it.lon_deg, altitude(it, it.lat_deg, it.lon_deg))
             continue
-        if cmd == DO_LAND_START:
-            if limits.rtl_autoland and any(i.command == RTL for i in items):
-                not_modelled(it, f": with RTL_AUTOLAND {limits.rtl_autoland:g} the RTL would divert to it")
-            continue
-        if cmd == RTL:
-            alt = last.alt_m if limits.rtl_altitude_m < 0 else home[2] + limits.rtl_altitude_m
-            out.points.append(
-                FlownPoint(it.seq, home[0], home[1], alt, "rtl", limits.loiter_radius_m, now, now.wp_radius_m)
-            )
+        if cmd == C.NAV_RETURN_TO_LAUNCH:
+            return_home(it)
             _note_rest(out, items, k)
+            ended = True
             break
-        if cmd == CONTINUE_AND_CHANGE_ALT:
+        if cmd == C.NAV_CONTINUE_AND_CHANGE_ALT:
             point = _continue(it, out.points, altitude(it, last.lat_deg, last.lon_deg), now)
             if point is None:
                 not_modelled(it, " without a previous leg to continue along")
@@ -159,33 +181,68 @@ def resolve_mission(
                 out.points.append(point)
             continue
         if cmd not in NAV_POSITION:
-            not_modelled(it, " (the check does not follow jumps)" if cmd == 177 else "")
+            not_modelled(it, " (the check does not follow jumps)" if cmd == C.DO_JUMP else "")
             continue
-        if cmd == TAKEOFF:
+        if cmd == C.NAV_TAKEOFF:
             lat, lon = home[0], home[1]
         elif (it.lat_deg, it.lon_deg) == (0.0, 0.0):  # "here": the previous position
             lat, lon = last.lat_deg, last.lon_deg
         else:
             lat, lon = it.lat_deg, it.lon_deg
-        kind = {TAKEOFF: "takeoff", LAND: "landing"}.get(cmd, "loiter" if cmd in LOITERS else "wp")
-        radius = 0.0
-        if cmd in LOITERS:  # LOITER_TO_ALT keeps its radius in param 2, the others in param 3
-            given = it.param2 if cmd == LOITER_TO_ALT else it.param3
-            radius = abs(given) if math.isfinite(given) and given != 0 else limits.loiter_radius_m
-            if radius > MAX_LOITER_RADIUS_M:
-                not_modelled(it, f" with a {radius:g} m radius (ArduPlane stores at most {MAX_LOITER_RADIUS_M:g} m)")
-                radius = limits.loiter_radius_m
-        accept = now.wp_radius_m
-        if cmd == NAV_WAYPOINT:
+        kind = {C.NAV_TAKEOFF: "takeoff", C.NAV_LAND: "landing"}.get(cmd, "loiter" if cmd in LOITERS else "wp")
+        radius = _loiter_radius(it, limits, not_modelled) if cmd in LOITERS else 0.0
+        accept, given = now.wp_radius_m, False
+        if cmd == C.NAV_WAYPOINT:
             if it.param3 != 0 and not math.isnan(it.param3):
                 not_modelled(it, f" with a pass-by distance (param 3 = {it.param3:g} m)")
-            if it.param2 > 0:
-                accept = it.param2
-        out.points.append(FlownPoint(it.seq, lat, lon, altitude(it, lat, lon), kind, radius, now, accept))
-        if cmd == LAND:
+            if it.param2 >= 256:
+                not_modelled(it, f" with a {it.param2:g} m acceptance radius (ArduPilot keeps it in one byte)")
+            elif it.param2 >= 1:
+                accept, given = float(int(it.param2)), True
+        out.points.append(FlownPoint(it.seq, lat, lon, altitude(it, lat, lon), kind, radius, now, accept, given))
+        if cmd == C.NAV_LAND:
             _note_rest(out, items, k)
+            ended = True
             break
+    last_nav = next((it for it in reversed(items[1:]) if it.command in NAV_POSITION), None)
+    if not ended and not (last_nav is not None and last_nav.command == C.NAV_LOITER_UNLIM):
+        # the last item completes (a waypoint, a timed loiter, ...) and ArduPlane flies home
+        out.notes.append(f"the mission ends after item {items[-1].seq}: ArduPlane then returns home (RTL)")
+        return_home(items[-1])
     return out
+
+
+def _home_altitude(first: MissionItem, terrain_amsl, items: Sequence[MissionItem], out: FlownMission) -> float:
+    """Home's altitude AMSL for the relative altitudes: the lower of item 0's and the ground's there.
+
+    ArduPlane takes home where it arms, on the ground, not from item 0; a home written above
+    home (frame 3, some tools) is the ground itself.
+    """
+    ground = terrain_amsl(first.lat_deg, first.lon_deg)
+    if first.frame not in ABSOLUTE_FRAMES:
+        return ground
+    if not any(it.frame in RELATIVE_FRAMES for it in items[1:]):
+        return first.alt_m
+    if abs(first.alt_m - ground) > HOME_DISAGREEMENT_M:
+        out.notes.append(
+            f"item 0 puts home at {first.alt_m:.1f} m AMSL, the DEM's ground there is {ground:.1f} m: altitudes "
+            f"above home are taken above the lower, {min(first.alt_m, ground):.1f} m"
+        )
+    return min(first.alt_m, ground)
+
+
+def _loiter_radius(it: MissionItem, limits: VehicleLimits, not_modelled) -> float:
+    """The radius ArduPlane flies a loiter on (as AP_Mission stores it); WP_LOITER_RAD for 0."""
+    if it.command == C.NAV_LOITER_TIME:
+        return limits.loiter_radius_m  # param 3 only gives the direction
+    given = it.param2 if it.command == C.NAV_LOITER_TO_ALT else it.param3
+    r = abs(given) if math.isfinite(given) else 0.0
+    if it.command == C.NAV_LOITER_TURNS and r > 255:
+        r = min(int(r * 0.1), 255) * 10.0  # tens of metres in one byte
+    elif r > 65535:
+        not_modelled(it, f" with a {r:g} m radius (ArduPlane stores at most 65535 m)")
+        return limits.loiter_radius_m
+    return float(int(r)) or limits.loiter_radius_m
 
 
 def _changed_speed(it: MissionItem, now: VehicleLimits, base: VehicleLimits, not_modelled) -> VehicleLimits:

@@ -300,6 +300,15 @@ class MissionLink:
         except Exception as exc:  # pymavlink raises many kinds for a bad string or port
             raise LinkError(f"cannot open {shown(connect)}: {exc}") from None
         self.connect_string = connect
+        write = self.conn.write
+
+        def guarded_write(buf) -> None:  # every send: a dead port or socket is a link failure, one line
+            try:
+                write(buf)
+            except (OSError, ValueError, OverflowError) as exc:
+                raise LinkError(f"cannot send on {connect}: {getattr(exc, 'strerror', None) or exc}") from None
+
+        self.conn.write = guarded_write  # pymavlink's encoder writes through this attribute
         if isinstance(self.conn, mavutil.mavtcp):  # pymavlink would print and retry forever on a closed peer
 
             def closed() -> None:
@@ -331,10 +340,7 @@ class MissionLink:
     # ------------------------------------------------------------------ basics
 
     def _send_heartbeat(self) -> None:
-        try:
-            self.conn.mav.heartbeat_send(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
-        except (OSError, ValueError, OverflowError) as exc:
-            raise LinkError(f"cannot send on {self.connect_string}: {exc}") from None
+        self.conn.mav.heartbeat_send(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
 
     def _wait_heartbeat(self, timeout_s: float) -> tuple[int, int]:
         """The (system, component) of the first vehicle (not a GCS) that sends a HEARTBEAT."""

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from enum import IntEnum
 
 from .errors import InputError
@@ -34,13 +34,21 @@ class Frame(IntEnum):
 
 
 class Command(IntEnum):
-    """MAV_CMD values mavplan writes."""
+    """MAV_CMD values mavplan writes or models (:mod:`mavplan.flight`)."""
 
     NAV_WAYPOINT = 16
     NAV_LOITER_UNLIM = 17
+    NAV_LOITER_TURNS = 18
+    NAV_LOITER_TIME = 19
     NAV_RETURN_TO_LAUNCH = 20
     NAV_LAND = 21
     NAV_TAKEOFF = 22
+    NAV_CONTINUE_AND_CHANGE_ALT = 30
+    NAV_LOITER_TO_ALT = 31
+    DO_JUMP = 177
+    DO_CHANGE_SPEED = 178
+    DO_SET_HOME = 179
+    DO_LAND_START = 189
     NAV_FENCE_CIRCLE_EXCLUSION = 5004
 
 
@@ -77,6 +85,8 @@ class MissionItem:
 
 #: MISSION_COUNT.count is a uint16
 MAX_ITEMS = 65535
+INT_FIELDS = ("seq", "frame", "command", "current", "autocontinue")
+FLOAT_FIELDS = ("param1", "param2", "param3", "param4", "lat_deg", "lon_deg", "alt_m")
 #: largest float32: params 1-4 and the altitude travel as float32
 FLOAT32_MAX = 3.4028234663852886e38
 INT32_MAX = 2**31 - 1
@@ -120,12 +130,14 @@ def validate_items(items: Sequence[MissionItem], name: str = "mission") -> None:
         raise InputError(f"{name}: {len(items)} items; a MAVLink mission holds at most {MAX_ITEMS}")
     for index, it in enumerate(items):
         where = f"{name}: item {index}"
-        for f in fields(it):
-            v = getattr(it, f.name)
-            if f.type == "int" and (isinstance(v, bool) or not isinstance(v, int)):
-                raise InputError(f"{where}: {f.name} must be an integer, got {shown(v)}")
-            if f.type == "float" and (isinstance(v, bool) or not isinstance(v, (int, float))):
-                raise InputError(f"{where}: {f.name} must be a number, got {shown(v)}")
+        for field_name in INT_FIELDS:
+            v = getattr(it, field_name)
+            if isinstance(v, bool) or not isinstance(v, int):
+                raise InputError(f"{where}: {field_name} must be an integer, got {shown(v)}")
+        for field_name in FLOAT_FIELDS:
+            v = getattr(it, field_name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)):
+                raise InputError(f"{where}: {field_name} must be a number, got {shown(v)}")
         if it.seq != index:
             raise InputError(f"{where} has seq {it.seq}; items must be numbered 0..{len(items) - 1} in order")
         if not 0 <= it.frame <= 255:

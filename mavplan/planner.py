@@ -186,16 +186,12 @@ def plan_mission(
     terms = cost.terms(path_m[None]).row(0)
     lat, lon = problem.frame.to_geo(path_m[:, 0], path_m[:, 1])
     terrain = problem.terrain
-
-    def terrain_at(la: float, lo: float) -> float:
-        return float(terrain.height_at(*problem.frame.to_local(la, lo)))
-
     items = build_mission(
         lat,
         lon,
         path_m[:, 2],
         home_alt_amsl_m=problem.home_alt_m,
-        terrain_amsl_m=terrain_at,
+        terrain_amsl_m=terrain.amsl_at,
         frame=s.frame,
         end=s.end,
         goal_ground_amsl_m=float(terrain.height_at(path_m[-1, 0], path_m[-1, 1])),

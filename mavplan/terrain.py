@@ -143,6 +143,10 @@ class TerrainGrid:
         bottom = h[r0 + 1, c0] * (1 - fc) + h[r0 + 1, c0 + 1] * fc
         return top * (1 - fr) + bottom * fr
 
+    def amsl_at(self, lat_deg: float, lon_deg: float) -> float:
+        """The terrain (bilinear) at a latitude and longitude, metres AMSL."""
+        return float(self.height_at(*self.frame.to_local(lat_deg, lon_deg)))
+
     def highest_near(self, x_m, y_m) -> np.ndarray:
         """The highest of the four cells whose centres surround each point (clamped at the edges).
 

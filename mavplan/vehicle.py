@@ -52,6 +52,11 @@ class VehicleLimits:
             raise InputError("climb and sink rates (--climb-max, --sink-max) must be below the airspeed")
 
     @property
+    def rtl_at_current_altitude(self) -> bool:
+        """ArduPilot's RTL_ALTITUDE -1: return at the altitude the aircraft has."""
+        return self.rtl_altitude_m < 0
+
+    @property
     def turn_radius_m(self) -> float:
         """Smallest turn radius: ``v^2 / (g tan(roll))`` at airspeed plus the wind margin."""
         v = self.airspeed_mps + self.wind_mps
@@ -147,4 +152,6 @@ def limits_from_params(params: dict[str, float] | None = None, **overrides) -> V
         if name in PARAMS:
             field, scale = PARAMS[name]
             values[field] = value * scale
+    if "loiter_radius_m" in values:  # WP_LOITER_RAD's sign only gives the direction
+        values["loiter_radius_m"] = abs(values["loiter_radius_m"])
     return VehicleLimits().updated(**values).updated(**overrides)

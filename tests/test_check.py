@@ -115,6 +115,7 @@ def test_a_leg_grazing_a_ridge_between_bresenham_cells():
         MissionItem(0, 0, 16, lat_deg=float(lat[0]), lon_deg=float(lon[0]), alt_m=200.0, current=1),
         MissionItem(1, 0, 16, lat_deg=float(lat[0]), lon_deg=float(lon[0]), alt_m=330.0),
         MissionItem(2, 0, 16, lat_deg=float(lat[1]), lon_deg=float(lon[1]), alt_m=330.0),
+        MissionItem(3, 0, 17, lat_deg=float(lat[1]), lon_deg=float(lon[1]), alt_m=330.0),  # no return home
     ]
     result = check_mission(items, t, np.zeros((0, 3)), VehicleLimits(), 50.0)
     assert [p for p in result.problems] == ["leg 1 passes 40.0 m above terrain (needs 50 m)"]

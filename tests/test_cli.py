@@ -345,7 +345,9 @@ def test_output_keeps_permissions_follows_symlinks(tmp_path):
 def test_warnings_for_land_and_an_unneeded_dem_crs(tmp_path, dems):
     out = tmp_path / "m.waypoints"
     r = run("plan", "--scenario", MISSIONS / "daklak.toml", "--out", out, "--end", "land", *QUICK)
-    assert r.exit_code == 0 and "mavplan: warning: --end land" in r.output
+    # NAV_LAND right after the goal's waypoint is a vertical drop: the check refuses it
+    assert r.exit_code == 1 and "mavplan: warning: --end land" in r.output and not out.exists()
+    assert "the landing approach (leg" in r.output and "sinks at inf %" in r.output
     r = run(
         "plan",
         "--dem",

@@ -6,9 +6,12 @@ another way must give the same mission (byte for byte), or be refused with one l
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 import pytest
 import rasterio
+from pyproj import CRS as ProjCRS
 from rasterio.transform import Affine
 
 from mavplan.dem import open_dem
@@ -100,6 +103,15 @@ def test_unknown_units_ellipsoidal_heights_and_feet_grids_without_a_height_unit_
     ellipsoidal = variant(tmp_path, daklak, "wgs84_3d.tif", daklak[0], crs="EPSG:4979")
     with pytest.raises(DEMError, match="ellipsoidal heights"):
         open_dem(ellipsoidal)
+    # a drone survey's DSM: UTM with ellipsoidal heights (a projected 3D CRS)
+    t = Affine(30.0, 0, 170_000, 0, -30.0, 1_470_000)
+    utm3d = ProjCRS.from_epsg(32649).to_3d().to_wkt()
+    dsm = variant(tmp_path, daklak, "dsm.tif", daklak[0], crs=utm3d, transform=t)
+    with pytest.raises(DEMError, match="ellipsoidal heights"):
+        open_dem(dsm)
+    depths = variant(tmp_path, daklak, "depth.tif", -daklak[0], crs="EPSG:4326+5715")  # MSL depth, positive down
+    with pytest.raises(DEMError, match="holds depths"):
+        open_dem(depths)
     # a State Plane grid in US survey feet: its heights are probably feet too, but it does not say so
     t = Affine(100.0, 0, 1_900_000, 0, -100.0, 700_000)
     ftus = variant(tmp_path, daklak, "stateplane.tif", daklak[0], crs="EPSG:2264", transform=t)
@@ -151,3 +163,12 @@ def test_a_flat_dem_plans(tmp_path, daklak):
 def test_margin_zero_still_reads_the_ground_around_start_and_goal(dems):
     plan = plan_mission([dems / "daklak.tif"], START, GOAL, settings=SETTINGS.updated(margin_m=0.0))
     assert plan.feasible
+
+
+def test_a_dem_that_is_not_a_regular_file_is_refused_without_blocking(tmp_path):
+    fifo = tmp_path / "dem.tif"
+    os.mkfifo(fifo)  # GDAL would wait on it forever
+    with pytest.raises(DEMError, match="is not a regular file"):
+        open_dem(fifo)
+    with pytest.raises(DEMError, match="is not a regular file"):
+        open_dem("/dev/zero")

@@ -181,6 +181,15 @@ def test_devices_and_huge_files_are_not_read(tmp_path, dems, planned):
     assert leftovers(tmp_path) == []
 
 
+def test_json_with_many_quotes_is_judged_in_linear_time(tmp_path, dems):
+    """A regex that rescans from every quote took minutes on this (the review's evil.plan)."""
+    evil = tmp_path / "evil.plan"
+    evil.write_text('"' + '\\"' * 400_000)  # 800 kB
+    t0 = time.monotonic()
+    one_line(cli("check", evil, "--dem", dems / "daklak.tif"), 2, "not valid JSON")
+    assert time.monotonic() - t0 < 5
+
+
 def test_a_utf8_bom_is_read(tmp_path, dems, planned):
     path = tmp_path / "bom.waypoints"
     path.write_bytes(b"\xef\xbb\xbf" + planned[0].read_bytes())
@@ -199,6 +208,7 @@ def test_a_utf8_bom_is_read(tmp_path, dems, planned):
         (["--clearance", "inf"], "clearance_m must be a non-negative number"),
         (["--upload", "udpout:127.0.0.1:99999"], "port 99999 is not 1-65535"),
         (["--bogus", "1"], "No such option '--bogus'"),
+        (["--force", "--upload", "udpout:127.0.0.1:14550"], "--force writes an unsafe mission to a file only"),
     ],
 )
 def test_absurd_options(tmp_path, dems, args, fragment):
@@ -325,21 +335,36 @@ def test_staged_files_vanish_with_a_sigkilled_process(tmp_path):
     )
     p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
     assert p.returncode == -signal.SIGKILL and "staged" in p.stdout
-    assert leftovers(tmp_path) in ([], ["sub"])  # a created folder may remain, never a file
-    assert not any((tmp_path / "sub").glob("*")) if (tmp_path / "sub").exists() else True
+    assert leftovers(tmp_path) == []
 
 
 def test_an_output_set_commits_all_or_nothing(tmp_path):
     with OutputSet() as out:
         out.add_text(tmp_path / "a.txt", "a")
-        out.add_text(tmp_path / "new" / "b.txt", "b")
-        assert leftovers(tmp_path) == ["new"] and not any((tmp_path / "new").iterdir())
-    assert leftovers(tmp_path) == []  # not committed: discarded, the folder made for it too
+        out.add_text(tmp_path / "new" / "deeper" / "b.txt", "b")
+        assert leftovers(tmp_path) == []  # staged: nothing to see, not even the new folders
+    assert leftovers(tmp_path) == []  # not committed: discarded
     with OutputSet() as out:
         out.add_text(tmp_path / "a.txt", "a")
         out.add_text(tmp_path / "new" / "b.txt", "b")
         out.commit()
     assert (tmp_path / "a.txt").read_text() == "a" and (tmp_path / "new" / "b.txt").read_text() == "b"
+
+
+def test_an_output_set_without_proc_copies_instead_of_linking(tmp_path, monkeypatch):
+    """Where /proc cannot be linked from (no procfs, another file system), the bytes are copied."""
+    real_link = os.link
+
+    def no_proc(src, dst, **kw):
+        if str(src).startswith("/proc/"):
+            raise OSError(18, "Invalid cross-device link")
+        return real_link(src, dst, **kw)
+
+    monkeypatch.setattr(os, "link", no_proc)
+    with OutputSet() as out:
+        out.add_text(tmp_path / "m.waypoints", "x" * 3_000_000)
+        out.commit()
+    assert (tmp_path / "m.waypoints").read_text() == "x" * 3_000_000 and leftovers(tmp_path) == ["m.waypoints"]
 
 
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
@@ -357,6 +382,22 @@ def test_a_signal_mid_plan_exits_130_and_leaves_nothing(tmp_path, dems, sig):
     _, err = p.communicate(timeout=30)
     assert p.returncode == 130 and err.strip().splitlines()[-1] == "mavplan: interrupted", err
     assert "Traceback" not in err and leftovers(tmp_path) == []
+
+
+def test_ctrl_c_on_an_experiment_stops_its_workers_quietly(tmp_path):
+    """A terminal's Ctrl-C reaches the whole process group: workers must not print tracebacks."""
+    out = tmp_path / "results"
+    p = subprocess.Popen(
+        [sys.executable, "-m", "mavplan", "experiment", "--scenario", str(MISSIONS / "daklak.toml"),
+         "--algorithms", "mpso", "--runs", "4", "--evaluations", "400000", "--out", str(out)],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True,
+    )  # fmt: skip
+    time.sleep(4.0)
+    os.killpg(p.pid, signal.SIGINT)
+    t0 = time.monotonic()
+    _, err = p.communicate(timeout=60)
+    assert p.returncode == 130 and err.strip() == "mavplan: interrupted", err
+    assert time.monotonic() - t0 < 10 and leftovers(tmp_path) == []
 
 
 # ----------------------------------------------------------------------------- the guard
@@ -427,6 +468,32 @@ def test_the_overall_deadline_bounds_a_download(tmp_path, scripted):
             "--timeout", 2, "--quiet")  # fmt: skip
     one_line(r, 1, "did not finish within its deadline of 2 s")
     assert time.monotonic() - t0 < 6 and leftovers(tmp_path) == []
+
+
+def test_a_port_that_fails_mid_transfer_is_a_link_error(planned, monkeypatch):
+    """An unplugged serial port raises OSError on write: one line, exit 1, not an internal error."""
+    from pymavlink import mavutil
+
+    from mavplan.formats import read_wpl
+    from mavplan.link import LinkError, MissionLink
+
+    unplugged = {"now": False}
+    real_write = mavutil.mavudp.write
+
+    def write(self, buf):
+        if unplugged["now"]:
+            raise OSError(5, "Input/output error")
+        return real_write(self, buf)
+
+    monkeypatch.setattr(mavutil.mavudp, "write", write)
+    vehicle = ScriptedVehicle("slow")
+    try:
+        with MissionLink(f"udpout:127.0.0.1:{vehicle.port}", heartbeat_timeout_s=5) as link:
+            unplugged["now"] = True
+            with pytest.raises(LinkError, match="cannot send on .*: Input/output error"):
+                link.upload(read_wpl(planned[0]))
+    finally:
+        vehicle.close()
 
 
 def test_a_refused_upload_leaves_the_vehicle_ready_for_the_next(tmp_path, planned):

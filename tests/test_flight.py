@@ -7,6 +7,7 @@ positions come from pyproj's geodesic, not from mavplan's own geometry.
 from __future__ import annotations
 
 import time
+from dataclasses import replace
 
 import pytest
 from pyproj import Geod
@@ -102,15 +103,27 @@ def test_a_faster_speed_widens_the_turns(tmp_path, flat_dem):
     assert {p.limits.airspeed_mps for p in resolve_mission(slow, lambda la, lo: 0.0, VehicleLimits()).points} == {22}
 
 
-def test_an_acceptance_radius_counts_in_the_turn(tmp_path, flat_dem):
-    square = [(HOME[0], HOME[1], 100), (north(3000), HOME[1], 100), (north(3000), east(400), 100)]
+def with_params(it: MissionItem, **params) -> MissionItem:
+    return replace(it, **params)
+
+
+def test_an_acceptance_radius_counts_in_full_in_the_turn(tmp_path, flat_dem):
+    # a 90 deg turn, then 150 m to a loiter: WP_RADIUS 90 m fits, an acceptance radius of 200 m does not
+    square = [(HOME[0], HOME[1], 100), (north(3000), HOME[1], 100), (north(3000), east(150), 100)]
     items = mission(square)
     assert run_check(tmp_path, items, flat_dem).exit_code == 0
-    wide = list(items)
-    w = wide[2]
-    wide[2] = MissionItem(w.seq, w.frame, w.command, param2=450.0, lat_deg=w.lat_deg, lon_deg=w.lon_deg, alt_m=w.alt_m)
+    wide = [*items[:2], with_params(items[2], param2=200.0), *items[3:]]
     r = run_check(tmp_path, wide, flat_dem)
+    assert r.exit_code == 1 and any("they need 200 m of its 151 m" in p for p in problems(r)), r.output
+    # a shallow turn: WP_RADIUS is scaled by the angle, an item's own radius is not
+    shallow = [(HOME[0], HOME[1], 100), (north(3000), HOME[1], 100), (north(3150), east(30), 100)]
+    assert run_check(tmp_path, mission(shallow), flat_dem).exit_code == 0
+    items = mission(shallow)
+    r = run_check(tmp_path, [*items[:2], with_params(items[2], param2=200.0), *items[3:]], flat_dem)
     assert r.exit_code == 1 and any("too short for the turns" in p for p in problems(r)), r.output
+    # ArduPilot keeps it in one byte: 256 m and more are not what it would fly
+    r = run_check(tmp_path, [*items[:2], with_params(items[2], param2=300.0), *items[3:]], flat_dem)
+    assert r.exit_code == 1 and "300 m acceptance radius (ArduPilot keeps it in one byte)" in r.output
 
 
 def test_land_start_is_a_marker_unless_rtl_autoland_diverts_the_rtl(tmp_path, flat_dem):
@@ -120,7 +133,14 @@ def test_land_start_is_a_marker_unless_rtl_autoland_diverts_the_rtl(tmp_path, fl
     params.write_text("RTL_AUTOLAND 2\n")
     r = run_check(tmp_path, items, flat_dem, "--params", params)
     assert r.exit_code == 1
-    assert problems(r) == ["item 3: DO_LAND_START is not modelled: with RTL_AUTOLAND 2 the RTL would divert to it"]
+    diverts = "with RTL_AUTOLAND 2 its RTL diverts to the DO_LAND_START sequence"
+    assert problems(r) == [f"item 6: NAV_RETURN_TO_LAUNCH is not modelled: {diverts}"]
+    # the usual layout puts the landing sequence after the RTL: the same holds
+    after = renumbered(
+        [*mission(GOOD, end=Command.NAV_RETURN_TO_LAUNCH), item(189, Frame.GLOBAL, **_at(north(500), 0))]
+    )
+    r = run_check(tmp_path, after, flat_dem, "--params", params)
+    assert r.exit_code == 1 and "item 5: NAV_RETURN_TO_LAUNCH is not modelled" in r.output
 
 
 @pytest.mark.parametrize(
@@ -176,3 +196,78 @@ def test_items_after_the_rtl_are_noted_not_flown(tmp_path, flat_dem):
     assert r.exit_code == 0 and "items 6-6 come after the RETURN_TO_LAUNCH" in r.output.replace(
         "NAV_RETURN_TO_LAUNCH", "RETURN_TO_LAUNCH"
     )
+
+
+def test_a_mission_that_ends_on_a_waypoint_returns_home_and_that_return_is_checked(tmp_path, flat_dem):
+    ends = mission(GOOD)[:-1]  # no loiter at the end: ArduPlane switches to RTL
+    points = resolve_mission(ends, lambda la, lo: 200.0, VehicleLimits()).points
+    assert points[-1].kind == "rtl" and (points[-1].lat_deg, points[-1].alt_m) == (HOME[0], pytest.approx(300.0))
+    assert run_check(tmp_path, ends, flat_dem).exit_code == 0
+    params = tmp_path / "low.parm"
+    params.write_text("RTL_ALTITUDE 20\n")  # the return at 20 m above home is under the clearance
+    r = run_check(tmp_path, ends, flat_dem, "--params", params)
+    assert r.exit_code == 1 and "the RTL return" in r.output and "ArduPlane then returns home (RTL)" in r.output
+
+
+def test_a_landing_approach_is_judged(tmp_path, flat_dem):
+    # from 100 m above home down to the ground 2 km on: a 5 % glide over flat ground passes
+    land = [(HOME[0], HOME[1], 100), (north(3000), HOME[1], 100)]
+    items = renumbered([*mission(land, end=Command.NAV_LAND)[:-1], item(21, **_at(north(5000), 0))])
+    r = run_check(tmp_path, items, flat_dem)
+    assert r.exit_code == 0 and "are not judged at the DEM's resolution" in r.output, r.output
+    # landing 50 m below the home ground (a hole in the DEM's eyes): the approach meets the terrain
+    low = renumbered([*items[:-1], item(21, **_at(north(5000), -50))])
+    r = run_check(tmp_path, low, flat_dem)
+    assert r.exit_code == 1 and any(p.startswith("the landing approach (leg 2) passes") for p in problems(r))
+    # a zone on the approach counts, as anywhere else
+    zones = tmp_path / "z.geojson"
+    zones.write_text(
+        '{"type": "FeatureCollection", "features": [{"type": "Feature", "properties": {"radius_m": 300},'
+        f' "geometry": {{"type": "Point", "coordinates": [{HOME[1]}, {north(4000)}]}}}}]}}'
+    )
+    r = run_check(tmp_path, items, flat_dem, "--zones", zones)
+    assert r.exit_code == 1 and any("the landing approach (leg 2) flies" in p for p in problems(r)), r.output
+
+
+def test_loiter_radii_are_the_ones_arduplane_flies():
+    limits = VehicleLimits(loiter_radius_m=400.0)
+    home = mission(GOOD)[0]
+
+    def radius(command, **params):
+        items = [home, MissionItem(1, 3, command, lat_deg=north(500), lon_deg=HOME[1], alt_m=100.0, **params)]
+        return resolve_mission(items, lambda la, lo: 200.0, limits).points[1].radius_m
+
+    assert radius(19, param3=80.0) == 400.0  # LOITER_TIME: param 3 is only the direction
+    assert radius(18, param3=-80.7) == 80.0  # LOITER_TURNS: whole metres up to 255 ...
+    assert radius(18, param3=1234.0) == 1230.0  # ... then tens of metres
+    assert radius(18, param3=9999.0) == 2550.0  # ... at most 2550
+    assert radius(17, param3=-700.0) == 700.0  # LOITER_UNLIM: param 3, either direction
+    assert radius(31, param2=150.0) == 150.0  # LOITER_TO_ALT: param 2
+    assert radius(17) == 400.0  # 0: WP_LOITER_RAD
+
+
+def test_relative_altitudes_are_taken_above_the_lower_of_item_0_and_the_ground(tmp_path, flat_dem):
+    # item 0 says home is at 800 m AMSL; the aircraft arms on the 200 m ground: legs "100 m above
+    # home" fly at 300 m, not 900 m
+    items = mission(GOOD)
+    high = [replace(items[0], alt_m=800.0), *items[1:]]
+    points = resolve_mission(high, lambda la, lo: 200.0, VehicleLimits()).points
+    assert [round(p.alt_m) for p in points[1:3]] == [300, 300]
+    r = run_check(tmp_path, high, flat_dem)
+    assert r.exit_code == 0 and "item 0 puts home at 800.0 m AMSL, the DEM's ground there is 200.0 m" in r.output
+
+
+def test_an_out_and_back_through_a_loiter_turns_on_the_circle(tmp_path, flat_dem):
+    items = mission([(HOME[0], HOME[1], 100), (north(3000), HOME[1], 100)])
+    back = renumbered([*items[:-1], item(19, param1=30, **_at(north(3000), 100)), item(16, **_at(north(500), 100))])
+    r = run_check(tmp_path, back, flat_dem)
+    assert r.exit_code == 0, r.output  # a hairpin between plain waypoints would fail
+    hairpin = renumbered([*items[:-1], item(16, **_at(north(500), 100)), item(17, **_at(north(500), 100))])
+    r = run_check(tmp_path, hairpin, flat_dem)
+    assert r.exit_code == 1 and "ends in a reversal (a hairpin)" in r.output
+
+
+def test_a_counter_clockwise_loiter_radius_parameter_is_a_radius():
+    from mavplan.vehicle import limits_from_params, parse_params
+
+    assert limits_from_params(parse_params("WP_LOITER_RAD -80\n")).loiter_radius_m == 80.0

@@ -18,12 +18,16 @@ from ..vehicle import VehicleLimits
 
 
 def flown_points(items: Sequence[MissionItem], terrain_amsl: Callable[[float, float], float] | None = None):
-    """``[(seq, command, lat, lon, alt AMSL)]`` of home and each point flown (see ``flight.resolve_mission``)."""
+    """``[(seq, command, lat, lon, alt AMSL)]`` of home and each point flown (see ``flight.resolve_mission``).
 
-    def no_terrain(lat: float, lon: float) -> float:
-        raise InputError("terrain-relative items need the DEM (--dem) to give absolute altitudes")
-
-    flown = resolve_mission(items, terrain_amsl or no_terrain, VehicleLimits())
+    Without ``terrain_amsl`` home is item 0 as written, and terrain-relative items are refused.
+    """
+    try:
+        flown = resolve_mission(items, terrain_amsl, VehicleLimits())
+    except InputError as exc:
+        if terrain_amsl is None and "need the terrain" in str(exc):
+            raise InputError(f"{exc}: give --dem") from None
+        raise
     return [(p.seq, int(items[p.seq].command), p.lat_deg, p.lon_deg, p.alt_m) for p in flown.points]
 
 
