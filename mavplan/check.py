@@ -156,20 +156,23 @@ def check_mission(
     home_m = np.array([float(xy[0][0]), float(xy[0][1]), points[0].alt_m])
 
     # The flown polyline from the takeoff point at home. A point that repeats the previous
-    # position (a loiter at the last waypoint, a takeoff at home) is merged into it: the
-    # aircraft arrives at the first altitude (z_in) and leaves at the last (z_out).
+    # position is merged into it: a loiter there (or the RTL's circle at home) changes the
+    # altitude on its circle, so the aircraft arrives at the first altitude (z_in) and leaves
+    # at the last (z_out); a plain waypoint there is reached at once and changes nothing.
     flown: list[np.ndarray] = []  # [x, y, z_in, z_out]
     at: list[FlownPoint] = []  # the point each flown entry stands for (the last one merged)
     kinds, radii = [], []
     for (x, y), p in zip(xy[1:], points[1:]):
         x, y = float(x), float(y)
-        if not flown and p.kind != "takeoff":  # no NAV_TAKEOFF: the aircraft starts in the air over home
+        if not flown and p.kind != "takeoff":  # no NAV_TAKEOFF: the first leg is climbed as a climb-out
             flown.append(np.array([home_m[0], home_m[1], p.alt_m, p.alt_m]))
             at.append(points[0])
             kinds.append("start")
             radii.append(0.0)
+            result.notes.append("no NAV_TAKEOFF: the climb from home to the first altitude is checked as a climb-out")
         if flown and np.allclose(flown[-1][:2], (x, y), atol=0.01) and p.kind != "landing":
-            flown[-1][3] = p.alt_m
+            if p.radius_m > 0:
+                flown[-1][3] = p.alt_m
             at[-1] = p
             if kinds[-1] not in ("takeoff", "start") and p.kind != "wp":
                 kinds[-1] = p.kind
@@ -188,7 +191,7 @@ def check_mission(
     turn_radius = [max(lims[j].turn_radius_m, lims[min(j + 1, len(lims) - 1)].turn_radius_m) for j in range(len(lims))]
 
     takeoff_run = 0.0
-    if kinds[0] == "takeoff":
+    if kinds[0] in ("takeoff", "start"):
         first = np.array([flown[0][0], flown[0][1], flown[0][2]])
         takeoff_run = max(first[2] - home_m[2], 0.0) / lims[0].climb_gradient
         result.climb_out_clearance_m = _climb_out(terrain, home_m, first, flown[1][:3], takeoff_run)
@@ -246,16 +249,26 @@ def check_mission(
             _clearance(terrain, leg, pts, clearance_m)
         result.legs.append(leg)
 
-    # the fillet arcs flown at each turn, and the loiter circles (never tighter than R), at
-    # the lower of the altitudes they join; both also for zones
+    # each turn, at the lowest of the altitudes it joins: the fillet arc of R where that is
+    # where the turn starts, else the corner ArduPlane cuts from its early turn (WP_RADIUS or
+    # the item's acceptance radius): the triangle between the switch point, the waypoint and
+    # the point as far down the next leg. The loiter circles, never tighter than R. All also
+    # for zones.
     for j in range(1, len(flown) - 1):
         a3 = np.array([flown[j - 1][0], flown[j - 1][1], flown[j - 1][3]])
         w3 = np.array([flown[j][0], flown[j][1], min(flown[j][2], flown[j][3])])
         b3 = np.array([flown[j + 1][0], flown[j + 1][1], flown[j + 1][2]])
+        leg = result.legs[j - 1]
+        region = _cut_corner(a3, w3, b3, rooms[j], turn_radius[j], step_m)
+        if region is not None:
+            corner, triangle = region
+            _clearance(terrain, leg, corner, clearance_m)
+            leg.zone_m += _corner_zone_m(triangle, zones_m)
+            continue
         arc = _fillet(a3, w3, b3, turn_radius[j], step_m)
         if arc is not None:
-            _clearance(terrain, result.legs[j - 1], arc, clearance_m)
-            result.legs[j - 1].zone_m += _zone_length(arc, zones_m, step_m)
+            _clearance(terrain, leg, arc, clearance_m)
+            leg.zone_m += _zone_length(arc, zones_m, step_m)
     for j, radius in enumerate(radii):
         if radius > 0:
             centre = np.array([flown[j][0], flown[j][1], min(flown[j][2], flown[j][3])])
@@ -390,6 +403,54 @@ def _fillet(a: np.ndarray, w: np.ndarray, b: np.ndarray, radius: float, step_m: 
     z_out = w[2] + (b[2] - w[2]) * (d / nv)
     z = z_in + (z_out - z_in) * np.linspace(0.0, 1.0, n + 1)
     return np.column_stack([centre[0] + r * np.cos(ang), centre[1] + r * np.sin(ang), z])
+
+
+def _cut_corner(a, w, b, room_m: float, radius: float, step_m: float):
+    """The corner an early turn cuts: points filling it and its triangle; None where the fillet rules.
+
+    ArduPlane switches to the next leg ``room_m`` before the waypoint and converges on it:
+    its path stays in the triangle (switch point, waypoint, the point ``room_m`` down the
+    next leg). Where the fillet of ``radius`` starts at least as early, the fillet is flown.
+    The points are at the lowest altitude of the triangle's corners.
+    """
+    u, v = w[:2] - a[:2], b[:2] - w[:2]
+    nu, nv = np.hypot(*u), np.hypot(*v)
+    if nu == 0 or nv == 0 or room_m <= 0:
+        return None
+    u, v = u / nu, v / nv
+    theta = math.atan2(abs(u[0] * v[1] - u[1] * v[0]), float(u @ v))
+    if theta < 1e-3 or theta > math.pi - 1e-3 or room_m <= radius * math.tan(theta / 2) + 1e-6:
+        return None
+    d_in, d_out = min(room_m, nu), min(room_m, nv)
+    p_in, p_out = w[:2] - u * d_in, w[:2] + v * d_out
+    n = max(int(np.ceil(max(d_in, d_out) / step_m)), 2)
+    s, t = (g.ravel() for g in np.meshgrid(np.linspace(0, 1, n + 1), np.linspace(0, 1, n + 1)))
+    keep = s + t <= 1 + 1e-12
+    xy = p_in + s[keep, None] * (w[:2] - p_in) + t[keep, None] * (p_out - p_in)
+    z_in = w[2] + (a[2] - w[2]) * d_in / nu
+    z_out = w[2] + (b[2] - w[2]) * d_out / nv
+    z = min(float(w[2]), float(z_in), float(z_out))
+    return np.column_stack([xy, np.full(len(xy), z)]), np.array([p_in, w[:2], p_out])
+
+
+def _corner_zone_m(triangle: np.ndarray, zones_m: np.ndarray) -> float:
+    """How far a cut corner reaches into zones: its chord's length inside them, plus any zone wholly in it.
+
+    The other two sides lie on the legs, which are judged with the legs.
+    """
+    if not len(zones_m):
+        return 0.0
+    p_in, w, p_out = triangle
+    chord = float(zone_fractions(p_in[None], p_out[None], zones_m).sum() * np.hypot(*(p_out - p_in)))
+    # a zone whose centre is in the triangle is entered by any path through it
+    centres = zones_m[:, :2]
+
+    def side(p, q):
+        return (q[0] - p[0]) * (centres[:, 1] - p[1]) - (q[1] - p[1]) * (centres[:, 0] - p[0])
+
+    d1, d2, d3 = side(p_in, w), side(w, p_out), side(p_out, p_in)
+    within = ((d1 >= 0) & (d2 >= 0) & (d3 >= 0)) | ((d1 <= 0) & (d2 <= 0) & (d3 <= 0))
+    return chord + float(zones_m[within, 2].sum())
 
 
 def _circle(centre: np.ndarray, radius: float, step_m: float) -> np.ndarray:

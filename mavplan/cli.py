@@ -32,6 +32,8 @@ class _Group(click.Group):
     """
 
     def main(self, args=None, prog_name=None, complete_var=None, standalone_mode=True, **extra):
+        # GDAL's own error printer would add lines to ours; its errors reach us as exceptions
+        os.environ.setdefault("CPL_LOG", os.devnull)
         previous = _handle_sigterm()
         try:
             code = super().main(args, prog_name, complete_var, standalone_mode=False, **extra)

@@ -21,7 +21,8 @@ from __future__ import annotations
 import math
 import stat
 import warnings
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -29,8 +30,11 @@ import numpy as np
 import rasterio
 from pyproj import CRS as ProjCRS
 from pyproj import Transformer
+from pyproj.exceptions import CRSError as ProjCRSError
+from pyproj.exceptions import ProjError
+from rasterio._err import CPLE_BaseError
 from rasterio.crs import CRS
-from rasterio.errors import CRSError, RasterioIOError
+from rasterio.errors import CRSError, RasterioError, RasterioIOError
 from rasterio.warp import transform_bounds
 from rasterio.windows import Window
 
@@ -67,6 +71,15 @@ UNITS_M = {
 }
 
 
+@contextmanager
+def gdal_errors(what: str) -> Iterator[None]:
+    """Turn what GDAL or PROJ raise (a CRS they cannot transform, unreadable data) into one DEMError line."""
+    try:
+        yield
+    except (CPLE_BaseError, RasterioError, ProjError, ProjCRSError) as exc:
+        raise DEMError(f"{what}: {str(exc).splitlines()[0][:200]}") from None
+
+
 def is_vsi(path: str | Path) -> bool:
     """True for a GDAL virtual file system path (``/vsimem/``, ``/vsicurl/``, ``/vsis3/``, ...)."""
     return str(path).startswith("/vsi")
@@ -101,11 +114,13 @@ class DemSource:
         b = self.ds.bounds
         west, east = sorted((b.left, b.right))
         south, north = sorted((b.bottom, b.top))
-        return transform_bounds(self.crs, crs, west, south, east, north, densify_pts=21)
+        with gdal_errors(f"cannot place DEM {self.name} on the mission's frame"):
+            return transform_bounds(self.crs, crs, west, south, east, north, densify_pts=21)
 
     def window_over(self, crs, bounds) -> Window | None:
         """The pixel window under ``bounds`` (given in ``crs``), grown by 2 pixels; None if disjoint."""
-        west, south, east, north = transform_bounds(crs, self.crs, *bounds, densify_pts=21)
+        with gdal_errors(f"cannot place DEM {self.name} on the mission's frame"):
+            west, south, east, north = transform_bounds(crs, self.crs, *bounds, densify_pts=21)
         inv = ~self.ds.transform
         cols, rows = zip(*(inv * (x, y) for x in (west, east) for y in (south, north)))
         col0, row0 = math.floor(min(cols)) - 2, math.floor(min(rows)) - 2
@@ -198,9 +213,9 @@ def _describe(ds, name: str, dem_crs: str | None) -> DemSource:
         raise DEMError(f"DEM {name} has no CRS; give it with --dem-crs (e.g. --dem-crs EPSG:4326)")
     if dem_crs is not None:
         try:
-            given = CRS.from_user_input(dem_crs)
-        except (CRSError, ValueError) as exc:
-            raise DEMError(f"--dem-crs {shown(dem_crs)} is not a CRS: {str(exc).splitlines()[0]}") from None
+            given = CRS.from_wkt(ProjCRS.from_user_input(dem_crs).to_wkt())
+        except (ProjCRSError, CRSError, ValueError, TypeError) as exc:
+            raise DEMError(f"--dem-crs {shown(dem_crs)} is not a CRS: {str(exc).splitlines()[0][:160]}") from None
         if own is not None and own != given:
             warnings.warn(
                 f"{Path(name).name} has its own CRS ({own.to_string()}); --dem-crs {dem_crs} is only "
@@ -230,6 +245,12 @@ def _split_crs(crs: CRS, name: str) -> tuple[CRS, tuple[str, float] | None]:
     except Exception as exc:  # pyproj raises its own CRSError family
         raise DEMError(f"DEM {name}: cannot interpret its CRS ({str(exc).splitlines()[0]})") from None
     parts = pc.sub_crs_list if pc.is_compound else [pc]
+    if not (parts[0].is_geographic or parts[0].is_projected):
+        raise DEMError(f"DEM {name}: its CRS ({pc.name}) is not tied to the Earth; give a geographic or projected one")
+    ellipsoid = parts[0].ellipsoid
+    if ellipsoid is None or not 6.35e6 < ellipsoid.semi_major_metre < 6.40e6:
+        body = ellipsoid.name if ellipsoid is not None else "none"
+        raise DEMError(f"DEM {name}: its CRS ({pc.name}) is not on the Earth (ellipsoid: {body})")
     if pc.is_geographic and not pc.is_compound and len(pc.axis_info) == 3:
         raise DEMError(
             f"DEM {name} holds ellipsoidal heights ({pc.name}); mavplan needs heights above the geoid "
@@ -305,11 +326,11 @@ def pixel_size_m(path: str | Path, local_crs, dem_crs: str | None = None) -> flo
     It depends only on the tile's resolution and the frame, so tiles cut from one raster
     give the same grid as the raster itself.
     """
-    with open_dem(path, dem_crs) as src:
+    with open_dem(path, dem_crs) as src, gdal_errors(f"cannot place DEM {src.name} on the mission's frame"):
         to_local = Transformer.from_crs(src.crs, local_crs, always_xy=True)
         ox, oy = Transformer.from_crs(local_crs, src.crs, always_xy=True).transform(0.0, 0.0)
         a, e = abs(src.ds.transform.a), abs(src.ds.transform.e)
-    xs, ys = to_local.transform([ox - a / 2, ox + a / 2, ox, ox], [oy, oy, oy - e / 2, oy + e / 2])
+        xs, ys = to_local.transform([ox - a / 2, ox + a / 2, ox, ox], [oy, oy, oy - e / 2, oy + e / 2])
     size = float(min(np.hypot(xs[1] - xs[0], ys[1] - ys[0]), np.hypot(xs[3] - xs[2], ys[3] - ys[2])))
     if not (math.isfinite(size) and size > 0):
         raise DEMError(f"DEM {path}: cannot work out its pixel size near the mission")

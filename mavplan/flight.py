@@ -7,18 +7,23 @@ geometry between these points, and the GeoJSON/KML writers draw them.
 
 Modelled (ArduPlane's ``commands_logic.cpp``; radii as AP_Mission stores them):
 
-* home: item 0's position; relative (frame 3/6) altitudes are taken above the *lower* of
-  item 0's altitude and the DEM's ground there, since ArduPlane's home is where it arms;
-* NAV_TAKEOFF climbs over home, whatever its lat/lon;
+* home: item 0's position, at the *lower* of item 0's altitude and the DEM's ground there,
+  since ArduPlane's home is where it arms: relative (frame 3/6) altitudes, RTL_ALTITUDE and
+  the climb-out start from it;
+* NAV_TAKEOFF, as the first command flown, climbs over home whatever its lat/lon (later
+  in a mission it is not modelled); without one the first leg is checked as a climb-out;
 * NAV_WAYPOINT; an acceptance radius in param 2 (whole metres, at most 255) replaces
   WP_RADIUS as where its turn starts;
 * loiters: UNLIM on its param-3 radius, TURNS on param 3 (whole metres up to 255, then tens
   of metres up to 2550), TO_ALT on param 2, TIME always on WP_LOITER_RAD; 0 means WP_LOITER_RAD;
 * NAV_CONTINUE_AND_CHANGE_ALT: straight on along the previous leg's course until the new
   altitude is reached at the climb or sink gradient (param 1 = 1 or 2 may skip it);
-* NAV_RETURN_TO_LAUNCH: back to home at RTL_ALTITUDE; NAV_LAND. Either ends the mission;
+* NAV_RETURN_TO_LAUNCH: back to home at RTL_ALTITUDE, to loiter there on RTL_RADIUS (or
+  WP_LOITER_RAD); NAV_LAND. Either ends the mission;
   so does the last item completing (a waypoint, a timed loiter, ...), after which ArduPlane
-  switches to RTL: that return is added. Only LOITER_UNLIM holds the aircraft at the end;
+  switches to RTL: that return is added. Only LOITER_UNLIM holds the aircraft at the end.
+  A NAV_LAND more than :data:`LAND_ABOVE_GROUND_M` above the ground is refused (ArduPlane
+  would flare there and fall);
 * DO_SET_HOME (param 1 = 1: where the aircraft is; else the item's position): later frame-3
   altitudes and RTL use the new home;
 * DO_CHANGE_SPEED: a speed above the cruise airspeed widens the turns and flattens the
@@ -63,6 +68,8 @@ TERRAIN_FRAMES = frozenset({10, 11})
 POSITION_FRAMES = ABSOLUTE_FRAMES | RELATIVE_FRAMES | TERRAIN_FRAMES
 #: item 0 and the DEM may disagree this much about home's altitude before it is noted, metres
 HOME_DISAGREEMENT_M = 10.0
+#: a NAV_LAND higher than this above the DEM's ground lands in the air (beyond a DEM's error)
+LAND_ABOVE_GROUND_M = 15.0
 
 
 @dataclass
@@ -116,6 +123,7 @@ def resolve_mission(
     if (first.lat_deg, first.lon_deg) == (0.0, 0.0):
         raise InputError("item 0 (home) has no position")
     out = FlownMission([])
+    terrain_known = terrain_amsl is not None
     if terrain_amsl is None:
 
         def terrain_amsl(lat: float, lon: float) -> float:
@@ -123,7 +131,7 @@ def resolve_mission(
 
         home = (first.lat_deg, first.lon_deg, first.alt_m if first.frame in ABSOLUTE_FRAMES else terrain_amsl(0, 0))
     else:
-        home = (first.lat_deg, first.lon_deg, _home_altitude(first, terrain_amsl, items, out))
+        home = (first.lat_deg, first.lon_deg, _home_altitude(first, terrain_amsl, out))
     out.points.append(FlownPoint(0, *home, "home", 0.0, limits, limits.wp_radius_m))
     now = limits  # the limits in force: a DO_CHANGE_SPEED changes them from the next leg on
     has_land_start = any(it.command == C.DO_LAND_START for it in items)
@@ -147,9 +155,8 @@ def resolve_mission(
             )
         last = out.points[-1]
         alt = last.alt_m if limits.rtl_at_current_altitude else home[2] + limits.rtl_altitude_m
-        out.points.append(
-            FlownPoint(it.seq, home[0], home[1], alt, "rtl", limits.loiter_radius_m, now, now.wp_radius_m)
-        )
+        circle = limits.rtl_radius_m or limits.loiter_radius_m  # RTL_RADIUS, else WP_LOITER_RAD
+        out.points.append(FlownPoint(it.seq, home[0], home[1], alt, "rtl", circle, now, now.wp_radius_m))
 
     ended = False
     for k, it in enumerate(items[1:], start=1):
@@ -184,6 +191,9 @@ def resolve_mission(
             not_modelled(it, " (the check does not follow jumps)" if cmd == C.DO_JUMP else "")
             continue
         if cmd == C.NAV_TAKEOFF:
+            if len(out.points) > 1:  # in the air, ArduPlane climbs on its heading: not followed
+                not_modelled(it, " after the mission has begun")
+                continue
             lat, lon = home[0], home[1]
         elif (it.lat_deg, it.lon_deg) == (0.0, 0.0):  # "here": the previous position
             lat, lon = last.lat_deg, last.lon_deg
@@ -199,7 +209,11 @@ def resolve_mission(
                 not_modelled(it, f" with a {it.param2:g} m acceptance radius (ArduPilot keeps it in one byte)")
             elif it.param2 >= 1:
                 accept, given = float(int(it.param2)), True
-        out.points.append(FlownPoint(it.seq, lat, lon, altitude(it, lat, lon), kind, radius, now, accept, given))
+        alt = altitude(it, lat, lon)
+        if cmd == C.NAV_LAND and terrain_known and alt - terrain_amsl(lat, lon) > LAND_ABOVE_GROUND_M:
+            # ArduPlane flares and cuts the motor at the landing altitude: above the ground, it falls
+            not_modelled(it, f" {alt - terrain_amsl(lat, lon):.0f} m above the ground")
+        out.points.append(FlownPoint(it.seq, lat, lon, alt, kind, radius, now, accept, given))
         if cmd == C.NAV_LAND:
             _note_rest(out, items, k)
             ended = True
@@ -212,21 +226,20 @@ def resolve_mission(
     return out
 
 
-def _home_altitude(first: MissionItem, terrain_amsl, items: Sequence[MissionItem], out: FlownMission) -> float:
-    """Home's altitude AMSL for the relative altitudes: the lower of item 0's and the ground's there.
+def _home_altitude(first: MissionItem, terrain_amsl, out: FlownMission) -> float:
+    """Home's altitude AMSL: the lower of item 0's and the DEM's ground there.
 
-    ArduPlane takes home where it arms, on the ground, not from item 0; a home written above
-    home (frame 3, some tools) is the ground itself.
+    ArduPlane takes home where it arms, on the ground, not from item 0: the climb-out starts
+    there, and altitudes above home and RTL_ALTITUDE are measured from it. A home written
+    above home (frame 3, some tools) is the ground itself.
     """
     ground = terrain_amsl(first.lat_deg, first.lon_deg)
     if first.frame not in ABSOLUTE_FRAMES:
         return ground
-    if not any(it.frame in RELATIVE_FRAMES for it in items[1:]):
-        return first.alt_m
     if abs(first.alt_m - ground) > HOME_DISAGREEMENT_M:
         out.notes.append(
-            f"item 0 puts home at {first.alt_m:.1f} m AMSL, the DEM's ground there is {ground:.1f} m: altitudes "
-            f"above home are taken above the lower, {min(first.alt_m, ground):.1f} m"
+            f"item 0 puts home at {first.alt_m:.1f} m AMSL, the DEM's ground there is {ground:.1f} m: home is taken "
+            f"at the lower, {min(first.alt_m, ground):.1f} m"
         )
     return min(first.alt_m, ground)
 
@@ -242,7 +255,8 @@ def _loiter_radius(it: MissionItem, limits: VehicleLimits, not_modelled) -> floa
     elif r > 65535:
         not_modelled(it, f" with a {r:g} m radius (ArduPlane stores at most 65535 m)")
         return limits.loiter_radius_m
-    return float(int(r)) or limits.loiter_radius_m
+    r = float(int(r))  # whole metres; ArduPlane's update_loiter takes 1 m or less for "the default"
+    return r if r > 1 else limits.loiter_radius_m
 
 
 def _changed_speed(it: MissionItem, now: VehicleLimits, base: VehicleLimits, not_modelled) -> VehicleLimits:

@@ -86,6 +86,17 @@ def convergence_figure(records: Sequence, path: str | Path, title: str = "", out
 # ----------------------------------------------------------------------------- mission figures
 
 
+#: The profile samples every half cell, or this many points in all if that is fewer
+MAX_PROFILE_POINTS = 50_000
+#: At most this many waypoint labels in a figure (a 65535-item mission would take hours to draw)
+MAX_LABELS = 60
+
+
+def _label_step(n: int) -> int:
+    """Label every k-th waypoint so that at most :data:`MAX_LABELS` are drawn."""
+    return max(1, -(-n // MAX_LABELS))
+
+
 def _extent_km(terrain):
     rows, cols = terrain.shape
     x0, y0, c = terrain.x0_m, terrain.y0_m, terrain.cell_m
@@ -138,7 +149,10 @@ def plan_view(
         )
     ax.plot(path_m[:, 0] / 1000, path_m[:, 1] / 1000, "-", color="navy", lw=2, label="path")
     ax.plot(path_m[:, 0] / 1000, path_m[:, 1] / 1000, "o", color="white", mec="navy", ms=7)
+    every = _label_step(len(path_m))
     for k, (x, y, _z) in enumerate(path_m):
+        if k % every and k != len(path_m) - 1:
+            continue
         label = "S" if k == 0 else "G" if k == len(path_m) - 1 else str(k)
         ax.annotate(
             label,
@@ -195,9 +209,11 @@ def profile(
     plt = _pyplot()
     pts, dist, inside = [], [], []
     s0 = 0.0
+    total = float(np.hypot(*np.diff(path_m[:, :2], axis=0).T).sum())
+    step = max(terrain.cell_m / 2, total / MAX_PROFILE_POINTS)  # every half cell, within reason
     for a, b in zip(path_m[:-1], path_m[1:]):
         run = float(np.hypot(*(b[:2] - a[:2])))
-        n = max(int(run / (terrain.cell_m / 2)), 2)
+        n = max(int(run / step), 2)
         t = np.linspace(0, 1, n)
         seg = a + t[:, None] * (b - a)
         pts.append(seg)
@@ -235,7 +251,10 @@ def profile(
             label="inside a danger zone" if k == 0 else None,
         )
     legs = np.cumsum([0] + [float(np.hypot(*(b[:2] - a[:2]))) for a, b in zip(path_m[:-1], path_m[1:])]) / 1000
+    every = _label_step(len(legs))
     for k, x in enumerate(legs):
+        if k % every and k != len(legs) - 1:
+            continue
         ax.axvline(x, color="0.4", lw=0.6, ls=":")
         ax.text(
             x,

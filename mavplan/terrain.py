@@ -31,7 +31,7 @@ from rasterio.enums import Resampling
 from rasterio.transform import from_origin
 from rasterio.warp import reproject
 
-from .dem import open_dem, pixel_size_m, union_bounds
+from .dem import gdal_errors, open_dem, pixel_size_m, union_bounds
 from .errors import DEMError, MavplanWarning
 from .geodesy import LocalFrame
 
@@ -265,36 +265,37 @@ def load_terrain(
                 win.col_off == 0,
                 win.col_off + win.width == ds.width,
             )
-        tile = np.full((rows, cols), np.nan)
-        reproject(
-            src,
-            tile,
-            src_transform=src_transform,
-            src_crs=src_crs,
-            src_nodata=np.nan,
-            dst_transform=dst_transform,
-            dst_crs=frame.crs,
-            dst_nodata=np.nan,
-            resampling=Resampling.max,
-        )
-        # Footprint: the cells this tile has data for, its interior voids included (they are
-        # holes to fill); nodata reaching the tile's own border (e.g. the corners of a
-        # reprojected raster) is outside it. ``bounds`` is the tile's whole rectangle.
-        inside = _inside_mask(np.isnan(src), edges)
-        foot = np.zeros((rows, cols), dtype=np.uint8)
-        bounds = np.zeros((rows, cols), dtype=np.uint8)
-        for mask, out in ((inside, foot), (np.ones_like(inside), bounds)):
+        with gdal_errors(f"cannot resample DEM {p} onto the mission's grid"):
+            tile = np.full((rows, cols), np.nan)
             reproject(
-                mask,
-                out,
+                src,
+                tile,
                 src_transform=src_transform,
                 src_crs=src_crs,
-                src_nodata=0,
+                src_nodata=np.nan,
                 dst_transform=dst_transform,
                 dst_crs=frame.crs,
-                dst_nodata=0,
-                resampling=Resampling.nearest,
+                dst_nodata=np.nan,
+                resampling=Resampling.max,
             )
+            # Footprint: the cells this tile has data for, its interior voids included (they are
+            # holes to fill); nodata reaching the tile's own border (e.g. the corners of a
+            # reprojected raster) is outside it. ``bounds`` is the tile's whole rectangle.
+            inside = _inside_mask(np.isnan(src), edges)
+            foot = np.zeros((rows, cols), dtype=np.uint8)
+            bounds = np.zeros((rows, cols), dtype=np.uint8)
+            for mask, out in ((inside, foot), (np.ones_like(inside), bounds)):
+                reproject(
+                    mask,
+                    out,
+                    src_transform=src_transform,
+                    src_crs=src_crs,
+                    src_nodata=0,
+                    dst_transform=dst_transform,
+                    dst_crs=frame.crs,
+                    dst_nodata=0,
+                    resampling=Resampling.nearest,
+                )
         in_bounds |= bounds.astype(bool)
         covered |= foot.astype(bool)
         heights = np.fmax(heights, tile)  # fmax ignores NaN: overlapping tiles give the higher value

@@ -1,7 +1,7 @@
 """The aircraft's limits, from ArduPlane parameters: turn radius, climb and sink gradients.
 
 Defaults are ArduPlane's: AIRSPEED_CRUISE 22 m/s, ROLL_LIMIT_DEG 45, TECS_CLMB_MAX and
-TECS_SINK_MAX 5 m/s, WP_RADIUS 90 m, WP_LOITER_RAD 60 m, RTL_ALTITUDE 100 m, RTL_AUTOLAND 0. A parameter
+TECS_SINK_MAX 5 m/s, WP_RADIUS 90 m, WP_LOITER_RAD 60 m, RTL_ALTITUDE 100 m, RTL_AUTOLAND 0, RTL_RADIUS 0. A parameter
 file as MAVProxy or Mission Planner saves it (``NAME VALUE`` per line, comma or white
 space separated, ``#`` comments) overrides them; older names (TRIM_ARSPD_CM, LIM_ROLL_CD,
 ALT_HOLD_RTL) are understood.
@@ -37,6 +37,8 @@ class VehicleLimits:
 
     #: RTL_AUTOLAND: non-zero lets an RTL divert to a DO_LAND_START sequence (the check refuses that)
     rtl_autoland: float = 0.0
+    #: RTL_RADIUS: the loiter radius at home after an RTL; 0: WP_LOITER_RAD
+    rtl_radius_m: float = 0.0
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -92,6 +94,7 @@ LIMITS = {
     "rtl_altitude_m": (-1.0, 32767.0, " m (-1: the current altitude)"),
     "wind_mps": (0.0, 100.0, " m/s"),
     "rtl_autoland": (0.0, 3.0, ""),
+    "rtl_radius_m": (0.0, 32767.0, " m"),
 }
 #: how a user names each limit: the option and the ArduPilot parameter
 NAMES = {
@@ -104,6 +107,7 @@ NAMES = {
     "rtl_altitude_m": "RTL altitude (RTL_ALTITUDE)",
     "wind_mps": "wind margin (--wind)",
     "rtl_autoland": "RTL_AUTOLAND",
+    "rtl_radius_m": "RTL loiter radius (RTL_RADIUS)",
 }
 
 #: ArduPilot parameter -> (field, scale to SI)
@@ -119,6 +123,7 @@ PARAMS = {
     "RTL_ALTITUDE": ("rtl_altitude_m", 1.0),
     "ALT_HOLD_RTL": ("rtl_altitude_m", 0.01),
     "RTL_AUTOLAND": ("rtl_autoland", 1.0),
+    "RTL_RADIUS": ("rtl_radius_m", 1.0),
 }
 
 
@@ -152,6 +157,7 @@ def limits_from_params(params: dict[str, float] | None = None, **overrides) -> V
         if name in PARAMS:
             field, scale = PARAMS[name]
             values[field] = value * scale
-    if "loiter_radius_m" in values:  # WP_LOITER_RAD's sign only gives the direction
-        values["loiter_radius_m"] = abs(values["loiter_radius_m"])
+    for radius in ("loiter_radius_m", "rtl_radius_m"):  # WP_LOITER_RAD's and RTL_RADIUS's sign: the direction
+        if radius in values:
+            values[radius] = abs(values[radius])
     return VehicleLimits().updated(**values).updated(**overrides)

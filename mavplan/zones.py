@@ -18,6 +18,8 @@ from .geodesy import LocalFrame
 
 #: Largest zone diameter accepted, metres: a zone larger than this is surely a unit mistake.
 MAX_DIAMETER_M = 1_000_000.0
+#: Most danger zones one mission may have (every leg is tested against every zone).
+MAX_ZONES = 1000
 
 
 @dataclass(frozen=True)
@@ -69,6 +71,8 @@ def parse_zones_geojson(text: str, name: str = "zones") -> list[DangerZone]:
     features = doc.get("features")
     if not isinstance(features, list):
         raise ZoneError(f"{name}: 'features' must be a list")
+    if len(features) > MAX_ZONES:
+        raise ZoneError(f"{name}: {len(features)} zones; at most {MAX_ZONES} are planned around")
     zones = []
     for i, f in enumerate(features):
         where = f"{Path(name).name}: feature {i}"
@@ -92,6 +96,8 @@ def zones_to_local(zones: Iterable[DangerZone], frame: LocalFrame) -> np.ndarray
     zones = list(zones)
     if not zones:
         return np.zeros((0, 3))
+    if len(zones) > MAX_ZONES:
+        raise ZoneError(f"{len(zones)} danger zones; at most {MAX_ZONES} are planned around")
     lat = np.array([z.lat_deg for z in zones])
     lon = np.array([z.lon_deg for z in zones])
     x, y = frame.to_local(lat, lon)

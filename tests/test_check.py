@@ -98,27 +98,28 @@ def test_a_leg_grazing_a_ridge_between_bresenham_cells():
     """A high cell the line crosses but Bresenham does not visit: the paper's walk misses it, the check does not."""
     frame = LocalFrame(*HOME)
     h = np.full((40, 60), 200.0)
-    # a leg from cell (row 10, col 10) to (row 13, col 20): Bresenham visits (12, 15), the line also crosses (11, 15)
-    h[11, 15] = 290.0
+    # a leg from cell (row 10, col 30) to (row 13, col 40): Bresenham visits (12, 35), the line also crosses (11, 35)
+    h[11, 35] = 290.0
     t = TerrainGrid(h, 0.0, 0.0, 30.0, frame, np.ones_like(h, bool))
 
     def centre(r, c):
         return 30 * c + 15, -(30 * r + 15)
 
-    a, b = centre(10, 10), centre(13, 20)
+    a, b = centre(10, 30), centre(13, 40)
     paper = make_problem(t, (*a, 330), (*b, 330), clearance_m=50)
     line = np.array([[(*a, 330), ((a[0] + b[0]) / 2, (a[1] + b[1]) / 2, 330), (*b, 330)]])
     assert PathCost(paper, corridor=False, flyable=False).terms(line).collision[0] == 0.0  # missed
     assert PathCost(paper, corridor=True, flyable=False).terms(line).collision[0] > 3.0  # the corridor sees it
-    lat, lon = frame.to_geo(np.array([a[0], b[0]]), np.array([a[1], b[1]]))
+    home = centre(10, 2)  # 840 m west of a: room for the climb-out to 330 m
+    lat, lon = frame.to_geo(np.array([home[0], a[0], b[0]]), np.array([home[1], a[1], b[1]]))
     items = [
         MissionItem(0, 0, 16, lat_deg=float(lat[0]), lon_deg=float(lon[0]), alt_m=200.0, current=1),
-        MissionItem(1, 0, 16, lat_deg=float(lat[0]), lon_deg=float(lon[0]), alt_m=330.0),
-        MissionItem(2, 0, 16, lat_deg=float(lat[1]), lon_deg=float(lon[1]), alt_m=330.0),
-        MissionItem(3, 0, 17, lat_deg=float(lat[1]), lon_deg=float(lon[1]), alt_m=330.0),  # no return home
+        MissionItem(1, 0, 16, lat_deg=float(lat[1]), lon_deg=float(lon[1]), alt_m=330.0),
+        MissionItem(2, 0, 16, lat_deg=float(lat[2]), lon_deg=float(lon[2]), alt_m=330.0),
+        MissionItem(3, 0, 17, lat_deg=float(lat[2]), lon_deg=float(lon[2]), alt_m=330.0),  # no return home
     ]
     result = check_mission(items, t, np.zeros((0, 3)), VehicleLimits(), 50.0)
-    assert [p for p in result.problems] == ["leg 1 passes 40.0 m above terrain (needs 50 m)"]
+    assert [p for p in result.problems] == ["leg 2 passes 40.0 m above terrain (needs 50 m)"]
 
 
 def test_climb_out_into_rising_terrain(tmp_path):

@@ -172,3 +172,36 @@ def test_a_dem_that_is_not_a_regular_file_is_refused_without_blocking(tmp_path):
         open_dem(fifo)
     with pytest.raises(DEMError, match="is not a regular file"):
         open_dem("/dev/zero")
+
+
+def test_a_crs_not_tied_to_the_earth_is_refused(tmp_path, daklak):
+    from .conftest import write_without_crs
+
+    nocrs = write_without_crs(variant(tmp_path, daklak, "x.tif", daklak[0]), tmp_path / "nocrs.tif")
+    with pytest.raises(DEMError, match="is not tied to the Earth"):
+        open_dem(nocrs, 'LOCAL_CS["x",UNIT["metre",1]]')
+    with pytest.raises(DEMError, match="--dem-crs '\\+proj=evil' is not a CRS"):
+        open_dem(nocrs, "+proj=evil")
+
+
+def test_gdal_and_proj_print_nothing_of_their_own(tmp_path, daklak):
+    """Their errors reach the user as mavplan's one line, not as extra 'ERROR 1: PROJ: ...' lines."""
+    import subprocess
+    import sys
+
+    from .conftest import write_without_crs
+
+    nocrs = write_without_crs(variant(tmp_path, daklak, "x.tif", daklak[0]), tmp_path / "nocrs.tif")
+    for crs in ("+proj=evil", 'LOCAL_CS["x",UNIT["metre",1]]'):
+        p = subprocess.run(
+            [sys.executable, "-m", "mavplan", "plan", "--dem", str(nocrs), "--dem-crs", crs, "--start",
+             "13.21,108.005", "--goal", "13.262,108.105", "--out", str(tmp_path / "m.waypoints")],
+            capture_output=True, text=True, timeout=120,
+        )  # fmt: skip
+        assert p.returncode == 2 and len(p.stderr.strip().splitlines()) == 1, p.stderr
+
+
+def test_a_dem_of_another_planet_is_refused(tmp_path, daklak):
+    mars = variant(tmp_path, daklak, "mars.tif", daklak[0], crs="IAU_2015:49900")
+    with pytest.raises(DEMError, match="is not on the Earth"):
+        open_dem(mars)

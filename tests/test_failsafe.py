@@ -190,6 +190,18 @@ def test_json_with_many_quotes_is_judged_in_linear_time(tmp_path, dems):
     assert time.monotonic() - t0 < 5
 
 
+def test_too_many_zones(tmp_path, dems):
+    feature = {
+        "type": "Feature",
+        "geometry": {"type": "Point", "coordinates": [108.05, 13.23]},
+        "properties": {"radius_m": 9},
+    }
+    zones = tmp_path / "z.geojson"
+    zones.write_text(json.dumps({"type": "FeatureCollection", "features": [feature] * 1001}))
+    one_line(cli("plan", "--dem", dems / "daklak.tif", *DAKLAK, "--zones", zones, "--out", tmp_path / "m.txt"), 2,
+             "1001 zones; at most 1000")  # fmt: skip
+
+
 def test_a_utf8_bom_is_read(tmp_path, dems, planned):
     path = tmp_path / "bom.waypoints"
     path.write_bytes(b"\xef\xbb\xbf" + planned[0].read_bytes())

@@ -271,3 +271,104 @@ def test_a_counter_clockwise_loiter_radius_parameter_is_a_radius():
     from mavplan.vehicle import limits_from_params, parse_params
 
     assert limits_from_params(parse_params("WP_LOITER_RAD -80\n")).loiter_radius_m == 80.0
+
+
+def test_an_early_turn_cuts_the_corner_and_the_corner_is_checked(tmp_path, flat_dem):
+    # a 90 deg turn with WP_RADIUS 2000 m: ArduPlane turns 2 km early; a zone 1.2 km inside the
+    # corner (clear of both legs) is crossed by the cut
+    square = [(HOME[0], HOME[1], 100), (north(4000), HOME[1], 100), (north(4000), east(3000), 100)]
+    zones = tmp_path / "z.geojson"
+    zones.write_text(
+        '{"type": "FeatureCollection", "features": [{"type": "Feature", "properties": {"radius_m": 200},'
+        f' "geometry": {{"type": "Point", "coordinates": [{east(500)}, {north(3500)}]}}}}]}}'
+    )
+    assert run_check(tmp_path, mission(square), flat_dem, "--zones", zones).exit_code == 0  # at WP_RADIUS 90 m
+    r = run_check(tmp_path, mission(square), flat_dem, "--zones", zones, "--wp-radius", 2000)
+    assert r.exit_code == 1 and any("leg 1 flies" in p and "inside danger zones" in p for p in problems(r)), r.output
+    # the same with an item's own acceptance radius of 250 m and the zone closer to the corner
+    zones.write_text(
+        '{"type": "FeatureCollection", "features": [{"type": "Feature", "properties": {"radius_m": 30},'
+        f' "geometry": {{"type": "Point", "coordinates": [{east(70)}, {north(3930)}]}}}}]}}'
+    )
+    items = mission(square)
+    assert run_check(tmp_path, items, flat_dem, "--zones", zones).exit_code == 0
+    wide = [*items[:2], with_params(items[2], param2=250.0), *items[3:]]
+    assert run_check(tmp_path, wide, flat_dem, "--zones", zones).exit_code == 1
+
+
+def test_a_waypoint_over_the_last_one_is_reached_at_once_and_climbs_nothing(tmp_path, flat_dem):
+    # 600 m straight up over the first waypoint: ArduPlane reaches it at once and flies on from
+    # 100 m; a 20 % climb on to the next waypoint at 700 m is what it really flies, and too steep
+    straight_up = insert(mission(GOOD), 3, item(16, **_at(north(3000), 700)))
+    r = run_check(tmp_path, straight_up, flat_dem)
+    assert r.exit_code == 0, r.output  # the next waypoint is at 120 m: the 700 m is simply skipped
+    on_to_700 = insert(mission(GOOD), 3, item(16, **_at(north(3000), 700)), item(16, **_at(north(3000) + 0.018, 700)))
+    r = run_check(tmp_path, on_to_700, flat_dem)
+    assert r.exit_code == 1 and any("climbs at" in p for p in problems(r)), r.output
+
+
+def test_a_takeoff_in_the_middle_of_a_mission_is_not_modelled(tmp_path, flat_dem):
+    items = insert(mission(GOOD), 3, item(22, param1=15, **_at(north(3000), 300)))
+    r = run_check(tmp_path, items, flat_dem)
+    assert r.exit_code == 1 and "item 3: NAV_TAKEOFF is not modelled after the mission has begun" in r.output
+
+
+def test_rtl_loiters_on_rtl_radius(tmp_path, flat_dem):
+    items = mission(GOOD, end=Command.NAV_RETURN_TO_LAUNCH)
+    zones = tmp_path / "z.geojson"  # 1 km west of home: clear of the default 60 m loiter, not of a 1 km one
+    zones.write_text(
+        '{"type": "FeatureCollection", "features": [{"type": "Feature", "properties": {"radius_m": 100},'
+        f' "geometry": {{"type": "Point", "coordinates": [{east(-1000)}, {HOME[0]}]}}}}]}}'
+    )
+    assert run_check(tmp_path, items, flat_dem, "--zones", zones).exit_code == 0
+    params = tmp_path / "rtl.parm"
+    params.write_text("RTL_RADIUS -1000\n")  # negative: counter-clockwise
+    r = run_check(tmp_path, items, flat_dem, "--zones", zones, "--params", params)
+    assert r.exit_code == 1 and "the RTL return" in r.output and "inside danger zones" in r.output
+
+
+def test_a_radius_of_one_metre_or_less_is_the_default():
+    home = mission(GOOD)[0]
+    for command, params in ((17, {"param3": 1.0}), (18, {"param3": 1.5}), (31, {"param2": -0.5})):
+        items = [home, MissionItem(1, 3, command, lat_deg=north(500), lon_deg=HOME[1], alt_m=100.0, **params)]
+        assert resolve_mission(items, lambda la, lo: 200.0, VehicleLimits()).points[1].radius_m == 60.0
+
+
+def test_the_climb_out_starts_on_the_ground_whatever_item_0_says(tmp_path):
+    """Item 0 at 2000 m AMSL over 100 m ground, or no NAV_TAKEOFF: the climb from the ground is checked."""
+    import numpy as np
+    import rasterio
+    from rasterio.transform import from_origin
+
+    dem = tmp_path / "hill.tif"
+    n = 400
+    h = np.full((n, n), 100, np.int16)
+    home_row = 180  # the DEM's top edge is 0.05 deg (180 arc-seconds) north of home
+    rows = slice(home_row - 12, home_row - 5)  # a 300 m hill 150-370 m north of home
+    h[rows, :] = 300
+    with rasterio.open(
+        dem, "w", driver="GTiff", width=n, height=n, count=1, dtype="int16", crs="EPSG:4326",
+        transform=from_origin(HOME[1] - 0.05, HOME[0] + 0.05, 1 / 3600, 1 / 3600),
+    ) as dst:  # fmt: skip
+        dst.write(h, 1)
+    route = [(HOME[0], HOME[1], 400), (north(3000), HOME[1], 400)]
+    items = mission(route, frame=Frame.GLOBAL)  # AMSL: home's altitude only places the climb-out
+    high_home = [replace(items[0], alt_m=2000.0), *items[1:]]
+    r = run_check(tmp_path, high_home, dem)
+    assert r.exit_code == 1 and "the climb-out from home meets terrain" in r.output, r.output
+    no_takeoff = renumbered([items[0], *items[2:]])
+    r = run_check(tmp_path, no_takeoff, dem)
+    assert r.exit_code == 1 and "the climb-out from home meets terrain" in r.output and "no NAV_TAKEOFF" in r.output
+
+
+def test_a_landing_in_the_air_is_refused(tmp_path, flat_dem):
+    land = [(HOME[0], HOME[1], 100), (north(3000), HOME[1], 100)]
+    high = renumbered([*mission(land, end=Command.NAV_LAND)[:-1], item(21, **_at(north(5000), 60))])
+    r = run_check(tmp_path, high, flat_dem)
+    assert r.exit_code == 1 and "item 3: NAV_LAND is not modelled 60 m above the ground" in r.output
+    # drawn without a DEM (no ground to compare with), it is only drawn
+    import json
+
+    from mavplan.formats import mission_text
+
+    assert [f["properties"].get("command") for f in json.loads(mission_text(high, "geojson"))["features"]][-1] == 21
