@@ -59,15 +59,16 @@ class _Group(click.Group):
             warnings.simplefilter("ignore")  # third-party deprecation noise is not the user's business
             warnings.simplefilter("always", MavplanWarning)
             try:
-                return super().invoke(ctx)
+                result = super().invoke(ctx)
+                if not interrupted():
+                    return result
             except MavplanError as exc:
-                _flush_warnings(caught)
-                click.echo(f"mavplan: error: {_one_line(str(exc))}", err=True)
-                ctx.exit(exc.exit_code)
+                if not interrupted():  # after a signal an error is its echo (a read cut short): say interrupted
+                    _flush_warnings(caught)
+                    click.echo(f"mavplan: error: {_one_line(str(exc))}", err=True)
+                    ctx.exit(exc.exit_code)
             except KeyboardInterrupt:
-                _flush_warnings(caught)
-                click.echo("mavplan: interrupted", err=True)
-                ctx.exit(EXIT_INTERRUPTED)
+                pass
             except (click.exceptions.Exit, click.exceptions.Abort, click.ClickException):
                 raise
             except Exception as exc:  # a bug: say so in one line, never a bare traceback
@@ -81,6 +82,9 @@ class _Group(click.Group):
                 ctx.exit(EXIT_INTERNAL)
             finally:
                 _flush_warnings(caught)
+            # Ctrl-C or SIGTERM, even one whose KeyboardInterrupt a library swallowed
+            click.echo("mavplan: interrupted", err=True)
+            ctx.exit(EXIT_INTERRUPTED)
 
 
 EXIT_INTERNAL, EXIT_INTERRUPTED = 3, 130
@@ -93,20 +97,43 @@ def _one_line(text: str) -> str:
     return "; ".join(lines)[:500] or "(no message)"
 
 
+#: signals received: a KeyboardInterrupt raised inside a C library's callback can be swallowed
+#: there, so the commit point and the exit also look here
+_SIGNALLED: list[int] = []
+
+
 def _raise_interrupt(signum, frame):
+    _SIGNALLED.append(signum)
     raise KeyboardInterrupt
 
 
+def interrupted() -> bool:
+    """True once Ctrl-C or SIGTERM has arrived (even if its KeyboardInterrupt was lost)."""
+    return bool(_SIGNALLED)
+
+
+def _quiet_unraisable(unraisable) -> None:
+    """A KeyboardInterrupt that a C callback could not pass on is not printed (it is in _SIGNALLED)."""
+    if not issubclass(unraisable.exc_type, KeyboardInterrupt):
+        sys.__unraisablehook__(unraisable)
+
+
 def _handle_sigterm():
-    """SIGTERM is handled like Ctrl-C (staged output discarded, exit 130); returns the old handler."""
+    """Ctrl-C and SIGTERM both end a run at once (staged output discarded, exit 130); returns the old handlers."""
     if threading.current_thread() is not threading.main_thread():
         return None
-    return signal.signal(signal.SIGTERM, _raise_interrupt)
+    _SIGNALLED.clear()
+    old = (signal.signal(signal.SIGTERM, _raise_interrupt), signal.signal(signal.SIGINT, _raise_interrupt))
+    old += (sys.unraisablehook,)
+    sys.unraisablehook = _quiet_unraisable
+    return old
 
 
 def _restore_sigterm(previous) -> None:
     if previous is not None:
-        signal.signal(signal.SIGTERM, previous)
+        signal.signal(signal.SIGTERM, previous[0])
+        signal.signal(signal.SIGINT, previous[1])
+        sys.unraisablehook = previous[2]
 
 
 def _flush_warnings(caught: list) -> None:
@@ -369,6 +396,8 @@ def plan(
                 _upload(result.items, upload_to, fence=result.problem.zones if fence else (), baud=baud, quiet=quiet)
             except LinkError as exc:  # the mission is good: write it, then report the link's failure
                 link_error = exc
+        if interrupted():
+            raise KeyboardInterrupt  # never commit after a signal, even one a library swallowed
         staged.commit()
     say(f"wrote {out} ({fmt}, {len(result.items)} items) in {time.perf_counter() - t0:.2f} s")
     if figures:

@@ -19,6 +19,7 @@ CRS (``--dem-crs`` only for a tile that has none), its footprint, its pixel size
 from __future__ import annotations
 
 import math
+import os
 import stat
 import warnings
 from collections.abc import Iterator, Sequence
@@ -85,6 +86,26 @@ def is_vsi(path: str | Path) -> bool:
     return str(path).startswith("/vsi")
 
 
+#: GDAL virtual file systems a DEM may come from: memory, the network, archives. Not
+#: ``/vsistdin/`` and the like, where a read can block for ever.
+VSI_ALLOWED = (
+    "/vsimem/", "/vsicurl/", "/vsis3/", "/vsigs/", "/vsiaz/", "/vsiadls/", "/vsioss/", "/vsiswift/",
+    "/vsiwebhdfs/", "/vsizip/", "/vsitar/", "/vsigzip/", "/vsi7z/",
+)  # fmt: skip
+
+
+def _network_limits() -> dict[str, str]:
+    """GDAL's HTTP timeouts, so that a server that never answers cannot hold a plan for ever.
+
+    The user's own settings (environment variables of the same names) win.
+    """
+    return {
+        "GDAL_HTTP_TIMEOUT": os.environ.get("GDAL_HTTP_TIMEOUT", "30"),
+        "GDAL_HTTP_CONNECTTIMEOUT": os.environ.get("GDAL_HTTP_CONNECTTIMEOUT", "10"),
+        "GDAL_HTTP_MAX_RETRY": os.environ.get("GDAL_HTTP_MAX_RETRY", "2"),
+    }
+
+
 @dataclass
 class DemSource:
     """An open DEM tile; use as a context manager."""
@@ -137,7 +158,8 @@ class DemSource:
             DEMError: unreadable data, or heights outside :data:`PLAUSIBLE_M` after conversion.
         """
         try:
-            raw = self.ds.read(1, window=window, masked=True)
+            with rasterio.Env(**_network_limits()):
+                raw = self.ds.read(1, window=window, masked=True)
         except (RasterioIOError, OSError) as exc:
             raise DEMError(f"cannot read DEM {self.path}: {str(exc).splitlines()[0]}") from None
         h = raw.astype(np.float64).filled(np.nan)
@@ -175,6 +197,8 @@ def open_dem(path: str | Path, dem_crs: str | None = None) -> DemSource:
             georeference, ellipsoidal heights, or a vertical unit that cannot be converted.
     """
     name = str(path)
+    if is_vsi(name) and not name.startswith(VSI_ALLOWED):
+        raise DEMError(f"DEM {name}: this GDAL virtual file system is not read ({', '.join(VSI_ALLOWED)} are)")
     if not is_vsi(name):
         p = Path(path)
         try:
@@ -188,7 +212,7 @@ def open_dem(path: str | Path, dem_crs: str | None = None) -> DemSource:
         if not stat.S_ISREG(st.st_mode):  # a FIFO would block GDAL forever, a device is no raster
             raise DEMError(f"DEM {p} is not a regular file")
     try:
-        with warnings.catch_warnings():
+        with warnings.catch_warnings(), rasterio.Env(**_network_limits()):
             warnings.simplefilter("ignore")  # GDAL's NotGeoreferencedWarning: handled below
             ds = rasterio.open(name)
     except (RasterioIOError, OSError, ValueError) as exc:

@@ -16,11 +16,12 @@ from __future__ import annotations
 
 import csv
 import io
+import multiprocessing
 import os
+import signal
 import statistics
 import time
 from collections.abc import Callable, Sequence
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -140,25 +141,32 @@ def run_experiment(
             if progress:
                 progress(i + 1, len(jobs_list))
         return records
-    pool = ProcessPoolExecutor(max_workers=workers, initializer=_worker_signals)
+    # workers are forked with Ctrl-C blocked, so that none can catch it before its initializer
+    # has told it to leave Ctrl-C to us; on an interrupt or an error they are terminated
+    blocked = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
     try:
-        for i, rec in enumerate(pool.map(_run, jobs_list, chunksize=1)):
+        pool = multiprocessing.get_context("fork").Pool(workers, initializer=_worker_signals)
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, blocked)
+    try:
+        for i, rec in enumerate(pool.imap(_run, jobs_list, chunksize=1)):
             records.append(rec)
             if progress:
                 progress(i + 1, len(jobs_list))
-    except BaseException:  # Ctrl-C or an error: drop the queued runs instead of finishing them
-        pool.shutdown(wait=False, cancel_futures=True)
+    except BaseException:
+        pool.terminate()
+        pool.join()
         raise
-    pool.shutdown()
+    pool.close()
+    pool.join()
     return records
 
 
 def _worker_signals() -> None:
     """Workers leave Ctrl-C to the parent (which cancels them) and die quietly on SIGTERM."""
-    import signal
-
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
 
 
 def summarise(records: Sequence[RunRecord]) -> list[Summary]:

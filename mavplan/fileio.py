@@ -120,13 +120,13 @@ def load_toml(text: str, name: str, error: type[InputError] = InputError) -> dic
 # ----------------------------------------------------------------------------- strict values
 
 #: a decimal number as people and ground stations write it: no underscores, no hex, no words
-_NUMBER = re.compile(r"[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?")
-_INTEGER = re.compile(r"[+-]?\d+")
+_NUMBER = re.compile(r"[+-]?(?:[0-9]+\.?[0-9]*|\.[0-9]+)(?:[eE][+-]?[0-9]+)?")
+_INTEGER = re.compile(r"[+-]?[0-9]+")
 
 
 def parse_float(token: str, *, allow_nan: bool = False) -> float | None:
     """``token`` as a finite float (or NaN if ``allow_nan`` and it says nan), else None."""
-    t = token.strip()
+    t = token.strip(" \t")
     if allow_nan and t.lower() == "nan":
         return math.nan
     if not _NUMBER.fullmatch(t):
@@ -137,7 +137,7 @@ def parse_float(token: str, *, allow_nan: bool = False) -> float | None:
 
 def parse_int(token: str) -> int | None:
     """``token`` as an integer written in decimal digits, else None."""
-    t = token.strip()
+    t = token.strip(" \t")
     return int(t) if _INTEGER.fullmatch(t) and len(t) < 40 else None
 
 

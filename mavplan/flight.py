@@ -32,6 +32,8 @@ Modelled (ArduPlane's ``commands_logic.cpp``; radii as AP_Mission stores them):
   divert to the landing sequence, which is not followed: refused.
 
 Commands that only work the payload or bookkeeping (:data:`NO_PATH_EFFECT`) are passed over.
+A DO_SET_HOME or DO_CHANGE_SPEED after a CONDITION command may run late or never (ArduPilot
+holds the DO commands behind it until it is met): refused.
 Every other command makes the mission fail with "item N: COMMAND is not modelled": the
 check never passes a mission whose path it cannot follow.
 """
@@ -60,6 +62,11 @@ NO_PATH_EFFECT = frozenset(
     {112, 113, 114, 115, 181, 182, 183, 184, 195, 196, 197, 200, 201, 202, 203, 205, 206, 207, 211, 214, 215}
     | {600, 1000, 2000, 2001, 2500, 2501}
 )
+#: CONDITION_DELAY, _CHANGE_ALT, _DISTANCE, _YAW: ArduPilot runs the DO commands after one
+#: only once it is met, and drops them if the next waypoint comes first
+CONDITIONS = frozenset({112, 113, 114, 115})
+#: commands that are not nav commands (ArduPilot's "do" and "condition" commands run between them)
+DO_COMMANDS = frozenset({C.DO_CHANGE_SPEED, C.DO_SET_HOME, C.DO_LAND_START, C.DO_JUMP}) | NO_PATH_EFFECT
 #: frames a position may be given in: GLOBAL (2 = MISSION, read as GLOBAL as ArduPilot does),
 #: above home, above terrain, and their _INT twins
 ABSOLUTE_FRAMES = frozenset({0, 2, 5})
@@ -159,11 +166,20 @@ def resolve_mission(
         out.points.append(FlownPoint(it.seq, home[0], home[1], alt, "rtl", circle, now, now.wp_radius_m))
 
     ended = False
+    waiting = None  # a CONDITION command since the last nav command: the DO commands after it may run late, or never
     for k, it in enumerate(items[1:], start=1):
         last = out.points[-1]
         cmd = int(it.command)
+        if cmd in CONDITIONS:
+            waiting = it
+            continue
         if cmd in NO_PATH_EFFECT or cmd == C.DO_LAND_START:
             continue
+        if waiting is not None and cmd in (C.DO_CHANGE_SPEED, C.DO_SET_HOME):
+            not_modelled(it, f" after {command_name(waiting.command)} (item {waiting.seq}): it may run late, or never")
+            continue
+        if cmd not in DO_COMMANDS:
+            waiting = None  # a nav command: the next DO commands start with it
         if cmd == C.DO_CHANGE_SPEED:
             now = _changed_speed(it, now, limits, not_modelled)
             continue

@@ -202,6 +202,24 @@ def test_too_many_zones(tmp_path, dems):
              "1001 zones; at most 1000")  # fmt: skip
 
 
+@pytest.mark.parametrize(
+    "row, column, value",
+    [(3, 3, "１６"), (3, 3, "١٦"), (3, 10, "٥٠٠")],
+)
+def test_only_ascii_digits_are_numbers(tmp_path, dems, planned, row, column, value):
+    path = edited_wpl(tmp_path, planned, "unicode.waypoints", row, column, value)
+    one_line(cli("check", path, "--dem", dems / "daklak.tif"), 2, "is not")
+
+
+@pytest.mark.parametrize("separator", ["\u2003", "\u00a0", "\u2028"])
+def test_only_tabs_and_spaces_separate_columns(tmp_path, dems, planned, separator):
+    lines = planned[0].read_text().splitlines()
+    lines[3] = lines[3].replace("\t", separator, 2)
+    path = tmp_path / "spaces.waypoints"
+    path.write_text("\n".join(lines) + "\n")
+    one_line(cli("check", path, "--dem", dems / "daklak.tif"), 2, "line 4")
+
+
 def test_a_utf8_bom_is_read(tmp_path, dems, planned):
     path = tmp_path / "bom.waypoints"
     path.write_bytes(b"\xef\xbb\xbf" + planned[0].read_bytes())
@@ -401,18 +419,60 @@ def test_ctrl_c_on_an_experiment_stops_its_workers_quietly(tmp_path):
     out = tmp_path / "results"
     p = subprocess.Popen(
         [sys.executable, "-m", "mavplan", "experiment", "--scenario", str(MISSIONS / "daklak.toml"),
-         "--algorithms", "mpso", "--runs", "4", "--evaluations", "400000", "--out", str(out)],
+         "--algorithms", "ga", "--runs", "4", "--evaluations", "5000000", "--out", str(out)],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True,
     )  # fmt: skip
-    time.sleep(4.0)
+    time.sleep(4.0)  # each run takes about a minute: all are under way
     os.killpg(p.pid, signal.SIGINT)
     t0 = time.monotonic()
     _, err = p.communicate(timeout=60)
-    assert p.returncode == 130 and err.strip() == "mavplan: interrupted", err
-    assert time.monotonic() - t0 < 10 and leftovers(tmp_path) == []
+    assert p.returncode == 130 and err == "mavplan: interrupted\n", err
+    assert time.monotonic() - t0 < 5 and leftovers(tmp_path) == []  # the runs under way are stopped, not awaited
 
 
 # ----------------------------------------------------------------------------- the guard
+
+
+def test_a_signal_a_library_swallowed_still_ends_the_run(tmp_path, dems, monkeypatch):
+    """A KeyboardInterrupt raised inside a C callback (GDAL's logger) can be lost: the run must still stop."""
+    import mavplan.cli
+    import mavplan.planner
+
+    real = mavplan.planner.plan_mission
+
+    def plan_then_signal(*a, **k):
+        result = real(*a, **k)
+        mavplan.cli._SIGNALLED.append(signal.SIGTERM)  # as if the handler ran and its exception vanished
+        return result
+
+    monkeypatch.setattr(mavplan.planner, "plan_mission", plan_then_signal)
+    out = tmp_path / "m.waypoints"
+    r = cli("plan", "--dem", dems / "daklak.tif", *DAKLAK, *QUICK, "--out", out, "--plot", tmp_path / "figs")
+    assert r.exit_code == 130 and r.stderr == "mavplan: interrupted\n" and leftovers(tmp_path) == []
+
+
+def test_dems_that_could_block_for_ever_are_refused_or_bounded(tmp_path, dems, monkeypatch):
+    import socket
+    import threading
+
+    from mavplan.dem import open_dem
+    from mavplan.errors import DEMError
+
+    with pytest.raises(DEMError, match="this GDAL virtual file system is not read"):
+        open_dem("/vsistdin/")
+    # a server that accepts and never answers: GDAL's HTTP timeout ends the wait
+    server = socket.socket()
+    server.bind(("127.0.0.1", 0))
+    server.listen(8)
+    held = []
+    threading.Thread(target=lambda: [held.append(server.accept()) for _ in range(8)], daemon=True).start()
+    monkeypatch.setenv("GDAL_HTTP_TIMEOUT", "2")
+    monkeypatch.setenv("GDAL_HTTP_MAX_RETRY", "0")
+    t0 = time.monotonic()
+    with pytest.raises(DEMError):
+        open_dem(f"/vsicurl/http://127.0.0.1:{server.getsockname()[1]}/dem.tif")
+    assert time.monotonic() - t0 < 15
+    server.close()
 
 
 def test_an_unexpected_exception_is_one_line_and_exit_3(tmp_path, dems, monkeypatch):

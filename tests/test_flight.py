@@ -372,3 +372,16 @@ def test_a_landing_in_the_air_is_refused(tmp_path, flat_dem):
     from mavplan.formats import mission_text
 
     assert [f["properties"].get("command") for f in json.loads(mission_text(high, "geojson"))["features"]][-1] == 21
+
+
+@pytest.mark.parametrize("condition", [112, 114])
+def test_a_home_or_speed_change_held_back_by_a_condition_is_not_modelled(tmp_path, flat_dem, condition):
+    # ArduPilot runs DO commands after a CONDITION only once it is met, and drops them at the next waypoint
+    held = insert(mission(GOOD), 3, item(condition, param1=120.0), item(179, param1=1))
+    r = run_check(tmp_path, held, flat_dem)
+    assert r.exit_code == 1 and "item 4: DO_SET_HOME is not modelled after" in r.output and "(item 3)" in r.output
+    # a condition before the next waypoint no longer holds the DO commands that follow that waypoint
+    later = insert(
+        mission(GOOD), 3, item(condition, param1=120.0), item(16, **_at(north(3000), 100)), item(179, param1=1)
+    )
+    assert run_check(tmp_path, later, flat_dem).exit_code == 0

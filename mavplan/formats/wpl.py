@@ -14,6 +14,7 @@ issue 1096); a ``.plan`` carries it as ``null``.
 from __future__ import annotations
 
 import math
+import re
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -55,14 +56,15 @@ def format_wpl(items: Sequence[MissionItem], name: str = "mission") -> str:
 
 def parse_wpl(text: str, name: str = "mission") -> list[MissionItem]:
     """Parse the text of a QGC WPL 110 file (blank and ``#`` lines are skipped)."""
-    lines = text.splitlines()
-    if not lines or lines[0].strip() != HEADER:
+    # ASCII only: other tools split on tabs and spaces and read ASCII digits, so must we
+    lines = [line.rstrip("\r") for line in text.split("\n")]
+    if not lines or lines[0].strip(" \t") != HEADER:
         raise InputError(f"{name}: not a QGC WPL 110 file (first line must be {HEADER!r})")
     items = []
     for n, line in enumerate(lines[1:], start=2):
-        if not line.strip() or line.lstrip().startswith("#"):
+        if not line.strip(" \t") or line.lstrip(" \t").startswith("#"):
             continue
-        cols = line.split()
+        cols = [c for c in re.split(r"[ \t]+", line.strip(" \t"))]
         if len(cols) != 12:
             raise InputError(f"{name}: line {n} has {len(cols)} columns, expected 12")
         ints = [parse_int(c) for c in (*cols[:4], cols[11])]
