@@ -34,7 +34,7 @@ class _Group(click.Group):
     def main(self, args=None, prog_name=None, complete_var=None, standalone_mode=True, **extra):
         # GDAL's own error printer would add lines to ours; its errors reach us as exceptions
         os.environ.setdefault("CPL_LOG", os.devnull)
-        previous = _handle_sigterm()
+        previous = _handle_signals()
         try:
             code = super().main(args, prog_name, complete_var, standalone_mode=False, **extra)
         except _NO_ARGS_IS_HELP as exc:
@@ -51,7 +51,7 @@ class _Group(click.Group):
             click.echo("mavplan: interrupted", err=True)
             code = EXIT_INTERRUPTED
         finally:
-            _restore_sigterm(previous)
+            _restore_signals(previous)
         sys.exit(code if isinstance(code, int) else 0)
 
     def invoke(self, ctx: click.Context):
@@ -118,7 +118,7 @@ def _quiet_unraisable(unraisable) -> None:
         sys.__unraisablehook__(unraisable)
 
 
-def _handle_sigterm():
+def _handle_signals():
     """Ctrl-C and SIGTERM both end a run at once (staged output discarded, exit 130); returns the old handlers."""
     if threading.current_thread() is not threading.main_thread():
         return None
@@ -129,7 +129,7 @@ def _handle_sigterm():
     return old
 
 
-def _restore_sigterm(previous) -> None:
+def _restore_signals(previous) -> None:
     if previous is not None:
         signal.signal(signal.SIGTERM, previous[0])
         signal.signal(signal.SIGINT, previous[1])

@@ -131,14 +131,11 @@ def resolve_mission(
         raise InputError("item 0 (home) has no position")
     out = FlownMission([])
     terrain_known = terrain_amsl is not None
-    if terrain_amsl is None:
-
-        def terrain_amsl(lat: float, lon: float) -> float:
-            raise InputError("this mission's altitudes need the terrain (frame 10, or a home given above home)")
-
-        home = (first.lat_deg, first.lon_deg, first.alt_m if first.frame in ABSOLUTE_FRAMES else terrain_amsl(0, 0))
-    else:
+    if terrain_known:
         home = (first.lat_deg, first.lon_deg, _home_altitude(first, terrain_amsl, out))
+    else:
+        terrain_amsl = _no_terrain
+        home = (first.lat_deg, first.lon_deg, first.alt_m if first.frame in ABSOLUTE_FRAMES else _no_terrain(0, 0))
     out.points.append(FlownPoint(0, *home, "home", 0.0, limits, limits.wp_radius_m))
     now = limits  # the limits in force: a DO_CHANGE_SPEED changes them from the next leg on
     has_land_start = any(it.command == C.DO_LAND_START for it in items)
@@ -240,6 +237,10 @@ def resolve_mission(
         out.notes.append(f"the mission ends after item {items[-1].seq}: ArduPlane then returns home (RTL)")
         return_home(items[-1])
     return out
+
+
+def _no_terrain(lat_deg: float, lon_deg: float) -> float:
+    raise InputError("this mission's altitudes need the terrain (frame 10, or a home given above home)")
 
 
 def _home_altitude(first: MissionItem, terrain_amsl, out: FlownMission) -> float:
