@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import math
 import os
-import stat
 import warnings
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
@@ -40,7 +39,7 @@ from rasterio.warp import transform_bounds
 from rasterio.windows import Window
 
 from .errors import DEMError, MavplanWarning
-from .fileio import shown
+from .fileio import regular_file, shown
 
 #: Heights a real terrain can have, metres (Dead Sea shore to above Everest).
 PLAUSIBLE_M = (-500.0, 9000.0)
@@ -200,17 +199,7 @@ def open_dem(path: str | Path, dem_crs: str | None = None) -> DemSource:
     if is_vsi(name) and not name.startswith(VSI_ALLOWED):
         raise DEMError(f"DEM {name}: this GDAL virtual file system is not read ({', '.join(VSI_ALLOWED)} are)")
     if not is_vsi(name):
-        p = Path(path)
-        try:
-            st = p.stat()
-        except FileNotFoundError:
-            raise DEMError(f"DEM file not found: {p}") from None
-        except (OSError, ValueError) as exc:
-            raise DEMError(f"cannot read DEM {p}: {getattr(exc, 'strerror', None) or exc}") from None
-        if stat.S_ISDIR(st.st_mode):
-            raise DEMError(f"DEM {p} is a directory")
-        if not stat.S_ISREG(st.st_mode):  # a FIFO would block GDAL forever, a device is no raster
-            raise DEMError(f"DEM {p} is not a regular file")
+        regular_file(path, "DEM file", DEMError)
     try:
         with warnings.catch_warnings(), rasterio.Env(**_network_limits()):
             warnings.simplefilter("ignore")  # GDAL's NotGeoreferencedWarning: handled below

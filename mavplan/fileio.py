@@ -41,10 +41,9 @@ MAX_NESTING = 64
 # ----------------------------------------------------------------------------- reading
 
 
-def read_text(
-    path: str | Path, what: str, error: type[InputError] = InputError, max_bytes: int = MAX_FILE_BYTES
-) -> str:
-    """The text of a user's file, or ``error`` with a one-line message (``what`` names the file's role)."""
+def regular_file(path: str | Path, what: str, error: type[InputError] = InputError) -> os.stat_result:
+    """The ``stat`` of a user's file, which must exist and be a regular file (a FIFO would block a
+    read for ever, a device has no end); else ``error`` with one line (``what`` names its role)."""
     p = Path(path)
     try:
         st = p.stat()
@@ -56,6 +55,15 @@ def read_text(
         raise error(f"{what} {p} is a directory")
     if not stat.S_ISREG(st.st_mode):
         raise error(f"{what} {p} is not a regular file")
+    return st
+
+
+def read_text(
+    path: str | Path, what: str, error: type[InputError] = InputError, max_bytes: int = MAX_FILE_BYTES
+) -> str:
+    """The text of a user's file, or ``error`` with a one-line message (``what`` names the file's role)."""
+    p = Path(path)
+    st = regular_file(p, what, error)
     if st.st_size > max_bytes:
         raise error(f"{what} {p} is {_mb(st.st_size)}; at most {_mb(max_bytes)} is read")
     try:
