@@ -129,9 +129,15 @@ def test_frames_and_end_actions(tmp_path, dems):
 
 
 def test_demo_runs_without_a_dem(tmp_path):
+    import tempfile
+
     out = tmp_path / "demo.waypoints"
+    before = set(Path(tempfile.gettempdir()).glob("mavplan-*"))
     r = run("plan", "--out", out)
     assert r.exit_code == 0, r.output
+    # the demo DEM lives in memory (/vsimem/): no temporary folder is made, none can be left
+    assert set(Path(tempfile.gettempdir()).glob("mavplan-*")) == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["demo.waypoints"]
     assert "demo" in r.output and "Jacksboro" in r.output
     items = read_wpl(out)
     assert 36.4 < items[0].lat_deg < 36.8 and -84.5 < items[0].lon_deg < -84.0
