@@ -16,7 +16,7 @@ model makes the mission fail) and follows what a fixed-wing aircraft flies:
 * loiter circles (the radius ArduPlane flies, never tighter than R), and RTL's return to
   home at RTL_ALTITUDE (also where the mission ends on an item that completes);
 * a landing approach keeps as much clearance as its height above the touchdown point (at
-  most the full clearance), down to :data:`LANDING_FINAL_M` above it (below that a DEM
+  most the full clearance), down to ``flightpath.LANDING_FINAL_M`` above it (below that a DEM
   cannot judge a landing), and may not sink faster than the sink gradient;
 * the length of each leg inside danger zones, which must be zero.
 
@@ -31,19 +31,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from . import flightpath as fp
 from .fileio import shown
 from .flight import FlownPoint, resolve_mission
-from .kernel import turn_room
 from .mission import MissionItem
 from .terrain import TerrainGrid
 from .vehicle import VehicleLimits
-from .zones import zone_fractions
-
-#: A turn needing this much room is a reversal (``kernel.turn_room`` gives 1e7 R for one).
-REVERSAL_M = 1e6
-#: The last metres of height of a landing approach, not judged against the DEM (SRTM-class
-#: heights are good to about this much; the flare and the runway are the pilot's).
-LANDING_FINAL_M = 15.0
 
 
 @dataclass
@@ -187,99 +180,34 @@ def check_mission(
         return result
     seqs = [p.seq for p in at]
     lims = [p.limits for p in at]
-    # a turn is flown partly before a speed change listed at the next waypoint takes hold
-    turn_radius = [max(lims[j].turn_radius_m, lims[min(j + 1, len(lims) - 1)].turn_radius_m) for j in range(len(lims))]
-
-    takeoff_run = 0.0
-    if kinds[0] in ("takeoff", "start"):
-        first = np.array([flown[0][0], flown[0][1], flown[0][2]])
-        takeoff_run = max(first[2] - home_m[2], 0.0) / lims[0].climb_gradient
-        result.climb_out_clearance_m = _climb_out(terrain, home_m, first, flown[1][:3], takeoff_run)
-        if result.climb_out_clearance_m < 0:
-            result.problems.append(
-                f"the climb-out from home meets terrain {-result.climb_out_clearance_m:.0f} m above the "
-                f"{100 * lims[0].climb_gradient:.0f} % climb"
-            )
-
-    # turn room at each interior point
-    rooms = [takeoff_run] + [0.0] * (len(flown) - 1)
-    for j in range(1, len(flown) - 1):
-        u, v = flown[j][:2] - flown[j - 1][:2], flown[j + 1][:2] - flown[j][:2]
-        nu, nv = np.hypot(*u), np.hypot(*v)
-        if nu == 0 or nv == 0 or kinds[j] == "landing" or radii[j] > 0:
-            continue  # a loiter turns on its circle (checked below), whatever the legs' directions
-        if kinds[j + 1] == "rtl":  # RTL mode turns for home on a circle: checked as one, below
-            radii[j] = lims[j].turn_radius_m
-            continue
-        ux, uy, vx, vy = u[0] / nu, u[1] / nu, v[0] / nv, v[1] / nv
-        if at[j].accept_given:  # an item's own acceptance radius is used in full, whatever the angle
-            rooms[j] = max(turn_room(ux, uy, vx, vy, turn_radius[j], 0.0), at[j].accept_m)
-        else:
-            rooms[j] = turn_room(ux, uy, vx, vy, turn_radius[j], at[j].accept_m)
-
-    step_m = terrain.cell_m / 4
-    for j in range(len(flown) - 1):
-        a = np.array([flown[j][0], flown[j][1], flown[j][3]])  # leaves at z_out
-        b = np.array([flown[j + 1][0], flown[j + 1][1], flown[j + 1][2]])  # arrives at z_in
+    table, climb_out = judge_flight(terrain, flown, at, kinds, radii, home_m, zones_m, clearance_m)
+    result.climb_out_clearance_m = climb_out
+    if kinds[0] in ("takeoff", "start") and climb_out < 0:
+        result.problems.append(
+            f"the climb-out from home meets terrain {-climb_out:.0f} m above the "
+            f"{100 * lims[0].climb_gradient:.0f} % climb"
+        )
+    for j, row in enumerate(table):
         kind = {"rtl": "rtl", "landing": "landing"}.get(kinds[j + 1], "leg")
-        leg = Leg(j + 1, kind, seqs[j], seqs[j + 1], a, b)
-        leg.run_m = float(np.hypot(*(b[:2] - a[:2])))
-        flown_run = max(leg.run_m - (takeoff_run if j == 0 else 0.0), 0.0)
-        dz = float(b[2] - a[2])
-        leg.gradient = dz / flown_run if flown_run > 0 else (math.inf if dz else 0.0) * np.sign(dz)
-        leg.gradient_limit = lims[j + 1].climb_gradient if dz > 0 else lims[j + 1].sink_gradient
-        leg.turn_needed_m = rooms[j + 1]
-        leg.turn_room_m = leg.run_m - rooms[j]
-        if len(zones_m):
-            leg.zone_m = float(zone_fractions(a[None, :2], b[None, :2], zones_m).sum() * np.linalg.norm(b - a))
-        start = a if j else _point_along(a, b, takeoff_run, a[2])
-        pts = _samples(start, b, step_m)
+        leg = Leg(j + 1, kind, seqs[j], seqs[j + 1], flown[j][[0, 1, 3]], flown[j + 1][[0, 1, 2]])
+        leg.run_m, leg.gradient_limit = row[fp.RUN], row[fp.GRADIENT_LIMIT]
+        g = row[fp.GRADIENT]
+        leg.gradient = g if abs(g) < 1e299 else math.copysign(math.inf, g)
+        leg.turn_needed_m, leg.turn_room_m = row[fp.TURN_NEEDED], row[fp.TURN_ROOM]
+        leg.min_clearance_m = row[fp.MIN_CLEARANCE]
+        leg.lowest_at_m = (row[fp.LOWEST_X], row[fp.LOWEST_Y])
+        leg.shortfall_m, leg.short_clearance_m, leg.short_needed_m = (
+            row[fp.SHORTFALL],
+            row[fp.SHORT_CLEARANCE],
+            row[fp.SHORT_NEEDED],
+        )
+        leg.zone_m, leg.off_dem = row[fp.ZONE], bool(row[fp.OFF_DEM])
+        result.legs.append(leg)
         if kind == "landing":
-            # as much clearance as the approach's height above touchdown (at most the full
-            # clearance); its last LANDING_FINAL_M are below what a DEM can judge
-            height = pts[:, 2] - b[2]
-            judged = height >= LANDING_FINAL_M
-            if judged.any():
-                _clearance(terrain, leg, pts[judged], np.minimum(clearance_m, height[judged]))
             result.notes.append(
-                f"the last {LANDING_FINAL_M:g} m of height of the landing approach (leg {leg.index}) are not judged "
+                f"the last {fp.LANDING_FINAL_M:g} m of height of the landing approach (leg {leg.index}) are not judged "
                 "at the DEM's resolution"
             )
-        else:
-            _clearance(terrain, leg, pts, clearance_m)
-        result.legs.append(leg)
-
-    # each turn, at the lowest of the altitudes it joins: the fillet arc of R where that is
-    # where the turn starts, else the corner ArduPlane cuts from its early turn (WP_RADIUS or
-    # the item's acceptance radius): the triangle between the switch point, the waypoint and
-    # the point as far down the next leg. The loiter circles, never tighter than R. All also
-    # for zones.
-    for j in range(1, len(flown) - 1):
-        a3 = np.array([flown[j - 1][0], flown[j - 1][1], flown[j - 1][3]])
-        w3 = np.array([flown[j][0], flown[j][1], min(flown[j][2], flown[j][3])])
-        b3 = np.array([flown[j + 1][0], flown[j + 1][1], flown[j + 1][2]])
-        leg = result.legs[j - 1]
-        region = _cut_corner(a3, w3, b3, rooms[j], turn_radius[j], step_m)
-        if region is not None:
-            corner, triangle = region
-            _clearance(terrain, leg, corner, clearance_m)
-            leg.zone_m += _corner_zone_m(triangle, zones_m)
-            continue
-        arc = _fillet(a3, w3, b3, turn_radius[j], step_m)
-        if arc is not None:
-            _clearance(terrain, leg, arc, clearance_m)
-            leg.zone_m += _zone_length(arc, zones_m, step_m)
-    for j, radius in enumerate(radii):
-        if radius > 0:
-            centre = np.array([flown[j][0], flown[j][1], min(flown[j][2], flown[j][3])])
-            r = max(radius, lims[j].turn_radius_m)
-            target = result.legs[j - 1] if j else result.legs[0]
-            if not terrain.centre_bounds.expand(terrain.cell_m / 2).contains_disc(centre[0], centre[1], r):
-                target.off_dem = True  # no need to sample a circle that leaves the grid
-                continue
-            circle = _circle(centre, r, step_m)
-            _clearance(terrain, target, circle, clearance_m)
-            target.zone_m += _zone_length(circle, zones_m, step_m)
 
     for leg in result.legs:
         name = f"leg {leg.index}"
@@ -302,7 +230,7 @@ def check_mission(
             result.problems.append(
                 f"{name} {what} at {100 * abs(leg.gradient):.0f} % (limit {100 * leg.gradient_limit:.0f} %)"
             )
-        if not leg.turn_ok and leg.turn_needed_m >= REVERSAL_M:
+        if not leg.turn_ok and leg.turn_needed_m >= fp.REVERSAL_M:
             result.problems.append(f"{name} ends in a reversal (a hairpin) that no leg has room to turn in")
         elif not leg.turn_ok:
             need = leg.run_m - leg.turn_room_m + leg.turn_needed_m
@@ -313,150 +241,44 @@ def check_mission(
     return result
 
 
-def _zone_length(pts: np.ndarray, zones_m: np.ndarray, step_m: float) -> float:
-    """About how much of a sampled curve lies inside the zones (samples inside times the step)."""
-    if not len(zones_m):
-        return 0.0
-    d = np.hypot(pts[:, None, 0] - zones_m[None, :, 0], pts[:, None, 1] - zones_m[None, :, 1])
-    return float((d < zones_m[None, :, 2] / 2).any(axis=1).sum() * step_m)
+_KINDS = {
+    "start": fp.START,
+    "takeoff": fp.TAKEOFF,
+    "wp": fp.WAYPOINT,
+    "loiter": fp.LOITER,
+    "continue": fp.CONTINUE,
+    "rtl": fp.RTL,
+    "landing": fp.LANDING,
+}
 
 
-def _point_along(a: np.ndarray, b: np.ndarray, run_m: float, z: float) -> np.ndarray:
-    d = b[:2] - a[:2]
-    n = np.hypot(*d)
-    f = min(run_m / n, 1.0) if n > 0 else 0.0
-    return np.array([a[0] + d[0] * f, a[1] + d[1] * f, z])
-
-
-def _samples(a: np.ndarray, b: np.ndarray, step_m: float) -> np.ndarray:
-    n = max(int(np.ceil(np.hypot(*(b[:2] - a[:2])) / step_m)), 1)
-    t = np.linspace(0.0, 1.0, n + 1)[:, None]
-    return a + t * (b - a)
-
-
-def _clearance(terrain: TerrainGrid, leg: Leg, pts: np.ndarray, needed_m) -> None:
-    """Fold the clearance of ``pts`` over the highest nearby cell into ``leg``.
-
-    ``needed_m`` (a number, or one per point) is the clearance each point must keep: the
-    leg records its lowest clearance and where it falls shortest of the need.
-    """
-    col, row = terrain.fractional_index(pts[:, 0], pts[:, 1])
-    rows, cols = terrain.shape
-    on_grid = (col >= -0.5) & (col <= cols - 0.5) & (row >= -0.5) & (row <= rows - 0.5)
-    if not on_grid.all() or (
-        terrain.known is not None
-        and not terrain.known[
-            np.clip(np.round(row).astype(int), 0, rows - 1), np.clip(np.round(col).astype(int), 0, cols - 1)
-        ].all()
-    ):
-        leg.off_dem = True
-    ground = terrain.highest_near(pts[:, 0], pts[:, 1])
-    clearance = pts[:, 2] - ground
-    k = int(np.argmin(clearance))
-    if clearance[k] < leg.min_clearance_m:
-        leg.min_clearance_m = float(clearance[k])
-        leg.lowest_at_m = (float(pts[k, 0]), float(pts[k, 1]))
-    needed = np.broadcast_to(np.asarray(needed_m, float), clearance.shape)
-    short = needed - clearance
-    k = int(np.argmax(short))
-    if short[k] > leg.shortfall_m:
-        leg.shortfall_m = float(short[k])
-        leg.short_clearance_m, leg.short_needed_m = float(clearance[k]), float(needed[k])
-
-
-def _climb_out(terrain: TerrainGrid, home: np.ndarray, start: np.ndarray, towards: np.ndarray, run_m: float) -> float:
-    """Lowest height of the climb-out line above the terrain (bilinear), past the first cell."""
-    if run_m <= terrain.cell_m:
-        return math.inf
-    end = _point_along(start, towards, run_m, start[2])
-    pts = _samples(np.array([home[0], home[1], home[2]]), end, terrain.cell_m / 4)
-    far = np.hypot(pts[:, 0] - home[0], pts[:, 1] - home[1]) > terrain.cell_m
-    if not far.any():
-        return math.inf
-    pts = pts[far]
-    return float((pts[:, 2] - terrain.height_at(pts[:, 0], pts[:, 1])).min())
-
-
-def _fillet(a: np.ndarray, w: np.ndarray, b: np.ndarray, radius: float, step_m: float) -> np.ndarray | None:
-    """Points of the arc of ``radius`` tangent to legs a-w and w-b (None for a straight or degenerate turn)."""
-    u, v = w[:2] - a[:2], b[:2] - w[:2]
-    nu, nv = np.hypot(*u), np.hypot(*v)
-    if nu == 0 or nv == 0:
-        return None
-    u, v = u / nu, v / nv
-    cross, dot = u[0] * v[1] - u[1] * v[0], float(u @ v)
-    theta = math.atan2(abs(cross), dot)
-    if theta < 1e-3 or theta > math.pi - 1e-3:
-        return None
-    d = radius * math.tan(theta / 2)
-    if d > min(nu, nv):
-        d = min(nu, nv)  # the turn does not fit (reported apart); still check the ground under it
-    p_in = w[:2] - u * d
-    side = 1.0 if cross > 0 else -1.0
-    normal = np.array([-u[1], u[0]]) * side
-    centre = p_in + normal * (d / math.tan(theta / 2))
-    r = np.hypot(*(p_in - centre))
-    n = max(int(np.ceil(r * theta / step_m)), 2)
-    ang0 = math.atan2(p_in[1] - centre[1], p_in[0] - centre[0])
-    ang = ang0 + side * theta * np.linspace(0.0, 1.0, n + 1)
-    z_in = w[2] + (a[2] - w[2]) * (d / nu)
-    z_out = w[2] + (b[2] - w[2]) * (d / nv)
-    z = z_in + (z_out - z_in) * np.linspace(0.0, 1.0, n + 1)
-    return np.column_stack([centre[0] + r * np.cos(ang), centre[1] + r * np.sin(ang), z])
-
-
-def _cut_corner(a, w, b, room_m: float, radius: float, step_m: float):
-    """The corner an early turn cuts: points filling it and its triangle; None where the fillet rules.
-
-    ArduPlane switches to the next leg ``room_m`` before the waypoint and converges on it:
-    its path stays in the triangle (switch point, waypoint, the point ``room_m`` down the
-    next leg). Where the fillet of ``radius`` starts at least as early, the fillet is flown.
-    The points are at the lowest altitude of the triangle's corners.
-    """
-    u, v = w[:2] - a[:2], b[:2] - w[:2]
-    nu, nv = np.hypot(*u), np.hypot(*v)
-    if nu == 0 or nv == 0 or room_m <= 0:
-        return None
-    u, v = u / nu, v / nv
-    theta = math.atan2(abs(u[0] * v[1] - u[1] * v[0]), float(u @ v))
-    if theta < 1e-3 or theta > math.pi - 1e-3 or room_m <= radius * math.tan(theta / 2) + 1e-6:
-        return None
-    d_in, d_out = min(room_m, nu), min(room_m, nv)
-    p_in, p_out = w[:2] - u * d_in, w[:2] + v * d_out
-    n = max(int(np.ceil(max(d_in, d_out) / step_m)), 2)
-    s, t = (g.ravel() for g in np.meshgrid(np.linspace(0, 1, n + 1), np.linspace(0, 1, n + 1)))
-    keep = s + t <= 1 + 1e-12
-    xy = p_in + s[keep, None] * (w[:2] - p_in) + t[keep, None] * (p_out - p_in)
-    z_in = w[2] + (a[2] - w[2]) * d_in / nu
-    z_out = w[2] + (b[2] - w[2]) * d_out / nv
-    z = min(float(w[2]), float(z_in), float(z_out))
-    return np.column_stack([xy, np.full(len(xy), z)]), np.array([p_in, w[:2], p_out])
-
-
-def _corner_zone_m(triangle: np.ndarray, zones_m: np.ndarray) -> float:
-    """How far a cut corner reaches into zones: its chord's length inside them, plus any zone wholly in it.
-
-    The other two sides lie on the legs, which are judged with the legs.
-    """
-    if not len(zones_m):
-        return 0.0
-    p_in, w, p_out = triangle
-    chord = float(zone_fractions(p_in[None], p_out[None], zones_m).sum() * np.hypot(*(p_out - p_in)))
-    # a zone whose centre is in the triangle is entered by any path through it
-    centres = zones_m[:, :2]
-
-    def side(p, q):
-        return (q[0] - p[0]) * (centres[:, 1] - p[1]) - (q[1] - p[1]) * (centres[:, 0] - p[0])
-
-    d1, d2, d3 = side(p_in, w), side(w, p_out), side(p_out, p_in)
-    within = ((d1 >= 0) & (d2 >= 0) & (d3 >= 0)) | ((d1 <= 0) & (d2 <= 0) & (d3 <= 0))
-    return chord + float(zones_m[within, 2].sum())
-
-
-def _circle(centre: np.ndarray, radius: float, step_m: float) -> np.ndarray:
-    n = max(int(np.ceil(2 * math.pi * radius / step_m)), 8)
-    ang = np.linspace(0.0, 2 * math.pi, n, endpoint=False)
-    return np.column_stack([centre[0] + radius * np.cos(ang), centre[1] + radius * np.sin(ang), np.full(n, centre[2])])
+def judge_flight(terrain: TerrainGrid, flown, at, kinds, radii, home_m, zones_m, clearance_m: float):
+    """:func:`mavplan.flightpath.evaluate_flight` of a flown polyline: its per-leg table and the climb-out."""
+    n = len(flown)
+    lims = [p.limits for p in at]
+    # a turn is flown partly before a speed change listed at the next waypoint takes hold
+    turn_r = np.array([max(lims[j].turn_radius_m, lims[min(j + 1, n - 1)].turn_radius_m) for j in range(n)])
+    table = np.zeros((max(n - 1, 0), fp.N_FIELDS))
+    m, k = terrain.dual
+    climb_out = fp.evaluate_flight(
+        np.ascontiguousarray(np.array(flown, float)),
+        np.array(radii, float),
+        turn_r,
+        np.array([p.accept_m for p in at], float),
+        np.array([p.accept_given for p in at], bool),
+        np.array([_KINDS[kd] for kd in kinds], np.int64),
+        np.array([lim.climb_gradient for lim in lims], float),
+        np.array([lim.sink_gradient for lim in lims], float),
+        np.asarray(home_m, float),
+        m,
+        k,
+        terrain.heights_m,
+        terrain.grid,
+        float(clearance_m),
+        np.ascontiguousarray(zones_m, float).reshape(-1, 3),
+        table,
+    )
+    return table, float(climb_out)
 
 
 def terrain_around(

@@ -94,6 +94,7 @@ class TerrainGrid:
     #: True where the height came from the DEM (not filled, not a wall).
     known: np.ndarray | None = None
     _ceiling_m: np.ndarray | None = field(default=None, init=False, repr=False)
+    _dual: tuple | None = field(default=None, init=False, repr=False)
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -121,6 +122,20 @@ class TerrainGrid:
         if self._ceiling_m is None:
             self._ceiling_m = max_3x3(self.heights_m)
         return self._ceiling_m
+
+    @property
+    def dual(self) -> tuple[np.ndarray, np.ndarray]:
+        """The ground between cell centres and where it is known (:func:`mavplan.flightpath.dual_surface`)."""
+        if self._dual is None:
+            from .flightpath import dual_surface
+
+            self._dual = dual_surface(self.heights_m, self.known)
+        return self._dual
+
+    @property
+    def grid(self) -> np.ndarray:
+        """``(x0, y0, cell)``, how the compiled geometry places the grid."""
+        return np.array([self.x0_m, self.y0_m, self.cell_m])
 
     def fractional_index(self, x_m, y_m):
         """Return ``(col, row)`` as floats; integer values are cell centres."""

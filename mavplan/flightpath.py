@@ -1,0 +1,479 @@
+"""The one geometry of a flown path, compiled: what the cost's penalty terms and ``check`` both judge.
+
+A flown path is a polyline of points (``x, y, z_in, z_out``: the aircraft arrives at ``z_in``
+and leaves at ``z_out``, e.g. after climbing in a loiter), each with what is done there: a
+loiter radius, the turn radius and turn-start distance in force, a kind (takeoff, waypoint,
+loiter, RTL, landing). :func:`evaluate_flight` follows it as ArduPlane flies it:
+
+* the climb-out from home (on the ground) along the first leg at the climb gradient: it
+  must stay above the terrain (bilinear) beyond the first cell;
+* every leg, whole, with its altitude linear between its ends;
+* every turn: the fillet arc of the turn radius, or, where the autopilot starts the turn
+  earlier (WP_RADIUS or an item's acceptance radius), the corner it cuts: the triangle from
+  the switch point to as far down the next leg;
+* every loiter circle (never tighter than the turn radius), and the circle RTL mode turns
+  home on;
+* a landing approach, whose clearance tapers with its height above touchdown and which is
+  not judged over its last metres.
+
+The ground under a point is the **highest of the four cells whose centres surround it**
+(:func:`dual_surface`). A leg or chord is judged *exactly* against it: every square between
+four cell centres that it crosses is visited (a supercover walk), at the lowest altitude the
+leg has in that square; a cut corner against every square the triangle touches. Arcs and
+circles are chords a quarter of a cell long (sagitta under 0.15 m for a 49 m radius and
+30 m cells). Danger zones: the 3D length of legs inside them, the chords of arcs and
+circles, a corner's chord, and any zone lying inside a corner.
+
+Per leg it reports what ``check`` prints and the cost needs (:data:`LEG_FIELDS`).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+#: kinds of flown points
+START, TAKEOFF, WAYPOINT, LOITER, CONTINUE, RTL, LANDING = 0, 1, 2, 3, 4, 5, 6
+#: a turn needing this much room is a reversal (a hairpin: no room is enough)
+REVERSAL_M = 1e6
+#: the last metres of height of a landing approach, not judged against the DEM (SRTM-class
+#: heights are good to about this much; the flare and the runway are the pilot's)
+LANDING_FINAL_M = 15.0
+
+#: columns of :func:`evaluate_flight`'s per-leg table
+LEG_FIELDS = (
+    "run_m",
+    "gradient",
+    "gradient_limit",
+    "turn_needed_m",
+    "turn_room_m",
+    "shortfall_m",
+    "short_clearance_m",
+    "short_needed_m",
+    "min_clearance_m",
+    "lowest_x_m",
+    "lowest_y_m",
+    "zone_m",
+    "off_dem",
+    "under_m",
+    "length_m",
+)
+N_FIELDS = len(LEG_FIELDS)
+(
+    RUN,
+    GRADIENT,
+    GRADIENT_LIMIT,
+    TURN_NEEDED,
+    TURN_ROOM,
+    SHORTFALL,
+    SHORT_CLEARANCE,
+    SHORT_NEEDED,
+    MIN_CLEARANCE,
+    LOWEST_X,
+    LOWEST_Y,
+    ZONE,
+    OFF_DEM,
+    UNDER,
+    LENGTH,
+) = range(N_FIELDS)
+
+
+def dual_surface(heights: np.ndarray, known: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+    """The ground between cell centres: square ``(i, j)`` spans rows ``[i-1, i)`` and columns
+    ``[j-1, j)`` in cell-centre index units and holds the highest of its four cells (edges
+    repeated outward); ``known`` squares have all four cells from the DEM."""
+    h = np.pad(np.asarray(heights, np.float64), 1, mode="edge")
+    m = np.maximum(np.maximum(h[:-1, :-1], h[1:, :-1]), np.maximum(h[:-1, 1:], h[1:, 1:]))
+    k = np.ones(heights.shape, bool) if known is None else np.asarray(known, bool)
+    kp = np.pad(k, 1, mode="edge")
+    kk = kp[:-1, :-1] & kp[1:, :-1] & kp[:-1, 1:] & kp[1:, 1:]
+    return np.ascontiguousarray(m, np.float32), np.ascontiguousarray(kk)
+
+
+@njit(cache=True, nogil=True)
+def turn_room(ux, uy, vx, vy, radius, wp_radius):
+    """Distance before a waypoint at which the aircraft leaves the polyline to turn from
+    direction u to direction v (unit vectors): the fillet ``R tan(theta / 2)``, or ArduPlane's
+    early turn ``WP_RADIUS * min(theta / 90 deg, 1)`` (AP_L1_Control::turn_distance) if larger."""
+    cross = ux * vy - uy * vx
+    dot = ux * vx + uy * vy
+    theta = np.arctan2(abs(cross), dot)
+    tan_half = abs(cross) / (1.0 + dot) if dot > -1.0 + 1e-12 else 1e7  # a hairpin: no room is enough
+    return max(radius * tan_half, wp_radius * min(theta / (0.5 * np.pi), 1.0))
+
+
+@njit(cache=True, nogil=True)
+def zone_fraction(ax, ay, bx, by, zx, zy, radius):
+    """Fraction of the horizontal segment a-b inside the circle (1 or 0 for a segment on the spot)."""
+    dx, dy = bx - ax, by - ay
+    fx, fy = ax - zx, ay - zy
+    qa = dx * dx + dy * dy
+    qc = fx * fx + fy * fy - radius * radius
+    if qa <= 0.0:
+        return 1.0 if qc < 0.0 else 0.0
+    qb = 2.0 * (fx * dx + fy * dy)
+    disc = qb * qb - 4.0 * qa * qc
+    if disc <= 0.0:
+        return 0.0
+    root = np.sqrt(disc)
+    t1 = min(max((-qb - root) / (2.0 * qa), 0.0), 1.0)
+    t2 = min(max((-qb + root) / (2.0 * qa), 0.0), 1.0)
+    return t2 - t1
+
+
+@njit(cache=True, nogil=True)
+def _zone_length(ax, ay, bx, by, length, zones):
+    inside = 0.0
+    for q in range(zones.shape[0]):
+        inside += zone_fraction(ax, ay, bx, by, zones[q, 0], zones[q, 1], zones[q, 2] / 2.0) * length
+    return inside
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _square(m, i, j):
+    rows, cols = m.shape
+    return min(max(i, 0), rows - 1), min(max(j, 0), cols - 1)
+
+
+@njit(cache=True, nogil=True)
+def _judge(leg, ground, known, z, needed, x, y):
+    """Fold one place (ground, its altitude, the clearance it needs) into a leg's row."""
+    clearance = z - ground
+    if clearance < leg[MIN_CLEARANCE]:
+        leg[MIN_CLEARANCE] = clearance
+        leg[LOWEST_X] = x
+        leg[LOWEST_Y] = y
+    short = needed - clearance
+    if short > leg[SHORTFALL]:
+        leg[SHORTFALL] = short
+        leg[SHORT_CLEARANCE] = clearance
+        leg[SHORT_NEEDED] = needed
+    if not known:
+        leg[OFF_DEM] = 1.0
+    return short > 1e-6
+
+
+@njit(cache=True, nogil=True)
+def walk_segment(leg, m, k, grid, ax, ay, az, bx, by, bz, clearance, taper_z, floor_h):
+    """Judge the straight segment a-b exactly against the dual surface ``m`` (known ``k``).
+
+    ``grid`` is ``(x0, y0, cell)``. Every square the segment crosses is judged at the
+    segment's lowest altitude there. With ``taper_z`` finite (a landing), the clearance
+    needed is the height above ``taper_z`` (at most ``clearance``), and the part lower than
+    ``floor_h`` above it is not judged. Returns the length under the needed clearance.
+    """
+    x0, y0, cell = grid[0], grid[1], grid[2]
+    c0, r0 = (ax - x0) / cell - 0.5, (y0 - ay) / cell - 0.5
+    c1, r1 = (bx - x0) / cell - 0.5, (y0 - by) / cell - 0.5
+    dc, dr, dz = c1 - c0, r1 - r0, bz - az
+    length = np.sqrt((bx - ax) ** 2 + (by - ay) ** 2 + dz * dz)
+    tapered = taper_z > -1e300
+    t_lo, t_hi = 0.0, 1.0
+    if tapered:  # only where the segment is at least floor_h above touchdown
+        h_a, h_b = az - taper_z, bz - taper_z
+        if h_a < floor_h and h_b < floor_h:
+            return 0.0
+        if h_a < floor_h:
+            t_lo = (floor_h - h_a) / (h_b - h_a)
+        elif h_b < floor_h:
+            t_hi = (floor_h - h_a) / (h_b - h_a)
+    j = int(np.floor(c0)) + 1
+    i = int(np.floor(r0)) + 1
+    step_j = 1 if dc > 0 else -1
+    step_i = 1 if dr > 0 else -1
+    big = 1e300
+    if dc != 0.0:
+        next_c = np.floor(c0) + 1.0 if dc > 0 else np.floor(c0)
+        t_max_c = (next_c - c0) / dc
+        t_delta_c = 1.0 / abs(dc)
+    else:
+        t_max_c, t_delta_c = big, big
+    if dr != 0.0:
+        next_r = np.floor(r0) + 1.0 if dr > 0 else np.floor(r0)
+        t_max_r = (next_r - r0) / dr
+        t_delta_r = 1.0 / abs(dr)
+    else:
+        t_max_r, t_delta_r = big, big
+    t = 0.0
+    under = 0.0
+    for _ in range(1_000_000):
+        t_next = min(t_max_c, t_max_r, 1.0)
+        lo, hi = max(t, t_lo), min(t_next, t_hi)
+        if hi >= lo:
+            si, sj = _square(m, i, j)
+            ground = m[si, sj]
+            z_lo, z_hi = az + dz * lo, az + dz * hi
+            zmin = min(z_lo, z_hi)
+            tm = lo if z_lo <= z_hi else hi
+            needed = min(clearance, zmin - taper_z) if tapered else clearance
+            if _judge(leg, ground, k[si, sj], zmin, needed, ax + (bx - ax) * tm, ay + (by - ay) * tm):
+                under += (hi - lo) * length
+        if t_next >= 1.0:
+            break
+        if t_max_c < t_max_r:
+            j += step_j
+            t = t_max_c
+            t_max_c += t_delta_c
+        else:
+            i += step_i
+            t = t_max_r
+            t_max_r += t_delta_r
+    return under
+
+
+@njit(cache=True, nogil=True)
+def _on_grid(grid, shape, x, y):
+    """Within the DEM grid (cell centres grown by half a cell): beyond it the DEM says nothing.
+
+    ``shape`` is the dual surface's, one more than the grid's each way.
+    """
+    x0, y0, cell = grid[0], grid[1], grid[2]
+    col, row = (x - x0) / cell - 0.5, (y0 - y) / cell - 0.5
+    return -0.5 <= col <= shape[1] - 1.5 and -0.5 <= row <= shape[0] - 1.5
+
+
+@njit(cache=True, nogil=True)
+def _walk(leg, m, k, grid, ax, ay, az, bx, by, bz, clearance, taper_z, floor_h):
+    if not (_on_grid(grid, m.shape, ax, ay) and _on_grid(grid, m.shape, bx, by)):
+        leg[OFF_DEM] = 1.0
+    return walk_segment(leg, m, k, grid, ax, ay, az, bx, by, bz, clearance, taper_z, floor_h)
+
+
+@njit(cache=True, nogil=True)
+def _arc(leg, m, k, grid, zones, cx, cy, r, ang0, sweep, z0, z1, clearance):
+    """Judge an arc (centre, radius, start angle, signed sweep) as chords a quarter cell long."""
+    step = grid[2] / 4.0
+    n = max(int(np.ceil(r * abs(sweep) / step)), 2)
+    under = 0.0
+    px, py, pz = cx + r * np.cos(ang0), cy + r * np.sin(ang0), z0
+    for s in range(1, n + 1):
+        f = s / n
+        ang = ang0 + sweep * f
+        qx, qy, qz = cx + r * np.cos(ang), cy + r * np.sin(ang), z0 + (z1 - z0) * f
+        under += _walk(leg, m, k, grid, px, py, pz, qx, qy, qz, clearance, -1e301, 0.0)
+        leg[ZONE] += _zone_length(px, py, qx, qy, np.sqrt((qx - px) ** 2 + (qy - py) ** 2), zones)
+        px, py, pz = qx, qy, qz
+    return under
+
+
+@njit(cache=True, nogil=True)
+def _fillet(leg, m, k, grid, zones, ax, ay, az, wx, wy, wz, bx, by, bz, radius, clearance):
+    """The fillet arc of ``radius`` tangent to legs a-w and w-b (skipped for a straight or reversing turn)."""
+    ux, uy, vx, vy = wx - ax, wy - ay, bx - wx, by - wy
+    nu, nv = np.sqrt(ux * ux + uy * uy), np.sqrt(vx * vx + vy * vy)
+    if nu == 0.0 or nv == 0.0:
+        return 0.0
+    ux, uy, vx, vy = ux / nu, uy / nu, vx / nv, vy / nv
+    cross, dot = ux * vy - uy * vx, ux * vx + uy * vy
+    theta = np.arctan2(abs(cross), dot)
+    if theta < 1e-3 or theta > np.pi - 1e-3:
+        return 0.0
+    d = min(radius * np.tan(theta / 2.0), nu, nv)  # a turn that does not fit: its ground is judged anyway
+    px, py = wx - ux * d, wy - uy * d
+    side = 1.0 if cross > 0.0 else -1.0
+    cx = px - uy * side * (d / np.tan(theta / 2.0))
+    cy = py + ux * side * (d / np.tan(theta / 2.0))
+    r = np.sqrt((px - cx) ** 2 + (py - cy) ** 2)
+    ang0 = np.arctan2(py - cy, px - cx)
+    z0 = wz + (az - wz) * (d / nu)
+    z1 = wz + (bz - wz) * (d / nv)
+    return _arc(leg, m, k, grid, zones, cx, cy, r, ang0, side * theta, z0, z1, clearance)
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _edge(px, py, qx, qy, x, y):
+    return (qx - px) * (y - py) - (qy - py) * (x - px)
+
+
+@njit(cache=True, nogil=True)
+def _cut_corner(leg, m, k, grid, zones, ax, ay, az, wx, wy, wz, bx, by, bz, room, radius, clearance):
+    """The corner an early turn cuts; False where the fillet starts at least as early (it is flown then).
+
+    ArduPlane switches to the next leg ``room`` before the waypoint and converges on it: its
+    path stays in the triangle (switch point, waypoint, the point ``room`` down the next
+    leg). Every square the triangle touches is judged at the triangle's lowest altitude.
+    """
+    ux, uy, vx, vy = wx - ax, wy - ay, bx - wx, by - wy
+    nu, nv = np.sqrt(ux * ux + uy * uy), np.sqrt(vx * vx + vy * vy)
+    if nu == 0.0 or nv == 0.0 or room <= 0.0:
+        return False, 0.0
+    ux, uy, vx, vy = ux / nu, uy / nu, vx / nv, vy / nv
+    theta = np.arctan2(abs(ux * vy - uy * vx), ux * vx + uy * vy)
+    if theta < 1e-3 or theta > np.pi - 1e-3 or room <= radius * np.tan(theta / 2.0) + 1e-6:
+        return False, 0.0
+    d_in, d_out = min(room, nu), min(room, nv)
+    p_x, p_y = wx - ux * d_in, wy - uy * d_in
+    q_x, q_y = wx + vx * d_out, wy + vy * d_out
+    z = min(wz, wz + (az - wz) * d_in / nu, wz + (bz - wz) * d_out / nv)
+    x0, y0, cell = grid[0], grid[1], grid[2]
+    # the triangle in cell-centre index units, and the squares (unit cells between centres) it touches
+    tc = np.array([(p_x - x0) / cell - 0.5, (wx - x0) / cell - 0.5, (q_x - x0) / cell - 0.5])
+    tr = np.array([(y0 - p_y) / cell - 0.5, (y0 - wy) / cell - 0.5, (y0 - q_y) / cell - 0.5])
+    if not (
+        _on_grid(grid, m.shape, p_x, p_y) and _on_grid(grid, m.shape, wx, wy) and _on_grid(grid, m.shape, q_x, q_y)
+    ):
+        leg[OFF_DEM] = 1.0
+    orient = _edge(tc[0], tr[0], tc[1], tr[1], tc[2], tr[2])
+    n_under, n_all = 0, 0
+    for jj in range(int(np.floor(tc.min())), int(np.floor(tc.max())) + 1):
+        for ii in range(int(np.floor(tr.min())), int(np.floor(tr.max())) + 1):
+            # the unit square [jj, jj+1] x [ii, ii+1] against the triangle: separated by one of its edges?
+            separated = False
+            for e in range(3):
+                px_, py_ = tc[e], tr[e]
+                qx_, qy_ = tc[(e + 1) % 3], tr[(e + 1) % 3]
+                best = -1e300
+                for corner in range(4):
+                    sx = jj + (corner & 1)
+                    sy = ii + (corner >> 1)
+                    best = max(best, _edge(px_, py_, qx_, qy_, sx, sy) * orient)
+                if best < 0.0:
+                    separated = True
+                    break
+            if separated:
+                continue
+            si, sj = _square(m, ii + 1, jj + 1)
+            cxm = x0 + (jj + 1.0) * cell
+            cym = y0 - (ii + 1.0) * cell
+            n_all += 1
+            if _judge(leg, m[si, sj], k[si, sj], z, clearance, cxm, cym):
+                n_under += 1
+    chord = np.sqrt((q_x - p_x) ** 2 + (q_y - p_y) ** 2)
+    leg[ZONE] += _zone_length(p_x, p_y, q_x, q_y, chord, zones)
+    for q in range(zones.shape[0]):  # a zone whose centre is in the triangle is entered by any path through it
+        zx, zy = zones[q, 0], zones[q, 1]
+        d1, d2, d3 = _edge(p_x, p_y, wx, wy, zx, zy), _edge(wx, wy, q_x, q_y, zx, zy), _edge(q_x, q_y, p_x, p_y, zx, zy)
+        if (d1 >= 0 and d2 >= 0 and d3 >= 0) or (d1 <= 0 and d2 <= 0 and d3 <= 0):
+            leg[ZONE] += zones[q, 2]
+    return True, (chord * n_under / n_all if n_all else 0.0)
+
+
+@njit(cache=True, nogil=True)
+def bilinear(h, grid, x, y):
+    """Terrain between cell centres (clamped at the edges): the ground the aircraft takes off from."""
+    x0, y0, cell = grid[0], grid[1], grid[2]
+    rows, cols = h.shape
+    col = min(max((x - x0) / cell - 0.5, 0.0), cols - 1.0)
+    row = min(max((y0 - y) / cell - 0.5, 0.0), rows - 1.0)
+    c0 = min(int(np.floor(col)), cols - 2)
+    r0 = min(int(np.floor(row)), rows - 2)
+    fc, fr = col - c0, row - r0
+    top = h[r0, c0] * (1 - fc) + h[r0, c0 + 1] * fc
+    bottom = h[r0 + 1, c0] * (1 - fc) + h[r0 + 1, c0 + 1] * fc
+    return top * (1 - fr) + bottom * fr
+
+
+@njit(cache=True, nogil=True)
+def climb_out_clearance(h, grid, hx, hy, hz, sx, sy, tx, ty, top_z, run):
+    """Lowest height above the terrain of the climb-out from home (``hx, hy`` on the ground ``hz``)
+    towards ``t`` through ``s`` at home, reaching ``top_z`` after ``run``; the first cell is not judged."""
+    cell = grid[2]
+    if run <= cell:
+        return 1e300
+    dx, dy = tx - sx, ty - sy
+    d = np.sqrt(dx * dx + dy * dy)
+    f = min(run / d, 1.0) if d > 0.0 else 0.0
+    ex, ey = sx + dx * f, sy + dy * f
+    step = cell / 4.0
+    n = max(int(np.ceil(np.sqrt((ex - hx) ** 2 + (ey - hy) ** 2) / step)), 1)
+    lowest = 1e300
+    for s in range(n + 1):
+        u = s / n
+        x, y, z = hx + (ex - hx) * u, hy + (ey - hy) * u, hz + (top_z - hz) * u
+        if np.sqrt((x - hx) ** 2 + (y - hy) ** 2) > cell:
+            lowest = min(lowest, z - bilinear(h, grid, x, y))
+    return lowest
+
+
+@njit(cache=True, nogil=True)
+def evaluate_flight(
+    pts, radius, turn_r, accept, given, kind, climb_g, sink_g, home, m, k, h, grid, clearance, zones, legs
+):
+    """Judge a flown path; fills ``legs`` (one row per leg, :data:`LEG_FIELDS`) and returns the
+    climb-out's lowest height above the terrain (``1e300`` where there is none to judge).
+
+    ``pts`` (F, 4): x, y, z_in, z_out; ``radius``: loiter radius at each point (0: none);
+    ``turn_r``: the turn radius of the turn at each point; ``accept``/``given``: where its
+    turn starts and whether that is an item's own acceptance radius (used in full);
+    ``kind``: :data:`START` ... :data:`LANDING`; ``climb_g``/``sink_g``: the gradients of the
+    leg into each point; ``home``: x, y, ground altitude.
+    """
+    f = pts.shape[0]
+    nl = f - 1
+    for j in range(nl):
+        for q in range(N_FIELDS):
+            legs[j, q] = 0.0
+        legs[j, SHORTFALL] = -1e300
+        legs[j, MIN_CLEARANCE] = 1e300
+        legs[j, SHORT_CLEARANCE] = 1e300
+    radii = radius.copy()
+    takeoff_run = 0.0
+    climb_out = 1e300
+    if nl >= 1 and (kind[0] == TAKEOFF or kind[0] == START):
+        takeoff_run = max(pts[0, 2] - home[2], 0.0) / climb_g[0]
+        climb_out = climb_out_clearance(
+            h, grid, home[0], home[1], home[2], pts[0, 0], pts[0, 1], pts[1, 0], pts[1, 1], pts[0, 2], takeoff_run
+        )
+    # where each turn starts: the climb-out's run at the first point, then each waypoint's room
+    rooms = np.zeros(f)
+    rooms[0] = takeoff_run
+    for j in range(1, f - 1):
+        ux, uy = pts[j, 0] - pts[j - 1, 0], pts[j, 1] - pts[j - 1, 1]
+        vx, vy = pts[j + 1, 0] - pts[j, 0], pts[j + 1, 1] - pts[j, 1]
+        nu, nv = np.sqrt(ux * ux + uy * uy), np.sqrt(vx * vx + vy * vy)
+        if nu == 0.0 or nv == 0.0 or kind[j] == LANDING or radii[j] > 0.0:
+            continue  # a loiter turns on its circle (judged below), whatever the legs' directions
+        if kind[j + 1] == RTL:  # RTL mode turns for home on a circle: judged as one, below
+            radii[j] = turn_r[j]
+            continue
+        ux, uy, vx, vy = ux / nu, uy / nu, vx / nv, vy / nv
+        if given[j]:
+            rooms[j] = max(turn_room(ux, uy, vx, vy, turn_r[j], 0.0), accept[j])
+        else:
+            rooms[j] = turn_room(ux, uy, vx, vy, turn_r[j], accept[j])
+    for j in range(nl):
+        leg = legs[j]
+        ax, ay, az = pts[j, 0], pts[j, 1], pts[j, 3]
+        bx, by, bz = pts[j + 1, 0], pts[j + 1, 1], pts[j + 1, 2]
+        run = np.sqrt((bx - ax) ** 2 + (by - ay) ** 2)
+        leg[RUN] = run
+        leg[LENGTH] = np.sqrt(run * run + (bz - az) ** 2)
+        flown = max(run - (takeoff_run if j == 0 else 0.0), 0.0)
+        dz = bz - az
+        if flown > 0.0:
+            leg[GRADIENT] = dz / flown
+        elif dz != 0.0:
+            leg[GRADIENT] = 1e300 if dz > 0 else -1e300
+        leg[GRADIENT_LIMIT] = climb_g[j + 1] if dz > 0 else sink_g[j + 1]
+        leg[TURN_NEEDED] = rooms[j + 1]
+        leg[TURN_ROOM] = run - rooms[j]
+        leg[ZONE] = _zone_length(ax, ay, bx, by, leg[LENGTH], zones)
+        sx, sy = ax, ay
+        if j == 0 and takeoff_run > 0.0 and run > 0.0:  # flown from where the climb-out ends
+            fr = min(takeoff_run / run, 1.0)
+            sx, sy = ax + (bx - ax) * fr, ay + (by - ay) * fr
+        if kind[j + 1] == LANDING:
+            leg[UNDER] += _walk(leg, m, k, grid, sx, sy, az, bx, by, bz, clearance, bz, LANDING_FINAL_M)
+        else:
+            leg[UNDER] += _walk(leg, m, k, grid, sx, sy, az, bx, by, bz, clearance, -1e301, 0.0)
+    for j in range(1, f - 1):  # each turn: the corner an early turn cuts, else the fillet arc
+        leg = legs[j - 1]
+        ax, ay, az = pts[j - 1, 0], pts[j - 1, 1], pts[j - 1, 3]
+        wx, wy, wz = pts[j, 0], pts[j, 1], min(pts[j, 2], pts[j, 3])
+        bx, by, bz = pts[j + 1, 0], pts[j + 1, 1], pts[j + 1, 2]
+        cut, under = _cut_corner(leg, m, k, grid, zones, ax, ay, az, wx, wy, wz, bx, by, bz, rooms[j], turn_r[j],
+                                 clearance)  # fmt: skip
+        if not cut:
+            under = _fillet(leg, m, k, grid, zones, ax, ay, az, wx, wy, wz, bx, by, bz, turn_r[j], clearance)
+        leg[UNDER] += under
+    for j in range(f):  # the loiter circles, never tighter than the turn radius
+        if radii[j] <= 0.0 or nl == 0:
+            continue
+        leg = legs[j - 1] if j else legs[0]
+        r = max(radii[j], turn_r[j])
+        cx, cy, cz = pts[j, 0], pts[j, 1], min(pts[j, 2], pts[j, 3])
+        if not (_on_grid(grid, m.shape, cx - r, cy - r) and _on_grid(grid, m.shape, cx + r, cy + r)):
+            leg[OFF_DEM] = 1.0  # no need to judge a circle that leaves the grid
+            continue
+        leg[UNDER] += _arc(leg, m, k, grid, zones, cx, cy, r, 0.0, 2.0 * np.pi, cz, cz, clearance)
+    return climb_out
