@@ -290,12 +290,14 @@ def terrain_around(
         DEMError: the DEM cannot be read or does not cover one of the points.
     """
     from .errors import DEMError
-    from .geodesy import LocalFrame
+    from .geodesy import mission_frame
     from .terrain import Bounds, dem_bounds_local, load_terrain
 
     lat = np.array([p.lat_deg for p in points])
     lon = np.array([p.lon_deg for p in points])
-    frame = LocalFrame(float((lat.min() + lat.max()) / 2), float((lon.min() + lon.max()) / 2))
+    # the planner's frame for a mission from home to its last position (the return home aside)
+    last = next((p for p in reversed(points) if p.kind != "rtl"), points[0])
+    frame = mission_frame(points[0].lat_deg, points[0].lon_deg, last.lat_deg, last.lon_deg)
     x, y = frame.to_local(lat, lon)
     coverage = dem_bounds_local(dem_paths, frame, dem_crs)
     for p, xi, yi in zip(points, x, y):

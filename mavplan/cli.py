@@ -22,6 +22,25 @@ if TYPE_CHECKING:
     from .planner import Plan
 
 
+class _WaypointCount(click.ParamType):
+    """``--waypoints``: a whole number, or ``auto``."""
+
+    name = "N|auto"
+
+    def convert(self, value, param, ctx):
+        if isinstance(value, int) or value == "auto":
+            return value
+        text = str(value).strip().lower()
+        if text == "auto":
+            return "auto"
+        if text.isascii() and text.isdigit():
+            return int(text)
+        self.fail(f"{value!r} is not a whole number or 'auto'", param, ctx)
+
+
+_WAYPOINTS = _WaypointCount()
+
+
 class _Group(click.Group):
     """The one place where outcomes become exit codes; every message is one line on stderr.
 
@@ -69,6 +88,9 @@ class _Group(click.Group):
                     ctx.exit(exc.exit_code)
             except KeyboardInterrupt:
                 pass
+            except BrokenPipeError:  # the reader went away (mavplan ... | head): stop quietly, as Unix tools do
+                sys.stdout = open(os.devnull, "w")  # noqa: SIM115 (nothing more is written, and exit flushes it)
+                ctx.exit(EXIT_BROKEN_PIPE)
             except (click.exceptions.Exit, click.exceptions.Abort, click.ClickException):
                 raise
             except Exception as exc:  # a bug: say so in one line, never a bare traceback
@@ -87,7 +109,7 @@ class _Group(click.Group):
             ctx.exit(EXIT_INTERRUPTED)
 
 
-EXIT_INTERNAL, EXIT_INTERRUPTED = 3, 130
+EXIT_INTERNAL, EXIT_INTERRUPTED, EXIT_BROKEN_PIPE = 3, 130, 141
 #: click >= 8.2 raises this for a bare ``mavplan``; older versions print the help themselves
 _NO_ARGS_IS_HELP = getattr(click.exceptions, "NoArgsIsHelpError", ())
 
@@ -229,7 +251,11 @@ def main(debug: bool) -> None:
 @click.option(
     "--margin", "margin_m", type=float, help="Search area around start, goal and zones, metres [default 1500]."
 )
-@click.option("--waypoints", type=int, help="Intermediate waypoints to optimise [default 5].")
+@click.option(
+    "--waypoints",
+    type=_WAYPOINTS,
+    help="Intermediate waypoints to optimise: a number, or auto (the route's own count; 5 unseeded) [default auto].",
+)
 @click.option(
     "--algorithm",
     type=click.Choice(["mpso", "apso", "pso", "ga", "de"]),
@@ -257,7 +283,20 @@ def main(debug: bool) -> None:
     "--paper",
     is_flag=True,
     default=False,
-    help="The paper's exact model: no clearance, terrain compared at the Bresenham cell only.",
+    help="The paper's exact model, unseeded: no clearance, terrain compared at the Bresenham cell only.",
+)
+@click.option(
+    "--no-seed",
+    "no_seed",
+    is_flag=True,
+    default=False,
+    help="Start the swarm at random (the paper's algorithm) instead of from the grid search's safe path.",
+)
+@click.option(
+    "--time-limit",
+    "time_limit_s",
+    type=float,
+    help="Seconds of planning within which further runs are made while the best path is infeasible [default 30].",
 )
 @click.option(
     "--force", is_flag=True, default=False, help="Write the mission even if it hits terrain or enters a danger zone."
@@ -295,6 +334,7 @@ def plan(
     zones,
     out,
     paper,
+    no_seed,
     force,
     upload_to,
     fence,
@@ -345,6 +385,8 @@ def plan(
         options["flyable"] = False
         if options["clearance_m"] is None:
             options["clearance_m"] = 0.0
+    if paper or no_seed:
+        options["seeded"] = False
     settings = PlanSettings().updated(**(sc.settings if sc else {})).updated(dem_crs=dem_crs, **options)
     bar = None if quiet else _optimise_progress()
     result = plan_mission(dem_paths, start_pt, goal_pt, zone_list, settings, limits, progress=bar)
@@ -418,9 +460,9 @@ def plan(
 )
 @click.option(
     "--algorithms",
-    default="ga,pso,apso,mpso,de",
+    default="ga,pso,apso,mpso,de,mpso+seed",
     show_default=True,
-    help="Comma-separated algorithms, in the table's column order.",
+    help="Comma-separated algorithms, in the table's column order; NAME+seed starts from the grid search's path.",
 )
 @click.option("--runs", default=10, show_default=True, type=click.IntRange(1), help="Seeded runs: seeds 0..runs-1.")
 @click.option(
@@ -444,16 +486,17 @@ def plan(
 )
 def experiment(scenarios, algorithms, runs, evaluations, swarm_size, jobs, out_dir) -> None:
     """Reproduce the paper's Table 2 and Figure 5: every algorithm, seeded runs, equal budgets."""
-    from .experiment import run_experiment, summarise, table_markdown, write_results
+    from .experiment import SEEDED, run_experiment, summarise, table_markdown, write_results
     from .fileio import check_folder
     from .optimisers import ALGORITHMS
 
     check_folder(out_dir, "--out folder")
     names = [a.strip() for a in algorithms.split(",") if a.strip()]
-    unknown = [a for a in names if a not in ALGORITHMS]
+    unknown = [a for a in names if a.removesuffix(SEEDED) not in ALGORITHMS]
     if unknown or not names:
         raise InputError(
             f"unknown algorithm(s) {', '.join(unknown) or '(none given)'}; choose from {', '.join(ALGORITHMS)}"
+            f" (NAME{SEEDED} starts from the grid search's path)"
         )
     paths = list(scenarios) or sorted(Path("missions").glob("*.toml"))
     if not paths:
@@ -738,6 +781,10 @@ def _summary_json(p: Plan, outputs: list[str], written: bool) -> dict:
         "path_km": p.length_m / 1000,
         "algorithm": p.settings.algorithm,
         "seed": p.settings.seed,
+        "seeded": p.seed is not None,
+        "waypoints": p.problem.n_waypoints,
+        "runs": p.runs,
+        "notes": p.notes,
         "evaluations": p.result.evaluations,
         "iterations": p.result.iterations,
         "check": {
@@ -759,14 +806,14 @@ def _optimise_progress():
         return None
     state = {"last": 0.0}
 
-    def show(done: int, total: int, best: float) -> None:
+    def show(done: int, total: int, best: float, best_feasible: bool) -> None:
         now = time.monotonic()
         if now - state["last"] < 0.1 and done < total:
             return
         state["last"] = now
         width = 30
         filled = int(width * min(done / max(total, 1), 1.0))
-        feasible = "yes" if best < 3.0 else "not yet"
+        feasible = "yes" if best_feasible else "not yet"
         click.echo(
             f"\r[{'#' * filled}{'.' * (width - filled)}] {done}/{total} evaluations, best {best:.4f},"
             f" feasible {feasible}",
@@ -791,10 +838,14 @@ def _print_summary(p: Plan, say=click.echo) -> None:
     )
     say(_flight_line(p.check))
     r = p.result
+    start = "from the grid search's path" if p.seed is not None else "unseeded"
     say(
-        f"{p.settings.algorithm}: {r.iterations} iterations, {r.evaluations} evaluations, stopped on {r.stopped};"
-        f" seed {p.settings.seed}; plan time {p.timings_s['total']:.2f} s"
+        f"{p.settings.algorithm} ({start}, {p.problem.n_waypoints} waypoints): {r.iterations} iterations,"
+        f" {r.evaluations} evaluations, stopped on {r.stopped}; seed {p.settings.seed}; plan time"
+        f" {p.timings_s['total']:.2f} s"
     )
+    for note in p.notes:
+        say(f"note: {note}")
 
 
 if __name__ == "__main__":  # pragma: no cover

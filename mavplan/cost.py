@@ -1,7 +1,7 @@
-"""The paper's cost function (eqs. 3-11), evaluated for a whole swarm in one call.
+"""The cost of a path: the paper's eqs. 3-11, with its penalties judged on the path as flown.
 
-``F = F_length + F_altitude + F_collision + F_danger`` for a path of ``M`` points
-``(x, y, z)`` in the local frame (start, intermediate waypoints, goal):
+``F = F_length + F_altitude + F_collision + F_danger (+ F_turn + F_climb)`` for a path of
+``M`` points ``(x, y, z)`` in the local frame (start, intermediate waypoints, goal):
 
 * ``F_length = 1 - L_P1P2 / L_traj`` (eq. 4): 3D straight-line distance start to goal over
   the 3D length of the polyline.
@@ -10,41 +10,27 @@
   length (each leg contributes its length times the mean of its end altitudes), so that
   adding a waypoint on a straight leg does not change it. ``Z_min``/``Z_max`` are the
   problem's altitude band (:mod:`mavplan.problem`).
-* ``F_danger = min(1, L_inside / sum(d_i))`` (eq. 8): ``L_inside`` is the 3D length of the
-  path inside the (infinitely tall) cylinders; a leg inside two overlapping zones counts
-  for both. No zones: 0.
-* ``F_collision = P + L_under / L_traj`` if ``L_under > 0`` else 0 (eq. 10), ``P = 3``.
-  Each leg is walked cell by cell with Bresenham's line algorithm between the cells
-  holding its end points; every visited cell carries an equal share of the leg's 3D
-  length. A cell counts as "under terrain" when the leg's altitude there is below the
-  terrain plus ``clearance_m``. Which altitude and which terrain, which the paper leaves
-  open, is set by ``corridor``:
 
-  - ``corridor=True`` (default, safe): the lower of the leg's altitudes where it enters
-    and leaves the cell's step, against the highest terrain of the cell's 3x3
-    neighbourhood. A point on the leg lies within one cell of the cell Bresenham visits,
-    so this is conservative for terrain between cells.
-  - ``corridor=False`` (the paper's model): the leg's altitude at the cell's step, against
-    that cell's height.
+The penalties come in two models, ``corridor`` choosing between them:
 
-Beyond the paper (off with ``flyable=False``, the CLI's ``--paper``), two constraint terms
-shaped like F_collision make the path one a fixed-wing aircraft can fly
-(:mod:`mavplan.vehicle`):
-
-* ``F_turn = P + overlap / room`` where some leg is too short for the turns at its ends:
-  each turning waypoint needs ``max(R tan(theta/2), WP_RADIUS min(theta/90 deg, 1))`` of
-  both its legs (the fillet of the minimum turn radius R, or ArduPlane's early turn),
-  and the first leg also gives up the climb-out run from home to the start altitude;
-  ``overlap`` sums what the legs lack, ``room`` what they were asked for.
-* ``F_climb = P + excess / climbed`` where a leg climbs or sinks more steeply than the
-  TECS rates allow at cruise airspeed; ``excess`` is the height beyond the gradient over
-  the leg's run, ``climbed`` the total height changed.
-
-A cost above :data:`INFEASIBLE_COST` (3.5) means the path hits terrain or cannot be flown.
+* ``corridor=True`` (default): the path is laid out as the mission ArduPlane flies
+  (climb-out from home, legs, turns, the loiter or return at the end) and judged by
+  :func:`mavplan.flightpath.evaluate_flight`, the very geometry ``mavplan check`` judges.
+  ``F_collision = P + L_under / L_traj`` where any of it falls short of the clearance
+  (``L_under``: the length that does); ``F_danger = P + min(1, L_inside / sum(d_i))``
+  where any of it enters a zone, so that a path entering a zone never beats one that does
+  not; ``F_turn = P + overlap / room`` where a leg is too short for the turns (fillet or
+  early turn) and climb-out at its ends; ``F_climb = P + excess / climbed`` where a leg
+  climbs or sinks beyond the TECS gradients. ``P = 3``. A path is *feasible*
+  (:attr:`CostTerms.feasible`) when all four are 0, and then ``check`` passes its mission.
+  With ``flyable=False`` the turn and climb terms are left out (collision and zones stay).
+* ``corridor=False`` (the paper's model, ``--paper``): ``F_collision`` (eq. 10) walks each
+  leg's Bresenham cells and compares the leg's altitude there with the cell's height;
+  ``F_danger = min(1, L_inside / sum(d_i))`` (eq. 8), the 3D length inside the cylinders.
+  It knows nothing of turns or climbs (``flyable`` must be False).
 
 The evaluation is the compiled kernel of :mod:`mavplan.kernel`; ``tests/reference_cost.py``
-keeps a plain numpy implementation of the same definitions, and the tests hold the two
-equal to 1e-9.
+keeps a plain numpy implementation of the paper's model that the kernel must equal.
 """
 
 from __future__ import annotations
@@ -53,15 +39,20 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .kernel import swarm_terms
+from . import kernel
+from .kernel import flight_terms, swarm_terms
 from .problem import Problem
 
 #: The paper's collision penalty P.
 PENALTY = 3.0
+#: What the planner asks beyond ``check`` (clearance m, zone m, turn room m, share of the
+#: gradients): the mission file's rounding (1e-7 degree, about 1 cm; centimetres up) moves
+#: a path by less, so a path planned with it still passes ``check`` as written. Altitudes are
+#: rounded up, so the clearance needs none (a square the rounding newly touches is lifted over
+#: by :func:`~mavplan.seed.repair`).
+SPARE = (0.0, 0.5, 0.5, 1e-3)
 #: The kernel's fixed-point Bresenham is exact below 46341 steps per leg.
 MAX_STEPS = 46_340
-#: Costs above this are infeasible: they contain ``F_collision >= P`` (eq. 11).
-INFEASIBLE_COST = 3.5
 
 
 @dataclass
@@ -80,9 +71,13 @@ class CostTerms:
         return self.length + self.altitude + self.collision + self.danger + self.turn + self.climb
 
     @property
-    def penalised(self) -> np.ndarray:
-        """True where a penalty term (collision, turn, climb) is set: the path cannot be flown."""
-        return (self.collision > 0) | (self.turn > 0) | (self.climb > 0)
+    def feasible(self) -> np.ndarray:
+        """The one definition: no collision, turn or climb penalty and no incursion into a zone.
+
+        In the default (flight) model this is exactly what ``check`` asks of the mission
+        flown (the same geometry, :mod:`mavplan.flightpath`).
+        """
+        return (self.collision == 0) & (self.turn == 0) & (self.climb == 0) & (self.danger == 0)
 
     def row(self, i: int) -> dict[str, float]:
         """The terms of path ``i`` as a dict (for printing and JSON)."""
@@ -93,46 +88,107 @@ class CostTerms:
 class PathCost:
     """The objective: call it with unit-cube positions ``(N, dim)`` to get ``(N,)`` costs."""
 
-    def __init__(self, problem: Problem, *, penalty: float = PENALTY, corridor: bool = True, flyable: bool = True):
+    def __init__(
+        self,
+        problem: Problem,
+        *,
+        penalty: float = PENALTY,
+        corridor: bool = True,
+        flyable: bool = True,
+        spare: bool = False,
+    ):
+        """``spare``: ask :data:`SPARE` more of each limit (the planner's objective); False judges
+        exactly as ``check`` does."""
         self.problem = problem
+        self._spare = np.array(SPARE if spare else (0.0, 0.0, 0.0, 0.0), float)
         self.penalty = float(penalty)
         self.corridor = bool(corridor)
         self.flyable = bool(flyable)
-        self._limits = problem.limits.as_array(problem.takeoff_run_m) if flyable else np.zeros(0)
+        if flyable and not corridor:
+            raise ValueError("the paper's model (corridor=False) has no turn or climb terms (flyable=True)")
         t = problem.terrain
         if max(t.shape) > MAX_STEPS:
             raise ValueError(f"a {t.shape} grid is larger than the kernel's exact walk allows ({MAX_STEPS} a side)")
-        self._surface = t.ceiling_m if corridor else t.heights_m
         self._direct_m = float(np.linalg.norm(problem.goal_m - problem.start_m))
         self._zone_sum_m = float(problem.zones_m[:, 2].sum()) if len(problem.zones_m) else 0.0
         self._zones = np.ascontiguousarray(problem.zones_m, dtype=np.float64).reshape(-1, 3)
         # float32 holds DEM heights exactly (they are int16 or float32 in the files) and halves the
         # memory the walk reads
-        self._surface = np.ascontiguousarray(self._surface, dtype=np.float32)
+        self._surface = np.ascontiguousarray(t.heights_m, dtype=np.float32)
+        self._cfg = flight_config(problem)
         self.evaluations = 0
 
     def __call__(self, u: np.ndarray) -> np.ndarray:
         return self.terms(self.problem.decode(u)).total
 
     def terms(self, paths_m: np.ndarray) -> CostTerms:
-        """All four terms for paths ``(N, M, 3)`` in metres, start and goal included."""
+        """All six terms for paths ``(N, M, 3)`` in metres, start and goal included."""
         paths_m = np.ascontiguousarray(paths_m, dtype=np.float64)
         self.evaluations += len(paths_m)
         p, t = self.problem, self.problem.terrain
-        out = swarm_terms(
-            paths_m,
-            self._surface,
-            t.x0_m,
-            t.y0_m,
-            t.cell_m,
-            p.clearance_m,
-            self.corridor,
-            self._zones,
-            self._direct_m,
-            self._zone_sum_m,
-            p.z_min_m,
-            p.z_max_m,
-            self.penalty,
-            self._limits,
-        )
+        # eq. 3's normalisations and the zones, the same for both models
+        shared = (self._zones, self._direct_m, self._zone_sum_m, p.z_min_m, p.z_max_m, self.penalty)
+        if self.corridor:
+            m, k = t.dual
+            heights = np.ascontiguousarray(t.heights_m, dtype=np.float64)
+            out = flight_terms(
+                paths_m, m, k, heights, t.grid, p.clearance_m, *shared, self._cfg, self.flyable, self._spare
+            )
+        else:
+            out = swarm_terms(paths_m, self._surface, t.x0_m, t.y0_m, t.cell_m, p.clearance_m, *shared)
         return CostTerms(*(out[:, k] for k in range(6)))
+
+    def flight_table(self, path_m: np.ndarray) -> np.ndarray:
+        """The per-leg table (:data:`mavplan.flightpath.LEG_FIELDS`) of one path ``(M, 3)`` as flown,
+        with this cost's clearance (and spare): what :func:`~mavplan.seed.repair` lifts by."""
+        from . import flightpath as fp
+
+        cfg = self._cfg
+        f_max = len(path_m) + 1
+        pts, radius, kind = np.zeros((f_max, 4)), np.zeros(f_max), np.zeros(f_max, np.int64)
+        f = kernel.layout(np.ascontiguousarray(path_m, float), cfg, pts, radius, kind)
+        t = self.problem.terrain
+        m, k = t.dual
+        zones = self._zones.copy()
+        zones[:, 2] += 2.0 * self._spare[1]
+        table = np.zeros((f - 1, fp.N_FIELDS))
+        fp.evaluate_flight(
+            pts[:f],
+            radius[:f],
+            np.full(f, cfg[kernel.TURN_R]),
+            np.full(f, cfg[kernel.WP_RADIUS]),
+            np.zeros(f, bool),
+            kind[:f],
+            np.full(f, cfg[kernel.CLIMB_G]),
+            np.full(f, cfg[kernel.SINK_G]),
+            cfg[[kernel.HOME_X, kernel.HOME_Y, kernel.HOME_Z]].copy(),
+            m,
+            k,
+            np.ascontiguousarray(t.heights_m, float),
+            t.grid,
+            float(self.problem.clearance_m + self._spare[0]),
+            zones,
+            table,
+        )
+        return table
+
+
+def flight_config(problem: Problem) -> np.ndarray:
+    """What :func:`mavplan.kernel.flight_terms` needs to lay a planned path out as the mission flown."""
+    lim = problem.limits
+    cfg = np.zeros(len(kernel.CFG))
+    cfg[kernel.HOME_X], cfg[kernel.HOME_Y] = problem.start_m[0], problem.start_m[1]
+    cfg[kernel.HOME_Z] = problem.home_alt_m
+    cfg[kernel.TAKEOFF_Z] = problem.takeoff_alt_m
+    cfg[kernel.START_LOITER_R] = cfg[kernel.GOAL_LOITER_R] = lim.loiter_radius_m
+    cfg[kernel.GOAL_LOITER_Z] = problem.goal_loiter_alt_m
+    cfg[kernel.END] = {"loiter": kernel.END_LOITER, "rtl": kernel.END_RTL, "land": kernel.END_LAND}[problem.end]
+    cfg[kernel.RTL_Z] = problem.home_alt_m + lim.rtl_altitude_m
+    cfg[kernel.RTL_CURRENT] = float(lim.rtl_at_current_altitude)
+    cfg[kernel.RTL_R] = lim.rtl_radius_m or lim.loiter_radius_m
+    cfg[kernel.LAND_Z] = float(problem.terrain.height_at(problem.goal_m[0], problem.goal_m[1]))
+    cfg[kernel.TURN_R] = lim.turn_radius_m
+    cfg[kernel.WP_RADIUS] = lim.wp_radius_m
+    cfg[kernel.CLIMB_G] = lim.climb_gradient
+    cfg[kernel.SINK_G] = lim.sink_gradient
+    return cfg

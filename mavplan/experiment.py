@@ -5,11 +5,18 @@ pool (every core), :func:`summarise` reduces the runs to the paper's statistics,
 :func:`write_results` writes ``table2.md``, ``table2.csv``, ``runs.csv`` and one
 convergence figure per terrain.
 
-A run is *feasible* when its best path has no penalty term (no collision, turn or climb
-violation). The paper's rule, cost <= 3.5, can miss a collision when the other terms are
-small (P + a short under-terrain fraction can stay below 3.5).
-Its wall time is the optimiser's alone; reading the terrain is done once per worker and
-scenario, and is not counted.
+Every run goes through the planner's own wiring (:func:`mavplan.planner.objective_for`,
+:func:`mavplan.solve.solve`): the same objective, vehicle limits and flyability as ``plan``.
+The paper's algorithms run unseeded, as the paper ran them, on
+:data:`~mavplan.planner.DEFAULT_WAYPOINTS` waypoints; an algorithm named ``NAME+seed``
+(``mpso+seed``) starts from the grid search's path with the route's own waypoint count, as
+``plan`` does by default.
+
+A run is *feasible* when its best path is (:attr:`mavplan.cost.CostTerms.feasible`: no
+collision, zone, turn or climb penalty). The paper's rule, cost <= 3.5, can miss a
+collision when the other terms are small (P + a short under-terrain fraction can stay below 3.5).
+Its wall time is the optimiser's (and the seed search's, for a seeded run); reading the
+terrain is done once per worker and scenario, and is not counted.
 """
 
 from __future__ import annotations
@@ -27,11 +34,18 @@ from pathlib import Path
 
 import numpy as np
 
-from .cost import PathCost
-from .optimisers import make_optimiser
-from .planner import PlanSettings
-from .problem import Problem, build_problem
+from .planner import (
+    DEFAULT_WAYPOINTS,
+    PlanSettings,
+    judge_for,
+    objective_for,
+    optimiser_for,
+    read_problem,
+    seeded_start,
+)
+from .problem import Problem
 from .scenario import load_scenario
+from .solve import seed_population, solve
 
 #: The paper's Table 2 (cost mean, standard deviation), for the results' README.
 PAPER_TABLE2 = {
@@ -72,6 +86,9 @@ class Summary:
     median_wall_s: float
 
 
+#: the suffix of a seeded algorithm's name
+SEEDED = "+seed"
+
 _PROBLEMS: dict[str, tuple[str, Problem, PlanSettings]] = {}
 
 
@@ -80,31 +97,31 @@ def _problem(path: str) -> tuple[str, Problem, PlanSettings]:
     if path not in _PROBLEMS:
         sc = load_scenario(path)
         settings = PlanSettings().updated(**sc.settings)
-        problem = build_problem(
-            sc.dem_paths,
-            sc.start,
-            sc.goal,
-            sc.zones,
-            clearance_m=settings.clearance_m,
-            margin_m=settings.margin_m,
-            n_waypoints=settings.waypoints,
-            dem_crs=settings.dem_crs,
-        )
+        problem = read_problem(sc.dem_paths, sc.start, sc.goal, sc.zones, settings)
         _PROBLEMS[path] = (sc.name, problem, settings)
     return _PROBLEMS[path]
 
 
+def _settings(base: PlanSettings, algorithm: str, population: int, seed: int) -> PlanSettings:
+    """A run's settings: the scenario's, with the algorithm (seeded or not), population and seed."""
+    seeded = algorithm.endswith(SEEDED)
+    name = algorithm[: -len(SEEDED)] if seeded else algorithm
+    return base.updated(algorithm=name, swarm_size=population, seed=seed, seeded=seeded)
+
+
 def _run(job: tuple[str, str, int, int, int]) -> RunRecord:
     path, algorithm, seed, evaluations, population = job
-    name, problem, settings = _problem(path)
-    cost = PathCost(problem, corridor=settings.corridor)
-    optimiser = make_optimiser(
-        algorithm, population, evaluations, w=settings.w, a1=settings.a1, a2=settings.a2, dim=problem.dim
-    )
+    name, problem, base = _problem(path)
+    settings = _settings(base, algorithm, population, seed)
     t0 = time.perf_counter()
-    r = optimiser.minimise(cost, problem.dim, seed)
+    init = None
+    if settings.seeded:
+        problem, path, _, _ = seeded_start(problem, settings)
+        init = seed_population(problem, path[1:-1], seed)
+    cost = objective_for(problem, settings)
+    r = solve(problem, cost, optimiser_for(settings, problem.dim, evaluations), seed, init)
     wall = time.perf_counter() - t0
-    feasible = not bool(cost.terms(problem.decode(r.best_x[None])).penalised[0])
+    feasible = bool(judge_for(problem, settings).terms(problem.decode(r.best_x[None])).feasible[0])
     return RunRecord(
         name, algorithm, seed, r.best_cost, r.evaluations, wall, r.history_evaluations, r.history, feasible
     )
@@ -124,15 +141,11 @@ def run_experiment(
     jobs_list = [
         (str(s), a, int(seed), evaluations, population) for s in scenarios for a in algorithms for seed in seeds
     ]
-    from .errors import InputError
-
-    for s in scenarios:  # fail fast, in this process, on a bad scenario or budget
-        waypoints = PlanSettings().updated(**load_scenario(s).settings).waypoints
+    for s in scenarios:  # fail fast, in this process, on a bad scenario, algorithm or budget
+        base = PlanSettings().updated(**load_scenario(s).settings)
         for a in algorithms:
-            try:
-                make_optimiser(a, population, evaluations, dim=3 * waypoints)
-            except ValueError as exc:
-                raise InputError(str(exc)) from None
+            settings = _settings(base, a, population, 0)
+            optimiser_for(settings, 3 * (settings.waypoint_count or DEFAULT_WAYPOINTS), evaluations)
     workers = max(1, min(jobs or os.cpu_count() or 1, len(jobs_list)))
     records: list[RunRecord] = []
     if workers == 1:

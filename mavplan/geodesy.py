@@ -8,6 +8,7 @@ Latitude and longitude appear only at the edges (input points, zones, mission it
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -42,3 +43,24 @@ class LocalFrame:
         """Return ``(lat_deg, lon_deg)`` of local points (scalars or arrays)."""
         lon, lat = self._inv.transform(np.asarray(x_m, float), np.asarray(y_m, float))
         return lat, lon
+
+
+#: decimals of a degree a mission carries (MISSION_ITEM_INT's 1e-7 degree, about 1 cm)
+DEG_DECIMALS = 7
+
+
+def ceil_cm(alt_m: float) -> float:
+    """An altitude as the mission carries it (centimetres), rounded up: never below the planned one."""
+    return math.ceil(round(float(alt_m) * 100.0, 6)) / 100.0
+
+
+def mission_frame(lat0_deg: float, lon0_deg: float, lat1_deg: float, lon1_deg: float) -> LocalFrame:
+    """The local frame of a mission from (lat0, lon0) to (lat1, lon1): centred midway between them.
+
+    The ends are taken as a mission file carries them (:data:`DEG_DECIMALS`), so the planner
+    (start to goal) and ``check`` (home to the mission's last position) of the same mission
+    build the same frame, and read the DEM onto the same grid: what the plan was judged on
+    is what the check judges.
+    """
+    ends = [round(float(v), DEG_DECIMALS) for v in (lat0_deg, lon0_deg, lat1_deg, lon1_deg)]
+    return LocalFrame((ends[0] + ends[2]) / 2, (ends[1] + ends[3]) / 2)

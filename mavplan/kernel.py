@@ -2,16 +2,23 @@
 
 numba (``@njit(cache=True)``) compiles it the first time this module is imported and caches
 the machine code beside this file, so later processes load it in a fraction of a second.
-Each leg is walked cell by cell with an exact fixed-point Bresenham loop (no arrays per
-leg), so the work is the cells the legs cross, whatever the size of the map. The
-definitions are in :mod:`mavplan.cost`'s docstring; ``tests/reference_cost.py`` is the
-numpy reference the tests hold it equal to.
+
+Two models of collision (:mod:`mavplan.cost` has the definitions):
+
+* :func:`flight_terms`, the default: each particle's path is laid out as the mission
+  ArduPlane flies (climb-out, legs, turns, the loiter or return at the end) and judged by
+  :func:`mavplan.flightpath.evaluate_flight`, the very function ``check`` uses;
+* :func:`swarm_terms`, the paper's: each leg walked cell by cell with an exact fixed-point
+  Bresenham loop; ``tests/reference_cost.py`` is the numpy reference it must equal.
 """
 
 from __future__ import annotations
 
 import numpy as np
 from numba import njit
+
+from . import flightpath as fp
+from .flightpath import zone_fraction as _zone_fraction
 
 
 @njit(cache=True, nogil=True)
@@ -56,28 +63,19 @@ def _clamped(surface, r, c):
 
 
 @njit(cache=True, nogil=True)
-def _under_cells(surface, x0, y0, cell, clearance, corridor, ax, ay, az, bx, by, bz):
+def _under_cells(surface, x0, y0, cell, clearance, ax, ay, az, bx, by, bz):
     """Cells of the Bresenham walk from a to b below terrain + clearance, and the number of cells.
 
     Step k's minor coordinate is ``round(k * minor / steps)`` (halves away from the start),
     exact in fixed point (:func:`_minor_fixed_point`); the cell index moves by strides, with
-    no branch on the axis. A cell is compared at the leg's lowest altitude across its step (corridor) or at
-    its altitude there (the paper's model). The two end cells, whose steps the leg's ends
-    cut, are done apart from the loop.
+    no branch on the axis. A cell is compared with the leg's altitude at its step (eq. 10).
     """
     rows, cols = surface.shape
     c, r, c1, r1, steps, minor, mc, mr, nc, nr, inside = _leg_cells(cols, rows, x0, y0, cell, ax, ay, bx, by)
-    dz = bz - az
     if steps == 0:
-        z = min(az, az + 0.5 * dz) if corridor else az
-        return int(z < _clamped(surface, r, c) + clearance), 1
-    inv_s = 1.0 / steps
-    half = 0.5 * abs(dz) * inv_s if corridor else 0.0  # a step's lowest point: half a step down
-    z_first = min(az, az + 0.5 * dz * inv_s) if corridor else az
-    z_last = min(az + dz * ((steps - 0.5) * inv_s), bz) if corridor else bz
-    under = int(z_first < _clamped(surface, r, c) + clearance) + int(z_last < _clamped(surface, r1, c1) + clearance)
-    base = az - half
-    dzs = dz * inv_s
+        return int(az < _clamped(surface, r, c) + clearance), 1
+    dzs = (bz - az) * (1.0 / steps)  # as the reference computes it: exact ties agree
+    under = int(az < _clamped(surface, r, c) + clearance) + int(bz < _clamped(surface, r1, c1) + clearance)
     pos, inc = _minor_fixed_point(steps, minor)
     if inside:
         flat = surface.ravel()
@@ -85,106 +83,25 @@ def _under_cells(surface, x0, y0, cell, clearance, corridor, ax, ay, az, bx, by,
         major_stride, minor_stride = mr * cols + mc, nr * cols + nc
         for k in range(1, steps):
             idx = start + k * major_stride + ((pos + k * inc) >> 32) * minor_stride
-            under += base + dzs * k < flat[idx] + clearance
+            under += az + dzs * k < flat[idx] + clearance
     else:  # a leg leaving the grid: its cells are clamped to the edge
         for k in range(1, steps):
             off = (pos + k * inc) >> 32
-            under += base + dzs * k < _clamped(surface, r + k * mr + off * nr, c + k * mc + off * nc) + clearance
+            under += az + dzs * k < _clamped(surface, r + k * mr + off * nr, c + k * mc + off * nc) + clearance
     return under, steps + 1
-
-
-@njit(cache=True, nogil=True)
-def _zone_fraction(ax, ay, bx, by, zx, zy, radius):
-    """Fraction of the horizontal segment a-b inside the circle (1 or 0 for a leg on the spot)."""
-    dx, dy = bx - ax, by - ay
-    fx, fy = ax - zx, ay - zy
-    qa = dx * dx + dy * dy
-    qc = fx * fx + fy * fy - radius * radius
-    if qa <= 0.0:
-        return 1.0 if qc < 0.0 else 0.0
-    qb = 2.0 * (fx * dx + fy * dy)
-    disc = qb * qb - 4.0 * qa * qc
-    if disc <= 0.0:
-        return 0.0
-    root = np.sqrt(disc)
-    t1 = min(max((-qb - root) / (2.0 * qa), 0.0), 1.0)
-    t2 = min(max((-qb + root) / (2.0 * qa), 0.0), 1.0)
-    return t2 - t1
-
-
-@njit(cache=True, nogil=True)
-def turn_room(ux, uy, vx, vy, radius, wp_radius):
-    """Distance before a waypoint at which the aircraft leaves the polyline to turn from
-    direction u to direction v (unit vectors): the fillet ``R tan(theta / 2)``, or ArduPlane's
-    early turn ``WP_RADIUS * min(theta / 90 deg, 1)`` (AP_L1_Control::turn_distance) if larger."""
-    cross = ux * vy - uy * vx
-    dot = ux * vx + uy * vy
-    theta = np.arctan2(abs(cross), dot)
-    tan_half = abs(cross) / (1.0 + dot) if dot > -1.0 + 1e-12 else 1e7  # a hairpin: no room is enough
-    return max(radius * tan_half, wp_radius * min(theta / (0.5 * np.pi), 1.0))
-
-
-@njit(cache=True, nogil=True, inline="always")
-def _climb_out_end(ax, ay, bx, by, run_m):
-    """Where the climb-out of ``run_m`` from a towards b ends (at b if the leg is shorter)."""
-    dx, dy = bx - ax, by - ay
-    d = np.sqrt(dx * dx + dy * dy)
-    f = min(run_m / d, 1.0) if d > 0.0 else 0.0
-    return ax + dx * f, ay + dy * f
-
-
-@njit(cache=True, nogil=True)
-def _flyability(path, limits):
-    """Normalised violations (turn, climb) of one path; 0 where the aircraft can fly it.
-
-    ``limits``: turn radius, WP_RADIUS, climb and sink gradients, and the climb-out run
-    from home that the first leg must give up before it starts. A leg must hold the turn
-    room of both its ends; the turn violation is the overlap summed over legs over the
-    room asked for. A leg must not climb or sink more steeply than the gradients over the
-    run it has; the climb violation is the excess height over the height changed.
-    """
-    radius, wp_radius, climb, sink, takeoff = limits[0], limits[1], limits[2], limits[3], limits[4]
-    m = path.shape[0]
-    need_sum = 0.0
-    overlap = 0.0
-    dz_sum = 0.0
-    excess = 0.0
-    e_start = takeoff  # room used at the start of the current leg
-    for j in range(m - 1):
-        dx, dy = path[j + 1, 0] - path[j, 0], path[j + 1, 1] - path[j, 1]
-        run = np.sqrt(dx * dx + dy * dy)
-        e_end = 0.0
-        if j + 2 < m and run > 0.0:
-            nx, ny = path[j + 2, 0] - path[j + 1, 0], path[j + 2, 1] - path[j + 1, 1]
-            nrun = np.sqrt(nx * nx + ny * ny)
-            if nrun > 0.0:
-                e_end = turn_room(dx / run, dy / run, nx / nrun, ny / nrun, radius, wp_radius)
-        need = e_start + e_end
-        need_sum += need
-        overlap += max(0.0, min(need - run, need))
-        dz = path[j + 1, 2] - path[j, 2]
-        flown = max(run - (takeoff if j == 0 else 0.0), 0.0)
-        dz_sum += abs(dz)
-        excess += max(0.0, abs(dz) - (climb if dz > 0.0 else sink) * flown)
-        e_start = e_end
-    v_turn = overlap / need_sum if need_sum > 0.0 and overlap > 0.0 else 0.0
-    v_climb = excess / dz_sum if dz_sum > 0.0 and excess > 0.0 else 0.0
-    return v_turn, v_climb
 
 
 # Explicit signatures: compiled (or loaded from numba's cache) when this module is imported,
 # not at the first evaluation inside a timed plan.
 @njit(
-    "float64[:, ::1](float64[:, :, ::1], float32[:, ::1], float64, float64, float64, float64, boolean, "
-    "float64[:, ::1], float64, float64, float64, float64, float64, float64[::1])",
+    "float64[:, ::1](float64[:, :, ::1], float32[:, ::1], float64, float64, float64, float64, "
+    "float64[:, ::1], float64, float64, float64, float64, float64)",
     cache=True,
     nogil=True,
 )
-def swarm_terms(
-    paths, surface, x0, y0, cell, clearance, corridor, zones, direct_m, zone_sum_m, z_min, z_max, penalty, limits
-):
-    """The cost terms ``(N, 6)`` of paths ``(N, M, 3)``: eq. 3's length, altitude, collision and
-    danger, then the turn and climb terms (0 when ``limits`` is empty: the paper's model)."""
+def swarm_terms(paths, surface, x0, y0, cell, clearance, zones, direct_m, zone_sum_m, z_min, z_max, penalty):
+    """The paper's cost terms ``(N, 6)`` of paths ``(N, M, 3)``: eq. 3's length, altitude,
+    collision (eq. 10, the Bresenham cells) and danger (eq. 8); no turn or climb terms."""
     n, m, _ = paths.shape
     out = np.zeros((n, 6))
     n_zones = zones.shape[0]
@@ -201,20 +118,13 @@ def swarm_terms(
             alt += leg * (az + bz) / 2.0
             for q in range(n_zones):
                 inside_m += _zone_fraction(ax, ay, bx, by, zones[q, 0], zones[q, 1], zones[q, 2] / 2.0) * leg
-            if j == 0 and limits.shape[0] and limits[4] > 0.0:
-                # the first leg is flown from the end of the climb-out, at the start altitude
-                ax, ay = _climb_out_end(ax, ay, bx, by, limits[4])
-            under, cells = _under_cells(surface, x0, y0, cell, clearance, corridor, ax, ay, az, bx, by, bz)
+            under, cells = _under_cells(surface, x0, y0, cell, clearance, ax, ay, az, bx, by, bz)
             under_m += under * leg / cells
         safe = traj if traj > 0.0 else 1.0
         out[i, 0] = max(0.0, 1.0 - direct_m / safe)
         out[i, 1] = (alt / safe - z_min) / (z_max - z_min)
         out[i, 2] = penalty + under_m / safe if under_m > 0.0 else 0.0
         out[i, 3] = min(1.0, inside_m / zone_sum_m) if zone_sum_m > 0.0 else 0.0
-        if limits.shape[0]:
-            v_turn, v_climb = _flyability(paths[i], limits)
-            out[i, 4] = penalty + v_turn if v_turn > 0.0 else 0.0
-            out[i, 5] = penalty + v_climb if v_climb > 0.0 else 0.0
     return out
 
 
@@ -248,3 +158,161 @@ def bare_walk(paths, surface, x0, y0, cell, clearance):
                 hits += az + dz * k < flat[idx] + clearance
             total += steps + 1
     return total, hits
+
+
+#: what :func:`flight_terms` needs of the problem, by index (see ``PathCost``)
+CFG = (
+    "home_x",
+    "home_y",
+    "home_z",
+    "takeoff_z",
+    "start_loiter_r",
+    "goal_loiter_z",
+    "goal_loiter_r",
+    "end",
+    "rtl_z",
+    "rtl_r",
+    "land_z",
+    "turn_r",
+    "wp_radius",
+    "climb_g",
+    "sink_g",
+    "rtl_current",
+)
+(
+    HOME_X,
+    HOME_Y,
+    HOME_Z,
+    TAKEOFF_Z,
+    START_LOITER_R,
+    GOAL_LOITER_Z,
+    GOAL_LOITER_R,
+    END,
+    RTL_Z,
+    RTL_R,
+    LAND_Z,
+    TURN_R,
+    WP_RADIUS,
+    CLIMB_G,
+    SINK_G,
+    RTL_CURRENT,
+) = range(len(CFG))
+END_LOITER, END_RTL, END_LAND = 0, 1, 2
+
+
+@njit(cache=True, nogil=True)
+def layout(path, cfg, pts, radius, kind):
+    """The flown points of a planned path (start, waypoints, goal): the mission ``build_mission`` writes.
+
+    The start is the takeoff over home (climbing on in a loiter to the path's first
+    altitude if that is higher); the goal ends in its loiter, or the RTL or the landing follows.
+    """
+    mm = path.shape[0]
+    for j in range(mm):
+        pts[j, 0], pts[j, 1] = path[j, 0], path[j, 1]
+        pts[j, 2] = pts[j, 3] = path[j, 2]
+        radius[j] = 0.0
+        kind[j] = fp.WAYPOINT
+    kind[0] = fp.TAKEOFF
+    pts[0, 2] = cfg[TAKEOFF_Z]
+    if path[0, 2] > cfg[TAKEOFF_Z] + 1e-6:  # a loiter climb over home before the first leg
+        radius[0] = cfg[START_LOITER_R]
+    end = int(cfg[END])
+    g = mm - 1
+    if end == END_LOITER:
+        kind[g] = fp.LOITER
+        radius[g] = cfg[GOAL_LOITER_R]
+        pts[g, 3] = cfg[GOAL_LOITER_Z]
+    elif end == END_RTL:
+        z = path[g, 2] if cfg[RTL_CURRENT] > 0 else cfg[RTL_Z]
+        pts[mm, 0], pts[mm, 1], pts[mm, 2], pts[mm, 3] = cfg[HOME_X], cfg[HOME_Y], z, z
+        radius[mm] = cfg[RTL_R]
+        kind[mm] = fp.RTL
+    else:
+        z = cfg[LAND_Z]
+        pts[mm, 0], pts[mm, 1], pts[mm, 2], pts[mm, 3] = path[g, 0], path[g, 1], z, z
+        radius[mm] = 0.0
+        kind[mm] = fp.LANDING
+    return mm + (0 if end == END_LOITER else 1)
+
+
+@njit(
+    "float64[:, ::1](float64[:, :, ::1], float32[:, ::1], boolean[:, ::1], float64[:, ::1], float64[::1], float64, "
+    "float64[:, ::1], float64, float64, float64, float64, float64, float64[::1], boolean, float64[::1])",
+    cache=True,
+    nogil=True,
+)
+def flight_terms(
+    paths, m, k, h, grid, clearance, zones, direct_m, zone_sum_m, z_min, z_max, penalty, cfg, flyable, spare
+):
+    """The cost terms ``(N, 6)`` of paths ``(N, M, 3)`` judged as flown (:func:`layout`, then
+    :func:`mavplan.flightpath.evaluate_flight`): eq. 3's length and altitude over the path, then
+    collision, danger, turn and climb, each ``penalty`` plus a normalised violation when violated.
+
+    ``spare`` (clearance m, zone m, turn m, gradient share) asks that much more of each limit
+    than ``check`` does, without changing the geometry: zeros judge exactly as ``check``."""
+    n, mm, _ = paths.shape
+    clearance = clearance + spare[0]
+    zones = zones.copy()
+    zones[:, 2] += 2.0 * spare[1]
+    f_max = mm + 1
+    pts = np.zeros((f_max, 4))
+    radius = np.zeros(f_max)
+    kind = np.zeros(f_max, np.int64)
+    turn_r = np.full(f_max, cfg[TURN_R])
+    accept = np.full(f_max, cfg[WP_RADIUS])
+    given = np.zeros(f_max, np.bool_)
+    climb_g = np.full(f_max, cfg[CLIMB_G])
+    sink_g = np.full(f_max, cfg[SINK_G])
+    home = np.array([cfg[HOME_X], cfg[HOME_Y], cfg[HOME_Z]])
+    legs = np.zeros((f_max - 1, fp.N_FIELDS))
+    out = np.zeros((n, 6))
+    for i in range(n):
+        path = paths[i]
+        f = layout(path, cfg, pts, radius, kind)
+        table = legs[: f - 1]
+        climb_out = fp.evaluate_flight(
+            pts[:f], radius[:f], turn_r[:f], accept[:f], given[:f], kind[:f], climb_g[:f], sink_g[:f], home,
+            m, k, h, grid, clearance, zones, table,
+        )  # fmt: skip
+        traj = 0.0
+        alt = 0.0
+        for j in range(mm - 1):
+            leg = np.sqrt(
+                (path[j + 1, 0] - path[j, 0]) ** 2
+                + (path[j + 1, 1] - path[j, 1]) ** 2
+                + (path[j + 1, 2] - path[j, 2]) ** 2
+            )
+            traj += leg
+            alt += leg * (path[j, 2] + path[j + 1, 2]) / 2.0
+        safe = traj if traj > 0.0 else 1.0
+        under, inside, need_sum, overlap, dz_sum, excess = 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+        bad = climb_out < spare[0]
+        for j in range(f - 1):
+            row = table[j]
+            under += row[fp.UNDER]
+            inside += row[fp.ZONE]
+            bad = bad or row[fp.SHORTFALL] > 1e-6 or row[fp.OFF_DEM] > 0.0
+            need = row[fp.RUN] - row[fp.TURN_ROOM] + row[fp.TURN_NEEDED] + spare[2]
+            need_sum += need
+            if row[fp.TURN_NEEDED] + spare[2] > row[fp.TURN_ROOM] + 1e-6:
+                overlap += min(row[fp.TURN_NEEDED] + spare[2] - row[fp.TURN_ROOM], need)
+            dz = abs(pts[j + 1, 2] - pts[j, 3])
+            dz_sum += dz
+            g = abs(row[fp.GRADIENT])
+            limit = row[fp.GRADIENT_LIMIT] * (1.0 - spare[3])
+            if g > limit + 1e-9:
+                flown = dz / g if g < 1e299 else 0.0
+                excess += dz - limit * flown
+        out[i, 0] = max(0.0, 1.0 - direct_m / safe)
+        out[i, 1] = (alt / safe - z_min) / (z_max - z_min)
+        if bad:
+            out[i, 2] = penalty + max(under, 1e-3 * safe) / safe
+        if inside > 0.0:
+            out[i, 3] = penalty + (min(1.0, inside / zone_sum_m) if zone_sum_m > 0.0 else 1.0)
+        if flyable:
+            if overlap > 0.0:
+                out[i, 4] = penalty + overlap / need_sum if need_sum > 0.0 else penalty + 1.0
+            if excess > 0.0:
+                out[i, 5] = penalty + (excess / dz_sum if dz_sum > 0.0 else 1.0)
+    return out

@@ -3,8 +3,9 @@
 A mission is a list of :class:`MissionItem`, the fields of MAVLink's MISSION_ITEM (the
 twelve columns of a QGC WPL 110 file). For ArduPilot, item 0 is the home position.
 :func:`build_mission` lays out: home (frame GLOBAL, the ground at the start), NAV_TAKEOFF
-to the path's first altitude, NAV_WAYPOINT for each optimised waypoint and the goal, and
-an end action.
+(then, where the path starts higher, a NAV_LOITER_TO_ALT climb over home), NAV_WAYPOINT
+for each optimised waypoint and the goal, and an end action (a LOITER_UNLIM at the goal
+may descend to its own altitude).
 
 :func:`validate_items` is the one validation of mission items: every reader calls it on
 what it read, every writer and the MAVLink link on what they are about to write or send.
@@ -20,6 +21,7 @@ from enum import IntEnum
 
 from .errors import InputError
 from .fileio import shown
+from .geodesy import DEG_DECIMALS, ceil_cm
 
 
 class Frame(IntEnum):
@@ -173,6 +175,8 @@ def build_mission(
     frame: str = "amsl",
     end: str = "loiter",
     goal_ground_amsl_m: float | None = None,
+    takeoff_alt_amsl_m: float | None = None,
+    goal_loiter_alt_amsl_m: float | None = None,
 ) -> list[MissionItem]:
     """The mission for a path from start (index 0) to goal (last index).
 
@@ -183,6 +187,9 @@ def build_mission(
         frame: ``"amsl"`` (0), ``"relative"`` (3, above home) or ``"terrain"`` (10).
         end: ``"loiter"`` (unlimited at the goal), ``"rtl"`` or ``"land"`` (at the goal).
         goal_ground_amsl_m: ground at the goal, for ``end="land"``.
+        takeoff_alt_amsl_m: NAV_TAKEOFF's altitude (default: the start's); below the start's,
+            a NAV_LOITER_TO_ALT over home climbs on to it before the first leg.
+        goal_loiter_alt_amsl_m: the loiter's altitude at the goal (default: the goal's).
     """
     if frame not in FRAMES:
         raise ValueError(f"frame must be one of {sorted(FRAMES)}, got {frame!r}")
@@ -191,9 +198,9 @@ def build_mission(
     if frame == "terrain" and terrain_amsl_m is None:
         raise ValueError("frame 'terrain' needs terrain heights")
     # what MISSION_ITEM_INT carries: 1e-7 deg (about 1 cm); altitudes to the centimetre
-    lat = [round(float(v), 7) for v in lat_deg]
-    lon = [round(float(v), 7) for v in lon_deg]
-    alt = [round(float(v), 2) for v in alt_amsl_m]
+    lat = [round(float(v), DEG_DECIMALS) for v in lat_deg]
+    lon = [round(float(v), DEG_DECIMALS) for v in lon_deg]
+    alt = [ceil_cm(v) for v in alt_amsl_m]  # rounded up: never below the altitude planned
     home_alt_amsl_m = round(float(home_alt_amsl_m), 2)
     f = FRAMES[frame]
 
@@ -201,7 +208,7 @@ def build_mission(
         if frame == "relative":
             return round(a - home_alt_amsl_m, 2)
         if frame == "terrain":
-            return round(a - terrain_amsl_m(la, lo), 2)
+            return ceil_cm(a - terrain_amsl_m(la, lo))
         return a
 
     items = [
@@ -209,12 +216,13 @@ def build_mission(
             0, Frame.GLOBAL, Command.NAV_WAYPOINT, lat_deg=lat[0], lon_deg=lon[0], alt_m=home_alt_amsl_m, current=1
         )
     ]
+    takeoff = alt[0] if takeoff_alt_amsl_m is None else min(ceil_cm(takeoff_alt_amsl_m), alt[0])
     # ArduPlane takes NAV_TAKEOFF's altitude as height above home and does not resolve a
     # terrain-relative one there, so in a terrain-frame mission the takeoff is written above home.
     takeoff_frame, takeoff_alt = (
-        (Frame.GLOBAL_RELATIVE_ALT, round(alt[0] - home_alt_amsl_m, 2))
+        (Frame.GLOBAL_RELATIVE_ALT, round(takeoff - home_alt_amsl_m, 2))
         if frame == "terrain"
-        else (f, to_frame(lat[0], lon[0], alt[0]))
+        else (f, to_frame(lat[0], lon[0], takeoff))
     )
     items.append(
         MissionItem(
@@ -227,6 +235,13 @@ def build_mission(
             alt_m=takeoff_alt,
         )
     )
+    if alt[0] > takeoff:  # climb on over home (param2 = 0: WP_LOITER_RAD), then set off on the first leg
+        items.append(
+            MissionItem(
+                len(items), f, Command.NAV_LOITER_TO_ALT, lat_deg=lat[0], lon_deg=lon[0],
+                alt_m=to_frame(lat[0], lon[0], alt[0]),
+            )
+        )  # fmt: skip
     for la, lo, a in zip(lat[1:], lon[1:], alt[1:]):
         items.append(
             MissionItem(len(items), f, Command.NAV_WAYPOINT, lat_deg=la, lon_deg=lo, alt_m=to_frame(la, lo, a))
@@ -238,7 +253,8 @@ def build_mission(
         )
 
     if end == "loiter":  # param3 = 0: loiter radius from the autopilot's WP_LOITER_RAD
-        items.append(at_goal(Command.NAV_LOITER_UNLIM, alt[-1]))
+        loiter = alt[-1] if goal_loiter_alt_amsl_m is None else ceil_cm(goal_loiter_alt_amsl_m)
+        items.append(at_goal(Command.NAV_LOITER_UNLIM, loiter))
     elif end == "rtl":
         items.append(MissionItem(len(items), f, Command.NAV_RETURN_TO_LAUNCH))
     else:

@@ -1,9 +1,23 @@
 """The library's main entry: plan a mission from DEM tiles, start, goal and zones.
 
-:func:`plan_mission` builds the :class:`~mavplan.problem.Problem`, minimises the
-:class:`~mavplan.cost.PathCost` with the chosen optimiser, checks the best path
-independently (:mod:`mavplan.check`) and lays it out as mission items. It returns a
-:class:`Plan`; writing or uploading it is the caller's decision (see :attr:`Plan.feasible`).
+:func:`plan_mission` reads the terrain into a :class:`~mavplan.problem.Problem`, then
+:func:`plan_problem` plans it:
+
+1. **Seed** (``settings.seeded``, the default): :func:`~mavplan.seed.find_seed` searches
+   the grid for a path the aircraft can fly, or proves there is none
+   (:class:`~mavplan.seed.NoPathError`). The problem is set up around it (its waypoint
+   count when ``waypoints = "auto"``, its climb and descent loiters) and the seed, lifted
+   where it falls short as flown (:func:`~mavplan.seed.repair`), goes into the first swarm.
+2. **Optimise**: :func:`~mavplan.solve.solve` minimises the :class:`~mavplan.cost.PathCost`.
+3. **Judge as written**: the best path is taken as its mission carries it (1e-7 degree,
+   centimetres up) and judged again; a path that falls short is lifted and judged again,
+   and while it is still infeasible further runs (seeds ``seed + 1``, ...) are made within
+   ``settings.time_limit_s``.
+4. **Mission and check**: the path is laid out as mission items and checked independently
+   (:func:`~mavplan.check.check_mission`) against the aircraft's own limits.
+
+It returns a :class:`Plan`; writing or uploading it is the caller's decision
+(:attr:`Plan.feasible`: the check passed).
 """
 
 from __future__ import annotations
@@ -21,10 +35,18 @@ from .cost import PathCost
 from .errors import InputError, MavplanWarning
 from .fileio import shown
 from .mission import END_ACTIONS, FRAMES, MissionItem, build_mission
-from .optimisers import ALGORITHMS, OptimiseResult, make_optimiser
+from .optimisers import ALGORITHMS, Optimiser, OptimiseResult, make_optimiser
 from .problem import GeoPoint, Problem, build_problem
+from .seed import Seed, find_seed, repair, seeded_problem
+from .solve import seed_population, solve
 from .vehicle import VehicleLimits
 from .zones import DangerZone
+
+#: intermediate waypoints of an unseeded plan with ``waypoints = "auto"`` (the paper's count)
+DEFAULT_WAYPOINTS = 5
+#: a swarm started from the closest-fit seed stops after this many iterations without a better path
+#: (it can rarely better that seed: measured on the shipped scenarios, it never did in 150)
+PATIENCE = 10
 
 
 @dataclass
@@ -33,7 +55,12 @@ class PlanSettings:
 
     clearance_m: float = 50.0
     margin_m: float = 1500.0
-    waypoints: int = 5
+    #: intermediate waypoints: "auto" (the seed's count, or :data:`DEFAULT_WAYPOINTS` unseeded) or a number
+    waypoints: int | str = "auto"
+    #: start the swarm from the grid search's path (:mod:`mavplan.seed`); False: the paper's unseeded swarm
+    seeded: bool = True
+    #: further runs while the best path is infeasible stop after this many seconds of planning
+    time_limit_s: float = 30.0
     algorithm: str = "mpso"
     #: particles (PSO), population (GA) or about the population (DE)
     swarm_size: int = 60
@@ -65,6 +92,11 @@ class PlanSettings:
         return new
 
     @property
+    def waypoint_count(self) -> int | None:
+        """The number of waypoints asked for, or None for "auto"."""
+        return None if self.waypoints == "auto" else int(self.waypoints)
+
+    @property
     def budget(self) -> int:
         """Cost evaluations the optimiser may spend."""
         return self.evaluations if self.evaluations is not None else self.swarm_size * (self.iterations + 1)
@@ -75,12 +107,20 @@ class PlanSettings:
             v = getattr(self, name)
             if not isinstance(v, str) or v not in choices:
                 raise InputError(f"{name} must be one of {', '.join(choices)}, got {shown(v)}")
-        for name in ("corridor", "flyable"):
+        for name in ("corridor", "flyable", "seeded"):
             if not isinstance(getattr(self, name), bool):
                 raise InputError(f"{name} must be true or false, got {shown(getattr(self, name))}")
         if self.dem_crs is not None and not isinstance(self.dem_crs, str):
             raise InputError(f"dem_crs must be a CRS string such as 'EPSG:4326', got {shown(self.dem_crs)}")
-        limits = (("waypoints", 1, 100), ("swarm_size", 1, 100_000), ("iterations", 0, 1_000_000), ("seed", 0, 2**63))
+        if self.waypoints != "auto" and (
+            isinstance(self.waypoints, bool) or not isinstance(self.waypoints, int) or not 1 <= self.waypoints <= 100
+        ):
+            raise InputError(f"waypoints must be 'auto' or an integer from 1 to 100, got {shown(self.waypoints)}")
+        if self.flyable and not self.corridor:
+            raise InputError("the paper's model (corridor = false) has no turn or climb terms: set flyable = false too")
+        if self.seeded and not self.corridor:
+            raise InputError("the seed plans the flown path; the paper's model (corridor = false) runs unseeded")
+        limits = (("swarm_size", 1, 100_000), ("iterations", 0, 1_000_000), ("seed", 0, 2**63))
         for name, least, most in limits:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or not least <= v <= most:
@@ -89,7 +129,7 @@ class PlanSettings:
             isinstance(self.evaluations, bool) or not isinstance(self.evaluations, int) or self.evaluations < 1
         ):
             raise InputError(f"evaluations must be a positive integer, got {shown(self.evaluations)}")
-        for name in ("clearance_m", "margin_m", "w", "a1", "a2"):
+        for name in ("clearance_m", "margin_m", "w", "a1", "a2", "time_limit_s"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v) or v < 0:
                 raise InputError(f"{name} must be a non-negative number, got {shown(v)}")
@@ -111,6 +151,12 @@ class Plan:
     items: list[MissionItem]
     result: OptimiseResult
     timings_s: dict[str, float] = field(default_factory=dict)
+    #: the grid search's path (None: unseeded)
+    seed: Seed | None = None
+    #: optimiser runs made (more than one when the first best path was infeasible)
+    runs: int = 1
+    #: what the plan did that a pilot should know (a loiter climb, more waypoints than asked)
+    notes: list[str] = field(default_factory=list)
 
     @property
     def cost(self) -> float:
@@ -118,8 +164,9 @@ class Plan:
 
     @property
     def feasible(self) -> bool:
-        """True when no penalty term is set and the mission passes :func:`check_mission`."""
-        return not any(self.terms[k] > 0 for k in ("collision", "turn", "climb")) and self.check.ok
+        """The mission passes :func:`~mavplan.check.check_mission`. The planner judges its paths
+        with the same geometry (:attr:`~mavplan.cost.CostTerms.feasible`), so the two agree."""
+        return self.check.ok
 
     @property
     def length_m(self) -> float:
@@ -133,13 +180,14 @@ def plan_mission(
     zones: Sequence[DangerZone] = (),
     settings: PlanSettings | None = None,
     limits: VehicleLimits | None = None,
-    progress: Callable[[int, int, float], None] | None = None,
+    progress: Callable[[int, int, float, bool], None] | None = None,
 ) -> Plan:
-    """Plan a mission; see the module docstring. Raises :class:`~mavplan.errors.MavplanError`.
+    """Plan a mission; see the module docstring. Raises :class:`~mavplan.errors.MavplanError`
+    (:class:`~mavplan.seed.NoPathError` when the grid search proves there is no path).
 
     ``limits`` are the aircraft's (ArduPlane's defaults if None); the planner honours them
     unless ``settings.flyable`` is False, and the mission is checked against them always.
-    ``progress(evaluations, budget, best cost)`` is called after each batch of evaluations.
+    ``progress(evaluations, budget, best cost, best is feasible)`` is called after each batch.
     """
     limits = limits or VehicleLimits()
     s = settings or PlanSettings()
@@ -152,52 +200,141 @@ def plan_mission(
             stacklevel=2,
         )
     t0 = time.perf_counter()
-    problem = build_problem(
+    problem = read_problem(dem_paths, start, goal, zones, s, limits)
+    t1 = time.perf_counter()
+    plan = plan_problem(problem, s, progress)
+    plan.timings_s = {"terrain": t1 - t0, **plan.timings_s, "total": time.perf_counter() - t0}
+    return plan
+
+
+def read_problem(
+    dem_paths: Sequence[str | Path],
+    start: GeoPoint,
+    goal: GeoPoint,
+    zones: Sequence[DangerZone],
+    settings: PlanSettings,
+    limits: VehicleLimits | None = None,
+) -> Problem:
+    """The problem :func:`plan_problem` plans: the terrain read around start, goal and zones, and
+    the aircraft's limits (ArduPlane's defaults if None)."""
+    s = settings
+    return build_problem(
         dem_paths,
         start,
         goal,
         zones,
         clearance_m=s.clearance_m,
         margin_m=s.margin_m,
-        n_waypoints=s.waypoints,
+        n_waypoints=s.waypoint_count or DEFAULT_WAYPOINTS,
         dem_crs=s.dem_crs,
-        limits=limits,
+        limits=limits or VehicleLimits(),
+        end=s.end,
     )
-    t1 = time.perf_counter()
-    cost = PathCost(problem, corridor=s.corridor, flyable=s.flyable)
+
+
+def objective_for(problem: Problem, settings: PlanSettings) -> PathCost:
+    """The cost the optimiser minimises: the flown path's (default; asking :data:`~mavplan.cost.SPARE`
+    beyond ``check``) or the paper's model, with or without the turn and climb terms."""
+    return PathCost(problem, corridor=settings.corridor, flyable=settings.flyable, spare=settings.corridor)
+
+
+def judge_for(problem: Problem, settings: PlanSettings) -> PathCost:
+    """The same cost judging exactly as ``check`` does (no spare): whether a path is feasible."""
+    return PathCost(problem, corridor=settings.corridor, flyable=settings.flyable)
+
+
+def optimiser_for(settings: PlanSettings, dim: int, budget: int | None = None) -> Optimiser:
+    """The settings' optimiser for a search space of ``dim`` with ``budget`` evaluations (default:
+    the settings'). A swarm started from the closest-fit seed (``waypoints = "auto"``) stops after
+    :data:`PATIENCE` iterations without a better path; given a number of waypoints or a budget of
+    evaluations, it spends the budget."""
+    s = settings
+    patience = PATIENCE if s.seeded and s.waypoint_count is None and s.evaluations is None else 0
     try:
-        optimiser = make_optimiser(s.algorithm, s.swarm_size, s.budget, w=s.w, a1=s.a1, a2=s.a2, dim=problem.dim)
+        return make_optimiser(
+            s.algorithm, s.swarm_size, budget or s.budget, w=s.w, a1=s.a1, a2=s.a2, dim=dim, patience=patience
+        )
     except ValueError as exc:
         raise InputError(str(exc)) from None
-    objective = cost
-    if progress is not None:
-        best = [float("inf")]
 
-        def objective(u: np.ndarray) -> np.ndarray:
-            f = cost(u)
-            best[0] = min(best[0], float(np.min(f)))
-            progress(cost.evaluations, s.budget, best[0])
-            return f
 
-    result = optimiser.minimise(objective, problem.dim, s.seed)
-    t2 = time.perf_counter()
+def seeded_start(problem: Problem, settings: PlanSettings) -> tuple[Problem, np.ndarray, Seed, list[str]]:
+    """The problem set up around its seed, the seed path ``(K + 2, 3)`` as its mission carries it
+    and lifted where it falls short of the planner's objective, the seed, and notes.
 
-    path_m = problem.decode(result.best_x[None])[0]
-    terms = cost.terms(path_m[None]).row(0)
+    Raises:
+        NoPathError: the grid search proves there is no path.
+    """
+    seed = find_seed(problem, settings.waypoint_count)
+    notes = list(seed.notes)
+    want = settings.waypoint_count
+    if want is not None and want < seed.waypoints:
+        notes.append(
+            f"the route needs {seed.waypoints} waypoints (its turns and terrain); {want} asked for: "
+            f"planning with {seed.waypoints}"
+        )
+    seeded, waypoints = seeded_problem(problem, seed, want)
+    path = np.vstack([seeded.start_m, waypoints, seeded.goal_m])
+    path, _ = repair(seeded, seeded.quantised(path), objective_for(seeded, settings))
+    return seeded, seeded.quantised(path), seed, notes
+
+
+def plan_problem(
+    problem: Problem,
+    settings: PlanSettings,
+    progress: Callable[[int, int, float, bool], None] | None = None,
+) -> Plan:
+    """Plan a problem already read (steps 1-4 of the module docstring)."""
+    s = settings
+    t0 = time.perf_counter()
+    seed, init, fallback, notes = None, None, None, []
+    if s.seeded:
+        problem, fallback, seed, notes = seeded_start(problem, s)
+        init = seed_population(problem, fallback[1:-1], s.seed)
+    cost = objective_for(problem, s)
+    judge = judge_for(problem, s)  # the final word on a path as written: exactly check's
+    if fallback is not None and not judge.terms(fallback[None]).feasible[0]:
+        fallback = None
+    optimiser = optimiser_for(s, problem.dim)
+    best = {"cost": float("inf"), "feasible": False, "done": 0}
+
+    def objective(u: np.ndarray) -> np.ndarray:
+        terms = cost.terms(problem.decode(u))
+        total = terms.total
+        i = int(np.argmin(total))
+        if total[i] < best["cost"]:
+            best["cost"], best["feasible"] = float(total[i]), bool(terms.feasible[i])
+        best["done"] += len(total)
+        if progress is not None:
+            progress(best["done"], s.budget, best["cost"], best["feasible"])
+        return total
+
+    runs = 0
+    while True:
+        result = solve(problem, objective, optimiser, s.seed + runs, init)
+        runs += 1
+        path_m = problem.quantised(problem.decode(result.best_x[None])[0])
+        ok = bool(judge.terms(path_m[None]).feasible[0])
+        if not ok and s.flyable:  # short by a little (a grid square the file's rounding touched): lift it
+            path_m, ok = repair(problem, path_m, judge)
+            path_m = problem.quantised(path_m)
+            ok = ok and bool(judge.terms(path_m[None]).feasible[0])
+        if not ok and fallback is not None:  # never worse than the safe seed
+            notes.append("the optimiser's best path fell short as written; the seed path is used")
+            path_m, ok = fallback, True
+        # the paper's unseeded algorithms run once, as the paper ran them
+        if ok or not s.seeded or time.perf_counter() - t0 > s.time_limit_s:
+            break
+        best["done"] = 0
+    t1 = time.perf_counter()
+    if runs > 1:
+        notes.append(f"{runs} optimiser runs (seeds {s.seed} to {s.seed + runs - 1})")
+
+    terms = judge.terms(path_m[None]).row(0)
     lat, lon = problem.frame.to_geo(path_m[:, 0], path_m[:, 1])
-    terrain = problem.terrain
-    items = build_mission(
-        lat,
-        lon,
-        path_m[:, 2],
-        home_alt_amsl_m=problem.home_alt_m,
-        terrain_amsl_m=terrain.amsl_at,
-        frame=s.frame,
-        end=s.end,
-        goal_ground_amsl_m=float(terrain.height_at(path_m[-1, 0], path_m[-1, 1])),
-    )
-    check = check_mission(items, terrain, problem.zones_m, limits, problem.clearance_m)
-    t3 = time.perf_counter()
+    items = mission_for(problem, path_m, s.frame)
+    check = check_mission(items, problem.terrain, problem.zones_m, problem.limits, s.clearance_m)
+    t2 = time.perf_counter()
     return Plan(
         problem,
         s,
@@ -209,5 +346,28 @@ def plan_mission(
         check,
         items,
         result,
-        {"terrain": t1 - t0, "optimise": t2 - t1, "mission": t3 - t2, "total": t3 - t0},
+        {"optimise": t1 - t0, "mission": t2 - t1, "total": t2 - t0},
+        seed,
+        runs,
+        notes,
+    )
+
+
+def mission_for(problem: Problem, path_m: np.ndarray, frame: str = "amsl") -> list[MissionItem]:
+    """The mission items of a path ``(M, 3)`` of ``problem`` (start, waypoints, goal), as the
+    cost lays it out: takeoff, the loiter climb over home if the path starts higher, the legs,
+    the problem's end at the goal."""
+    lat, lon = problem.frame.to_geo(path_m[:, 0], path_m[:, 1])
+    terrain = problem.terrain
+    return build_mission(
+        lat,
+        lon,
+        path_m[:, 2],
+        home_alt_amsl_m=problem.home_alt_m,
+        terrain_amsl_m=terrain.amsl_at,
+        frame=frame,
+        end=problem.end,
+        goal_ground_amsl_m=float(terrain.height_at(path_m[-1, 0], path_m[-1, 1])),
+        takeoff_alt_amsl_m=problem.takeoff_alt_m,
+        goal_loiter_alt_amsl_m=problem.goal_loiter_alt_m if problem.end == "loiter" else None,
     )

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .cost import INFEASIBLE_COST
+from .cost import PENALTY
 from .fileio import OutputSet
 
 #: colours fixed per algorithm so figures of different terrains read alike
@@ -46,9 +46,9 @@ def _save(fig, path: Path, formats: Sequence[str], dpi: int = 110, outputs: Outp
 
 
 def _cost_axes(ax, x0: float, title: str) -> None:
-    """The axes of a convergence plot: log cost against evaluations, the infeasibility line."""
-    ax.axhline(INFEASIBLE_COST, color="0.3", ls="--", lw=0.8)
-    ax.text(x0, INFEASIBLE_COST, "infeasible above 3.5", va="bottom", ha="left", fontsize=8, color="0.3")
+    """The axes of a convergence plot: log cost against evaluations, the penalty's line."""
+    ax.axhline(PENALTY, color="0.3", ls="--", lw=0.8)
+    ax.text(x0, PENALTY, "a penalty (infeasible) adds 3", va="bottom", ha="left", fontsize=8, color="0.3")
     ax.set_yscale("log")
     ax.set_xlabel("cost evaluations")
     ax.set_ylabel("best cost F (log scale)")

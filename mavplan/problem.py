@@ -17,7 +17,7 @@ import numpy as np
 
 from .errors import DEMError, InputError, ZoneError
 from .fileio import as_number, parse_float, shown
-from .geodesy import LocalFrame
+from .geodesy import DEG_DECIMALS, LocalFrame, ceil_cm, mission_frame
 from .terrain import Bounds, TerrainGrid, dem_bounds_local, load_terrain
 from .vehicle import VehicleLimits
 from .zones import DangerZone, zones_to_local
@@ -77,15 +77,26 @@ class Problem:
     n_waypoints: int
     home_alt_m: float
     limits: VehicleLimits = field(default_factory=VehicleLimits)
+    #: what the mission does at the goal: "loiter", "rtl" or "land" (its last legs are judged too)
+    end: str = "loiter"
+    #: NAV_TAKEOFF's altitude; below the start's, the aircraft climbs on in a loiter over home
+    takeoff_alt_m: float | None = None
+    #: the altitude of the loiter at the goal (the path arrives at the goal's altitude)
+    goal_loiter_alt_m: float | None = None
+    #: the 2D line ``(K, 2)`` the waypoints are ordered along (the seed's); None: start to goal
+    route_m: np.ndarray | None = None
     lower_m: np.ndarray = field(init=False, repr=False)
     upper_m: np.ndarray = field(init=False, repr=False)
-    _axis: np.ndarray = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
+        if self.takeoff_alt_m is None:
+            self.takeoff_alt_m = float(self.start_m[2])
+        if self.goal_loiter_alt_m is None:
+            self.goal_loiter_alt_m = float(self.goal_m[2])
         self.lower_m = np.array([self.search.xmin_m, self.search.ymin_m, self.z_min_m])
         self.upper_m = np.array([self.search.xmax_m, self.search.ymax_m, self.z_max_m])
-        axis = self.goal_m[:2] - self.start_m[:2]
-        self._axis = axis / np.linalg.norm(axis)
+        if self.route_m is None:
+            self.route_m = np.array([self.start_m[:2], self.goal_m[:2]], float)
 
     @property
     def frame(self) -> LocalFrame:
@@ -93,8 +104,8 @@ class Problem:
 
     @property
     def takeoff_run_m(self) -> float:
-        """Horizontal run of the climb-out from home to the start altitude at the climb gradient."""
-        return max(self.start_m[2] - self.home_alt_m, 0.0) / self.limits.climb_gradient
+        """Horizontal run of the climb-out from home to the takeoff altitude at the climb gradient."""
+        return max(self.takeoff_alt_m - self.home_alt_m, 0.0) / self.limits.climb_gradient
 
     @property
     def dim(self) -> int:
@@ -105,15 +116,47 @@ class Problem:
         """Map unit-cube positions ``(N, dim)`` to full paths ``(N, n_waypoints + 2, 3)`` in metres."""
         u = np.asarray(u, float).reshape(len(u), self.n_waypoints, 3)
         mid = self.lower_m + u * (self.upper_m - self.lower_m)
-        # Waypoints are flown in the order of their progress from start towards goal: a
-        # path that doubles back is never better, and dropping the n! orderings of the
-        # same points makes the swarm's search far more reliable on rugged terrain.
-        progress = (mid[..., :2] - self.start_m[:2]) @ self._axis
-        mid = np.take_along_axis(mid, np.argsort(progress, axis=1, kind="stable")[..., None], axis=1)
+        # Waypoints are flown in the order of their progress along the route (start to goal,
+        # or the seed's line): a path that doubles back is never better, and dropping the n!
+        # orderings of the same points makes the swarm's search far more reliable.
+        mid = np.take_along_axis(mid, np.argsort(self.progress_m(mid), axis=1, kind="stable")[..., None], axis=1)
         n = len(u)
         start = np.broadcast_to(self.start_m, (n, 1, 3))
         goal = np.broadcast_to(self.goal_m, (n, 1, 3))
         return np.concatenate([start, mid, goal], axis=1)
+
+    def encode(self, waypoints_m: np.ndarray) -> np.ndarray:
+        """The unit-cube positions ``(N, dim)`` of waypoints ``(N, n_waypoints, 3)``: :meth:`decode`'s inverse
+        for waypoints in route order inside the search box."""
+        w = np.asarray(waypoints_m, float).reshape(-1, self.n_waypoints, 3)
+        return np.clip((w - self.lower_m) / (self.upper_m - self.lower_m), 0.0, 1.0).reshape(len(w), self.dim)
+
+    def quantised(self, path_m: np.ndarray) -> np.ndarray:
+        """A path ``(M, 3)`` as its mission carries it: positions at 1e-7 degree, altitudes at
+        centimetres rounded up (what ``check`` will see of it)."""
+        q = np.array(path_m, float)
+        lat, lon = self.frame.to_geo(q[:, 0], q[:, 1])
+        # Python's round, as build_mission's: correctly rounded (numpy's may differ in the last bit)
+        lat = [round(float(v), DEG_DECIMALS) for v in np.atleast_1d(lat)]
+        lon = [round(float(v), DEG_DECIMALS) for v in np.atleast_1d(lon)]
+        x, y = self.frame.to_local(lat, lon)
+        q[:, 0], q[:, 1] = x, y
+        q[:, 2] = [ceil_cm(z) for z in q[:, 2]]
+        return q
+
+    def progress_m(self, points_m: np.ndarray) -> np.ndarray:
+        """How far along the route each point ``(..., 2+)`` projects (metres from the start)."""
+        p = np.asarray(points_m, float)[..., :2]
+        a, b = self.route_m[:-1], self.route_m[1:]
+        d = b - a
+        seg = np.hypot(d[:, 0], d[:, 1])
+        before = np.concatenate([[0.0], np.cumsum(seg)[:-1]])
+        rel = p[..., None, :] - a  # (..., S, 2)
+        t = np.clip((rel * d).sum(-1) / np.where(seg > 0, seg**2, 1.0), 0.0, 1.0)
+        off = rel - t[..., None] * d
+        nearest = np.argmin((off**2).sum(-1), axis=-1)
+        t_near = np.take_along_axis(t, nearest[..., None], axis=-1)[..., 0]
+        return before[nearest] + t_near * seg[nearest]
 
 
 def build_problem(
@@ -127,6 +170,7 @@ def build_problem(
     n_waypoints: int = 5,
     dem_crs: str | None = None,
     limits: VehicleLimits | None = None,
+    end: str = "loiter",
 ) -> Problem:
     """Read the terrain around start, goal and zones and set up the search space.
 
@@ -146,7 +190,11 @@ def build_problem(
     if n_waypoints < 1:
         raise InputError(f"at least one intermediate waypoint is needed, got {n_waypoints}")
     zones = list(zones)
-    frame = LocalFrame((start.lat_deg + goal.lat_deg) / 2, (start.lon_deg + goal.lon_deg) / 2)
+    # start and goal as the mission file will carry them (1e-7 degree), in the frame check builds
+    start, goal = (
+        GeoPoint(round(p.lat_deg, DEG_DECIMALS), round(p.lon_deg, DEG_DECIMALS), p.alt_m) for p in (start, goal)
+    )
+    frame = mission_frame(start.lat_deg, start.lon_deg, goal.lat_deg, goal.lon_deg)
     sx, sy = (float(v) for v in frame.to_local(start.lat_deg, start.lon_deg))
     gx, gy = (float(v) for v in frame.to_local(goal.lat_deg, goal.lon_deg))
     if math.hypot(gx - sx, gy - sy) < 1.0:
@@ -190,7 +238,7 @@ def build_problem(
         ground = float(terrain.height_at(x, y))
         needed = terrain.max_height_within(x, y, ENDPOINT_FOOTPRINT_M) + clearance_m
         if p.alt_m is None:
-            z = needed
+            z = ceil_cm(needed)  # the mission's altitudes are in centimetres: round up, never below
         elif p.alt_m < ground:
             raise InputError(f"{name} altitude {p.alt_m:.1f} m is below the terrain ({ground:.1f} m AMSL)")
         elif p.alt_m < needed:
@@ -226,6 +274,13 @@ def build_problem(
         z_min_m=z_min,
         z_max_m=z_max,
         n_waypoints=int(n_waypoints),
-        home_alt_m=float(terrain.height_at(sx, sy)),
+        home_alt_m=_home_alt(float(terrain.height_at(sx, sy))),
         limits=limits or VehicleLimits(),
+        end=end,
     )
+
+
+def _home_alt(ground_m: float) -> float:
+    """Home's altitude as ``check`` takes it from the mission: the lower of the ground and item 0's
+    altitude, which is the ground written to the centimetre."""
+    return min(ground_m, round(ground_m, 2))

@@ -13,8 +13,6 @@ import math
 from dataclasses import dataclass, fields, replace
 from pathlib import Path
 
-import numpy as np
-
 from .errors import InputError
 from .fileio import parse_float, read_text
 
@@ -73,10 +71,6 @@ class VehicleLimits:
     def sink_gradient(self) -> float:
         """Steepest descent, drop over run."""
         return self.sink_max_mps / math.sqrt(self.airspeed_mps**2 - self.sink_max_mps**2)
-
-    def as_array(self, takeoff_room_m: float = 0.0) -> np.ndarray:
-        """``[turn radius, WP_RADIUS, climb gradient, sink gradient, takeoff room]`` for the kernel."""
-        return np.array([self.turn_radius_m, self.wp_radius_m, self.climb_gradient, self.sink_gradient, takeoff_room_m])
 
     def updated(self, **changes) -> VehicleLimits:
         """A copy with the given values; ``None`` leaves a value as it is."""

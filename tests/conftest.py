@@ -66,9 +66,21 @@ def flat_terrain(rows: int = 50, cols: int = 50, cell_m: float = 10.0, height_m:
 
 
 def make_problem(
-    terrain: TerrainGrid, start, goal, zones=(), clearance_m=0.0, z_min_m=0.0, z_max_m=1000.0, n_waypoints: int = 1
+    terrain: TerrainGrid,
+    start,
+    goal,
+    zones=(),
+    clearance_m=0.0,
+    z_min_m=0.0,
+    z_max_m=1000.0,
+    n_waypoints: int = 1,
+    home_alt_m: float | None = None,
 ) -> Problem:
-    """A problem on a hand-made grid (no DEM), for cost terms computed by hand."""
+    """A problem on a hand-made grid (no DEM), for cost terms computed by hand.
+
+    Home is on the grid's first cell unless ``home_alt_m`` is given (at the start's altitude:
+    no climb-out, the first leg is flown from the start as it is).
+    """
     zones_m = np.array(zones, float).reshape(-1, 3)
     b = terrain.centre_bounds
     return Problem(
@@ -82,7 +94,7 @@ def make_problem(
         z_min_m=z_min_m,
         z_max_m=z_max_m,
         n_waypoints=n_waypoints,
-        home_alt_m=float(terrain.heights_m[0, 0]),
+        home_alt_m=float(terrain.heights_m[0, 0]) if home_alt_m is None else float(home_alt_m),
     )
 
 

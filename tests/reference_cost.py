@@ -1,4 +1,4 @@
-"""The plain numpy implementation of the cost (eqs. 3-11): the reference the compiled kernel must equal.
+"""The plain numpy implementation of the paper's cost (eqs. 3-11): the reference its compiled kernel must equal.
 
 It pads every leg of the swarm to the longest one and evaluates the Bresenham cells of all
 legs at once (in chunks, to bound memory). Slow (about 16 million cells per second) but
@@ -16,7 +16,10 @@ CHUNK_CELLS = 1 << 20
 
 
 class ReferenceCost(PathCost):
-    """:class:`PathCost` with the numpy evaluation instead of the kernel."""
+    """:class:`PathCost` of the paper's model (``corridor=False, flyable=False``), evaluated in numpy."""
+
+    def __init__(self, problem, **kwargs):
+        super().__init__(problem, corridor=False, flyable=False, **kwargs)
 
     def terms(self, paths_m: np.ndarray) -> CostTerms:
         """All four terms for paths ``(N, M, 3)`` in metres, start and goal included."""
@@ -40,21 +43,10 @@ class ReferenceCost(PathCost):
         else:
             f_danger = np.zeros(len(paths_m))
 
-        flown_a = a.copy()
-        if self.flyable and self._limits[4] > 0:  # the first leg starts where the climb-out ends
-            d = b[:, 0, :2] - a[:, 0, :2]
-            run = np.linalg.norm(d, axis=1)
-            f = np.where(run > 0, np.minimum(self._limits[4] / np.where(run > 0, run, 1), 1.0), 0.0)
-            flown_a[:, 0, :2] = a[:, 0, :2] + d * f[:, None]
-        under_m = self.under_terrain_m(flown_a.reshape(-1, 3), b.reshape(-1, 3), leg_m.ravel())
+        under_m = self.under_terrain_m(a.reshape(-1, 3), b.reshape(-1, 3), leg_m.ravel())
         under_m = under_m.reshape(leg_m.shape).sum(axis=1)
         f_collision = np.where(under_m > 0, self.penalty + under_m / safe_traj, 0.0)
-        if self.flyable:
-            v_turn, v_climb = flyability(paths_m, self._limits)
-            f_turn = np.where(v_turn > 0, self.penalty + v_turn, 0.0)
-            f_climb = np.where(v_climb > 0, self.penalty + v_climb, 0.0)
-        else:
-            f_turn = f_climb = np.zeros(len(paths_m))
+        f_turn = f_climb = np.zeros(len(paths_m))
         return CostTerms(f_length, f_altitude, f_collision, f_danger, f_turn, f_climb)
 
     def under_terrain_m(self, a_m: np.ndarray, b_m: np.ndarray, leg_m: np.ndarray) -> np.ndarray:
@@ -86,14 +78,8 @@ class ReferenceCost(PathCost):
         inv = 1.0 / major
         last = k == steps[:, None]
         # the same floating-point operations as the kernel, so that exact ties agree
-        if self.corridor:
-            half = 0.5 * np.abs(dz) * inv
-            z = (za - half) + (dz * inv) * k
-            z = np.where(k == 0, np.minimum(za, za + 0.5 * dz * inv), z)
-            z = np.where(last & (steps[:, None] > 0), np.minimum(za + dz * ((steps[:, None] - 0.5) * inv), zb), z)
-        else:
-            z = za + (dz * inv) * k
-            z = np.where(last & (steps[:, None] > 0), zb, z)
+        z = za + (dz * inv) * k
+        z = np.where(last & (steps[:, None] > 0), zb, z)
         under = valid & (z < ground + self.problem.clearance_m)
         return under.sum(axis=1) * leg_m / (steps + 1)
 
@@ -120,31 +106,3 @@ def bresenham_cells(c0, r0, c1, r1):
     off_r = np.sign(dr)[:, None] * ((2 * k * np.abs(dr)[:, None] + major) // (2 * major))
     valid = k <= steps[:, None]
     return c0[:, None] + off_c, r0[:, None] + off_r, steps, valid
-
-
-def flyability(paths: np.ndarray, limits: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Turn and climb violations of paths ``(N, M, 3)``, as mavplan/cost.py defines them."""
-    radius, wp_radius, climb, sink, takeoff = limits
-    d = paths[:, 1:, :2] - paths[:, :-1, :2]
-    run = np.linalg.norm(d, axis=2)
-    u = d / np.where(run > 0, run, 1.0)[..., None]
-    cross = u[:, :-1, 0] * u[:, 1:, 1] - u[:, :-1, 1] * u[:, 1:, 0]
-    dot = (u[:, :-1] * u[:, 1:]).sum(axis=2)
-    theta = np.arctan2(np.abs(cross), dot)
-    tan_half = np.where(dot > -1 + 1e-12, np.abs(cross) / np.maximum(1 + dot, 1e-300), 1e7)
-    e = np.maximum(radius * tan_half, wp_radius * np.minimum(theta / (np.pi / 2), 1.0))
-    e = np.where((run[:, :-1] > 0) & (run[:, 1:] > 0), e, 0.0)
-    n = len(paths)
-    e_start = np.concatenate([np.full((n, 1), takeoff), e], axis=1)
-    e_end = np.concatenate([e, np.zeros((n, 1))], axis=1)
-    need = e_start + e_end
-    overlap = np.maximum(0.0, np.minimum(need - run, need))
-    need_sum, overlap_sum = need.sum(axis=1), overlap.sum(axis=1)
-    v_turn = np.where((need_sum > 0) & (overlap_sum > 0), overlap_sum / np.where(need_sum > 0, need_sum, 1), 0.0)
-    dz = np.diff(paths[:, :, 2], axis=1)
-    flown = run.copy()
-    flown[:, 0] = np.maximum(run[:, 0] - takeoff, 0.0)
-    excess = np.maximum(0.0, np.abs(dz) - np.where(dz > 0, climb, sink) * flown)
-    dz_sum, excess_sum = np.abs(dz).sum(axis=1), excess.sum(axis=1)
-    v_climb = np.where((dz_sum > 0) & (excess_sum > 0), excess_sum / np.where(dz_sum > 0, dz_sum, 1), 0.0)
-    return v_turn, v_climb

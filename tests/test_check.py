@@ -165,12 +165,12 @@ def test_every_planned_mission_passes_check(scenario, tmp_path, dems):
 
 def test_paper_model_plans_are_unflyable_and_refused(tmp_path, dems):
     # the paper's model (no clearance, Bresenham cells only, no turn or climb limits) finds a
-    # "feasible" path (cost < 3.5) that dips under the terrain between cells and sinks too steeply
+    # "feasible" path (cost < 3.5) that dips under the terrain between cells
     out = tmp_path / "m.waypoints"
     r = CliRunner().invoke(main, ["plan", "--scenario", str(MISSIONS / "dakrong.toml"), "--out", str(out), "--paper"])
     assert "(paper's model)" in r.output and "collision 0.0000" in r.output
     assert r.exit_code == 1 and "no safe path found" in r.output and not out.exists()
-    assert "above terrain (needs 0 m)" in r.output and "sinks at" in r.output
+    assert "above terrain (needs 0 m)" in r.output
 
 
 def test_check_bad_input(tmp_path, flat_dem):

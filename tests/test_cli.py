@@ -28,9 +28,22 @@ def run(*args):
     return CliRunner().invoke(main, [str(a) for a in args], catch_exceptions=False)
 
 
-def dense_points(items, step_m=5.0):
-    """Points every step_m along the flown legs (takeoff point to goal), from lat/lon/alt AMSL."""
-    pts = [(it.lat_deg, it.lon_deg, it.alt_m) for it in items[1:] if it.command in (16, 22)]
+def dense_points(items, ground_at_home_m, step_m=5.0):
+    """Points every step_m along the flown legs, from lat/lon/alt AMSL, after the climb-out.
+
+    ArduPlane climbs from home on the first leg's course at its steepest climb (TECS_CLMB_MAX
+    5 m/s at 22 m/s: rise over run 5 / sqrt(22^2 - 5^2)) until the takeoff altitude, then flies
+    straight to the first waypoint; a NAV_LOITER_TO_ALT over home climbs on before that leg.
+    """
+    climb = 5.0 / np.sqrt(22.0**2 - 5.0**2)
+    pts = [(it.lat_deg, it.lon_deg, it.alt_m) for it in items[1:] if it.command in (16, 22, 31)]
+    if items[2].command == 31:  # the loiter climb: the first leg leaves home at its altitude
+        pts = pts[1:]
+    else:  # the first leg begins where the climb-out reaches the takeoff altitude
+        (la0, lo0, a0), (la1, lo1, _) = pts[0], pts[1]
+        course, _, _ = GEOD.inv(lo0, la0, lo1, la1)
+        lon, lat, _ = GEOD.fwd(lo0, la0, course, (a0 - ground_at_home_m) / climb)
+        pts[0] = (lat, lon, a0)
     out = []
     for (la0, lo0, a0), (la1, lo1, a1) in zip(pts[:-1], pts[1:]):
         _, _, d = GEOD.inv(lo0, la0, lo1, la1)
@@ -50,12 +63,13 @@ def test_scenario_mission_is_read_by_mavwp_clears_terrain_and_zones(scenario, tm
 
     assert_mavwp_reads(out, items)
     assert [it.command for it in items][:2] == [16, 22] and items[-1].command == 17
+    assert all(it.command in (16, 31) for it in items[2:-1])
     assert items[0].frame == 0 and items[0].current == 1
 
     # Independently of the planner: every flown point against the original DEM's pixels
     sc = load_scenario(scenario)
-    pts = dense_points(items)
     with rasterio.open(sc.dem_paths[0]) as ds:
+        pts = dense_points(items, next(ds.sample([(items[0].lon_deg, items[0].lat_deg)]))[0])
         ground = np.array([v[0] for v in ds.sample(zip(pts[:, 1], pts[:, 0]))], float)
     clearance = pts[:, 2] - ground
     assert clearance.min() >= 50.0, f"lowest clearance {clearance.min():.1f} m"
@@ -85,11 +99,12 @@ def test_shipped_scenarios_meet_the_spec(scenario, dems):
     assert np.hypot(*(p.goal_m[:2] - p.start_m[:2])) > 0.6 * np.hypot(*p.terrain.shape) * p.terrain.cell_m / 2
 
 
-def test_same_seed_same_mission_other_seed_other_mission(tmp_path):
+@pytest.mark.parametrize("start", [["--waypoints", "8"], ["--no-seed"]], ids=["seeded", "unseeded"])
+def test_same_seed_same_mission_other_seed_other_mission(tmp_path, start):
     sc = MISSIONS / "daklak.toml"
     a, b, c = tmp_path / "a.waypoints", tmp_path / "b.waypoints", tmp_path / "c.waypoints"
     for out, seed in ((a, 7), (b, 7), (c, 8)):
-        assert run("plan", "--scenario", sc, "--out", out, "--seed", seed, *QUICK).exit_code == 0
+        assert run("plan", "--scenario", sc, "--out", out, "--seed", seed, *start).exit_code == 0
     assert a.read_bytes() == b.read_bytes()
     assert a.read_bytes() != c.read_bytes()
 
@@ -291,7 +306,7 @@ def test_infeasible_plan_exits_1_writes_nothing_unless_forced(tmp_path, dems):
     from mavplan.problem import GeoPoint
 
     # one random particle and no iterations: find a seed whose path hits terrain
-    args = dict(swarm_size=1, iterations=0, waypoints=5)
+    args = dict(swarm_size=1, iterations=0, waypoints=5, seeded=False)
     start, goal = GeoPoint(11.835, 108.560), GeoPoint(11.800, 108.770)
     seed = next(
         s
@@ -314,6 +329,7 @@ def test_infeasible_plan_exits_1_writes_nothing_unless_forced(tmp_path, dems):
         0,
         "--waypoints",
         5,
+        "--no-seed",
         "--seed",
         seed,
         "--out",
@@ -389,7 +405,10 @@ def test_plan_with_each_algorithm_and_an_evaluation_budget(algorithm, tmp_path):
         30,
     )
     assert r.exit_code == 0, r.output
-    assert f"{algorithm}: " in r.output
+    assert f"{algorithm} (from the grid search's path" in r.output
     evaluations = int(r.output.split(" evaluations")[0].rsplit(" ", 1)[-1])
-    assert 1200 - 2 * 30 <= evaluations <= 1200
+    waypoints = int(r.output.split(" waypoints)")[0].rsplit(" ", 1)[-1])
+    # the budget is spent, to within a generation (DE's population is a multiple of the dimension)
+    generation = 3 * waypoints * max(1, 30 // (3 * waypoints)) if algorithm == "de" else 30
+    assert 1200 - 2 * generation <= evaluations <= 1200
     assert read_wpl(out)[-1].command == 17

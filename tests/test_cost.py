@@ -1,4 +1,4 @@
-"""Each term of the paper's cost on paths whose answer was worked out by hand."""
+"""Each term of the cost, the paper's model and the flown path's, on paths whose answer was worked out by hand."""
 
 from __future__ import annotations
 
@@ -19,9 +19,11 @@ def centre(c: float, r: float) -> tuple[float, float]:
     return 10 * c + 5, -(10 * r + 5)
 
 
-def terms(problem, *paths, corridor=True, flyable=False):
-    """The cost terms of hand-made paths; the paper's model unless ``flyable``."""
-    return PathCost(problem, corridor=corridor, flyable=flyable).terms(np.array(paths, float))
+def terms(problem, *paths, flight=False, flyable=None):
+    """The cost terms of hand-made paths: the paper's model, or with ``flight`` the flown path's
+    (with the turn and climb terms unless ``flyable=False``)."""
+    flyable = flight if flyable is None else flyable
+    return PathCost(problem, corridor=flight, flyable=flyable).terms(np.array(paths, float))
 
 
 def test_length_is_zero_on_the_straight_line_and_matches_a_detour():
@@ -53,6 +55,17 @@ def test_danger_through_one_zone_centre_is_its_diameter_over_the_sum():
     assert t.danger[0] == pytest.approx(100 / 160)
 
 
+def test_flown_danger_is_a_penalty_plus_the_same_fraction():
+    # home at the start's altitude: no climb-out; the goal's 60 m loiter is clear of both zones
+    zones = [(155, -255, 100), (400, -50, 60)]
+    p = make_problem(flat_terrain(), (5, -255, 300), (305, -255, 300), zones=zones, home_alt_m=300)
+    t = terms(p, [(5, -255, 300), (155, -255, 300), (305, -255, 300)], flight=True)
+    assert t.danger[0] == pytest.approx(PENALTY + 100 / 160)
+    assert not t.feasible[0]
+    clear = terms(p, [(5, -255, 300), (155, -355, 300), (305, -255, 300)], flight=True)
+    assert clear.danger[0] == 0.0
+
+
 def test_danger_is_capped_at_one_for_a_dog_leg_through_one_zone():
     zones = [(155, -255, 100)]
     p = make_problem(flat_terrain(), (105, -255, 300), (205, -255, 300), zones=zones, n_waypoints=2)
@@ -77,22 +90,22 @@ def test_collision_under_a_ridge_paper_model():
     a, b = centre(5, 25), centre(40, 25)
     p = make_problem(t, (*a, 200), (*b, 200))
     path = [(*a, 200), (*centre(22, 25), 200), (*b, 200)]
-    f = terms(p, path, corridor=False).collision[0]
+    f = terms(p, path).collision[0]
     # leg 1: cols 5..22 (18 cells, 170 m), under at cols 20-22; leg 2: cols 22..40 (19 cells, 180 m), under 22-24
     under = 3 * 170 / 18 + 3 * 180 / 19
     assert f == pytest.approx(PENALTY + under / 350)
     assert PENALTY <= f <= PENALTY + 1
 
 
-def test_collision_corridor_model_adds_the_neighbouring_cells():
+def test_flown_collision_sees_the_highest_of_the_four_cells_around_each_point():
     t = ridge_terrain()
     a, b = centre(5, 25), centre(40, 25)
-    p = make_problem(t, (*a, 200), (*b, 200))
+    p = make_problem(t, (*a, 200), (*b, 200), home_alt_m=200)
     path = [(*a, 200), (*centre(22, 25), 200), (*b, 200)]
-    f = terms(p, path, corridor=True).collision[0]
-    # the 3x3 ceiling widens the ridge to columns 19-25
-    under = 4 * 170 / 18 + 4 * 180 / 19
-    assert f == pytest.approx(PENALTY + under / 350)
+    f = terms(p, path, flight=True).collision[0]
+    # between the centres of columns 19 and 20 (x 195..205) the highest of the four is the ridge
+    # already, and so up to column 25's centre: the ridge reaches x 195..255, 60 m of the 350 m
+    assert f == pytest.approx(PENALTY + 60 / 350)
 
 
 def test_collision_is_zero_above_the_ridge_and_counts_the_clearance():
@@ -102,7 +115,7 @@ def test_collision_is_zero_above_the_ridge_and_counts_the_clearance():
     assert terms(make_problem(t, (*a, 360), (*b, 360), clearance_m=50), above).collision[0] == 0.0
     # 60 m over the ridge is not 100 m over it: every ridge cell is then "under terrain"
     p = make_problem(t, (*a, 360), (*b, 360), clearance_m=100)
-    assert terms(p, above, corridor=False).collision[0] == pytest.approx(PENALTY + (3 * 170 / 18 + 3 * 180 / 19) / 350)
+    assert terms(p, above).collision[0] == pytest.approx(PENALTY + (3 * 170 / 18 + 3 * 180 / 19) / 350)
 
 
 def test_whole_path_below_the_clearance_gives_p_plus_one():
@@ -111,16 +124,26 @@ def test_whole_path_below_the_clearance_gives_p_plus_one():
     assert f == pytest.approx(PENALTY + 1)
 
 
+def test_flown_collision_counts_the_loiter_at_the_goal():
+    p = make_problem(flat_terrain(), (5, -255, 140), (305, -255, 140), clearance_m=50, home_alt_m=140)
+    f = terms(p, [(5, -255, 140), (155, -255, 140), (305, -255, 140)], flight=True).collision[0]
+    # the 300 m of legs and the 60 m loiter circle at the goal, all 10 m short of the clearance
+    # (the circle is walked as chords a quarter cell long: 3 cm shorter than 2 pi 60)
+    assert f == pytest.approx(PENALTY + (300 + 2 * math.pi * 60) / 300, abs=0.05 / 300)
+
+
 def test_total_is_the_sum_of_the_terms():
     zones = [(155, -255, 100)]
     p = make_problem(ridge_terrain(), (5, -255, 200), (405, -255, 200), zones=zones)
-    t = terms(p, [(5, -255, 200), (155, -205, 250), (405, -255, 200)], flyable=True)
+    t = terms(p, [(5, -255, 200), (155, -205, 250), (405, -255, 200)], flight=True)
     assert t.total[0] == pytest.approx(
         t.length[0] + t.altitude[0] + t.collision[0] + t.danger[0] + t.turn[0] + t.climb[0]
     )
-    paper = PathCost(p, flyable=False).terms(np.array([[(5, -255, 200), (155, -205, 250), (405, -255, 200)]]))
+    paper = PathCost(p, corridor=False, flyable=False).terms(
+        np.array([[(5, -255, 200), (155, -205, 250), (405, -255, 200)]])
+    )
     assert paper.turn[0] == paper.climb[0] == 0.0
-    assert paper.total[0] == pytest.approx(t.length[0] + t.altitude[0] + t.collision[0] + t.danger[0])
+    assert paper.total[0] == pytest.approx(paper.length[0] + paper.altitude[0] + paper.collision[0] + paper.danger[0])
 
 
 def test_swarm_call_matches_path_by_path():
@@ -195,9 +218,8 @@ def random_paths(problem, rng, n, spread=1.3):
     return paths
 
 
-@pytest.mark.parametrize("corridor", [True, False])
 @pytest.mark.parametrize("scenario", ["daklak", "dakrong", "langco"])
-def test_kernel_equals_the_numpy_reference(scenario, corridor, dems):
+def test_kernel_equals_the_numpy_reference(scenario, dems):
     from mavplan.problem import build_problem
     from mavplan.scenario import load_scenario
 
@@ -206,12 +228,11 @@ def test_kernel_equals_the_numpy_reference(scenario, corridor, dems):
     sc = load_scenario(MISSIONS / f"{scenario}.toml")
     problem = build_problem(sc.dem_paths, sc.start, sc.goal, sc.zones, n_waypoints=5)
     paths = random_paths(problem, np.random.default_rng(11), 400)
-    fast = PathCost(problem, corridor=corridor).terms(paths)
-    slow = ReferenceCost(problem, corridor=corridor).terms(paths)
+    fast = PathCost(problem, corridor=False, flyable=False).terms(paths)
+    slow = ReferenceCost(problem).terms(paths)
     for name in ("length", "altitude", "collision", "danger", "turn", "climb"):
         np.testing.assert_allclose(getattr(fast, name), getattr(slow, name), rtol=0, atol=1e-9, err_msg=name)
     assert (slow.collision > 0).any() and (slow.collision == 0).any() and (slow.danger > 0).any()
-    assert (slow.turn > 0).any() and (slow.turn == 0).any() and (slow.climb > 0).any() and (slow.climb == 0).any()
 
 
 def test_kernel_equals_the_reference_on_hand_made_grids():
@@ -222,9 +243,8 @@ def test_kernel_equals_the_reference_on_hand_made_grids():
         t, (5, -5, 200), (495, -495, 260), zones=[(155, -255, 100), (300, -300, 200)], clearance_m=20, n_waypoints=4
     )
     paths = random_paths(p, rng, 300, spread=2.0)
-    for corridor in (True, False):
-        fast, slow = PathCost(p, corridor=corridor).terms(paths), ReferenceCost(p, corridor=corridor).terms(paths)
-        np.testing.assert_allclose(fast.total, slow.total, rtol=0, atol=1e-9)
+    fast, slow = PathCost(p, corridor=False, flyable=False).terms(paths), ReferenceCost(p).terms(paths)
+    np.testing.assert_allclose(fast.total, slow.total, rtol=0, atol=1e-9)
 
 
 def test_climb_term_by_hand():
@@ -233,9 +253,9 @@ def test_climb_term_by_hand():
     p = make_problem(flat_terrain(), (5, -5, 100), (2005, -5, 500), z_max_m=2000)
     gradient = VehicleLimits().climb_gradient
     assert gradient == pytest.approx(5 / math.sqrt(22**2 - 5**2))  # about 23 %
-    t = terms(p, [(5, -5, 100), (1005, -5, 500), (2005, -5, 500)], flyable=True)
+    t = terms(p, [(5, -5, 100), (1005, -5, 500), (2005, -5, 500)], flight=True)
     assert t.climb[0] == pytest.approx(PENALTY + (400 - gradient * 1000) / 400)
-    ok = terms(p, [(5, -5, 100), (1005, -5, 300), (2005, -5, 500)], flyable=True)  # 20 % climbs
+    ok = terms(p, [(5, -5, 100), (1005, -5, 300), (2005, -5, 500)], flight=True)  # 20 % climbs
     assert ok.climb[0] == 0.0
 
 
@@ -244,7 +264,7 @@ def test_turn_term_by_hand():
 
     lim = VehicleLimits()  # the paths fly at home's height: no climb-out
     p = make_problem(flat_terrain(), (0, 0, 100), (1000, 1000, 100))
-    square = terms(p, [(0, 0, 100), (1000, 0, 100), (1000, 1000, 100)], flyable=True)
+    square = terms(p, [(0, 0, 100), (1000, 0, 100), (1000, 1000, 100)], flight=True)
     assert square.turn[0] == 0.0  # 90 deg needs max(R, WP_RADIUS) = 90 m of each 1 km leg
     q = make_problem(flat_terrain(), (0, 0, 100), (0, 10, 100))
     hairpin = [(0, 0, 100), (1000, 0, 100), (0, 10, 100)]
@@ -252,7 +272,7 @@ def test_turn_term_by_hand():
     room = lim.turn_radius_m * math.tan(theta / 2)
     leg2 = math.hypot(1000, 10)
     overlap = (room - 1000) + (room - leg2)
-    assert terms(q, hairpin, flyable=True).turn[0] == pytest.approx(PENALTY + overlap / (2 * room))
+    assert terms(q, hairpin, flight=True).turn[0] == pytest.approx(PENALTY + overlap / (2 * room))
     assert lim.turn_radius_m == pytest.approx(22**2 / (9.80665 * math.tan(math.radians(45))))
 
 
@@ -261,9 +281,9 @@ def test_climb_out_takes_room_from_the_first_leg():
     t = flat_terrain()
     p = make_problem(t, (0, 0, 300), (2000, 0, 300))
     assert p.takeoff_run_m == pytest.approx(200 / p.limits.climb_gradient)
-    short = terms(p, [(0, 0, 300), (400, 0, 300), (2000, 0, 300)], flyable=True)
+    short = terms(p, [(0, 0, 300), (400, 0, 300), (2000, 0, 300)], flight=True)
     assert short.turn[0] > PENALTY  # 857 m of climb-out on a 400 m leg
-    assert terms(p, [(0, 0, 300), (1000, 0, 300), (2000, 0, 300)], flyable=True).turn[0] == 0.0
+    assert terms(p, [(0, 0, 300), (1000, 0, 300), (2000, 0, 300)], flight=True).turn[0] == 0.0
 
 
 def test_kernel_equals_the_reference_on_exact_ties():
@@ -274,6 +294,5 @@ def test_kernel_equals_the_reference_on_exact_ties():
     p = make_problem(t, (5, -5, 50), (295, -295, 50), clearance_m=10, n_waypoints=3)
     paths = (rng.integers(0, 30, (3000, 5, 3)) * 10 + np.array([5, 0, 0])).astype(float)
     paths[..., 1] = -(paths[..., 1] + 5)
-    for corridor in (True, False):
-        fast, slow = PathCost(p, corridor=corridor).terms(paths), ReferenceCost(p, corridor=corridor).terms(paths)
-        np.testing.assert_allclose(fast.collision, slow.collision, rtol=0, atol=1e-9)
+    fast, slow = PathCost(p, corridor=False, flyable=False).terms(paths), ReferenceCost(p).terms(paths)
+    np.testing.assert_allclose(fast.collision, slow.collision, rtol=0, atol=1e-9)

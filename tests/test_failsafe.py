@@ -402,7 +402,7 @@ def test_a_signal_mid_plan_exits_130_and_leaves_nothing(tmp_path, dems, sig):
     out = tmp_path / "m.waypoints"
     p = subprocess.Popen(
         [sys.executable, "-m", "mavplan", "plan", "--dem", str(dems / "daklak.tif"), *DAKLAK, "--out", str(out),
-         "--iterations", "1000000", "--plot", str(tmp_path / "figs"), "--quiet"],
+         "--evaluations", "100000000", "--plot", str(tmp_path / "figs"), "--quiet"],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,

@@ -130,7 +130,9 @@ def test_kml_parses_and_has_absolute_altitudes(planned, tmp_path):
     coords = [tuple(map(float, c.split(","))) for c in line.find("k:coordinates", ns).text.split()]
     wpl = read_wpl(planned / "m.waypoints")
     assert coords[0] == pytest.approx((wpl[0].lon_deg, wpl[0].lat_deg, wpl[0].alt_m), abs=1e-6)
-    assert min(c[2] for c in coords[1:]) > wpl[0].alt_m  # the flown points are above home's ground
+    # the takeoff climbs above home's ground; the legs are the mission's, altitude for altitude
+    assert coords[1][2] > wpl[0].alt_m
+    assert {round(c[2], 2) for c in coords[1:]} <= {round(it.alt_m, 2) for it in wpl[1:]}
 
 
 def test_check_reads_plan_files(planned, dems):
@@ -200,7 +202,8 @@ def test_json_summary(tmp_path, dems):
     doc = json.loads(r.output)
     assert doc["feasible"] is True and doc["written"] is True and doc["outputs"] == [str(out)]
     assert set(doc["cost"]) == {"length", "altitude", "collision", "danger", "turn", "climb", "total"}
-    assert doc["check"]["ok"] and doc["check"]["min_clearance_m"] >= 50 and doc["evaluations"] == 9060
+    assert doc["check"]["ok"] and doc["check"]["min_clearance_m"] >= 50 and 0 < doc["evaluations"] <= 9060
+    assert doc["seeded"] is True and doc["runs"] == 1 and doc["waypoints"] == len(read_wpl(out)) - 4
     assert doc["timings_s"]["total"] > 0
 
 
@@ -213,6 +216,8 @@ def test_progress_bar_only_on_a_terminal(monkeypatch, capsys):
     assert cli._optimise_progress() is None
     monkeypatch.setattr(sys.stderr, "isatty", lambda: True, raising=False)
     bar = cli._optimise_progress()
-    bar(9060, 9060, 0.41)
+    bar(9060, 9060, 0.41, True)
     err = capsys.readouterr().err
     assert "9060/9060 evaluations, best 0.4100, feasible yes" in err and "#" * 30 in err
+    bar(9060, 9060, 0.41, False)  # feasibility is the cost's own verdict, not a threshold on the cost
+    assert "feasible not yet" in capsys.readouterr().err

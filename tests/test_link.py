@@ -18,7 +18,7 @@ from .conftest import SCENARIOS
 from .peers import MAVProxy, Relay, Vehicle
 
 pytestmark = pytest.mark.filterwarnings("ignore::DeprecationWarning")
-QUICK = PlanSettings(swarm_size=20, iterations=20)
+QUICK = PlanSettings(swarm_size=20, iterations=20, waypoints=5)
 
 
 @pytest.fixture

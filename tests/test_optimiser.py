@@ -94,7 +94,8 @@ def ridge_problem():
         z_max_m=400,
         n_waypoints=3,
     )
-    return p, PathCost(p, flyable=False)  # the paper's cost: a 300 m ridge in 600 m is no climb for a plane
+    # the paper's cost: a 300 m ridge in 600 m is no climb for a plane
+    return p, PathCost(p, corridor=False, flyable=False)
 
 
 @pytest.mark.parametrize("name", ALL)

@@ -32,10 +32,12 @@ def make_optimiser(
     a1: float = 1.49618,
     a2: float = 1.49618,
     dim: int | None = None,
+    patience: int = 0,
 ) -> Optimiser:
     """The optimiser ``name`` with ``population`` members and at most ``evaluations`` cost evaluations.
 
-    ``dim`` is needed for ``de``, whose population is a multiple of the dimension.
+    ``dim`` is needed for ``de``, whose population is a multiple of the dimension. ``patience``:
+    the swarms stop after that many iterations without a better best (0: never).
     """
     if population < 1 or evaluations < 1:
         raise ValueError("population and evaluations must be positive")
@@ -49,6 +51,7 @@ def make_optimiser(
             a2=a2,
             mutation=name == "mpso",
             schedule="tvac" if name == "apso" else "constant",
+            patience=patience,
         )
     if name == "ga":
         return GeneticAlgorithm(population=population, generations=iterations_for(evaluations, population))

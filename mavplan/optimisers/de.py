@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .base import BatchCost, OptimiseResult
+from .base import BatchCost, OptimiseResult, with_init
 
 
 @dataclass
@@ -23,11 +23,16 @@ class DifferentialEvolution:
     generations: int = 150
     name: str = "de"
 
-    def minimise(self, cost: BatchCost, dim: int, seed: int) -> OptimiseResult:
+    def minimise(self, cost: BatchCost, dim: int, seed: int, init: np.ndarray | None = None) -> OptimiseResult:
         from scipy.optimize import differential_evolution
 
         popsize = max(1, self.population // dim)
         pop = popsize * dim
+        rng = np.random.default_rng(seed)
+        # scipy's own Latin hypercube, unless the run starts from given positions
+        start = "latinhypercube"
+        if init is not None:
+            start = with_init(np.random.default_rng([seed, 7]).random((pop, dim)), init)
         history: list[float] = []
         initial: list[float] = []
 
@@ -50,9 +55,9 @@ class DifferentialEvolution:
             polish=False,
             vectorized=True,
             updating="deferred",
-            rng=np.random.default_rng(seed),
+            rng=rng,
             callback=record,
-            init="latinhypercube",
+            init=start,
         )
         generations = len(history)
         # the callback runs after each generation; the initial population's best comes from its call

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .base import BatchCost, OptimiseResult
+from .base import BatchCost, OptimiseResult, with_init
 
 
 def tournament_select(f, n, rng):
@@ -57,10 +57,10 @@ class GeneticAlgorithm:
     elite: int = 2
     name: str = "ga"
 
-    def minimise(self, cost: BatchCost, dim: int, seed: int) -> OptimiseResult:
+    def minimise(self, cost: BatchCost, dim: int, seed: int, init: np.ndarray | None = None) -> OptimiseResult:
         rng = np.random.default_rng(seed)
         n = self.population
-        x = rng.random((n, dim))
+        x = with_init(rng.random((n, dim)), init)
         f = np.asarray(cost(x), float)
         history = [float(f.min())]
         for _ in range(self.generations):

@@ -27,7 +27,9 @@ Choices the paper leaves open, made here:
 * "radius of the swarm": the largest distance of a particle from the swarm's mean, and
   "search space size": the cube's diagonal ``sqrt(D)``. The run stops early when the
   radius falls below ``1e-3 %`` of it. With mutation the ``1/t`` kicks keep the radius
-  near ``0.05/t``, so in practice the iteration limit ends a mutating run.
+  near ``0.05/t``, so in practice the iteration limit ends a mutating run;
+* ``patience`` (not in the paper; off unless asked for): a run that starts from a safe seed
+  path stops once its best has not improved for that many iterations.
 """
 
 from __future__ import annotations
@@ -36,7 +38,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .base import BatchCost, OptimiseResult
+from .base import BatchCost, OptimiseResult, with_init
 
 
 def update_velocity(v, x, pbest, gbest, w, a1, a2, v_max, rng):
@@ -99,6 +101,8 @@ class ParticleSwarm:
     schedule: str = "constant"
     #: stop when the swarm radius is below this fraction of the cube's diagonal (1e-3 %)
     radius_tol: float = 1e-5
+    #: stop after this many iterations without a better best (0: never, as in the paper)
+    patience: int = 0
 
     @property
     def name(self) -> str:
@@ -111,10 +115,10 @@ class ParticleSwarm:
             return tvac_coefficients(t, self.iterations)
         return self.w, self.a1, self.a2
 
-    def minimise(self, cost: BatchCost, dim: int, seed: int) -> OptimiseResult:
+    def minimise(self, cost: BatchCost, dim: int, seed: int, init: np.ndarray | None = None) -> OptimiseResult:
         """Minimise ``cost`` over ``[0, 1]^dim``; the same seed gives the same result."""
         rng = np.random.default_rng(seed)
-        x = rng.random((self.swarm_size, dim))  # step 1
+        x = with_init(rng.random((self.swarm_size, dim)), init)  # step 1
         v = rng.uniform(-self.v_max, self.v_max, x.shape)
         f = np.asarray(cost(x), float)
         pbest, pbest_f = x.copy(), f.copy()
@@ -122,7 +126,7 @@ class ParticleSwarm:
         history = [float(pbest_f[g])]
         stop_radius = self.radius_tol * np.sqrt(dim)
         stopped = "iterations"
-        t = 0
+        t = since = 0
         for t in range(1, self.iterations + 1):
             w, a1, a2 = self.coefficients(t)
             v = update_velocity(v, x, pbest, pbest[g], w, a1, a2, self.v_max, rng)
@@ -132,8 +136,12 @@ class ParticleSwarm:
             f = np.asarray(cost(x), float)
             pbest, pbest_f, g = update_bests(x, f, pbest, pbest_f)
             history.append(float(pbest_f[g]))
+            since = since + 1 if history[-1] >= history[-2] else 0
             if swarm_radius(x) < stop_radius:  # step 5 (ii)
                 stopped = "converged"
+                break
+            if self.patience and since >= self.patience:
+                stopped = "stalled"
                 break
         evaluations = self.swarm_size * (t + 1)
         return OptimiseResult(

@@ -1,0 +1,129 @@
+"""The one model of the flown path: its exact walk against dense sampling, and the planner's
+cost against ``check`` on random swarms over the real DEMs."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from mavplan import flightpath as fp
+from mavplan.check import check_mission
+from mavplan.cost import PathCost
+from mavplan.planner import PlanSettings, mission_for, read_problem, seeded_start
+from mavplan.scenario import load_scenario
+
+from .conftest import MISSIONS
+
+
+def highest_of_four(heights, cell_m, x, y):
+    """The reference ground: the highest of the four cells whose centres surround each point
+    (cell (r, c) has its centre at x = cell (c + 0.5), y = -cell (r + 0.5)), clamped at the edges."""
+    col, row = x / cell_m - 0.5, -y / cell_m - 0.5
+    rows, cols = heights.shape
+    c0, r0 = np.floor(col).astype(int), np.floor(row).astype(int)
+    out = np.full(x.shape, -np.inf)
+    for dr in (0, 1):
+        for dc in (0, 1):
+            out = np.maximum(out, heights[np.clip(r0 + dr, 0, rows - 1), np.clip(c0 + dc, 0, cols - 1)])
+    return out
+
+
+def walk(heights, cell_m, a, b, clearance):
+    m, k = fp.dual_surface(heights, None)
+    leg = np.zeros(fp.N_FIELDS)
+    leg[fp.MIN_CLEARANCE] = np.inf
+    leg[fp.SHORTFALL] = -np.inf
+    under = fp.walk_segment(leg, m, k, np.array([0.0, 0.0, cell_m]), *a, *b, clearance, -1e301, 0.0)
+    return leg, under
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    seed=st.integers(0, 2**32 - 1),
+    level=st.booleans(),
+)
+def test_walk_finds_the_lowest_clearance_dense_sampling_finds(seed, level):
+    rng = np.random.default_rng(seed)
+    cell = 10.0
+    heights = rng.integers(0, 20, (12, 12)).astype(float) * 5.0
+    a = np.array([*rng.uniform(5, 115, 2) * [1, -1], rng.uniform(60, 140)])
+    b = np.array([*rng.uniform(5, 115, 2) * [1, -1], a[2] if level else rng.uniform(60, 140)])
+    leg, under = walk(heights, cell, a, b, clearance=20.0)
+    t = np.linspace(0.0, 1.0, 200_001)
+    pts = a + t[:, None] * (b - a)
+    clearance = pts[:, 2] - highest_of_four(heights, cell, pts[:, 0], pts[:, 1])
+    # the walk judges each square at the segment's lowest altitude in it: never above the samples,
+    # and below them by no more than the altitude the segment changes between two samples
+    step_z = abs(b[2] - a[2]) / (len(t) - 1)
+    assert leg[fp.MIN_CLEARANCE] <= clearance.min() + 1e-9
+    assert leg[fp.MIN_CLEARANCE] >= clearance.min() - step_z - 1e-9 or _touches_a_corner(a, b, cell)
+    if level:  # then "under" is exactly the length of the samples below 20 m, to a sample per square
+        length = float(np.linalg.norm(b - a))
+        squares = abs(b[0] - a[0]) / cell + abs(b[1] - a[1]) / cell + 2
+        assert under == pytest.approx((clearance < 20.0 - 1e-6).mean() * length, abs=squares * length / len(t) + 1e-6)
+
+
+def _touches_a_corner(a, b, cell):
+    """A segment through (or within a hair of) a corner of the dual squares touches a square
+    that dense sampling can miss; the walk judges it, as it should."""
+    d = b[:2] - a[:2]
+    n = np.hypot(*d)
+    if n == 0:
+        return False
+    xs = (np.arange(-1, 14) * cell)[:, None]
+    ys = (-np.arange(-1, 14) * cell)[None, :]
+    gx, gy = np.broadcast_arrays(xs, ys)
+    dist = np.abs((gx - a[0]) * d[1] - (gy - a[1]) * d[0]) / n
+    return bool((dist < 1e-3 * cell).any())
+
+
+def test_walk_by_hand_on_a_step():
+    # a wall of 100 m on columns 5.. of a flat 0 m grid: the four-cell ground reaches 100 m from
+    # column 4's centre (x = 45) on, so a level leg at 110 m from x 5 to x 95 with 20 m clearance
+    # is short from x = 45 on: 50 m of its 90 m, its lowest clearance 10 m
+    heights = np.zeros((10, 10))
+    heights[:, 5:] = 100.0
+    leg, under = walk(heights, 10.0, (5.0, -45.0, 110.0), (95.0, -45.0, 110.0), clearance=20.0)
+    assert under == pytest.approx(50.0)
+    assert leg[fp.MIN_CLEARANCE] == pytest.approx(10.0)
+    assert leg[fp.SHORTFALL] == pytest.approx(10.0)
+
+
+# ----------------------------------------------------------------------------- cost <=> check
+
+PROBLEMS: dict[str, tuple] = {}
+
+
+def problem_and_seed(name):
+    """The shipped scenario's problem around its seed, and the seed's waypoints (unit cube)."""
+    if name not in PROBLEMS:
+        sc = load_scenario(MISSIONS / f"{name}.toml")
+        s = PlanSettings().updated(**sc.settings)
+        problem, path, _, _ = seeded_start(read_problem(sc.dem_paths, sc.start, sc.goal, sc.zones, s), s)
+        PROBLEMS[name] = (problem, problem.encode(path[None, 1:-1])[0], PathCost(problem))
+    return PROBLEMS[name]
+
+
+@settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(
+    name=st.sampled_from(["daklak", "dakrong", "langco"]),
+    seed=st.integers(0, 2**32 - 1),
+    spread=st.sampled_from([0.0005, 0.002, 0.01, 0.05]),
+    frame=st.sampled_from(["amsl", "relative"]),
+)
+def test_zero_penalty_passes_check_and_a_refused_mission_has_a_penalty(name, seed, spread, frame, dems):
+    """Random swarms around the seed path (some feasible, some not): the cost's feasibility and
+    ``check``'s verdict on the mission written from the same path agree, with no tolerance.
+    Paths are taken as their mission carries them (1e-7 degree, centimetres up)."""
+    problem, x0, cost = problem_and_seed(name)
+    rng = np.random.default_rng(seed)
+    u = np.clip(x0 + rng.normal(0.0, spread, (12, x0.size)), 0.0, 1.0)
+    paths = np.array([problem.quantised(p) for p in problem.decode(u)])
+    feasible = cost.terms(paths).feasible
+    for path, ok in zip(paths, feasible):
+        verdict = check_mission(
+            mission_for(problem, path, frame), problem.terrain, problem.zones_m, problem.limits, problem.clearance_m
+        )
+        assert verdict.ok == bool(ok), verdict.problems
