@@ -296,7 +296,7 @@ def main(debug: bool) -> None:
     "--time-limit",
     "time_limit_s",
     type=float,
-    help="Seconds of planning within which further runs are made while the best path is infeasible [default 30].",
+    help="Seconds of planning within which further runs are made while the best path is infeasible [default 10].",
 )
 @click.option(
     "--force", is_flag=True, default=False, help="Write the mission even if it hits terrain or enters a danger zone."

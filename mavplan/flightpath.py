@@ -414,9 +414,12 @@ def evaluate_flight(
         climb_out = climb_out_clearance(
             h, grid, home[0], home[1], home[2], pts[0, 0], pts[0, 1], pts[1, 0], pts[1, 1], pts[0, 2], takeoff_run
         )
+    # the first leg begins where the climb-out ends, unless a loiter over home climbs on first:
+    # then it leaves the loiter and is flown whole
+    lead = takeoff_run if radius[0] <= 0.0 else 0.0
     # where each turn starts: the climb-out's run at the first point, then each waypoint's room
     rooms = np.zeros(f)
-    rooms[0] = takeoff_run
+    rooms[0] = lead
     for j in range(1, f - 1):
         ux, uy = pts[j, 0] - pts[j - 1, 0], pts[j, 1] - pts[j - 1, 1]
         vx, vy = pts[j + 1, 0] - pts[j, 0], pts[j + 1, 1] - pts[j, 1]
@@ -438,7 +441,7 @@ def evaluate_flight(
         run = np.sqrt((bx - ax) ** 2 + (by - ay) ** 2)
         leg[RUN] = run
         leg[LENGTH] = np.sqrt(run * run + (bz - az) ** 2)
-        flown = max(run - (takeoff_run if j == 0 else 0.0), 0.0)
+        flown = max(run - (lead if j == 0 else 0.0), 0.0)
         dz = bz - az
         if flown > 0.0:
             leg[GRADIENT] = dz / flown
@@ -449,8 +452,8 @@ def evaluate_flight(
         leg[TURN_ROOM] = run - rooms[j]
         leg[ZONE] = _zone_length(ax, ay, bx, by, leg[LENGTH], zones)
         sx, sy = ax, ay
-        if j == 0 and takeoff_run > 0.0 and run > 0.0:  # flown from where the climb-out ends
-            fr = min(takeoff_run / run, 1.0)
+        if j == 0 and lead > 0.0 and run > 0.0:  # flown from where the climb-out ends
+            fr = min(lead / run, 1.0)
             sx, sy = ax + (bx - ax) * fr, ay + (by - ay) * fr
         if kind[j + 1] == LANDING:
             leg[UNDER] += _walk(leg, m, k, grid, sx, sy, az, bx, by, bz, clearance, bz, LANDING_FINAL_M)

@@ -201,26 +201,29 @@ def build_mission(
     lat = [round(float(v), DEG_DECIMALS) for v in lat_deg]
     lon = [round(float(v), DEG_DECIMALS) for v in lon_deg]
     alt = [ceil_cm(v) for v in alt_amsl_m]  # rounded up: never below the altitude planned
-    home_alt_amsl_m = round(float(home_alt_amsl_m), 2)
+    # home as ArduPlane (and check) takes it: the lower of item 0 as written and the ground; the
+    # altitudes above it are rounded up from that home, so none falls below the one planned
+    home_written_m = round(float(home_alt_amsl_m), 2)
+    home_m = min(float(home_alt_amsl_m), home_written_m)
     f = FRAMES[frame]
 
     def to_frame(la: float, lo: float, a: float) -> float:
         if frame == "relative":
-            return round(a - home_alt_amsl_m, 2)
+            return ceil_cm(a - home_m)
         if frame == "terrain":
             return ceil_cm(a - terrain_amsl_m(la, lo))
         return a
 
     items = [
         MissionItem(
-            0, Frame.GLOBAL, Command.NAV_WAYPOINT, lat_deg=lat[0], lon_deg=lon[0], alt_m=home_alt_amsl_m, current=1
+            0, Frame.GLOBAL, Command.NAV_WAYPOINT, lat_deg=lat[0], lon_deg=lon[0], alt_m=home_written_m, current=1
         )
     ]
     takeoff = alt[0] if takeoff_alt_amsl_m is None else min(ceil_cm(takeoff_alt_amsl_m), alt[0])
     # ArduPlane takes NAV_TAKEOFF's altitude as height above home and does not resolve a
     # terrain-relative one there, so in a terrain-frame mission the takeoff is written above home.
     takeoff_frame, takeoff_alt = (
-        (Frame.GLOBAL_RELATIVE_ALT, round(takeoff - home_alt_amsl_m, 2))
+        (Frame.GLOBAL_RELATIVE_ALT, ceil_cm(takeoff - home_m))
         if frame == "terrain"
         else (f, to_frame(lat[0], lon[0], takeoff))
     )

@@ -60,7 +60,7 @@ class PlanSettings:
     #: start the swarm from the grid search's path (:mod:`mavplan.seed`); False: the paper's unseeded swarm
     seeded: bool = True
     #: further runs while the best path is infeasible stop after this many seconds of planning
-    time_limit_s: float = 30.0
+    time_limit_s: float = 10.0
     algorithm: str = "mpso"
     #: particles (PSO), population (GA) or about the population (DE)
     swarm_size: int = 60

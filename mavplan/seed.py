@@ -9,6 +9,9 @@
    ``1 + ALT_WEIGHT * (relative height of the terrain)``, so that valleys are preferred the
    way the paper's altitude term prefers them; then the path is straightened wherever a
    straight line is clear and costs no more than :data:`SHORTCUT_SLACK` above the cells it replaces.
+   NAV_TAKEOFF climbs out on the first leg's course; where that climb-out would meet the
+   terrain (a start in a valley), the takeoff leaves on the nearest course that clears it
+   (5 degree steps either way) and the route is searched again from just past its end.
 3. **How high.** Along that line the lowest altitude profile that keeps the clearance above
    the ground (the highest of the four cells around each point) and the climb and sink
    gradients: two passes of a cone dilation (backward for climbs, forward for descents),
@@ -46,6 +49,8 @@ SEED_RATE = 0.99
 #: waypoints are asked for
 OVERSHOOT_M = 10.0
 MAX_OVERSHOOT_M = 1000.0
+#: the least climb a loiter over home is planned for
+LOITER_CLIMB_MIN_M = 1.0
 
 
 class NoPathError(InfeasiblePlanError):
@@ -293,10 +298,26 @@ def find_seed(problem: Problem, max_waypoints: int | None = None) -> Seed:
     t = problem.terrain
     closed, by, grow = closed_cells(problem)
     h_min, h_max = t.known_range_m()
-    rel = (t.heights_m - h_min) / max(h_max - h_min, 1.0)
-    weight = np.where(closed, np.inf, 1.0 + ALT_WEIGHT * np.clip(rel, 0.0, 1.0))
-    col, row = t.fractional_index(np.array([problem.start_m[0], problem.goal_m[0]]),
-                                  np.array([problem.start_m[1], problem.goal_m[1]]))  # fmt: skip
+    rel = np.clip((t.heights_m - h_min) / max(h_max - h_min, 1.0), 0.0, 1.0)
+    weight = np.where(closed, np.inf, 1.0 + ALT_WEIGHT * rel)
+    # straight lines may pass a cell closer to a zone than the search did (the search hugs the
+    # grown zones in one-cell steps); they keep the turn's room from the zone all the same
+    inner, _, _ = closed_cells(problem, grow - t.cell_m)
+    line_weight = np.where(inner, np.inf, 1.0 + ALT_WEIGHT * rel)
+    start, goal = problem.start_m[:2], problem.goal_m[:2]
+    xy = _route(problem, weight, line_weight, start, goal, closed, by, grow)
+    departure = _departure(problem, xy[1])
+    if departure is not None:  # the climb-out towards the route meets terrain: take off another way
+        xy = np.vstack([start, _route(problem, weight, line_weight, departure, goal, closed, by, grow)])
+    if problem.end == "loiter":
+        _circle_clear_of_zones(problem, goal, "the loiter at the goal")
+    return _lay_out(problem, xy, grow, max_waypoints)
+
+
+def _route(problem: Problem, weight, line_weight, a_m, b_m, closed, by, grow) -> np.ndarray:
+    """The straightened A* line ``(K, 2)`` from ``a_m`` to ``b_m`` (exact ends), in metres."""
+    t = problem.terrain
+    col, row = t.fractional_index(np.array([a_m[0], b_m[0]]), np.array([a_m[1], b_m[1]]))
     rows, cols = t.shape
     ends = [(int(np.clip(round(r), 0, rows - 1)), int(np.clip(round(c), 0, cols - 1))) for c, r in zip(col, row)]
     for (r, c), name in zip(ends, ("start", "goal")):
@@ -311,17 +332,47 @@ def find_seed(problem: Problem, max_waypoints: int | None = None) -> Seed:
         cells.append(int(parent[cells[-1]]))
     cells = np.array([(v // cols, v % cols) for v in cells[::-1]])
     g_path = g[cells[:, 0] * cols + cells[:, 1]]
-    # straight lines may pass a cell closer to a zone than the search did (the search hugs the
-    # grown zones in one-cell steps); they keep the turn's room from the zone all the same
-    inner, _, _ = closed_cells(problem, grow - t.cell_m)
-    line_weight = np.where(inner, np.inf, 1.0 + ALT_WEIGHT * np.clip(rel, 0.0, 1.0))
     corners = cells[_straighten(line_weight, cells.astype(np.int64), g_path, t.cell_m)]
-    # the line in metres, from the exact start to the exact goal
     xy = np.column_stack([t.x0_m + (corners[:, 1] + 0.5) * t.cell_m, t.y0_m - (corners[:, 0] + 0.5) * t.cell_m])
-    xy[0], xy[-1] = problem.start_m[:2], problem.goal_m[:2]
-    if problem.end == "loiter":
-        _circle_clear_of_zones(problem, problem.goal_m[:2], "the loiter at the goal")
-    return _lay_out(problem, xy, grow, max_waypoints)
+    xy[0], xy[-1] = a_m, b_m
+    return xy
+
+
+def _departure(problem: Problem, towards) -> np.ndarray | None:
+    """Where to leave the climb-out if the climb towards ``towards`` meets the terrain (None: it does not).
+
+    NAV_TAKEOFF climbs from home on the first leg's course (as the check flies it); out of a
+    valley that course may be blocked. Of the courses whose climb-out clears the terrain, the
+    one closest to the route's is taken, and the route leaves from a point just past its end.
+
+    Raises:
+        NoPathError: no course out of home climbs clear of the terrain.
+    """
+    from .flightpath import climb_out_clearance
+
+    t = problem.terrain
+    hx, hy = problem.start_m[:2]
+    run = max(problem.takeoff_alt_m - problem.home_alt_m, 0.0) / problem.limits.climb_gradient
+    heights, grid = np.ascontiguousarray(t.heights_m, float), t.grid
+
+    def clear(course: float) -> bool:
+        tx, ty = hx + math.cos(course) * (run + 1.0), hy + math.sin(course) * (run + 1.0)
+        low = climb_out_clearance(heights, grid, hx, hy, problem.home_alt_m, hx, hy, tx, ty,
+                                  problem.takeoff_alt_m, run)  # fmt: skip
+        return low >= 0.0 and t.known_within(tx, ty, 0.0)
+
+    route_course = math.atan2(towards[1] - hy, towards[0] - hx)
+    if run <= t.cell_m or clear(route_course):
+        return None
+    for k in range(1, 37):  # 5 degree steps either way, the nearest first
+        for course in (route_course + math.radians(5 * k), route_course - math.radians(5 * k)):
+            if clear(course):
+                reach = run + max(problem.limits.turn_radius_m, problem.limits.wp_radius_m) + 2 * t.cell_m
+                return np.array([hx + math.cos(course) * reach, hy + math.sin(course) * reach])
+    raise NoPathError(
+        f"no path: no course out of home climbs clear of the terrain at the "
+        f"{100 * problem.limits.climb_gradient:.0f} % climb to the takeoff altitude"
+    )
 
 
 def _circle_clear_of_zones(problem: Problem, centre, what: str) -> None:
@@ -357,16 +408,25 @@ def _lay_out(problem: Problem, route: np.ndarray, grow: float, max_waypoints: in
     # so the route's own climbing and sinking start after it
     takeoff_z = float(problem.takeoff_alt_m)
     run = max(takeoff_z - problem.home_alt_m, 0.0) / lim.climb_gradient
-    ds = np.maximum(s[1:] - np.maximum(s[:-1], run), 0.0)  # distance past the climb-out's end
-    need[s < run] = -np.inf  # the climb-out has its own rule (above the terrain), judged as flown
     z_goal = float(problem.goal_loiter_alt_m)
     # a little inside the gradients, so that altitudes written to the centimetre stay within them
     climb, sink = lim.climb_gradient * SEED_RATE, lim.sink_gradient * SEED_RATE
-    p = profile(need, ds, climb, sink, takeoff_z, z_goal)
+    climb_out = need.copy()
+    climb_out[s < run] = -np.inf  # the climb-out has its own rule (above the terrain), judged as flown
+    ds = np.maximum(s[1:] - np.maximum(s[:-1], run), 0.0)  # distance past the climb-out's end
+    p = profile(climb_out, ds, climb, sink, takeoff_z, z_goal)
     top = float(p[0])
     if top > takeoff_z + 0.5:
+        # a loiter over home climbs on to the first leg's altitude; that leg is then flown whole
+        run = 0.0
+        ds = np.diff(s)
+        # (at least a metre: the mission then has its NAV_LOITER_TO_ALT, and is flown as planned)
+        p = profile(need, ds, climb, sink, takeoff_z + LOITER_CLIMB_MIN_M, z_goal)
+        top = float(p[0])
         notes.append(f"the start climbs {top - takeoff_z:.0f} m in a loiter over home before the first leg")
         _loiter_room(problem, problem.start_m[:2], takeoff_z, "start", top - takeoff_z, s, need)
+    else:
+        need = climb_out
     arrive = float(p[-1])
     if problem.end != "loiter":  # no loiter at the goal: the path ends at the goal's altitude
         z_goal = max(arrive, z_goal)

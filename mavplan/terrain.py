@@ -221,6 +221,42 @@ def dem_bounds_local(paths: Sequence[str | Path], frame: LocalFrame, dem_crs: st
     return Bounds(*union_bounds(paths, frame.crs, dem_crs))
 
 
+#: the grid is resampled in blocks of this many cells a side, anchored on the frame's origin
+BLOCK_CELLS = 128
+
+
+def _warp_blocks(src: np.ndarray, src_transform, src_crs, nodata, lattice, resampling) -> np.ndarray:
+    """``src`` resampled onto the grid ``lattice = (col0, row0, rows, cols, cell_m, crs)`` (its
+    first cell is the frame's cell ``(row0, col0)``), one :data:`BLOCK_CELLS` block at a time.
+
+    GDAL's warper approximates the transformation and sizes the resampling window per chunk
+    of the destination, so the same cell can come out differently in grids of other extents.
+    Warping fixed blocks of the frame's lattice makes a cell's value depend on its place only:
+    any two grids in one frame (the planner's, ``check``'s) agree cell for cell.
+    """
+    col0, row0, rows, cols, cell_m, crs = lattice
+    out = np.zeros((rows, cols), dtype=src.dtype) if nodata == 0 else np.full((rows, cols), np.nan)
+    b = BLOCK_CELLS
+    for br in range(row0 // b, (row0 + rows - 1) // b + 1):
+        for bc in range(col0 // b, (col0 + cols - 1) // b + 1):
+            block = np.zeros((b, b), dtype=src.dtype) if nodata == 0 else np.full((b, b), np.nan)
+            reproject(
+                src,
+                block,
+                src_transform=src_transform,
+                src_crs=src_crs,
+                src_nodata=nodata,
+                dst_transform=from_origin(bc * b * cell_m, -br * b * cell_m, cell_m, cell_m),
+                dst_crs=crs,
+                dst_nodata=nodata,
+                resampling=resampling,
+            )
+            r, c = br * b - row0, bc * b - col0
+            r0, c0, r1, c1 = max(r, 0), max(c, 0), min(r + b, rows), min(c + b, cols)
+            out[r0:r1, c0:c1] = block[r0 - r : r1 - r, c0 - c : c1 - c]
+    return out
+
+
 def load_terrain(
     paths: Sequence[str | Path],
     frame: LocalFrame,
@@ -258,12 +294,17 @@ def load_terrain(
     rows = max(int(np.ceil((y0 - area.ymin_m) / cell_m)), 2)
     if max(rows, cols) > MAX_GRID_CELLS:
         raise DEMError(f"the mission area is {cols} x {rows} cells of {cell_m:.0f} m; at most {MAX_GRID_CELLS} a side")
-    dst_transform = from_origin(x0, y0, cell_m, cell_m)
 
     heights = np.full((rows, cols), np.nan, dtype=np.float64)
     covered = np.zeros((rows, cols), dtype=bool)
     in_bounds = np.zeros((rows, cols), dtype=bool)
-    grid_bounds = (x0, y0 - rows * cell_m, x0 + cols * cell_m, y0)
+    # the source is read under the whole blocks the grid touches, so that each block is warped
+    # from the same pixels whatever the grid's extent
+    lattice = (round(x0 / cell_m), round(-y0 / cell_m), rows, cols, cell_m, frame.crs)
+    b = BLOCK_CELLS
+    c0, r0 = lattice[0] // b * b, lattice[1] // b * b
+    c1, r1 = ((lattice[0] + cols - 1) // b + 1) * b, ((lattice[1] + rows - 1) // b + 1) * b
+    grid_bounds = (c0 * cell_m, -r1 * cell_m, c1 * cell_m, -r0 * cell_m)
     for p in paths:
         with open_dem(p, dem_crs) as dem:
             src_crs = dem.crs
@@ -281,36 +322,13 @@ def load_terrain(
                 win.col_off + win.width == ds.width,
             )
         with gdal_errors(f"cannot resample DEM {p} onto the mission's grid"):
-            tile = np.full((rows, cols), np.nan)
-            reproject(
-                src,
-                tile,
-                src_transform=src_transform,
-                src_crs=src_crs,
-                src_nodata=np.nan,
-                dst_transform=dst_transform,
-                dst_crs=frame.crs,
-                dst_nodata=np.nan,
-                resampling=Resampling.max,
-            )
+            tile = _warp_blocks(src, src_transform, src_crs, np.nan, lattice, Resampling.max)
             # Footprint: the cells this tile has data for, its interior voids included (they are
             # holes to fill); nodata reaching the tile's own border (e.g. the corners of a
             # reprojected raster) is outside it. ``bounds`` is the tile's whole rectangle.
-            inside = _inside_mask(np.isnan(src), edges)
-            foot = np.zeros((rows, cols), dtype=np.uint8)
-            bounds = np.zeros((rows, cols), dtype=np.uint8)
-            for mask, out in ((inside, foot), (np.ones_like(inside), bounds)):
-                reproject(
-                    mask,
-                    out,
-                    src_transform=src_transform,
-                    src_crs=src_crs,
-                    src_nodata=0,
-                    dst_transform=dst_transform,
-                    dst_crs=frame.crs,
-                    dst_nodata=0,
-                    resampling=Resampling.nearest,
-                )
+            inside = _inside_mask(np.isnan(src), edges).astype(np.uint8)
+            foot = _warp_blocks(inside, src_transform, src_crs, 0, lattice, Resampling.nearest)
+            bounds = _warp_blocks(np.ones_like(inside), src_transform, src_crs, 0, lattice, Resampling.nearest)
         in_bounds |= bounds.astype(bool)
         covered |= foot.astype(bool)
         heights = np.fmax(heights, tile)  # fmax ignores NaN: overlapping tiles give the higher value

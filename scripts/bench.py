@@ -2,16 +2,17 @@
 
     python scripts/bench.py [--quick]
 
-Prints, measured in this run on this machine:
-1. cells per second of the cost kernel (all four terms) and of a bare walk over the same
-   legs (cells and height comparisons only), one core, and their ratio;
-2. `mavplan plan` per scenario: the library's plan time (DEM read to file written) and the
-   whole process (interpreter start and imports included), median of 5, JIT cache warm;
-   and one cold run with an empty numba cache;
-3. peak RSS of a plan;
-4. a 4 x 4 mosaic (16 times the area) against the single tile, same start and goal;
-5. how the cost of one path grows with waypoints and path length in cells;
-6. the full Table 2 experiment (3 terrains x 5 algorithms x 10 runs), wall time.
+Prints, measured in this run on this machine (medians; ratios against a baseline of the same run):
+1. paths per second of the flight kernel (the planner's cost: the path as flown, what check
+   judges), of the paper's Bresenham kernel and of a bare walk over the same legs, one core;
+2. planning time at the defaults per shipped scenario and per hard route (missions/routes),
+   one core, library (DEM read to checked mission items);
+3. `mavplan plan` per scenario: the library's plan time and the whole process (interpreter
+   start and imports included), JIT cache warm; and one cold run with an empty numba cache;
+4. peak RSS of a plan;
+5. a 4 x 4 mosaic (16 times the area) against the single tile, same start and goal;
+6. how the cost of one path grows with waypoints and path length in cells;
+7. the full Table 2 experiment (3 terrains x 6 algorithms x 10 runs), wall time.
 """
 
 from __future__ import annotations
@@ -31,52 +32,81 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 MISSIONS = ROOT / "missions"
 SCENARIOS = sorted(MISSIONS.glob("*.toml"))
+ROUTES = sorted((MISSIONS / "routes").glob("*.toml"))
 
 
-def best_of(repeats: int, f, args) -> float:
-    """The shortest of ``repeats`` timings of ``f(*args)``."""
+def median_of(repeats: int, f, args) -> float:
+    """The median of ``repeats`` timings of ``f(*args)``."""
     times = []
     for _ in range(repeats):
         t0 = time.perf_counter()
         f(*args)
         times.append(time.perf_counter() - t0)
-    return min(times)
+    return statistics.median(times)
 
 
 def kernel_rates(repeats: int) -> None:
     from mavplan.cost import PathCost
-    from mavplan.kernel import bare_walk, swarm_terms
+    from mavplan.kernel import bare_walk
     from mavplan.problem import build_problem
     from mavplan.scenario import load_scenario
 
-    print("1. cost kernel vs bare Bresenham walk (one core, 3000 random paths per scenario)")
-    print(f"   {'scenario':10} {'cells':>10} {'kernel Mcells/s':>16} {'walk Mcells/s':>14} {'ratio':>6}")
+    print("1. cost kernels vs a bare Bresenham walk (one core, 3000 random paths per scenario)")
+    print("   flight: the planner's cost, the path as flown (climb-out, legs, turns, loiter; what check judges)")
+    print("   paper: eq. 10's Bresenham cells (--paper); walk: cells and height comparisons only")
+    print(
+        f"   {'scenario':10} {'cells':>10} {'flight paths/s':>15} {'paper paths/s':>14} {'walk paths/s':>13}"
+        f" {'flight/walk':>12} {'paper/walk':>11}"
+    )
     for path in SCENARIOS:
         sc = load_scenario(path)
         p = build_problem(sc.dem_paths, sc.start, sc.goal, sc.zones)
-        cost = PathCost(p)
+        flight, paper = PathCost(p), PathCost(p, corridor=False, flyable=False)
         paths = np.ascontiguousarray(p.decode(np.random.default_rng(0).random((3000, p.dim))))
         t = p.terrain
-        args = (paths, cost._surface, t.x0_m, t.y0_m, t.cell_m, p.clearance_m)
+        args = (paths, paper._surface, t.x0_m, t.y0_m, t.cell_m, p.clearance_m)
         cells, _ = bare_walk(*args)
-
-        kernel_args = (
-            *args,
-            True,
-            cost._zones,
-            cost._direct_m,
-            cost._zone_sum_m,
-            p.z_min_m,
-            p.z_max_m,
-            cost.penalty,
-            cost._limits,
-        )
-        t_kernel = best_of(repeats, swarm_terms, kernel_args)
-        t_walk = best_of(repeats, bare_walk, args)
+        flight.terms(paths), paper.terms(paths)  # compiled and warm
+        t_flight = median_of(repeats, flight.terms, (paths,))
+        t_paper = median_of(repeats, paper.terms, (paths,))
+        t_walk = median_of(repeats, bare_walk, args)
+        n = len(paths)
         print(
-            f"   {path.stem:10} {cells:10d} {cells / t_kernel / 1e6:16.0f} {cells / t_walk / 1e6:14.0f}"
-            f" {t_kernel / t_walk:6.2f}"
+            f"   {path.stem:10} {cells:10d} {n / t_flight:15.0f} {n / t_paper:14.0f} {n / t_walk:13.0f}"
+            f" {t_flight / t_walk:12.2f} {t_paper / t_walk:11.2f}"
         )
+
+
+def planning(repeats: int) -> None:
+    """Library plan time (DEM read to checked mission items) at the defaults, one core."""
+    from mavplan.planner import PlanSettings, plan_mission
+    from mavplan.scenario import load_scenario
+    from mavplan.seed import NoPathError
+
+    print(f"\n2. planning at the defaults, one core (library, median of {repeats}; every scenario and route)")
+    print(f"   {'scenario':22} {'direct km':>9} {'waypoints':>9} {'plan s':>7} {'terrain s':>9} {'seed+swarm s':>12}")
+    for path in SCENARIOS + ROUTES:
+        sc = load_scenario(path)
+        settings = PlanSettings().updated(**sc.settings)
+        runs, reason = [], ""
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            try:
+                plan = plan_mission(sc.dem_paths, sc.start, sc.goal, sc.zones, settings)
+            except NoPathError as e:
+                reason = str(e)
+                plan = None
+            runs.append((time.perf_counter() - t0, plan))
+        total = statistics.median(r[0] for r in runs)
+        name = path.stem
+        if runs[0][1] is None:
+            print(f"   {name:22} {'':>9} {'no path':>9} {total:7.2f}   ({reason[:60]})")
+            continue
+        plan = runs[0][1]
+        direct = float(np.linalg.norm(plan.problem.goal_m[:2] - plan.problem.start_m[:2])) / 1000
+        terrain_s = statistics.median(r[1].timings_s["terrain"] for r in runs)
+        opt_s = statistics.median(r[1].timings_s["optimise"] for r in runs)
+        print(f"   {name:22} {direct:9.1f} {plan.problem.n_waypoints:9d} {total:7.2f} {terrain_s:9.2f} {opt_s:12.2f}")
 
 
 def run_plan(args: list[str], env: dict | None = None) -> tuple[float, float]:
@@ -90,7 +120,7 @@ def run_plan(args: list[str], env: dict | None = None) -> tuple[float, float]:
 
 
 def plans(repeats: int) -> None:
-    print(f"\n2. mavplan plan, default settings (median of {repeats}; cold = empty numba cache)")
+    print(f"\n3. mavplan plan, default settings (median of {repeats}; cold = empty numba cache)")
     print(f"   {'scenario':10} {'plan s':>7} {'process s':>10} {'cold plan s':>12} {'cold process s':>15}")
     with tempfile.TemporaryDirectory() as tmp:
         for path in SCENARIOS:
@@ -101,7 +131,7 @@ def plans(repeats: int) -> None:
                 f"   {path.stem:10} {statistics.median(w[0] for w in warm):7.2f}"
                 f" {statistics.median(w[1] for w in warm):10.2f} {cold[0]:12.2f} {cold[1]:15.2f}"
             )
-    print("\n3. peak RSS of a whole `mavplan plan` process (warm cache)")
+    print("\n4. peak RSS of a whole `mavplan plan` process (warm cache)")
     code = (
         "import resource, sys; from mavplan.cli import main; sys.argv = ['mavplan', 'plan', '--scenario', {!r},"
         " '--out', {!r}]\ntry: main()\nexcept SystemExit: pass\n"
@@ -126,7 +156,7 @@ def mosaic() -> None:
     from mavplan.scenario import load_scenario
 
     sc = load_scenario(MISSIONS / "daklak.toml")
-    print("\n4. the daklak scenario on daklak.tif alone and on a 4 x 4 mosaic of shifted copies (16 x the area)")
+    print("\n5. the daklak scenario on daklak.tif alone and on a 4 x 4 mosaic of shifted copies (16 x the area)")
     with tempfile.TemporaryDirectory() as tmp, rasterio.open(sc.dem_paths[0]) as ds:
         data, prof = ds.read(1), ds.profile
         tiles = []
@@ -154,7 +184,7 @@ def growth() -> None:
     from mavplan.problem import build_problem
     from mavplan.scenario import load_scenario
 
-    print("\n5. one path's cost against waypoints and cells walked (random swarms of 2000)")
+    print("\n6. one path's cost against waypoints and cells walked (random swarms of 2000)")
     print(f"   {'scenario':10} {'waypoints':>9} {'cells/path':>11} {'us/path':>8} {'ns/cell':>8}")
     for path in SCENARIOS:
         sc = load_scenario(path)
@@ -176,7 +206,7 @@ def growth() -> None:
 
 
 def experiment() -> None:
-    print("\n6. mavplan experiment (3 terrains x 5 algorithms x 10 runs, every core)")
+    print("\n7. mavplan experiment (3 terrains x 6 algorithms x 10 runs, every core)")
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
         subprocess.run(
@@ -190,6 +220,7 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true", help="fewer repeats, no experiment")
     args = ap.parse_args()
     kernel_rates(3 if args.quick else 7)
+    planning(3 if args.quick else 5)
     plans(2 if args.quick else 5)
     mosaic()
     growth()

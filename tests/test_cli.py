@@ -12,73 +12,18 @@ import numpy as np
 import pytest
 import rasterio
 from click.testing import CliRunner
-from pyproj import Geod
 
 from mavplan.cli import main
 from mavplan.formats import read_wpl
 from mavplan.scenario import load_scenario
 
-from .conftest import MISSIONS, SCENARIOS, assert_mavwp_reads, write_without_crs
+from .conftest import MISSIONS, SCENARIOS, write_without_crs
 
-GEOD = Geod(ellps="WGS84")
 QUICK = ["--swarm-size", "20", "--iterations", "30", "--waypoints", "3"]
 
 
 def run(*args):
     return CliRunner().invoke(main, [str(a) for a in args], catch_exceptions=False)
-
-
-def dense_points(items, ground_at_home_m, step_m=5.0):
-    """Points every step_m along the flown legs, from lat/lon/alt AMSL, after the climb-out.
-
-    ArduPlane climbs from home on the first leg's course at its steepest climb (TECS_CLMB_MAX
-    5 m/s at 22 m/s: rise over run 5 / sqrt(22^2 - 5^2)) until the takeoff altitude, then flies
-    straight to the first waypoint; a NAV_LOITER_TO_ALT over home climbs on before that leg.
-    """
-    climb = 5.0 / np.sqrt(22.0**2 - 5.0**2)
-    pts = [(it.lat_deg, it.lon_deg, it.alt_m) for it in items[1:] if it.command in (16, 22, 31)]
-    if items[2].command == 31:  # the loiter climb: the first leg leaves home at its altitude
-        pts = pts[1:]
-    else:  # the first leg begins where the climb-out reaches the takeoff altitude
-        (la0, lo0, a0), (la1, lo1, _) = pts[0], pts[1]
-        course, _, _ = GEOD.inv(lo0, la0, lo1, la1)
-        lon, lat, _ = GEOD.fwd(lo0, la0, course, (a0 - ground_at_home_m) / climb)
-        pts[0] = (lat, lon, a0)
-    out = []
-    for (la0, lo0, a0), (la1, lo1, a1) in zip(pts[:-1], pts[1:]):
-        _, _, d = GEOD.inv(lo0, la0, lo1, la1)
-        n = max(int(np.ceil(d / step_m)), 1)
-        lons, lats = np.linspace(lo0, lo1, n + 1), np.linspace(la0, la1, n + 1)
-        out.append(np.column_stack([lats, lons, np.linspace(a0, a1, n + 1)]))
-    return np.vstack(out)
-
-
-@pytest.mark.parametrize("scenario", SCENARIOS, ids=lambda p: p.stem)
-def test_scenario_mission_is_read_by_mavwp_clears_terrain_and_zones(scenario, tmp_path, dems):
-    out = tmp_path / "m.waypoints"
-    r = run("plan", "--scenario", scenario, "--out", out)
-    assert r.exit_code == 0, r.output
-    assert "feasible: yes" in r.output
-    items = read_wpl(out)
-
-    assert_mavwp_reads(out, items)
-    assert [it.command for it in items][:2] == [16, 22] and items[-1].command == 17
-    assert all(it.command in (16, 31) for it in items[2:-1])
-    assert items[0].frame == 0 and items[0].current == 1
-
-    # Independently of the planner: every flown point against the original DEM's pixels
-    sc = load_scenario(scenario)
-    with rasterio.open(sc.dem_paths[0]) as ds:
-        pts = dense_points(items, next(ds.sample([(items[0].lon_deg, items[0].lat_deg)]))[0])
-        ground = np.array([v[0] for v in ds.sample(zip(pts[:, 1], pts[:, 0]))], float)
-    clearance = pts[:, 2] - ground
-    assert clearance.min() >= 50.0, f"lowest clearance {clearance.min():.1f} m"
-    for z in sc.zones:
-        _, _, d = GEOD.inv(np.full(len(pts), z.lon_deg), np.full(len(pts), z.lat_deg), pts[:, 1], pts[:, 0])
-        assert d.min() > z.radius_m, f"path enters zone {z.name}"
-    # home is on the ground at the start, the takeoff climbs above it
-    assert (items[0].lat_deg, items[0].lon_deg) == pytest.approx((sc.start.lat_deg, sc.start.lon_deg))
-    assert items[1].alt_m > items[0].alt_m
 
 
 @pytest.mark.parametrize("scenario", SCENARIOS, ids=lambda p: p.stem)

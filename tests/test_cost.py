@@ -296,3 +296,20 @@ def test_kernel_equals_the_reference_on_exact_ties():
     paths[..., 1] = -(paths[..., 1] + 5)
     fast, slow = PathCost(p, corridor=False, flyable=False).terms(paths), ReferenceCost(p).terms(paths)
     np.testing.assert_allclose(fast.collision, slow.collision, rtol=0, atol=1e-9)
+
+
+def test_encode_is_the_inverse_of_decode():
+    """``encode`` takes waypoints back to the unit cube: decode(encode(w)) is w for waypoints in
+    route order inside the box, and encode(decode(u)) is u up to the order decode flies them in."""
+    p = make_problem(flat_terrain(), (*centre(5, 25), 300), (*centre(45, 20), 300), n_waypoints=4)
+    u = np.random.default_rng(7).random((200, p.dim))
+    paths = p.decode(u)
+    back = p.encode(paths[:, 1:-1])
+    assert np.allclose(p.decode(back), paths, rtol=0, atol=1e-9)
+    # the same four points per row, in decode's order (by progress along the route)
+    for row_u, row_back in zip(u.reshape(200, 4, 3), back.reshape(200, 4, 3)):
+        assert np.allclose(row_u[np.lexsort(row_u.T)], row_back[np.lexsort(row_back.T)], rtol=0, atol=1e-12)
+    assert (np.argsort(p.progress_m(paths[:, 1:-1]), axis=1) == np.arange(4)).all()
+    # outside the box encode clips (the swarm's cube has no outside)
+    outside = paths[:, 1:-1] + np.array([0.0, 0.0, 1e6])
+    assert (p.encode(outside)[:, 2::3] == 1.0).all()

@@ -106,6 +106,30 @@ def problem_and_seed(name):
     return PROBLEMS[name]
 
 
+def swarm(problem, x0, seed: int, spread: float) -> np.ndarray:
+    """12 paths around the seed ``x0`` as their missions carry them: 4 moved at random (by
+    ``spread`` of the search box: mostly infeasible, the seed is tight), 4 lifted as a whole
+    (mostly feasible) and 4 lifted with a waypoint-by-waypoint jitter (either)."""
+    rng = np.random.default_rng(seed)
+    d = np.zeros((12, x0.size))
+    d[:4] = rng.normal(0.0, spread, (4, x0.size))
+    d[4:, 2::3] = np.abs(rng.normal(0.0, 0.03, (8, 1)))
+    d[8:, 2::3] += rng.normal(0.0, spread, (4, x0.size // 3))
+    u = np.clip(x0 + d, 0.0, 1.0)
+    return np.array([problem.quantised(p) for p in problem.decode(u)])
+
+
+def agree(problem, cost, paths, frame) -> np.ndarray:
+    """Whether each path is feasible, asserting that ``check`` gives the same verdict on its mission."""
+    feasible = cost.terms(paths).feasible
+    for path, ok in zip(paths, feasible):
+        verdict = check_mission(
+            mission_for(problem, path, frame), problem.terrain, problem.zones_m, problem.limits, problem.clearance_m
+        )
+        assert verdict.ok == bool(ok), verdict.problems
+    return feasible
+
+
 @settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(
     name=st.sampled_from(["daklak", "dakrong", "langco"]),
@@ -118,12 +142,13 @@ def test_zero_penalty_passes_check_and_a_refused_mission_has_a_penalty(name, see
     ``check``'s verdict on the mission written from the same path agree, with no tolerance.
     Paths are taken as their mission carries them (1e-7 degree, centimetres up)."""
     problem, x0, cost = problem_and_seed(name)
-    rng = np.random.default_rng(seed)
-    u = np.clip(x0 + rng.normal(0.0, spread, (12, x0.size)), 0.0, 1.0)
-    paths = np.array([problem.quantised(p) for p in problem.decode(u)])
-    feasible = cost.terms(paths).feasible
-    for path, ok in zip(paths, feasible):
-        verdict = check_mission(
-            mission_for(problem, path, frame), problem.terrain, problem.zones_m, problem.limits, problem.clearance_m
-        )
-        assert verdict.ok == bool(ok), verdict.problems
+    agree(problem, cost, swarm(problem, x0, seed, spread), frame)
+
+
+@pytest.mark.parametrize("name", ["daklak", "dakrong", "langco"])
+def test_the_swarms_hold_both_verdicts(name, dems):
+    """The property above is not vacuous: its swarms hold feasible paths and refused ones on
+    every DEM (and the verdicts agree here too)."""
+    problem, x0, cost = problem_and_seed(name)
+    feasible = np.concatenate([agree(problem, cost, swarm(problem, x0, seed, 0.002), "amsl") for seed in range(3)])
+    assert 6 <= feasible.sum() <= len(feasible) - 6, feasible

@@ -245,3 +245,28 @@ def test_void_at_a_window_cut_is_a_hole_but_at_the_tile_border_is_outside():
     assert _inside_mask(nodata)[2, 0] == 0  # the tile's own border: outside its data
     assert _inside_mask(nodata, (True, True, False, True))[2, 0] == 1  # a window cut: a void to fill
     assert _inside_mask(nodata).sum() == 36 - 4
+
+
+@pytest.mark.parametrize("name", ["daklak.tif", "ngoanmuc.tif"])
+def test_a_cell_has_one_height_whatever_the_grid_extent(dems, name):
+    """The planner reads the terrain around its route, ``check`` around the mission: two grids of
+    one frame and other extents must agree cell for cell, or a path tuned to the planner's
+    clearance is refused by the check (GDAL's warper, run over the whole extent, gave cells
+    that differed by up to 24 m)."""
+    from mavplan.terrain import Bounds
+
+    path = dems / name
+    lat0, lon0 = dem_centre_deg([path])
+    frame = LocalFrame(lat0, lon0)
+    a = load_terrain([path], frame, Bounds(-6000.0, -5000.0, 6000.0, 5000.0))
+    b = load_terrain([path], frame, Bounds(-1234.5, -2987.0, 4321.0, 2500.0))
+    assert a.cell_m == b.cell_m
+    # b's first cell in a's indices
+    dc, dr = round((b.x0_m - a.x0_m) / a.cell_m), round((a.y0_m - b.y0_m) / a.cell_m)
+    assert dc > 0 and dr > 0
+    rows, cols = b.shape
+    sub_h = a.heights_m[dr : dr + rows, dc : dc + cols]
+    sub_known = a.known[dr : dr + rows, dc : dc + cols]
+    assert np.array_equal(sub_known, b.known)
+    assert np.array_equal(sub_h[b.known], b.heights_m[b.known])
+    assert b.known.mean() > 0.99  # the comparison covered real terrain

@@ -1,0 +1,69 @@
+"""An independent test of a written mission against the raw DEM pixels (no mavplan geometry).
+
+Points every few metres along the straight legs between the items' positions (great-circle,
+pyproj), after the climb-out, and around the loiter circles; each compared with the DEM pixel
+under it (rasterio's ``sample``), and its geodesic distance to each zone's centre. Used by the
+tests and by ``scripts/routes.py``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import rasterio
+from pyproj import Geod
+
+GEOD = Geod(ellps="WGS84")
+#: ArduPlane's defaults, as the missions are planned: TECS_CLMB_MAX 5 m/s at 22 m/s, WP_LOITER_RAD 60 m
+CLIMB = 5.0 / np.sqrt(22.0**2 - 5.0**2)
+LOITER_R_M = 60.0
+NAV = (16, 17, 22, 31)  # WAYPOINT, LOITER_UNLIM, TAKEOFF, LOITER_TO_ALT
+
+
+def dense_points(items, home_ground_m: float, step_m: float = 5.0) -> np.ndarray:
+    """``(lat, lon, alt AMSL)`` every ``step_m`` along a frame-0 mission's legs and loiter circles.
+
+    ArduPlane climbs from home on the first leg's course at its steepest climb until the
+    takeoff altitude, then flies straight on; a NAV_LOITER_TO_ALT over home climbs on in its
+    circle (tested at the lower altitude), and the first leg then leaves home at its altitude.
+    """
+    nav = [it for it in items[1:] if it.command in NAV]
+    assert all(it.frame == 0 for it in nav), "the reference reads AMSL (frame 0) missions"
+    pts = [(it.lat_deg, it.lon_deg, it.alt_m) for it in nav]
+    out = []
+    for it in nav:
+        if it.command in (17, 31):
+            alt = it.alt_m if it.command == 17 else min(it.alt_m, nav[0].alt_m)
+            az = np.linspace(-180.0, 180.0, int(2 * np.pi * LOITER_R_M / step_m), endpoint=False)
+            n = az.size
+            lon, lat, _ = GEOD.fwd(np.full(n, it.lon_deg), np.full(n, it.lat_deg), az, np.full(n, LOITER_R_M))
+            out.append(np.column_stack([lat, lon, np.full(n, alt)]))
+    if nav[1].command != 31:
+        (la0, lo0, a0), (la1, lo1, _) = pts[0], pts[1]
+        course, _, _ = GEOD.inv(lo0, la0, lo1, la1)
+        lon, lat, _ = GEOD.fwd(lo0, la0, course, (a0 - home_ground_m) / CLIMB)
+        pts[0] = (lat, lon, a0)
+    for (la0, lo0, a0), (la1, lo1, a1) in zip(pts[:-1], pts[1:]):
+        _, _, d = GEOD.inv(lo0, la0, lo1, la1)
+        n = max(int(np.ceil(d / step_m)), 1)
+        inner = GEOD.npts(lo0, la0, lo1, la1, n - 1) if n > 1 else []
+        lons = np.array([lo0, *(p[0] for p in inner), lo1])
+        lats = np.array([la0, *(p[1] for p in inner), la1])
+        out.append(np.column_stack([lats, lons, np.linspace(a0, a1, len(lats))]))
+    return np.vstack(out)
+
+
+def raw_pixel_margins(items, dem_path, zones=()) -> tuple[float, float]:
+    """The lowest height above the raw DEM pixels along the flown mission, and the smallest
+    distance outside a zone's edge (inf without zones), metres."""
+    with rasterio.open(dem_path) as ds:
+        assert ds.scales[0] == 1 and ds.offsets[0] == 0, "raw pixels must be heights in metres"
+        home_ground = float(next(ds.sample([(items[0].lon_deg, items[0].lat_deg)]))[0])
+        pts = dense_points(items, home_ground)
+        ground = np.array([v[0] for v in ds.sample(zip(pts[:, 1], pts[:, 0]))], float)
+    lowest = float((pts[:, 2] - ground).min())
+    margin = np.inf
+    for z in zones:
+        n = len(pts)
+        _, _, d = GEOD.inv(np.full(n, z.lon_deg), np.full(n, z.lat_deg), pts[:, 1], pts[:, 0])
+        margin = min(margin, float(d.min() - z.radius_m))
+    return lowest, margin

@@ -1,0 +1,87 @@
+"""The shipped scenarios and the hard routes of ``missions/routes``: a safe mission first time
+where one exists, and an honest "no path" in one line where the grid search proves there is none.
+
+Every scenario and solvable route is planned at the defaults (seed 0) through the command line, written,
+checked afresh by ``mavplan check`` and tested against the raw DEM pixels
+(``tests/raw_pixels.py``). ``scripts/routes.py`` runs the same over seeds 0-9 and a second
+configuration.
+"""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+from click.testing import CliRunner
+
+from mavplan.cli import main
+from mavplan.formats import read_wpl
+from mavplan.scenario import load_scenario
+from mavplan.zones import zones_to_geojson
+
+from .conftest import MISSIONS, SCENARIOS, assert_mavwp_reads
+from .raw_pixels import raw_pixel_margins
+
+ROUTES = sorted((MISSIONS / "routes").glob("*.toml"))
+
+
+def expected(path) -> str:
+    """What the route's file says it must give: ``mission`` or ``no path``."""
+    for line in path.read_text().splitlines():
+        if line.startswith("# expected:"):
+            return line.split(":", 1)[1].strip()
+    raise AssertionError(f"{path.name} says nothing of what to expect")
+
+
+SOLVABLE = [p for p in ROUTES if expected(p) == "mission"]
+NO_PATH = [p for p in ROUTES if expected(p) == "no path"]
+
+
+def run(*args):
+    return CliRunner().invoke(main, [str(a) for a in args], catch_exceptions=False)
+
+
+def test_the_routes_cover_what_the_issue_names():
+    assert len(SOLVABLE) >= 7 and len(NO_PATH) >= 2
+    assert max(len(load_scenario(p).zones) for p in SOLVABLE) >= 12
+
+
+@pytest.mark.parametrize("route", SCENARIOS + SOLVABLE, ids=lambda p: p.stem)
+def test_a_solvable_route_gives_a_mission_that_check_and_the_raw_pixels_pass(route, tmp_path, dems):
+    out = tmp_path / "m.waypoints"
+    r = run("plan", "--scenario", route, "--out", out)
+    assert r.exit_code == 0, r.output
+    assert "feasible: yes" in r.output
+    items = read_wpl(out)
+    assert_mavwp_reads(out, items)  # pymavlink's own reader sees the same items
+    assert [it.command for it in items][:2] == [16, 22] and items[-1].command == 17
+    assert all(it.command in (16, 31) for it in items[2:-1])
+    assert items[0].frame == 0 and items[0].current == 1
+    # home is on the ground at the start, the takeoff climbs above it
+    sc = load_scenario(route)
+    assert (items[0].lat_deg, items[0].lon_deg) == pytest.approx((sc.start.lat_deg, sc.start.lon_deg))
+    assert items[1].alt_m > items[0].alt_m
+
+    # mavplan check, reading the file and the DEM afresh
+    zones = tmp_path / "zones.geojson"
+    zones.write_text(json.dumps(zones_to_geojson(sc.zones)))
+    checked = run("check", out, "--dem", sc.dem_paths[0], "--zones", zones)
+    assert checked.exit_code == 0, checked.output
+    # independently of mavplan's geometry: every flown point against the DEM's own pixels
+    lowest_m, zone_margin_m = raw_pixel_margins(items, sc.dem_paths[0], sc.zones)
+    assert lowest_m >= 50.0, f"{lowest_m:.1f} m above the raw pixels"
+    assert zone_margin_m > 0.0, "the path enters a zone"
+
+
+@pytest.mark.parametrize("route", NO_PATH, ids=lambda p: p.stem)
+def test_an_unsolvable_route_exits_1_with_its_reason_and_writes_nothing(route, tmp_path, dems):
+    out = tmp_path / "m.waypoints"
+    r = run("plan", "--scenario", route, "--out", out)
+    assert r.exit_code == 1, r.output
+    lines = [line for line in r.output.splitlines() if line.strip()]
+    assert len(lines) == 1 and lines[0].startswith("mavplan: error: no path: "), r.output
+    if route.stem == "goal_ringed":  # the zones that shut the goal in are named
+        assert all(f"R{i}" in lines[0] for i in range(1, 9)), lines[0]
+    else:  # the climb's numbers, and the zone that leaves no room to loiter
+        assert " m " in lines[0] and "km" in lines[0] and "Beside" in lines[0], lines[0]
+    assert not out.exists() and list(tmp_path.iterdir()) == []
