@@ -14,6 +14,11 @@ from dataclasses import dataclass, field
 import numpy as np
 from pyproj import CRS, Transformer
 
+#: WGS84 longitude/latitude on the frame's own ellipsoid: the same numbers as EPSG:4326 (whose
+#: datum PROJ would only join to the frame's by a null "ballpark" offset), without the 10 ms
+#: database search for that operation each frame costs
+_LONLAT = CRS.from_proj4("+proj=longlat +ellps=WGS84 +no_defs")
+
 
 @dataclass(frozen=True)
 class LocalFrame:
@@ -31,8 +36,8 @@ class LocalFrame:
             "+x_0=0 +y_0=0 +ellps=WGS84 +units=m +no_defs"
         )
         object.__setattr__(self, "crs", crs)
-        object.__setattr__(self, "_fwd", Transformer.from_crs("EPSG:4326", crs, always_xy=True))
-        object.__setattr__(self, "_inv", Transformer.from_crs(crs, "EPSG:4326", always_xy=True))
+        object.__setattr__(self, "_fwd", Transformer.from_crs(_LONLAT, crs, always_xy=True))
+        object.__setattr__(self, "_inv", Transformer.from_crs(crs, _LONLAT, always_xy=True))
 
     def to_local(self, lat_deg, lon_deg):
         """Return ``(x_m, y_m)`` of WGS84 points (scalars or arrays)."""

@@ -45,8 +45,9 @@ from .zones import DangerZone
 #: intermediate waypoints of an unseeded plan with ``waypoints = "auto"`` (the paper's count)
 DEFAULT_WAYPOINTS = 5
 #: a swarm started from the closest-fit seed stops after this many iterations without a better path
-#: (it can rarely better that seed: measured on the shipped scenarios, it never did in 150)
-PATIENCE = 10
+#: (it can rarely better that seed: on the shipped scenarios and routes it never did, neither in
+#: the default 150 iterations nor in 20,000 evaluations; each stalled iteration costs 0.01-0.05 s)
+PATIENCE = 5
 
 
 @dataclass

@@ -73,8 +73,11 @@ def convergence_figure(records: Sequence, path: str | Path, title: str = "", out
         runs = [r for r in records if r.algorithm == algorithm]
         curves = np.array([best_so_far(r.history_evaluations, r.history_cost, grid) for r in runs])
         ok = ~np.isnan(curves).any(axis=0)
-        colour = COLOURS.get(algorithm)
-        ax.plot(grid[ok], curves[:, ok].mean(axis=0), color=colour, lw=1.8, label=f"{algorithm} (mean of {len(runs)})")
+        # a seeded run in its algorithm's colour, dashed
+        colour = COLOURS.get(algorithm.removesuffix("+seed"))
+        style = "--" if algorithm.endswith("+seed") else "-"
+        label = f"{algorithm} (mean of {len(runs)})"
+        ax.plot(grid[ok], curves[:, ok].mean(axis=0), style, color=colour, lw=1.8, label=label)
         ax.fill_between(grid[ok], curves[:, ok].min(axis=0), curves[:, ok].max(axis=0), color=colour, alpha=0.15, lw=0)
     _cost_axes(
         ax, grid[0], f"{title}: best cost against evaluations (band: best to worst run)" if title else "Convergence"

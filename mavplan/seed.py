@@ -36,8 +36,10 @@ from numba import njit
 from .errors import InfeasiblePlanError
 from .problem import Problem
 
-#: how much the terrain's relative height weighs in the search (1: the highest cell costs twice)
-ALT_WEIGHT = 1.0
+#: how much the terrain's relative height weighs in the search (0.5: a step over the highest cell
+#: costs 1.5 times one over the lowest); of 0.25-8, 0.5 gave the cheapest seeds on the shipped
+#: scenarios and routes (larger weights detour so far that the length term outweighs the gain)
+ALT_WEIGHT = 0.5
 #: a straight shortcut may cost this much more than the cells it replaces
 SHORTCUT_SLACK = 0.03
 #: samples along the seed line, in cells
@@ -277,14 +279,24 @@ def closed_cells(problem: Problem, margin_m: float | None = None) -> tuple[np.nd
     by = np.full((rows, cols), -2, np.int64)
     if t.known is not None:
         by[~t.known] = -1
+
+    def window(x: float, y: float, reach: float) -> tuple[slice, slice]:
+        """The rows and columns whose cell centres may lie within ``reach`` of (x, y)."""
+        c0, c1 = np.searchsorted(xs, [x - reach, x + reach])
+        r0, r1 = np.searchsorted(-ys, [-(y + reach), -(y - reach)])
+        return slice(r0, r1 + 1), slice(c0, c1 + 1)
+
     open_near = np.zeros((rows, cols), bool)
     for x, y in (problem.start_m[:2], problem.goal_m[:2]):
-        open_near |= np.hypot(xs[None, :] - x, ys[:, None] - y) <= grow + t.cell_m
+        r, c = window(x, y, grow + t.cell_m)
+        open_near[r, c] |= np.hypot(xs[None, c] - x, ys[r, None] - y) <= grow + t.cell_m
     for q, (zx, zy, d) in enumerate(problem.zones_m):
-        dist = np.hypot(xs[None, :] - zx, ys[:, None] - zy)
+        r, c = window(zx, zy, d / 2 + grow)  # only the cells near the zone: the rest stay open
+        dist = np.hypot(xs[None, c] - zx, ys[r, None] - zy)
         inside = dist < d / 2 + grow
-        inside &= ~open_near | (dist < d / 2 + t.cell_m)  # near start and goal only the zone itself
-        by[inside & (by == -2)] = q
+        inside &= ~open_near[r, c] | (dist < d / 2 + t.cell_m)  # near start and goal only the zone itself
+        sub = by[r, c]
+        sub[inside & (sub == -2)] = q
     return by != -2, by, grow
 
 
@@ -470,11 +482,11 @@ def _away_from_turns(problem: Problem, route: np.ndarray, s: np.ndarray, corner_
 def _ground_near(problem: Problem, pts: np.ndarray, route: np.ndarray) -> np.ndarray:
     """The ground the seed must clear at each sample: the highest square within a cell of it, and,
     near a corner of the route, within the reach of the turn there (the fillet and the cut corner)."""
-    from scipy.ndimage import maximum_filter
+    from .terrain import max_3x3  # (scipy's maximum_filter is the same, but its import costs 0.2 s a plan)
 
     t = problem.terrain
     m, _ = t.dual
-    near = maximum_filter(m, size=3, mode="nearest")
+    near = max_3x3(m)
     col, row = t.fractional_index(pts[:, 0], pts[:, 1])
     si = np.clip(np.floor(row).astype(int) + 1, 0, m.shape[0] - 1)
     sj = np.clip(np.floor(col).astype(int) + 1, 0, m.shape[1] - 1)

@@ -222,7 +222,9 @@ def dem_bounds_local(paths: Sequence[str | Path], frame: LocalFrame, dem_crs: st
 
 
 #: the grid is resampled in blocks of this many cells a side, anchored on the frame's origin
-BLOCK_CELLS = 128
+#: (each warp costs a few ms of set-up: 384 reads three shipped scenarios' grids in 0.10-0.17 s,
+#: 128 took 0.12-0.39 s)
+BLOCK_CELLS = 384
 
 
 def _warp_blocks(src: np.ndarray, src_transform, src_crs, nodata, lattice, resampling) -> np.ndarray:
@@ -325,12 +327,12 @@ def load_terrain(
             tile = _warp_blocks(src, src_transform, src_crs, np.nan, lattice, Resampling.max)
             # Footprint: the cells this tile has data for, its interior voids included (they are
             # holes to fill); nodata reaching the tile's own border (e.g. the corners of a
-            # reprojected raster) is outside it. ``bounds`` is the tile's whole rectangle.
-            inside = _inside_mask(np.isnan(src), edges).astype(np.uint8)
-            foot = _warp_blocks(inside, src_transform, src_crs, 0, lattice, Resampling.nearest)
-            bounds = _warp_blocks(np.ones_like(inside), src_transform, src_crs, 0, lattice, Resampling.nearest)
-        in_bounds |= bounds.astype(bool)
-        covered |= foot.astype(bool)
+            # reprojected raster) is outside it. ``bounds`` is the tile's whole rectangle. One
+            # warp carries both: 0 outside the tile, 1 inside its rectangle, 2 in its footprint.
+            code = _inside_mask(np.isnan(src), edges).astype(np.uint8) + 1
+            code = _warp_blocks(code, src_transform, src_crs, 0, lattice, Resampling.nearest)
+        in_bounds |= code >= 1
+        covered |= code == 2
         heights = np.fmax(heights, tile)  # fmax ignores NaN: overlapping tiles give the higher value
 
     if not in_bounds.any():

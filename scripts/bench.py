@@ -121,15 +121,26 @@ def run_plan(args: list[str], env: dict | None = None) -> tuple[float, float]:
 
 def plans(repeats: int) -> None:
     print(f"\n3. mavplan plan, default settings (median of {repeats}; cold = empty numba cache)")
-    print(f"   {'scenario':10} {'plan s':>7} {'process s':>10} {'cold plan s':>12} {'cold process s':>15}")
+    print("   imports: a process that only imports the planner (Python, numpy, rasterio, pyproj, numba")
+    print("   and its cached kernel), measured alongside: the floor under every process")
+    print(
+        f"   {'scenario':10} {'plan s':>7} {'process s':>10} {'imports s':>10} {'process/imports':>16}"
+        f" {'cold plan s':>12} {'cold process s':>15}"
+    )
     with tempfile.TemporaryDirectory() as tmp:
         for path in SCENARIOS:
             args = ["--scenario", str(path), "--out", f"{tmp}/m.waypoints"]
             cold = run_plan(args, env={**os.environ, "NUMBA_CACHE_DIR": f"{tmp}/cache-{path.stem}"})
-            warm = [run_plan(args) for _ in range(repeats)]
+            warm, imports = [], []
+            for _ in range(repeats):  # interleaved, so that both see the same machine
+                warm.append(run_plan(args))
+                t0 = time.perf_counter()
+                subprocess.run([sys.executable, "-c", "import mavplan.planner, mavplan.cli"], check=True)
+                imports.append(time.perf_counter() - t0)
+            process, floor = statistics.median(w[1] for w in warm), statistics.median(imports)
             print(
-                f"   {path.stem:10} {statistics.median(w[0] for w in warm):7.2f}"
-                f" {statistics.median(w[1] for w in warm):10.2f} {cold[0]:12.2f} {cold[1]:15.2f}"
+                f"   {path.stem:10} {statistics.median(w[0] for w in warm):7.2f} {process:10.2f} {floor:10.2f}"
+                f" {process / floor:16.2f} {cold[0]:12.2f} {cold[1]:15.2f}"
             )
     print("\n4. peak RSS of a whole `mavplan plan` process (warm cache)")
     code = (

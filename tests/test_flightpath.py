@@ -108,13 +108,17 @@ def problem_and_seed(name):
 
 def swarm(problem, x0, seed: int, spread: float) -> np.ndarray:
     """12 paths around the seed ``x0`` as their missions carry them: 4 moved at random (by
-    ``spread`` of the search box: mostly infeasible, the seed is tight), 4 lifted as a whole
-    (mostly feasible) and 4 lifted with a waypoint-by-waypoint jitter (either)."""
+    ``spread`` of the search box: mostly infeasible, the seed is tight), 4 lifted as a whole by
+    up to 2 m (within the seed's 1 % of gradient: mostly feasible) and 4 lifted further,
+    waypoint by waypoint, by a few metres (either: a leg may now climb too steeply)."""
     rng = np.random.default_rng(seed)
+    height_m = problem.upper_m[2] - problem.lower_m[2]  # the search box's altitude range
     d = np.zeros((12, x0.size))
     d[:4] = rng.normal(0.0, spread, (4, x0.size))
-    d[4:, 2::3] = np.abs(rng.normal(0.0, 0.03, (8, 1)))
-    d[8:, 2::3] += rng.normal(0.0, spread, (4, x0.size // 3))
+    lift_m = rng.uniform(0.0, 2.0, (8, 1))
+    d[4:, 2::3] = lift_m / height_m
+    # never below the seed (whose clearance is tight), but each waypoint its own way: steeper legs
+    d[8:, 2::3] += np.maximum(rng.normal(0.0, 2.0, (4, x0.size // 3)), -lift_m[4:]) / height_m
     u = np.clip(x0 + d, 0.0, 1.0)
     return np.array([problem.quantised(p) for p in problem.decode(u)])
 
