@@ -333,6 +333,12 @@ def plan_problem(
 
     terms = judge.terms(path_m[None]).row(0)
     lat, lon = problem.frame.to_geo(path_m[:, 0], path_m[:, 1])
+    if problem.takeoff_run_m > 0 and path_m[0, 2] <= problem.takeoff_alt_m:  # a climb-out (no loiter climb)
+        course = launch_course_deg(lat, lon)
+        notes.append(
+            f"launch on course {course:03.0f} deg (the first leg's): NAV_TAKEOFF climbs out on the heading "
+            "it is launched on, and the climb-out was checked on that course"
+        )
     items = mission_for(problem, path_m, s.frame)
     check = check_mission(items, problem.terrain, problem.zones_m, problem.limits, s.clearance_m)
     t2 = time.perf_counter()
@@ -352,6 +358,14 @@ def plan_problem(
         runs,
         notes,
     )
+
+
+def launch_course_deg(lat_deg: np.ndarray, lon_deg: np.ndarray) -> float:
+    """The true course (degrees, 0-360) from the first point to the second: the first leg's."""
+    from pyproj import Geod
+
+    course, _, _ = Geod(ellps="WGS84").inv(lon_deg[0], lat_deg[0], lon_deg[1], lat_deg[1])
+    return float(course) % 360.0
 
 
 def mission_for(problem: Problem, path_m: np.ndarray, frame: str = "amsl") -> list[MissionItem]:

@@ -89,10 +89,10 @@ class Problem:
     upper_m: np.ndarray = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
-        if self.takeoff_alt_m is None:
-            self.takeoff_alt_m = float(self.start_m[2])
-        if self.goal_loiter_alt_m is None:
-            self.goal_loiter_alt_m = float(self.goal_m[2])
+        # as the mission carries them (centimetres, rounded up), so that the cost lays the path
+        # out exactly as the mission written from it is flown
+        self.takeoff_alt_m = ceil_cm(self.start_m[2] if self.takeoff_alt_m is None else self.takeoff_alt_m)
+        self.goal_loiter_alt_m = ceil_cm(self.goal_m[2] if self.goal_loiter_alt_m is None else self.goal_loiter_alt_m)
         self.lower_m = np.array([self.search.xmin_m, self.search.ymin_m, self.z_min_m])
         self.upper_m = np.array([self.search.xmax_m, self.search.ymax_m, self.z_max_m])
         if self.route_m is None:
@@ -247,7 +247,7 @@ def build_problem(
                 f"around it (needs >= {needed:.1f} m; lower --clearance or raise the altitude)"
             )
         else:
-            z = p.alt_m
+            z = ceil_cm(p.alt_m)
         ends.append(np.array([x, y, z]))
 
     h_min, h_max = terrain.known_range_m()

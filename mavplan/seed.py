@@ -333,8 +333,11 @@ def _route(problem: Problem, weight, line_weight, a_m, b_m, closed, by, grow) ->
     rows, cols = t.shape
     ends = [(int(np.clip(round(r), 0, rows - 1)), int(np.clip(round(c), 0, cols - 1))) for c, r in zip(col, row)]
     for (r, c), name in zip(ends, ("start", "goal")):
-        if not np.isfinite(weight[r, c]):
+        if by[r, c] == -1:
             raise NoPathError(f"no path: the {name} is in a cell the DEM has no data for")
+        if not np.isfinite(weight[r, c]):  # beside a zone (the ends lie outside every zone): leave from it
+            weight, line_weight = weight.copy(), line_weight.copy()
+            weight[r, c] = line_weight[r, c] = 1.0
     start, goal = ends[0][0] * cols + ends[0][1], ends[1][0] * cols + ends[1][1]
     parent, g = _astar(weight, start, goal, t.cell_m)
     if parent[goal] == -2:
@@ -354,11 +357,12 @@ def _departure(problem: Problem, towards) -> np.ndarray | None:
     """Where to leave the climb-out if the climb towards ``towards`` meets the terrain (None: it does not).
 
     NAV_TAKEOFF climbs from home on the first leg's course (as the check flies it); out of a
-    valley that course may be blocked. Of the courses whose climb-out clears the terrain, the
-    one closest to the route's is taken, and the route leaves from a point just past its end.
+    valley that course may be blocked. Of the courses whose climb-out clears the terrain and
+    whose way out enters no zone, the one closest to the route's is taken, and the route
+    leaves from a point just past its end.
 
     Raises:
-        NoPathError: no course out of home climbs clear of the terrain.
+        NoPathError: no course out of home climbs clear of the terrain and the zones.
     """
     from .flightpath import climb_out_clearance
 
@@ -367,22 +371,30 @@ def _departure(problem: Problem, towards) -> np.ndarray | None:
     run = max(problem.takeoff_alt_m - problem.home_alt_m, 0.0) / problem.limits.climb_gradient
     heights, grid = np.ascontiguousarray(t.heights_m, float), t.grid
 
-    def clear(course: float) -> bool:
+    reach = run + max(problem.limits.turn_radius_m, problem.limits.wp_radius_m) + 2 * t.cell_m
+
+    def clear(course: float, zones: bool = True) -> bool:
         tx, ty = hx + math.cos(course) * (run + 1.0), hy + math.sin(course) * (run + 1.0)
         low = climb_out_clearance(heights, grid, hx, hy, problem.home_alt_m, hx, hy, tx, ty,
                                   problem.takeoff_alt_m, run)  # fmt: skip
+        # another course must not fly into a zone on its way out to the departure point (the
+        # route's own course is the search's, which keeps clear of the zones already)
+        ex, ey = hx + math.cos(course) * reach, hy + math.sin(course) * reach
+        for zx, zy, d in problem.zones_m if zones else ():
+            k = min(max(((zx - hx) * (ex - hx) + (zy - hy) * (ey - hy)) / (reach * reach), 0.0), 1.0)
+            if math.hypot(hx + k * (ex - hx) - zx, hy + k * (ey - hy) - zy) < d / 2:
+                return False
         return low >= 0.0 and t.known_within(tx, ty, 0.0)
 
     route_course = math.atan2(towards[1] - hy, towards[0] - hx)
-    if run <= t.cell_m or clear(route_course):
+    if run <= t.cell_m or clear(route_course, zones=False):
         return None
     for k in range(1, 37):  # 5 degree steps either way, the nearest first
         for course in (route_course + math.radians(5 * k), route_course - math.radians(5 * k)):
             if clear(course):
-                reach = run + max(problem.limits.turn_radius_m, problem.limits.wp_radius_m) + 2 * t.cell_m
                 return np.array([hx + math.cos(course) * reach, hy + math.sin(course) * reach])
     raise NoPathError(
-        f"no path: no course out of home climbs clear of the terrain at the "
+        f"no path: no course out of home climbs clear of the terrain and the zones at the "
         f"{100 * problem.limits.climb_gradient:.0f} % climb to the takeoff altitude"
     )
 
@@ -519,11 +531,13 @@ def _loiter_room(problem: Problem, centre, z: float, name: str, height: float, s
     for q, (zx, zy, d) in enumerate(problem.zones_m):
         if np.hypot(x - zx, y - zy).min() < d / 2:
             raise NoPathError(
-                f"{why}, and the {r:.0f} m loiter circle to {verb} in enters zone {_zone_name(problem, q)}"
+                f"{why}, and the {r:.0f} m loiter circle over the {name} to {verb} in enters zone "
+                f"{_zone_name(problem, q)} (loiters elsewhere on the route are not searched)"
             )
     if short > 0:
         raise NoPathError(
-            f"{why}, and the {r:.0f} m loiter circle to {verb} in passes {short:.0f} m too close to the terrain"
+            f"{why}, and the {r:.0f} m loiter circle over the {name} to {verb} in passes {short:.0f} m too "
+            "close to the terrain (loiters elsewhere on the route are not searched)"
         )
 
 
