@@ -85,3 +85,44 @@ def test_an_unsolvable_route_exits_1_with_its_reason_and_writes_nothing(route, t
     else:  # the climb's numbers, and the zone that leaves no room to loiter
         assert " m " in lines[0] and "km" in lines[0] and "Beside" in lines[0], lines[0]
     assert not out.exists() and list(tmp_path.iterdir()) == []
+
+
+def test_a_start_altitude_to_the_millimetre_is_flown_as_written(dems):
+    """A start given as 453.005 m is written as 453.01 m: the cost must lay the path out as that
+    mission is flown (no phantom loiter climb over home), so its per-leg judgement is check's."""
+    from mavplan import flightpath as fp
+    from mavplan.planner import PlanSettings, judge_for, plan_problem, read_problem
+    from mavplan.problem import GeoPoint
+
+    sc = load_scenario(MISSIONS / "daklak.toml")
+    s = PlanSettings().updated(**sc.settings)
+    ground = read_problem(sc.dem_paths, sc.start, sc.goal, sc.zones, s).start_m[2]
+    start = GeoPoint(sc.start.lat_deg, sc.start.lon_deg, float(ground) + 0.005)
+    plan = plan_problem(read_problem(sc.dem_paths, start, sc.goal, sc.zones, s), s)
+    assert plan.feasible
+    assert 31 not in [it.command for it in plan.items]  # no loiter climb in the mission...
+    table = judge_for(plan.problem, s).flight_table(plan.path_m)
+    leg = plan.check.legs[0]  # ...nor in the cost's layout: the first leg is judged alike
+    assert table[0, fp.TURN_ROOM] == pytest.approx(leg.turn_room_m, abs=1e-6)
+    assert table[0, fp.GRADIENT] == pytest.approx(leg.gradient, abs=1e-9)
+    assert table[0, fp.MIN_CLEARANCE] == pytest.approx(leg.min_clearance_m, abs=1e-6)
+
+
+@pytest.mark.parametrize("side", [1, -1], ids=["north", "south"])
+def test_a_start_beside_a_zone_is_not_called_missing_data(side, dems):
+    """A zone 20 m from the start: its cell lies within a cell of the zone, which used to be
+    reported as "the start is in a cell the DEM has no data for"."""
+    from mavplan.planner import PlanSettings, plan_mission
+    from mavplan.seed import NoPathError
+    from mavplan.zones import DangerZone
+
+    sc = load_scenario(MISSIONS / "daklak.toml")
+    near = DangerZone(sc.start.lat_deg + side * 220.0 / 110_600.0, sc.start.lon_deg, 400.0, "Near")
+    try:
+        plan = plan_mission(sc.dem_paths, sc.start, sc.goal, [*sc.zones, near], PlanSettings(time_limit_s=1.0))
+    except NoPathError as exc:
+        assert "no data" not in str(exc) and "Near" in str(exc), str(exc)
+    else:  # a plan (the CLI writes it only if feasible): a feasible one keeps out of the zone
+        if plan.feasible:
+            _, margin_m = raw_pixel_margins(plan.items, sc.dem_paths[0], [near])
+            assert margin_m > 0.0
