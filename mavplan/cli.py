@@ -348,7 +348,6 @@ def plan(
     """Optimise a path from START to GOAL and write it as a mission file."""
     from .fileio import OutputSet, check_folder, check_writable
     from .formats import format_of, mission_text
-    from .link import LinkError, parse_connection
     from .planner import PlanSettings, plan_mission
     from .problem import GeoPoint
     from .scenario import demo_scenario, load_scenario
@@ -361,6 +360,8 @@ def plan(
     if plot_dir is not None:
         check_folder(plot_dir, "--plot folder")
     if upload_to:
+        from .link import LinkError, parse_connection  # (pymavlink's import costs 0.1 s a plan)
+
         parse_connection(upload_to)
         if force:
             raise InputError("--force writes an unsafe mission to a file only; it is never uploaded (drop --upload)")
