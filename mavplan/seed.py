@@ -364,7 +364,7 @@ def _departure(problem: Problem, towards) -> np.ndarray | None:
     Raises:
         NoPathError: no course out of home climbs clear of the terrain and the zones.
     """
-    from .flightpath import climb_out_clearance
+    from .flightpath import climb_out_clearance, zone_fraction
 
     t = problem.terrain
     hx, hy = problem.start_m[:2]
@@ -380,10 +380,8 @@ def _departure(problem: Problem, towards) -> np.ndarray | None:
         # another course must not fly into a zone on its way out to the departure point (the
         # route's own course is the search's, which keeps clear of the zones already)
         ex, ey = hx + math.cos(course) * reach, hy + math.sin(course) * reach
-        for zx, zy, d in problem.zones_m if zones else ():
-            k = min(max(((zx - hx) * (ex - hx) + (zy - hy) * (ey - hy)) / (reach * reach), 0.0), 1.0)
-            if math.hypot(hx + k * (ex - hx) - zx, hy + k * (ey - hy) - zy) < d / 2:
-                return False
+        if zones and any(zone_fraction(hx, hy, ex, ey, zx, zy, d / 2) > 0.0 for zx, zy, d in problem.zones_m):
+            return False
         return low >= 0.0 and t.known_within(tx, ty, 0.0)
 
     route_course = math.atan2(towards[1] - hy, towards[0] - hx)

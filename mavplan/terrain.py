@@ -227,6 +227,11 @@ def dem_bounds_local(paths: Sequence[str | Path], frame: LocalFrame, dem_crs: st
 BLOCK_CELLS = 384
 
 
+def _blocks(first: int, count: int) -> range:
+    """The blocks (indices on the frame's lattice) that cells ``first .. first + count - 1`` fall in."""
+    return range(first // BLOCK_CELLS, (first + count - 1) // BLOCK_CELLS + 1)
+
+
 def _warp_blocks(src: np.ndarray, src_transform, src_crs, nodata, lattice, resampling) -> np.ndarray:
     """``src`` resampled onto the grid ``lattice = (col0, row0, rows, cols, cell_m, crs)`` (its
     first cell is the frame's cell ``(row0, col0)``), one :data:`BLOCK_CELLS` block at a time.
@@ -237,11 +242,11 @@ def _warp_blocks(src: np.ndarray, src_transform, src_crs, nodata, lattice, resam
     any two grids in one frame (the planner's, ``check``'s) agree cell for cell.
     """
     col0, row0, rows, cols, cell_m, crs = lattice
-    out = np.zeros((rows, cols), dtype=src.dtype) if nodata == 0 else np.full((rows, cols), np.nan)
+    out = np.full((rows, cols), nodata, dtype=src.dtype)
     b = BLOCK_CELLS
-    for br in range(row0 // b, (row0 + rows - 1) // b + 1):
-        for bc in range(col0 // b, (col0 + cols - 1) // b + 1):
-            block = np.zeros((b, b), dtype=src.dtype) if nodata == 0 else np.full((b, b), np.nan)
+    for br in _blocks(row0, rows):
+        for bc in _blocks(col0, cols):
+            block = np.full((b, b), nodata, dtype=src.dtype)
             reproject(
                 src,
                 block,
@@ -303,10 +308,9 @@ def load_terrain(
     # the source is read under the whole blocks the grid touches, so that each block is warped
     # from the same pixels whatever the grid's extent
     lattice = (round(x0 / cell_m), round(-y0 / cell_m), rows, cols, cell_m, frame.crs)
-    b = BLOCK_CELLS
-    c0, r0 = lattice[0] // b * b, lattice[1] // b * b
-    c1, r1 = ((lattice[0] + cols - 1) // b + 1) * b, ((lattice[1] + rows - 1) // b + 1) * b
-    grid_bounds = (c0 * cell_m, -r1 * cell_m, c1 * cell_m, -r0 * cell_m)
+    block_m = BLOCK_CELLS * cell_m
+    by_col, by_row = _blocks(lattice[0], cols), _blocks(lattice[1], rows)
+    grid_bounds = (by_col.start * block_m, -by_row.stop * block_m, by_col.stop * block_m, -by_row.start * block_m)
     for p in paths:
         with open_dem(p, dem_crs) as dem:
             src_crs = dem.crs
