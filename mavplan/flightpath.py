@@ -11,6 +11,8 @@ loiter, RTL, landing). :func:`evaluate_flight` follows it as ArduPlane flies it:
 * every turn: the fillet arc of the turn radius, or, where the autopilot starts the turn
   earlier (WP_RADIUS or an item's acceptance radius), the corner it cuts: the triangle from
   the switch point to as far down the next leg;
+* where a loiter over home follows the takeoff, the way back to it from the climb-out's
+  end: both turn circles there and the line back, at the takeoff altitude;
 * every loiter circle (never tighter than the turn radius), and the circle RTL mode turns
   home on;
 * a landing approach, whose clearance tapers with its height above touchdown and which is
@@ -386,6 +388,40 @@ def climb_out_clearance(h, grid, hx, hy, hz, sx, sy, tx, ty, top_z, run):
 
 
 @njit(cache=True, nogil=True)
+def back_to_home_loiter(leg, m, k, grid, zones, home, pts, run, loiter_r, turn_r, clearance):
+    """Judge the way from the climb-out's end back to a loiter over home, at the takeoff altitude.
+
+    NAV_TAKEOFF holds its course until the altitude is reached, ``run`` out from home; only then
+    does the aircraft turn back for the loiter. The turn-around is judged as both circles of the
+    turn radius tangent to the course there (the autopilot may turn either way), and the way
+    back as a straight line to the circle, all with the full clearance.
+    """
+    hx, hy = home[0], home[1]
+    dx, dy = pts[1, 0] - pts[0, 0], pts[1, 1] - pts[0, 1]
+    d = np.sqrt(dx * dx + dy * dy)
+    if run <= loiter_r or d == 0.0:
+        return 0.0  # the climb-out ends within the circle: the aircraft joins it from there
+    ux, uy = dx / d, dy / d
+    ex, ey, z = hx + ux * run, hy + uy * run, pts[0, 2]
+    cx, cy = pts[0, 0], pts[0, 1]
+    if not (_on_grid(grid, m.shape, ex - 2 * turn_r, ey - 2 * turn_r) and _on_grid(grid, m.shape, ex + 2 * turn_r,
+                                                                                  ey + 2 * turn_r)):  # fmt: skip
+        leg[OFF_DEM] = 1.0
+        return 0.0
+    under = 0.0
+    for side in (-1.0, 1.0):
+        under += _arc(leg, m, k, grid, zones, ex - side * uy * turn_r, ey + side * ux * turn_r, turn_r, 0.0,
+                      2.0 * np.pi, z, z, clearance)  # fmt: skip
+    back = np.sqrt((ex - cx) ** 2 + (ey - cy) ** 2)
+    if back <= loiter_r:
+        return under
+    bx, by = cx + (ex - cx) * loiter_r / back, cy + (ey - cy) * loiter_r / back
+    under += _walk(leg, m, k, grid, ex, ey, z, bx, by, z, clearance, -1e301, 0.0)
+    leg[ZONE] += _zone_length(ex, ey, bx, by, back - loiter_r, zones)
+    return under
+
+
+@njit(cache=True, nogil=True)
 def evaluate_flight(
     pts, radius, turn_r, accept, given, kind, climb_g, sink_g, home, m, k, h, grid, clearance, zones, legs
 ):
@@ -469,6 +505,9 @@ def evaluate_flight(
         if not cut:
             under = _fillet(leg, m, k, grid, zones, ax, ay, az, wx, wy, wz, bx, by, bz, turn_r[j], clearance)
         leg[UNDER] += under
+    if radius[0] > 0.0 and nl >= 1 and (kind[0] == TAKEOFF or kind[0] == START):
+        legs[0, UNDER] += back_to_home_loiter(legs[0], m, k, grid, zones, home, pts, takeoff_run,
+                                               max(radius[0], turn_r[0]), turn_r[0], clearance)  # fmt: skip
     for j in range(f):  # the loiter circles, never tighter than the turn radius
         if radii[j] <= 0.0 or nl == 0:
             continue

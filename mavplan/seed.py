@@ -34,6 +34,7 @@ import numpy as np
 from numba import njit
 
 from .errors import InfeasiblePlanError
+from .geodesy import ceil_cm
 from .problem import Problem
 
 #: how much the terrain's relative height weighs in the search (0.5: a step over the highest cell
@@ -57,6 +58,15 @@ LOITER_CLIMB_MIN_M = 1.0
 
 class NoPathError(InfeasiblePlanError):
     """The grid search proves there is no path: a start or goal enclosed, or a climb with no room."""
+
+
+class _NoWayBack(NoPathError):
+    """The loiter over home cannot be reached from the climb-out on the route's course (kept
+    within :func:`find_seed`, which tries other courses)."""
+
+    def __init__(self, message: str, takeoff_z: float) -> None:
+        super().__init__(message)
+        self.takeoff_z = takeoff_z
 
 
 @dataclass
@@ -323,7 +333,18 @@ def find_seed(problem: Problem, max_waypoints: int | None = None) -> Seed:
         xy = np.vstack([start, _route(problem, weight, line_weight, departure, goal, closed, by, grow)])
     if problem.end == "loiter":
         _circle_clear_of_zones(problem, goal, "the loiter at the goal")
-    return _lay_out(problem, xy, grow, max_waypoints)
+    try:
+        return _lay_out(problem, xy, grow, max_waypoints)
+    except _NoWayBack as blocked:
+        # a loiter climb over home: take off on a course from whose end the way back is clear
+        departure = _departure(problem, xy[1], way_back=blocked.takeoff_z)
+        if departure is not None:
+            xy = np.vstack([start, _route(problem, weight, line_weight, departure, goal, closed, by, grow)])
+            try:
+                return _lay_out(problem, xy, grow, max_waypoints)
+            except _NoWayBack:
+                pass
+        raise NoPathError(str(blocked)) from None
 
 
 def _route(problem: Problem, weight, line_weight, a_m, b_m, closed, by, grow) -> np.ndarray:
@@ -353,13 +374,15 @@ def _route(problem: Problem, weight, line_weight, a_m, b_m, closed, by, grow) ->
     return xy
 
 
-def _departure(problem: Problem, towards) -> np.ndarray | None:
+def _departure(problem: Problem, towards, way_back: float | None = None) -> np.ndarray | None:
     """Where to leave the climb-out if the climb towards ``towards`` meets the terrain (None: it does not).
 
     NAV_TAKEOFF climbs from home on the first leg's course (as the check flies it); out of a
     valley that course may be blocked. Of the courses whose climb-out clears the terrain and
     whose way out enters no zone, the one closest to the route's is taken, and the route
-    leaves from a point just past its end.
+    leaves from a point just past its end. With ``way_back`` (the altitude a loiter climb
+    over home starts at) the climb-out runs to that altitude and its way back to the loiter
+    must be clear too (:func:`_way_back_clear`); the route's own course is then not taken.
 
     Raises:
         NoPathError: no course out of home climbs clear of the terrain and the zones.
@@ -368,15 +391,17 @@ def _departure(problem: Problem, towards) -> np.ndarray | None:
 
     t = problem.terrain
     hx, hy = problem.start_m[:2]
-    run = max(problem.takeoff_alt_m - problem.home_alt_m, 0.0) / problem.limits.climb_gradient
+    top_z = problem.takeoff_alt_m if way_back is None else way_back
+    run = max(top_z - problem.home_alt_m, 0.0) / problem.limits.climb_gradient
     heights, grid = np.ascontiguousarray(t.heights_m, float), t.grid
 
     reach = run + max(problem.limits.turn_radius_m, problem.limits.wp_radius_m) + 2 * t.cell_m
 
     def clear(course: float, zones: bool = True) -> bool:
         tx, ty = hx + math.cos(course) * (run + 1.0), hy + math.sin(course) * (run + 1.0)
-        low = climb_out_clearance(heights, grid, hx, hy, problem.home_alt_m, hx, hy, tx, ty,
-                                  problem.takeoff_alt_m, run)  # fmt: skip
+        low = climb_out_clearance(heights, grid, hx, hy, problem.home_alt_m, hx, hy, tx, ty, top_z, run)
+        if way_back is not None and not _way_back_clear(problem, (tx, ty), top_z):
+            return False
         # another course must not fly into a zone on its way out to the departure point (the
         # route's own course is the search's, which keeps clear of the zones already)
         ex, ey = hx + math.cos(course) * reach, hy + math.sin(course) * reach
@@ -385,12 +410,14 @@ def _departure(problem: Problem, towards) -> np.ndarray | None:
         return low >= 0.0 and t.known_within(tx, ty, 0.0)
 
     route_course = math.atan2(towards[1] - hy, towards[0] - hx)
-    if run <= t.cell_m or clear(route_course, zones=False):
+    if way_back is None and (run <= t.cell_m or clear(route_course, zones=False)):
         return None
     for k in range(1, 37):  # 5 degree steps either way, the nearest first
         for course in (route_course + math.radians(5 * k), route_course - math.radians(5 * k)):
             if clear(course):
                 return np.array([hx + math.cos(course) * reach, hy + math.sin(course) * reach])
+    if way_back is not None:
+        return None
     raise NoPathError(
         f"no path: no course out of home climbs clear of the terrain and the zones at the "
         f"{100 * problem.limits.climb_gradient:.0f} % climb to the takeoff altitude"
@@ -439,6 +466,13 @@ def _lay_out(problem: Problem, route: np.ndarray, grow: float, max_waypoints: in
     p = profile(climb_out, ds, climb, sink, takeoff_z, z_goal)
     top = float(p[0])
     if top > takeoff_z + 0.5:
+        longer = _longer_climb_out(problem, route, need, s, corner_idx, climb, sink, takeoff_z, z_goal)
+        if longer is not None:
+            takeoff_z, run, climb_out, p = longer
+            top = float(p[0])
+            ds = np.maximum(s[1:] - np.maximum(s[:-1], run), 0.0)
+            notes.append(f"the takeoff climbs on to {takeoff_z:.0f} m along the first leg before levelling off")
+    if top > takeoff_z + 0.5:
         # a loiter over home climbs on to the first leg's altitude; that leg is then flown whole
         run = 0.0
         ds = np.diff(s)
@@ -447,6 +481,15 @@ def _lay_out(problem: Problem, route: np.ndarray, grow: float, max_waypoints: in
         top = float(p[0])
         notes.append(f"the start climbs {top - takeoff_z:.0f} m in a loiter over home before the first leg")
         _loiter_room(problem, problem.start_m[:2], takeoff_z, "start", top - takeoff_z, s, need)
+        if not _way_back_clear(problem, route[1], takeoff_z):
+            run_m = (takeoff_z - problem.home_alt_m) / lim.climb_gradient
+            raise _NoWayBack(
+                f"no path: at the start the route must climb {top - takeoff_z:.0f} m more than its "
+                f"{s[-1] / 1000:.1f} km allow, and no course out of home reaches a loiter over home: the "
+                f"climb-out to {takeoff_z:.0f} m runs {run_m:.0f} m out, and the turn back from there meets the "
+                "terrain or a zone (loiters elsewhere on the route are not searched)",
+                takeoff_z,
+            )
     else:
         need = climb_out
     arrive = float(p[-1])
@@ -537,6 +580,53 @@ def _loiter_room(problem: Problem, centre, z: float, name: str, height: float, s
             f"{why}, and the {r:.0f} m loiter circle over the {name} to {verb} in passes {short:.0f} m too "
             "close to the terrain (loiters elsewhere on the route are not searched)"
         )
+
+
+def _longer_climb_out(problem: Problem, route, need, s, corner_idx, climb, sink, takeoff_z, z_goal):
+    """A higher NAV_TAKEOFF altitude that makes a loiter climb over home unneeded, if there is one.
+
+    The climb-out then runs on along the first leg (never past its end) until the first leg's
+    profile can take over; it must stay above the terrain, as ``check`` flies it. Returns
+    ``(takeoff_z, run, need, profile)`` or None.
+    """
+    from .flightpath import climb_out_clearance
+
+    lim, t = problem.limits, problem.terrain
+    hx, hy = problem.start_m[:2]
+    first_m = float(s[corner_idx[1]])
+    z = takeoff_z
+    for _ in range(30):  # each round raises the altitude to what the profile then needs
+        run = (z - problem.home_alt_m) / lim.climb_gradient
+        if run > first_m:
+            return None
+        co = need.copy()
+        co[s < run] = -np.inf
+        ds = np.maximum(s[1:] - np.maximum(s[:-1], run), 0.0)
+        p = profile(co, ds, climb, sink, z, z_goal)
+        if p[0] <= z + 0.01:
+            low = climb_out_clearance(np.ascontiguousarray(t.heights_m, float), t.grid, hx, hy, problem.home_alt_m,
+                                      hx, hy, route[1][0], route[1][1], z, run)  # fmt: skip
+            return (z, run, co, p) if low >= 0.0 else None
+        z = ceil_cm(float(p[0]))
+    return None
+
+
+def _way_back_clear(problem: Problem, towards, z: float) -> bool:
+    """Whether the climb-out to ``z`` (towards ``towards``) can turn and fly back clear to a loiter
+    over home, judged by :func:`mavplan.flightpath.back_to_home_loiter`, ``check``'s own rule."""
+    from .flightpath import MIN_CLEARANCE, N_FIELDS, OFF_DEM, SHORT_CLEARANCE, SHORTFALL, ZONE, back_to_home_loiter
+
+    t, lim = problem.terrain, problem.limits
+    m, k = t.dual
+    leg = np.zeros(N_FIELDS)
+    leg[SHORTFALL], leg[MIN_CLEARANCE], leg[SHORT_CLEARANCE] = -1e300, 1e300, 1e300
+    home = np.array([*problem.start_m[:2], problem.home_alt_m], float)
+    pts = np.array([[*problem.start_m[:2], z, z], [towards[0], towards[1], z, z]], float)
+    run = max(z - problem.home_alt_m, 0.0) / lim.climb_gradient
+    back_to_home_loiter(leg, m, k, t.grid, np.ascontiguousarray(problem.zones_m, float).reshape(-1, 3), home, pts,
+                        run, max(lim.loiter_radius_m, lim.turn_radius_m), lim.turn_radius_m,
+                        problem.clearance_m)  # fmt: skip
+    return not (leg[SHORTFALL] > 1e-6 or leg[ZONE] > 0.0 or leg[OFF_DEM] > 0.0)
 
 
 def _enclosure(problem: Problem, closed, by, grow, parent, ends) -> str:

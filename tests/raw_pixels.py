@@ -24,7 +24,9 @@ def dense_points(items, home_ground_m: float, step_m: float = 5.0) -> np.ndarray
 
     ArduPlane climbs from home on the first leg's course at its steepest climb until the
     takeoff altitude, then flies straight on; a NAV_LOITER_TO_ALT over home climbs on in its
-    circle (tested at the lower altitude), and the first leg then leaves home at its altitude.
+    circle (tested at the lower altitude), after the turn back from the climb-out's end (both
+    circles of the 49 m turn radius there, at the takeoff altitude) and the line back to it;
+    the first leg then leaves home at its altitude.
     """
     nav = [it for it in items[1:] if it.command in NAV]
     assert all(it.frame == 0 for it in nav), "the reference reads AMSL (frame 0) missions"
@@ -37,7 +39,22 @@ def dense_points(items, home_ground_m: float, step_m: float = 5.0) -> np.ndarray
             n = az.size
             lon, lat, _ = GEOD.fwd(np.full(n, it.lon_deg), np.full(n, it.lat_deg), az, np.full(n, LOITER_R_M))
             out.append(np.column_stack([lat, lon, np.full(n, alt)]))
-    if nav[1].command != 31:
+    if nav[1].command == 31:  # the way back from the climb-out's end to the loiter over home
+        (la0, lo0, a0), (la2, lo2, _) = pts[0], pts[2]
+        course, _, _ = GEOD.inv(lo0, la0, lo2, la2)
+        run = (a0 - home_ground_m) / CLIMB
+        lo_e, la_e, _ = GEOD.fwd(lo0, la0, course, run)
+        turn_r = 22.0**2 / (9.80665 * np.tan(np.radians(45.0)))
+        for side in (-90.0, 90.0):  # either way the autopilot turns back: both circles
+            lo_c, la_c, _ = GEOD.fwd(lo_e, la_e, course + side, turn_r)
+            az = np.linspace(-180.0, 180.0, int(2 * np.pi * turn_r / step_m), endpoint=False)
+            n = az.size
+            lon, lat, _ = GEOD.fwd(np.full(n, lo_c), np.full(n, la_c), az, np.full(n, turn_r))
+            out.append(np.column_stack([lat, lon, np.full(n, a0)]))
+        n = max(int((run - LOITER_R_M) / step_m), 1)
+        lon, lat, _ = GEOD.fwd(np.full(n, lo0), np.full(n, la0), np.full(n, course), np.linspace(LOITER_R_M, run, n))
+        out.append(np.column_stack([lat, lon, np.full(n, a0)]))
+    else:
         (la0, lo0, a0), (la1, lo1, _) = pts[0], pts[1]
         course, _, _ = GEOD.inv(lo0, la0, lo1, la1)
         lon, lat, _ = GEOD.fwd(lo0, la0, course, (a0 - home_ground_m) / CLIMB)

@@ -137,6 +137,34 @@ def test_climb_out_into_rising_terrain(tmp_path):
     assert any("the climb-out from home meets terrain" in p for p in result.problems)
 
 
+@pytest.mark.parametrize("hill_m", [0.0, 120.0])
+def test_the_way_back_to_a_loiter_over_home_is_flown_at_the_takeoff_altitude(hill_m):
+    """NAV_TAKEOFF to 150 m above home runs 644 m east at the 23 % climb before the aircraft
+    turns back to its NAV_LOITER_TO_ALT over home: a 120 m rise 560-760 m east, which the
+    climb-out clears and the loiter circle is far from, leaves the turn back there 30 m above
+    it, 20 m short of the clearance. It used to pass: the way back was not judged."""
+    frame = LocalFrame(*HOME)
+    h = np.full((80, 80), 200.0)
+    xs = -40 * 30.0 + (np.arange(80) + 0.5) * 30.0
+    h[:, (xs > 560) & (xs < 760)] += hill_m
+    t = TerrainGrid(h, -40 * 30.0, 40 * 30.0, 30.0, frame, np.ones_like(h, bool))
+    wp = frame.to_geo(1000.0, 0.0)
+    items = [
+        MissionItem(0, 0, 16, lat_deg=HOME[0], lon_deg=HOME[1], alt_m=200.0, current=1),
+        MissionItem(1, 3, 22, param1=15, lat_deg=HOME[0], lon_deg=HOME[1], alt_m=150.0),
+        MissionItem(2, 3, 31, lat_deg=HOME[0], lon_deg=HOME[1], alt_m=300.0),
+        MissionItem(3, 3, 16, lat_deg=float(wp[0]), lon_deg=float(wp[1]), alt_m=300.0),
+        MissionItem(4, 3, 17, lat_deg=float(wp[0]), lon_deg=float(wp[1]), alt_m=300.0),
+    ]
+    result = check_mission(items, t, np.zeros((0, 3)), VehicleLimits(), 50.0)
+    run_m = 150.0 / VehicleLimits().climb_gradient
+    assert 640 < run_m < 650  # the climb-out ends over the rise, 150 m above home
+    if hill_m == 0.0:
+        assert result.ok, result.problems
+    else:
+        assert result.problems == ["leg 1 passes 30.0 m above terrain (needs 50 m)"], result.problems
+
+
 def test_vehicle_limits_from_a_parameter_file(tmp_path):
     f = tmp_path / "p.param"
     f.write_text("AIRSPEED_CRUISE,25\nROLL_LIMIT_DEG 30\nLIM_ROLL_CD 4500\nTECS_SINK_MAX 4\nWP_RADIUS 60\nOTHER 1\n")

@@ -10,6 +10,7 @@ configuration.
 from __future__ import annotations
 
 import json
+import re
 
 import pytest
 from click.testing import CliRunner
@@ -82,9 +83,54 @@ def test_an_unsolvable_route_exits_1_with_its_reason_and_writes_nothing(route, t
     assert len(lines) == 1 and lines[0].startswith("mavplan: error: no path: "), r.output
     if route.stem == "goal_ringed":  # the zones that shut the goal in are named
         assert all(f"R{i}" in lines[0] for i in range(1, 9)), lines[0]
-    else:  # the climb's numbers, and the zone that leaves no room to loiter
-        assert " m " in lines[0] and "km" in lines[0] and "Beside" in lines[0], lines[0]
+    else:  # the climb's numbers, and why there is no room to climb in a loiter
+        assert re.search(r"climb \d+ m more than its \d+\.\d km", lines[0]), lines[0]
+        assert re.search(r"runs \d+ m out", lines[0]), lines[0]
     assert not out.exists() and list(tmp_path.iterdir()) == []
+
+
+def test_the_steep_climb_has_no_flyable_mission_at_all(dems):
+    """An independent proof, from the raw DEM pixels, that ``steep_climb_no_room`` is unsolvable,
+    whatever the planner searches: every mission starts with the climb-out from home, straight at
+    the steepest climb, and where it ends (to fly a leg or turn back to a loiter) the aircraft must
+    be 50 m above the ground. On no course does a climb-out that stays above the ground (bilinear
+    between pixel centres, as flown) and out of the zone ever get 45 m above it. The goal is
+    1000 m above home and 2 km away."""
+    import numpy as np
+    import rasterio
+    from pyproj import Geod
+
+    from .raw_pixels import CLIMB
+
+    geod = Geod(ellps="WGS84")
+    sc = load_scenario(MISSIONS / "routes" / "steep_climb_no_room.toml")
+    (zone,) = sc.zones
+    with rasterio.open(sc.dem_paths[0]) as ds:
+        h = ds.read(1).astype(float)
+        inv = ~ds.transform
+
+        def ground(lon, lat):
+            col, row = inv * (np.asarray(lon), np.asarray(lat))
+            c, r = col - 0.5, row - 0.5  # from pixel centres
+            c0, r0 = np.floor(c).astype(int), np.floor(r).astype(int)
+            fc, fr = c - c0, r - r0
+            return (h[r0, c0] * (1 - fc) * (1 - fr) + h[r0, c0 + 1] * fc * (1 - fr)
+                    + h[r0 + 1, c0] * (1 - fc) * fr + h[r0 + 1, c0 + 1] * fc * fr)  # fmt: skip
+
+    lon0, lat0 = sc.start.lon_deg, sc.start.lat_deg
+    home = float(ground(lon0, lat0))
+    _, _, goal_m = geod.inv(lon0, lat0, sc.goal.lon_deg, sc.goal.lat_deg)
+    assert sc.goal.alt_m - home >= 1000.0 and goal_m <= 2000.0
+    d = np.arange(31.0, 3000.0, 2.0)  # the first cell is not judged
+    best = -np.inf
+    for course in np.arange(0.0, 360.0, 0.25):
+        lon, lat, _ = geod.fwd(np.full(d.size, lon0), np.full(d.size, lat0), np.full(d.size, course), d)
+        above = home + CLIMB * d - ground(lon, lat)
+        _, _, to_zone = geod.inv(np.full(d.size, zone.lon_deg), np.full(d.size, zone.lat_deg), lon, lat)
+        stop = np.flatnonzero((above < 0) | (to_zone < zone.radius_m))
+        free = above[: stop[0]] if stop.size else above
+        best = max(best, float(free.max(initial=-np.inf)))
+    assert best < 45.0, best
 
 
 def test_a_start_altitude_to_the_millimetre_is_flown_as_written(dems):
