@@ -25,6 +25,7 @@ The planner's collision term walks Bresenham cells; this check shares none of th
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -34,7 +35,7 @@ import numpy as np
 from . import flightpath as fp
 from .fileio import shown
 from .flight import FlownPoint, resolve_mission
-from .mission import MissionItem
+from .mission import Frame, MissionItem
 from .terrain import TerrainGrid
 from .vehicle import VehicleLimits
 
@@ -101,6 +102,9 @@ class MissionCheck:
     problems: list[str] = field(default_factory=list)
     notes: list[str] = field(default_factory=list)
     climb_out_clearance_m: float = math.inf
+    #: for a mission with above-terrain (frame 10/11) items: the check of the same mission flown
+    #: with those altitudes above home, as ArduPlane does without terrain data
+    fallback: MissionCheck | None = None
 
     @property
     def ok(self) -> bool:
@@ -238,6 +242,15 @@ def check_mission(
                 f"{name} is too short for the turns (and climb-out) at its ends: they need {need:.0f} m of its "
                 f"{leg.run_m:.0f} m"
             )
+    terrain_frames = (Frame.GLOBAL_TERRAIN_ALT, Frame.GLOBAL_TERRAIN_ALT_INT)  # (every reader sends 11 as 10)
+    if any(it.frame in terrain_frames for it in items[1:]):
+        # ArduPlane flies frame-10 altitudes only with TERRAIN_ENABLE and terrain data for the
+        # route; without it, it refuses the items at upload or flies them above home
+        as_home = [
+            dataclasses.replace(it, frame=Frame.GLOBAL_RELATIVE_ALT) if k and it.frame in terrain_frames else it
+            for k, it in enumerate(items)
+        ]
+        result.fallback = check_mission(as_home, terrain, zones_m, limits, clearance_m)
     return result
 
 
@@ -345,6 +358,64 @@ def check_against_dem(
     reach = max(reach, margin_m + limits.loiter_radius_m)
     terrain = terrain_around([p for p in points if p.kind != "takeoff"], dem_paths, reach, dem_crs)
     return check_mission(items, terrain, zones_to_local(zones, terrain.frame), limits, clearance_m), terrain
+
+
+def fallback_line(result: MissionCheck) -> str | None:
+    """What a terrain-frame mission does on a vehicle without terrain data, in one line (None: no such items)."""
+    fb = result.fallback
+    if fb is None:
+        return None
+    head = (
+        "above-terrain (frame 10) items need ArduPlane's terrain support (TERRAIN_ENABLE 1 and terrain data loaded "
+        "for the whole route); without it they are refused or flown above home, and then the mission"
+    )
+    if fb.ok:
+        return f"{head} still passes (clears the terrain by {fb.min_clearance_m:.1f} m)"
+    more = f" and {len(fb.problems) - 1} more" if len(fb.problems) > 1 else ""
+    return f"{head} FAILS: {fb.problems[0]}{more}"
+
+
+def check_before_upload(
+    items: Sequence[MissionItem],
+    dem_paths: Sequence,
+    *,
+    zones: Sequence = (),
+    limits: VehicleLimits | None = None,
+    clearance_m: float = 50.0,
+    dem_crs: str | None = None,
+    skip: bool = False,
+    force: bool = False,
+) -> MissionCheck | None:
+    """The one rule for what may be sent to a vehicle: a mission is checked against the DEM
+    (and the zones and the aircraft's limits) first, and one that fails is not sent.
+
+    ``skip`` sends it unchecked (returns None); ``force`` sends a failing one all the same
+    (the check is returned, failing, for the caller to show).
+
+    Raises:
+        InputError: no DEM to check against, and ``skip`` not given.
+        CheckFailed: the mission fails the check and ``force`` is not given.
+    """
+    from .errors import CheckFailed, InputError
+
+    if skip:
+        return None
+    if not dem_paths:
+        raise InputError(
+            "upload checks the mission against the terrain first: give --dem (and --zones and --params "
+            "for the zones and the aircraft), or --no-check to send it unchecked"
+        )
+    result, _ = check_against_dem(
+        items, dem_paths, zones=zones, limits=limits, clearance_m=clearance_m, dem_crs=dem_crs
+    )
+    if not result.ok and not force:
+        n = len(result.problems)
+        raise CheckFailed(
+            f"not uploaded: the mission fails the check ({n} problem{'s' * (n != 1)}); "
+            "fix it, or --force to upload it all the same",
+            result,
+        )
+    return result
 
 
 def terrain_lookup(items: Sequence[MissionItem], dem_paths: Sequence, margin_m: float = 500.0, dem_crs=None):

@@ -183,7 +183,7 @@ _VEHICLE_OPTIONS = [
 _format_option = click.option(
     "--format",
     "out_format",
-    type=click.Choice(["wpl", "plan", "geojson", "kml"]),
+    type=click.Choice(["wpl", "plan", "geojson", "kml"], case_sensitive=False),
     help="Output format [default: from the extension: .waypoints/.txt QGC WPL 110, .plan, .geojson, .kml].",
 )
 
@@ -258,7 +258,7 @@ def main(debug: bool) -> None:
 )
 @click.option(
     "--algorithm",
-    type=click.Choice(["mpso", "apso", "pso", "ga", "de"]),
+    type=click.Choice(["mpso", "apso", "pso", "ga", "de"], case_sensitive=False),
     help="mpso: the paper's PSO with adaptive mutation; apso: time-varying coefficients;"
     " pso: standard; ga: real-coded GA; de: scipy's differential evolution [default mpso].",
 )
@@ -275,10 +275,14 @@ def main(debug: bool) -> None:
 @click.option("--seed", type=int, help="Random seed; the same seed gives the same mission [default 0].")
 @click.option(
     "--frame",
-    type=click.Choice(["amsl", "relative", "terrain"]),
+    type=click.Choice(["amsl", "relative", "terrain"], case_sensitive=False),
     help="Altitude frame of the items: 0 AMSL, 3 above home, 10 above terrain [default amsl].",
 )
-@click.option("--end", type=click.Choice(["loiter", "rtl", "land"]), help="What to do at the goal [default loiter].")
+@click.option(
+    "--end",
+    type=click.Choice(["loiter", "rtl", "land"], case_sensitive=False),
+    help="What to do at the goal [default loiter].",
+)
 @click.option(
     "--paper",
     is_flag=True,
@@ -597,18 +601,65 @@ def _upload(items, connect, *, fence=(), verify=True, quiet=False, **link_option
 @click.argument("mission", type=click.Path(path_type=Path))
 @_link_options
 @click.option("--no-verify", is_flag=True, default=False, help="Do not read the mission back to compare it.")
+@click.option(
+    "--dem",
+    "dems",
+    multiple=True,
+    type=click.Path(path_type=Path),
+    help="DEM tile(s) to check the mission against before it is sent (required unless --no-check).",
+)
+@click.option("--dem-crs", help="CRS for DEM tiles that carry none.")
+@click.option(
+    "--zones",
+    type=click.Path(path_type=Path),
+    help="GeoJSON danger zones: checked against, and with --fence uploaded as exclusion circles.",
+)
 @click.option("--fence", is_flag=True, default=False, help="Also upload the --zones as exclusion circle fences.")
-@click.option("--zones", type=click.Path(path_type=Path), help="GeoJSON danger zones for --fence.")
-def upload(mission, connect, no_verify, fence, zones, **link_options) -> None:
-    """Upload a MISSION (QGC WPL 110 or .plan) to a vehicle and verify it by reading it back."""
+@click.option(
+    "--clearance", "clearance_m", type=float, default=50.0, help="Required height above terrain, metres [50]."
+)
+@_vehicle_options
+@click.option("--no-check", is_flag=True, default=False, help="Send the mission without checking it first.")
+@click.option("--force", is_flag=True, default=False, help="Send a mission that fails the check all the same.")
+def upload(mission, connect, no_verify, dems, dem_crs, zones, fence, clearance_m, no_check, force, **options) -> None:
+    """Check a MISSION (QGC WPL 110 or .plan) against the terrain, upload it to a vehicle and
+    verify it by reading it back."""
+    from .check import check_before_upload
+    from .errors import CheckFailed
     from .formats import read_mission
+    from .link import check_link_settings
     from .zones import read_zones_geojson
 
+    vehicle = _pop_vehicle(options)
     items = read_mission(mission)
+    check_link_settings(connect, **{k: v for k, v in options.items() if k != "quiet"})
     if fence and zones is None:
         raise InputError("--fence needs --zones (the danger zones to upload)")
-    zone_list = read_zones_geojson(zones) if fence else []
-    _upload(items, connect, fence=zone_list, verify=not no_verify, **link_options)
+    if no_check and (dems or force):
+        raise InputError("--no-check sends the mission unchecked: drop --dem and --force, or --no-check")
+    zone_list = read_zones_geojson(zones) if zones else []
+    try:
+        result = check_before_upload(
+            items, list(dems), zones=zone_list, limits=_limits(**vehicle), clearance_m=clearance_m,
+            dem_crs=dem_crs, skip=no_check, force=force,
+        )  # fmt: skip
+    except CheckFailed as exc:
+        for problem in exc.result.problems:
+            click.echo(f"  - {problem}", err=True)
+        raise
+    if result is None:
+        click.echo("mavplan: warning: --no-check: the mission is sent without a check against the terrain", err=True)
+    elif not result.ok:
+        for problem in result.problems:
+            click.echo(f"  - {problem}", err=True)
+        click.echo(f"mavplan: warning: --force: uploading a mission that fails the check ({len(result.problems)} "
+                   "problems)", err=True)  # fmt: skip
+    else:
+        click.echo(
+            f"checked: clears the terrain by {result.min_clearance_m:.1f} m (>= {clearance_m:g}), enters no zone,"
+            " every turn and climb within the aircraft's limits"
+        )
+    _upload(items, connect, fence=zone_list if fence else [], verify=not no_verify, **options)
 
 
 @main.command()
@@ -634,7 +685,7 @@ def upload(mission, connect, no_verify, fence, zones, **link_options) -> None:
 @_vehicle_options
 def check(mission, dems, dem_crs, zones, clearance_m, **vehicle) -> None:
     """Check any MISSION (QGC WPL 110 or .plan): terrain clearance, zones, turns, climbs. Exit 1 if it fails."""
-    from .check import check_against_dem
+    from .check import check_against_dem, fallback_line
     from .formats import read_mission
     from .zones import read_zones_geojson
 
@@ -659,6 +710,8 @@ def check(mission, dems, dem_crs, zones, clearance_m, **vehicle) -> None:
     for note in result.notes:
         click.echo(f"note: {note}")
     click.echo(_flight_line(result))
+    if fallback_line(result):
+        click.echo(f"warning: {fallback_line(result)}")
     if result.ok:
         click.echo(
             f"PASS: clears the terrain by {result.min_clearance_m:.1f} m (>= {clearance_m:g}), enters no zone,"
@@ -847,6 +900,10 @@ def _print_summary(p: Plan, say=click.echo) -> None:
     )
     for note in p.notes:
         say(f"note: {note}")
+    from .check import fallback_line
+
+    if fallback_line(p.check):
+        say(f"warning: {fallback_line(p.check)}")
 
 
 if __name__ == "__main__":  # pragma: no cover

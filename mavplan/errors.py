@@ -38,5 +38,18 @@ class InfeasiblePlanError(MavplanError):
     exit_code = 1
 
 
+class CheckFailed(MavplanError):
+    """A mission fails ``check`` where it must pass (an upload): ``result`` holds what fails."""
+
+    exit_code = 1
+
+    def __init__(self, message: str, result=None) -> None:
+        super().__init__(message)
+        self.result = result
+
+    def __reduce__(self):  # picklable for workers: the message and the result
+        return (type(self), (str(self), self.result))
+
+
 class MavplanWarning(UserWarning):
     """Something the user should know that does not stop the plan (e.g. filled nodata)."""

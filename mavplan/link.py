@@ -95,6 +95,31 @@ def transfer_deadline_s(count: int) -> float:
 _NETWORK = re.compile(r"(udpin|udpout|udp|udpbcast|tcp|tcpin):([A-Za-z0-9._-]+):(\d{1,5})")
 
 
+def check_link_settings(
+    connect: str,
+    *,
+    baud: int = 115200,
+    heartbeat_timeout_s: float = 10.0,
+    target_system: int | None = None,
+    target_component: int | None = None,
+    timeout_s: float = TIMEOUT_S,
+    retries: int = RETRIES,
+    deadline_s: float | None = None,
+) -> str:
+    """Refuse bad link settings before anything is done (:class:`InputError`); returns the connection."""
+    connect = parse_connection(connect)
+    _check_range("--heartbeat-timeout", heartbeat_timeout_s, 0.01, 3600)
+    _check_range("--baud", baud, 1, 10_000_000, integer=True)
+    for name, v in (("--target-system", target_system), ("--target-component", target_component)):
+        if v is not None:
+            _check_range(name, v, 1, 255, integer=True)
+    _check_range("the resend timeout", timeout_s, 0.001, 60)
+    _check_range("the number of retries", retries, 0, 100, integer=True)
+    if deadline_s is not None:
+        _check_range("--timeout", deadline_s, 0.01, 7 * 86400)
+    return connect
+
+
 def parse_connection(text: str) -> str:
     """Check a pymavlink connection string; returns it, or raises :class:`InputError` (bad input).
 
@@ -271,16 +296,10 @@ class MissionLink:
         deadline_s: float | None = None,
         progress: Callable[[int, int], None] | None = None,
     ):
-        connect = parse_connection(connect)
-        _check_range("--heartbeat-timeout", heartbeat_timeout_s, 0.01, 3600)
-        _check_range("--baud", baud, 1, 10_000_000, integer=True)
-        for name, v in (("--target-system", target_system), ("--target-component", target_component)):
-            if v is not None:
-                _check_range(name, v, 1, 255, integer=True)
-        _check_range("the resend timeout", timeout_s, 0.001, 60)
-        _check_range("the number of retries", retries, 0, 100, integer=True)
-        if deadline_s is not None:
-            _check_range("--timeout", deadline_s, 0.01, 7 * 86400)
+        connect = check_link_settings(
+            connect, baud=baud, heartbeat_timeout_s=heartbeat_timeout_s, target_system=target_system,
+            target_component=target_component, timeout_s=timeout_s, retries=retries, deadline_s=deadline_s,
+        )  # fmt: skip
         #: each transfer's overall deadline (None: :func:`transfer_deadline_s` of its items)
         self.deadline_s = deadline_s
         self.timeout_s = timeout_s

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import numpy as np
@@ -163,6 +164,35 @@ def test_the_way_back_to_a_loiter_over_home_is_flown_at_the_takeoff_altitude(hil
         assert result.ok, result.problems
     else:
         assert result.problems == ["leg 1 passes 30.0 m above terrain (needs 50 m)"], result.problems
+
+
+@pytest.mark.parametrize("hill_m", [0.0, 100.0])
+def test_a_terrain_frame_mission_is_also_judged_as_flown_above_home(hill_m):
+    """Without terrain data ArduPlane flies frame-10 altitudes above home: 60 m above a 100 m
+    hill is then 40 m below its top. The check says so (the mission itself passes either way)."""
+    from mavplan.check import fallback_line
+
+    frame = LocalFrame(*HOME)
+    h = np.full((120, 120), 200.0)
+    xs = -60 * 30.0 + (np.arange(120) + 0.5) * 30.0
+    h[:, (xs > 900) & (xs < 1100)] += hill_m
+    t = TerrainGrid(h, -60 * 30.0, 60 * 30.0, 30.0, frame, np.ones_like(h, bool))
+    wp = [frame.to_geo(x, 0.0) for x in (1000.0, 1500.0)]
+    items = [
+        MissionItem(0, 0, 16, lat_deg=HOME[0], lon_deg=HOME[1], alt_m=200.0, current=1),
+        MissionItem(1, 3, 22, param1=15, lat_deg=HOME[0], lon_deg=HOME[1], alt_m=60.0),
+        MissionItem(2, 10, 16, lat_deg=float(wp[0][0]), lon_deg=float(wp[0][1]), alt_m=60.0),
+        MissionItem(3, 10, 17, lat_deg=float(wp[1][0]), lon_deg=float(wp[1][1]), alt_m=60.0),
+    ]
+    result = check_mission(items, t, np.zeros((0, 3)), VehicleLimits(), 50.0)
+    assert result.fallback is not None
+    if hill_m == 0.0:
+        assert result.ok and result.fallback.ok and "still passes" in fallback_line(result)
+    else:
+        assert result.fallback.problems and not result.fallback.ok
+        assert "FAILS: leg 1 passes -40.0 m above terrain" in fallback_line(result), fallback_line(result)
+    amsl = [dataclasses.replace(it, frame=0, alt_m=it.alt_m + 200.0) if it.seq > 1 else it for it in items]
+    assert check_mission(amsl, t, np.zeros((0, 3)), VehicleLimits(), 50.0).fallback is None
 
 
 def test_vehicle_limits_from_a_parameter_file(tmp_path):

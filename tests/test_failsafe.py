@@ -22,10 +22,12 @@ from click.testing import CliRunner
 from mavplan.cli import main
 from mavplan.fileio import OutputSet
 
-from .conftest import MISSIONS
+from .conftest import DEMS, MISSIONS
 from .peers import ScriptedVehicle, Vehicle
 
 DAKLAK = ["--start", "13.21,108.005", "--goal", "13.262,108.105"]
+#: what an upload checks the planned Daklak mission against
+CHECKED = ["--dem", DEMS / "daklak.tif"]
 QUICK = ["--swarm-size", "20", "--iterations", "20", "--waypoints", "3", "--quiet"]
 
 
@@ -121,7 +123,7 @@ def test_hostile_plan_files(tmp_path, dems, planned, name, edit, fragment):
     path = edited_plan(tmp_path, planned, f"{name}.plan", edit)
     one_line(cli("check", path, "--dem", dems / "daklak.tif"), 2, fragment)
     one_line(cli("convert", path, tmp_path / "out.waypoints"), 2, fragment)
-    one_line(cli("upload", path, "--connect", "udpout:127.0.0.1:9"), 2, fragment)
+    one_line(cli("upload", path, "--no-check", "--connect", "udpout:127.0.0.1:9"), 2, fragment)
     assert not (tmp_path / "out.waypoints").exists()
 
 
@@ -153,7 +155,7 @@ def test_values_mavlink_cannot_carry_are_refused_by_every_reader(tmp_path, dems,
     one_line(cli("check", path, "--dem", dems / "daklak.tif"), 2, fragment)
     one_line(cli("convert", path, tmp_path / "out.plan"), 2, fragment)
     # refused before any connection is made: no 10 s wait for a heartbeat, nothing sent
-    one_line(cli("upload", path, "--connect", "udpout:127.0.0.1:9"), 2, fragment)
+    one_line(cli("upload", path, "--no-check", "--connect", "udpout:127.0.0.1:9"), 2, fragment)
     assert time.monotonic() - t0 < 5 and not (tmp_path / "out.plan").exists()
 
 
@@ -163,7 +165,11 @@ def test_more_than_65535_items(tmp_path, planned):
     body = ["\t".join([str(i), *row[1:]]) for i in range(65537)]
     path = tmp_path / "huge.waypoints"
     path.write_text("\n".join([lines[0], *body]) + "\n")
-    one_line(cli("upload", path, "--connect", "udpout:127.0.0.1:9"), 2, "65537 items; a MAVLink mission holds at most")
+    one_line(
+        cli("upload", path, "--no-check", "--connect", "udpout:127.0.0.1:9"),
+        2,
+        "65537 items; a MAVLink mission holds at most",
+    )
 
 
 def test_devices_and_huge_files_are_not_read(tmp_path, dems, planned):
@@ -257,7 +263,7 @@ def test_absurd_options(tmp_path, dems, args, fragment):
     ],
 )
 def test_malformed_connection_strings_are_bad_input(planned, connect, fragment):
-    one_line(cli("upload", planned[0], "--connect", connect), 2, fragment)
+    one_line(cli("upload", planned[0], "--no-check", "--connect", connect), 2, fragment)
 
 
 @pytest.mark.parametrize(
@@ -274,7 +280,7 @@ def test_malformed_connection_strings_are_bad_input(planned, connect, fragment):
 )
 def test_link_options_out_of_range(planned, option, value, fragment):
     t0 = time.monotonic()
-    one_line(cli("upload", planned[0], "--connect", "udpout:127.0.0.1:9", option, value), 2, fragment)
+    one_line(cli("upload", planned[0], "--no-check", "--connect", "udpout:127.0.0.1:9", option, value), 2, fragment)
     assert time.monotonic() - t0 < 3  # refused before waiting for a heartbeat
 
 
@@ -507,7 +513,7 @@ def scripted(request):
 @pytest.mark.parametrize("scripted", ["loop"], indirect=True)
 def test_a_looping_vehicle_is_given_up_on_and_cancelled(planned, scripted):
     t0 = time.monotonic()
-    r = cli("upload", planned[0], "--connect", f"udpout:127.0.0.1:{scripted.port}", "--quiet")
+    r = cli("upload", planned[0], *CHECKED, "--connect", f"udpout:127.0.0.1:{scripted.port}", "--quiet")
     one_line(r, 1, "times in one transfer; it is looping")
     assert time.monotonic() - t0 < 10
     time.sleep(0.3)
@@ -516,7 +522,7 @@ def test_a_looping_vehicle_is_given_up_on_and_cancelled(planned, scripted):
 
 @pytest.mark.parametrize("scripted", ["out_of_range"], indirect=True)
 def test_a_request_outside_the_mission_is_an_error_and_cancelled(planned, scripted):
-    r = cli("upload", planned[0], "--connect", f"udpout:127.0.0.1:{scripted.port}", "--quiet")
+    r = cli("upload", planned[0], *CHECKED, "--connect", f"udpout:127.0.0.1:{scripted.port}", "--quiet")
     one_line(r, 1, "the vehicle asked for item 12 of a 7-item mission")  # count + 5
     time.sleep(0.3)
     assert 15 in scripted.acks
@@ -525,7 +531,17 @@ def test_a_request_outside_the_mission_is_an_error_and_cancelled(planned, script
 @pytest.mark.parametrize("scripted", ["slow"], indirect=True)
 def test_the_overall_deadline_bounds_an_upload(planned, scripted):
     t0 = time.monotonic()
-    r = cli("upload", planned[0], "--connect", f"udpout:127.0.0.1:{scripted.port}", "--timeout", 1.5, "--quiet")
+    r = cli(
+        "upload",
+        planned[0],
+        "--dem",
+        DEMS / "daklak.tif",
+        "--connect",
+        f"udpout:127.0.0.1:{scripted.port}",
+        "--timeout",
+        1.5,
+        "--quiet",
+    )
     seconds = time.monotonic() - t0
     one_line(r, 1, "did not finish within its deadline of 1.5 s")
     assert 1.4 < seconds < 5 and scripted.requests_sent < 7  # 7 items at 0.4 s an item need 2.8 s
@@ -573,10 +589,38 @@ def test_a_refused_upload_leaves_the_vehicle_ready_for_the_next(tmp_path, planne
     bad = edited_wpl(tmp_path, planned, "bad.waypoints", 6, 8, "300.0")
     vehicle = Vehicle()
     try:
-        one_line(cli("upload", bad, "--connect", f"udpout:127.0.0.1:{vehicle.port}"), 2, "latitude 300")
-        r = cli("upload", planned[0], "--connect", f"udpout:127.0.0.1:{vehicle.port}", "--quiet")
+        one_line(cli("upload", bad, "--no-check", "--connect", f"udpout:127.0.0.1:{vehicle.port}"), 2, "latitude 300")
+        r = cli("upload", planned[0], *CHECKED, "--connect", f"udpout:127.0.0.1:{vehicle.port}", "--quiet")
         assert r.exit_code == 0 and "verified" in r.stdout, r.output
         result, held, _ = vehicle.next_mission()
         assert len(held) == 7
     finally:
         vehicle.close()
+
+
+# ----------------------------------------------------------------------------- file names and choices
+
+
+@pytest.mark.parametrize("name", ["m.mission", "m.gpx", "m", "m.WAYPOINTS.bak"])
+def test_an_unknown_extension_is_refused_and_nothing_is_written(planned, tmp_path, name):
+    """QGroundControl reads ``*.mission`` as its old JSON format and nothing reads WPL in a
+    ``.gpx``: writing a mission under a name no ground station opens as it is, is refused."""
+    out = tmp_path / name
+    err = one_line(cli("convert", planned[0], out), 2, "unknown extension")
+    assert ".waypoints" in err and ".plan" in err and "--format" in err
+    r = cli("plan", "--dem", DEMS / "daklak.tif", *DAKLAK, *QUICK, "--out", out)
+    one_line(r, 2, "unknown extension")
+    assert leftovers(tmp_path) == []
+
+
+def test_a_format_that_contradicts_the_extension_is_refused(planned, tmp_path):
+    one_line(cli("convert", planned[0], tmp_path / "m.plan", "--format", "wpl"), 2, "a .plan file holds plan")
+    assert cli("convert", planned[0], tmp_path / "m.mission", "--format", "WPL").exit_code == 0  # asked for by name
+    assert (tmp_path / "m.mission").read_text().startswith("QGC WPL 110")
+
+
+def test_choices_are_case_insensitive(planned, tmp_path):
+    r = cli("plan", "--dem", DEMS / "daklak.tif", *DAKLAK, *QUICK, "--algorithm", "MPSO", "--frame", "AMSL",
+            "--out", tmp_path / "m.waypoints")  # fmt: skip
+    assert r.exit_code == 0, r.output
+    assert "mpso (" in r.stdout

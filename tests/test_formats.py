@@ -40,7 +40,7 @@ def test_plan_has_the_fields_qgroundcontrol_documents(planned):
     assert (doc["fileType"], doc["version"], type(doc["groundStation"])) == ("Plan", 1, str)
     m = doc["mission"]
     assert (m["version"], m["firmwareType"], m["vehicleType"]) == (2, 3, 1)
-    assert isinstance(m["cruiseSpeed"], float) and isinstance(m["hoverSpeed"], (int, float))
+    assert isinstance(m["cruiseSpeed"], int) and isinstance(m["hoverSpeed"], int)  # Mission Planner's int fields
     home = m["plannedHomePosition"]
     assert len(home) == 3 and all(isinstance(v, float) for v in home)
     wpl = read_wpl(planned / "m.waypoints")

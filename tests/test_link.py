@@ -54,7 +54,7 @@ def mavplan(*args, timeout_s: float = 120):
 def test_upload_delivers_the_file_and_download_reads_it_back(name, missions, vehicle, tmp_path):
     path, _ = missions[name]
     items = read_wpl(path)
-    code, out, err, _ = mavplan("upload", path, "--connect", f"udpout:127.0.0.1:{vehicle.port}")
+    code, out, err, _ = mavplan("upload", path, "--no-check", "--connect", f"udpout:127.0.0.1:{vehicle.port}")
     assert code == 0, err
     assert "verified: the vehicle holds exactly this mission" in out
     result, held, rows = vehicle.next_mission()
@@ -71,9 +71,45 @@ def test_upload_delivers_the_file_and_download_reads_it_back(name, missions, veh
     assert [it.frame for it in read_wpl(back)] == [it.frame for it in items]  # file frames again
 
 
+def test_upload_checks_the_mission_first_and_sends_only_a_safe_one(missions, vehicle, tmp_path):
+    """``upload`` checks against the DEM, zones and aircraft before it connects: the planned
+    mission goes through; one waypoint put 141 m below the ground is refused (exit 1, the
+    problem named, the vehicle never contacted: it still holds the first mission)."""
+    import dataclasses
+    import json
+
+    import rasterio
+
+    from mavplan.zones import zones_to_geojson
+
+    path, sc = missions["daklak"]
+    zones = tmp_path / "zones.geojson"
+    zones.write_text(json.dumps(zones_to_geojson(sc.zones)))
+    check = ("--dem", sc.dem_paths[0], "--zones", zones)
+    code, out, err, _ = mavplan("upload", path, *check, "--connect", f"udpout:127.0.0.1:{vehicle.port}")
+    assert code == 0, err
+    assert out.startswith("checked: clears the terrain by ") and "verified" in out, out
+    _, held, _ = vehicle.next_mission()
+    assert compare_missions(read_wpl(path), held, home_position=True) == []
+
+    items = read_wpl(path)
+    k, wp = next((k, it) for k, it in enumerate(items) if k > 1 and it.command == 16)
+    with rasterio.open(sc.dem_paths[0]) as ds:
+        ground = float(next(ds.sample([(wp.lon_deg, wp.lat_deg)]))[0])
+    low = tmp_path / "low.waypoints"
+    write_mission([*items[:k], dataclasses.replace(wp, frame=0, alt_m=ground - 141.0), *items[k + 1 :]], low)
+    code, out, err, _ = mavplan("upload", low, *check, "--connect", f"udpout:127.0.0.1:{vehicle.port}")
+    assert code == 1 and re.search(r"leg \d+ passes -1\d\d\.\d m above terrain", err), err
+    assert err.strip().splitlines()[-1].startswith("mavplan: error: not uploaded: the mission fails the check"), err
+    assert "vehicle" not in out and vehicle.missions.empty()  # refused before any connection
+
+    code, _, err, _ = mavplan("upload", low, "--connect", f"udpout:127.0.0.1:{vehicle.port}")
+    assert code == 2 and "give --dem" in err and "--no-check" in err, err
+
+
 def test_mavproxy_delivers_the_same_items_as_our_uploader(missions, vehicle, tmp_path):
     path, _ = missions["daklak"]
-    assert mavplan("upload", path, "--connect", f"udpout:127.0.0.1:{vehicle.port}")[0] == 0
+    assert mavplan("upload", path, "--no-check", "--connect", f"udpout:127.0.0.1:{vehicle.port}")[0] == 0
     _, ours, _ = vehicle.next_mission()
     gcs = MAVProxy(vehicle.port, tmp_path)
     try:
@@ -102,7 +138,7 @@ def test_upload_survives_20_percent_loss_each_way(missions, vehicle):
     path, _ = missions["dakrong"]
     relay = Relay(vehicle.port, loss=0.2, seed=1)
     try:
-        code, out, err, seconds = mavplan("upload", path, "--connect", f"udpout:127.0.0.1:{relay.port}")
+        code, out, err, seconds = mavplan("upload", path, "--no-check", "--connect", f"udpout:127.0.0.1:{relay.port}")
     finally:
         relay.close()
     assert code == 0, err
@@ -117,7 +153,7 @@ def test_legacy_mission_request_is_answered(missions, vehicle):
     path, _ = missions["langco"]
     relay = Relay(vehicle.port, legacy_requests=True)
     try:
-        code, out, err, _ = mavplan("upload", path, "--connect", f"udpout:127.0.0.1:{relay.port}")
+        code, out, err, _ = mavplan("upload", path, "--no-check", "--connect", f"udpout:127.0.0.1:{relay.port}")
     finally:
         relay.close()
     assert code == 0, err
@@ -125,11 +161,18 @@ def test_legacy_mission_request_is_answered(missions, vehicle):
 
 
 def test_no_vehicle_fails_in_bounded_time(missions, vehicle):
-    path, _ = missions["daklak"]
+    path, sc = missions["daklak"]
     relay = Relay(vehicle.port, loss=1.0)
     try:
         code, out, err, seconds = mavplan(
-            "upload", path, "--connect", f"udpout:127.0.0.1:{relay.port}", "--heartbeat-timeout", 3
+            "upload",
+            path,
+            "--dem",
+            sc.dem_paths[0],
+            "--connect",
+            f"udpout:127.0.0.1:{relay.port}",
+            "--heartbeat-timeout",
+            3,
         )
     finally:
         relay.close()
@@ -144,7 +187,7 @@ def test_silent_vehicle_times_out_after_five_resends(missions, vehicle):
     path, _ = missions["daklak"]
     relay = Relay(vehicle.port, only_heartbeats_up=True)
     try:
-        code, _, err, seconds = mavplan("upload", path, "--connect", f"udpout:127.0.0.1:{relay.port}")
+        code, _, err, seconds = mavplan("upload", path, "--no-check", "--connect", f"udpout:127.0.0.1:{relay.port}")
     finally:
         relay.close()
     assert code == 1
@@ -153,10 +196,12 @@ def test_silent_vehicle_times_out_after_five_resends(missions, vehicle):
 
 
 def test_nack_is_reported_by_name(missions, vehicle):
-    path, _ = missions["daklak"]
+    path, sc = missions["daklak"]
     relay = Relay(vehicle.port, nack=4)  # MAV_MISSION_NO_SPACE
     try:
-        code, _, err, _ = mavplan("upload", path, "--connect", f"udpout:127.0.0.1:{relay.port}")
+        code, _, err, _ = mavplan(
+            "upload", path, "--dem", sc.dem_paths[0], "--connect", f"udpout:127.0.0.1:{relay.port}"
+        )
     finally:
         relay.close()
     assert code == 1
@@ -172,7 +217,7 @@ def test_fence_upload_holds_the_zones(missions, vehicle, tmp_path):
     zones = tmp_path / "zones.geojson"
     zones.write_text(json.dumps(zones_to_geojson(sc.zones)))
     code, out, err, _ = mavplan(
-        "upload", path, "--connect", f"udpout:127.0.0.1:{vehicle.port}", "--fence", "--zones", zones
+        "upload", path, "--no-check", "--connect", f"udpout:127.0.0.1:{vehicle.port}", "--fence", "--zones", zones
     )
     assert code == 0, err
     assert f"uploaded {len(sc.zones)} fence circles" in out and "mission and fence" in out
@@ -195,7 +240,7 @@ def test_plan_then_upload(vehicle, tmp_path, dems):
 def test_unreadable_mission_file(tmp_path):
     bad = tmp_path / "bad.waypoints"
     bad.write_text("QGC WPL 110\n0\t1\t0\n")
-    code, _, err, _ = mavplan("upload", bad, "--connect", "udpout:127.0.0.1:9")
+    code, _, err, _ = mavplan("upload", bad, "--no-check", "--connect", "udpout:127.0.0.1:9")
     assert code == 2 and err.strip().splitlines() == [
         "mavplan: error: bad.waypoints: line 2 has 3 columns, expected 12"
     ]
@@ -205,7 +250,7 @@ def test_a_nack_for_another_ground_station_is_ignored(missions, vehicle):
     path, _ = missions["daklak"]
     relay = Relay(vehicle.port, nack=4, nack_component=230)  # NO_SPACE addressed to MAVProxy's component
     try:
-        code, out, err, _ = mavplan("upload", path, "--connect", f"udpout:127.0.0.1:{relay.port}")
+        code, out, err, _ = mavplan("upload", path, "--no-check", "--connect", f"udpout:127.0.0.1:{relay.port}")
     finally:
         relay.close()
     assert code == 0, err
@@ -226,7 +271,7 @@ def test_a_refused_download_is_reported_at_once(vehicle, tmp_path):
 
 def test_connecting_to_a_regular_file_is_bad_input(missions):
     path, _ = missions["daklak"]
-    code, _, err, _ = mavplan("upload", path, "--connect", path, "--heartbeat-timeout", 1)
+    code, _, err, _ = mavplan("upload", path, "--no-check", "--connect", path, "--heartbeat-timeout", 1)
     assert code == 2 and err.strip().splitlines() == [f"mavplan: error: connection '{path}' is not a serial device"]
 
 
@@ -243,7 +288,7 @@ def test_a_tcp_peer_that_closes_or_refuses_is_one_line(missions):
     import socket
     import threading
 
-    path, _ = missions["daklak"]
+    path, sc = missions["daklak"]
     server = socket.socket()
     server.bind(("127.0.0.1", 0))
     server.listen(1)
@@ -255,11 +300,13 @@ def test_a_tcp_peer_that_closes_or_refuses_is_one_line(missions):
         conn.close()
 
     threading.Thread(target=accept_and_close, daemon=True).start()
-    code, out, err, seconds = mavplan("upload", path, "--connect", f"tcp:127.0.0.1:{port}", "--heartbeat-timeout", 3)
+    code, out, err, seconds = mavplan(
+        "upload", path, "--dem", sc.dem_paths[0], "--connect", f"tcp:127.0.0.1:{port}", "--heartbeat-timeout", 3
+    )
     assert code == 1 and err == f"mavplan: error: the vehicle closed the connection tcp:127.0.0.1:{port}\n"
-    assert out == "" and seconds < 10
+    assert out.startswith("checked: ") and len(out.splitlines()) == 1 and seconds < 10
     server.close()
-    code, _, err, _ = mavplan("upload", path, "--connect", f"tcp:127.0.0.1:{port}")
+    code, _, err, _ = mavplan("upload", path, "--dem", sc.dem_paths[0], "--connect", f"tcp:127.0.0.1:{port}")
     assert code == 1 and err.startswith("mavplan: error: cannot open") and len(err.splitlines()) == 1
 
 
@@ -267,7 +314,7 @@ def test_upload_a_plan_file_and_download_as_plan(missions, vehicle, tmp_path):
     path, _ = missions["langco"]
     plan = tmp_path / "m.plan"
     assert mavplan("convert", path, plan)[0] == 0
-    code, out, err, _ = mavplan("upload", plan, "--connect", f"udpout:127.0.0.1:{vehicle.port}")
+    code, out, err, _ = mavplan("upload", plan, "--no-check", "--connect", f"udpout:127.0.0.1:{vehicle.port}")
     assert code == 0 and "verified" in out, err
     back = tmp_path / "back.plan"
     code, _, err, _ = mavplan("download", "--connect", f"udpout:127.0.0.1:{vehicle.port}", "--out", back)
@@ -288,7 +335,7 @@ def test_an_unset_param_travels_as_nan_and_comes_back_as_null(missions, vehicle,
     doc = json.loads(plan.read_text())
     doc["mission"]["items"][1]["params"][3] = None  # the first waypoint's yaw
     plan.write_text(json.dumps(doc))
-    code, out, err, _ = mavplan("upload", plan, "--connect", f"udpout:127.0.0.1:{vehicle.port}")
+    code, out, err, _ = mavplan("upload", plan, "--no-check", "--connect", f"udpout:127.0.0.1:{vehicle.port}")
     assert code == 0 and "verified" in out, err
     _, held, _ = vehicle.next_mission()
     assert math.isnan(held[2].param4) and held[2].param1 == 0.0

@@ -1,6 +1,6 @@
 """Mission file formats, chosen by name or by the file's extension.
 
-* ``wpl``: QGC WPL 110 (``.waypoints``, ``.txt``, ``.mission``), read and written;
+* ``wpl``: QGC WPL 110 (``.waypoints``, ``.txt``, ``.wpl``), read and written;
 * ``plan``: QGroundControl ``.plan`` JSON, read and written (zones as its geofence);
 * ``geojson`` and ``kml``: written, for QGIS and Google Earth.
 """
@@ -28,10 +28,11 @@ __all__ = [
 ]
 
 FORMATS = ("wpl", "plan", "geojson", "kml")
+#: what each extension holds; any other is refused for writing (QGC reads ``.mission`` as its
+#: old JSON format, so WPL text there would not open)
 EXTENSIONS = {
     ".waypoints": "wpl",
     ".txt": "wpl",
-    ".mission": "wpl",
     ".wpl": "wpl",
     ".plan": "plan",
     ".geojson": "geojson",
@@ -41,21 +42,39 @@ EXTENSIONS = {
 
 
 def format_of(path: str | Path, fmt: str | None = None) -> str:
-    """The format named, or the one the extension implies (QGC WPL for an unknown one)."""
+    """The format a file is written in: ``fmt`` if given, else the one its extension names.
+
+    Raises:
+        InputError: an unknown format, an extension that names none (without ``fmt``), or one
+            that names another format than ``fmt`` (QGroundControl and Mission Planner pick
+            the reader by the extension).
+    """
+    ext = Path(path).suffix.lower()
+    implied = EXTENSIONS.get(ext)
     if fmt is not None:
+        fmt = fmt.lower()
         if fmt not in FORMATS:
-            raise InputError(f"format must be one of {', '.join(FORMATS)}, got {shown(fmt)}")
+            raise InputError(f"--format must be one of {', '.join(FORMATS)}, got {shown(fmt)}")
+        if implied is not None and implied != fmt:
+            raise InputError(f"{Path(path).name}: a {ext} file holds {implied}, not {fmt}: name it for its format")
         return fmt
-    return EXTENSIONS.get(Path(path).suffix.lower(), "wpl")
+    if implied is None:
+        raise InputError(
+            f"{Path(path).name}: unknown extension {shown(ext or '(none)')}: name the file "
+            f"{', '.join(e for e in EXTENSIONS if EXTENSIONS[e] == 'wpl')} (QGC WPL 110), .plan, .geojson or .kml, "
+            "or give --format"
+        )
+    return implied
 
 
 def read_mission(path: str | Path):
-    """Read a mission from a QGC WPL 110 or a .plan file (chosen by the extension)."""
+    """Read a mission from a .plan file, or QGC WPL 110 (by its header, whatever the extension)."""
     p = Path(path)
-    if format_of(p) == "plan":
+    implied = EXTENSIONS.get(p.suffix.lower())
+    if implied == "plan":
         return read_plan(p)
-    if format_of(p) in ("geojson", "kml"):
-        raise InputError(f"{p.name}: {format_of(p)} files are written for viewing, not read as missions")
+    if implied in ("geojson", "kml"):
+        raise InputError(f"{p.name}: {implied} files are written for viewing, not read as missions")
     return read_wpl(p)
 
 

@@ -60,7 +60,8 @@ def plan_document(items: Sequence[MissionItem], zones: Sequence = (), cruise_spe
             "version": 2,
             "firmwareType": FIRMWARE_ARDUPILOT,
             "vehicleType": VEHICLE_FIXED_WING,
-            "cruiseSpeed": cruise_speed_mps,
+            # whole m/s: Mission Planner reads both as integers and refuses 22.0
+            "cruiseSpeed": round(cruise_speed_mps),
             "hoverSpeed": 5,
             "plannedHomePosition": [home.lat_deg, home.lon_deg, home.alt_m],
             "items": simple,
