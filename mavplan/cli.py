@@ -280,8 +280,9 @@ def main(debug: bool) -> None:
 )
 @click.option(
     "--end",
-    type=click.Choice(["loiter", "rtl", "land"], case_sensitive=False),
-    help="What to do at the goal [default loiter].",
+    type=click.Choice(["loiter", "rtl", "land", "return"], case_sensitive=False),
+    help="At the goal: loiter there, RTL (its straight line home), land, or return: fly a planned way home"
+    " and loiter over home [default loiter].",
 )
 @click.option(
     "--paper",
@@ -685,9 +686,9 @@ def upload(mission, connect, no_verify, dems, dem_crs, zones, fence, clearance_m
 @_vehicle_options
 def check(mission, dems, dem_crs, zones, clearance_m, **vehicle) -> None:
     """Check any MISSION (QGC WPL 110 or .plan): terrain clearance, zones, turns, climbs. Exit 1 if it fails."""
-    from .check import check_against_dem, fallback_line
+    from .check import check_against_dem, fallback_line, rtl_advice
     from .formats import read_mission
-    from .zones import read_zones_geojson
+    from .zones import read_zones_geojson, zones_to_local
 
     items = read_mission(mission)
     zone_list = read_zones_geojson(zones) if zones else []
@@ -720,6 +721,9 @@ def check(mission, dems, dem_crs, zones, clearance_m, **vehicle) -> None:
         return
     for problem in result.problems:
         click.echo(f"  - {problem}")
+    advice = rtl_advice(items, result, terrain, zones_to_local(zone_list, terrain.frame), clearance_m)
+    if advice:
+        click.echo(f"  {advice}")
     click.echo(f"FAIL: {len(result.problems)} problem(s)")
     sys.exit(1)
 

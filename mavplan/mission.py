@@ -56,7 +56,7 @@ class Command(IntEnum):
 
 #: ``--frame`` names to the frame written in files.
 FRAMES = {"amsl": Frame.GLOBAL, "relative": Frame.GLOBAL_RELATIVE_ALT, "terrain": Frame.GLOBAL_TERRAIN_ALT}
-END_ACTIONS = ("loiter", "rtl", "land")
+END_ACTIONS = ("loiter", "rtl", "land", "return")
 #: NAV_TAKEOFF's param 1: minimum pitch during the climb-out, degrees (ArduPlane's usual 15).
 TAKEOFF_PITCH_DEG = 15.0
 
@@ -177,6 +177,8 @@ def build_mission(
     goal_ground_amsl_m: float | None = None,
     takeoff_alt_amsl_m: float | None = None,
     goal_loiter_alt_amsl_m: float | None = None,
+    turn_at: int | None = None,
+    turn_alt_amsl_m: float | None = None,
 ) -> list[MissionItem]:
     """The mission for a path from start (index 0) to goal (last index).
 
@@ -190,6 +192,9 @@ def build_mission(
         takeoff_alt_amsl_m: NAV_TAKEOFF's altitude (default: the start's); below the start's,
             a NAV_LOITER_TO_ALT over home climbs on to it before the first leg.
         goal_loiter_alt_amsl_m: the loiter's altitude at the goal (default: the goal's).
+        turn_at, turn_alt_amsl_m: a NAV_LOITER_TO_ALT at point ``turn_at`` (after its waypoint)
+            to ``turn_alt_amsl_m``: where a way home turns back on a circle (``end="return"``
+            passes the goal's index; the last point is then home, loitered over as for "loiter").
     """
     if frame not in FRAMES:
         raise ValueError(f"frame must be one of {sorted(FRAMES)}, got {frame!r}")
@@ -245,17 +250,22 @@ def build_mission(
                 alt_m=to_frame(lat[0], lon[0], alt[0]),
             )
         )  # fmt: skip
-    for la, lo, a in zip(lat[1:], lon[1:], alt[1:]):
+    for k, (la, lo, a) in enumerate(zip(lat[1:], lon[1:], alt[1:]), start=1):
         items.append(
             MissionItem(len(items), f, Command.NAV_WAYPOINT, lat_deg=la, lon_deg=lo, alt_m=to_frame(la, lo, a))
         )
+        if k == turn_at:  # param2 = 0: WP_LOITER_RAD
+            z = ceil_cm(turn_alt_amsl_m)
+            items.append(
+                MissionItem(len(items), f, Command.NAV_LOITER_TO_ALT, lat_deg=la, lon_deg=lo, alt_m=to_frame(la, lo, z))
+            )
 
     def at_goal(command: int, alt_amsl: float) -> MissionItem:
         return MissionItem(
             len(items), f, command, lat_deg=lat[-1], lon_deg=lon[-1], alt_m=to_frame(lat[-1], lon[-1], alt_amsl)
         )
 
-    if end == "loiter":  # param3 = 0: loiter radius from the autopilot's WP_LOITER_RAD
+    if end in ("loiter", "return"):  # param3 = 0: loiter radius from the autopilot's WP_LOITER_RAD
         loiter = alt[-1] if goal_loiter_alt_amsl_m is None else ceil_cm(goal_loiter_alt_amsl_m)
         items.append(at_goal(Command.NAV_LOITER_UNLIM, loiter))
     elif end == "rtl":

@@ -16,12 +16,17 @@
 4. **Mission and check**: the path is laid out as mission items and checked independently
    (:func:`~mavplan.check.check_mission`) against the aircraft's own limits.
 
+With ``end = "return"`` the way home is planned the same way (:func:`return_problem`: from
+the goal's loiter, in the air, to a loiter over home at the start's altitude), and the
+mission turns back at the goal on a NAV_LOITER_TO_ALT circle; the whole is checked.
+
 It returns a :class:`Plan`; writing or uploading it is the caller's decision
 (:attr:`Plan.feasible`: the check passed).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import time
 import warnings
 from collections.abc import Callable, Sequence
@@ -30,14 +35,14 @@ from pathlib import Path
 
 import numpy as np
 
-from .check import MissionCheck, check_mission
+from .check import MissionCheck, check_mission, rtl_advice
 from .cost import PathCost
 from .errors import InputError, MavplanWarning
 from .fileio import shown
 from .mission import END_ACTIONS, FRAMES, MissionItem, build_mission
 from .optimisers import ALGORITHMS, Optimiser, OptimiseResult, make_optimiser
 from .problem import GeoPoint, Problem, build_problem
-from .seed import Seed, find_seed, repair, seeded_problem
+from .seed import NoPathError, Seed, find_seed, repair, seeded_problem
 from .solve import seed_population, solve
 from .vehicle import VehicleLimits
 from .zones import DangerZone
@@ -158,6 +163,9 @@ class Plan:
     runs: int = 1
     #: what the plan did that a pilot should know (a loiter climb, more waypoints than asked)
     notes: list[str] = field(default_factory=list)
+    #: ``end = "return"``: the way home's own plan (:func:`return_problem`); ``items`` and
+    #: ``check`` are then the whole mission's, out and back
+    way_home: Plan | None = None
 
     @property
     def cost(self) -> float:
@@ -229,7 +237,33 @@ def read_problem(
         n_waypoints=s.waypoint_count or DEFAULT_WAYPOINTS,
         dem_crs=s.dem_crs,
         limits=limits or VehicleLimits(),
-        end=s.end,
+        end="loiter" if s.end == "return" else s.end,  # the way out ends in the loiter it turns back on
+        round_trip=s.end == "return",
+    )
+
+
+def return_problem(problem: Problem, arrive_z: float) -> Problem:
+    """The way home of a (seeded) ``problem`` whose path arrives at the goal at ``arrive_z``:
+    from the goal's loiter back to a loiter over home.
+
+    It starts in the air, at the arriving altitude or the goal loiter's if that is higher
+    (home is taken there, so there is no climb-out; a climb it needs is made on the goal's
+    circle; ``check`` judges the turn at the goal at the lower of the two), and ends over home at the
+    start's altitude (the highest ground within 150 m of home plus the clearance), on the
+    same terrain, zones and aircraft.
+    """
+    # over home at the takeoff's altitude: at least the highest ground within 150 m of home
+    # plus the clearance, so the 60 m circle there clears the ground
+    z = max(float(problem.goal_loiter_alt_m), float(arrive_z))
+    return dataclasses.replace(
+        problem,
+        start_m=np.array([*problem.goal_m[:2], z]),
+        goal_m=np.array([*problem.start_m[:2], problem.takeoff_alt_m]),
+        home_alt_m=z,
+        takeoff_alt_m=z,
+        goal_loiter_alt_m=None,
+        end="loiter",
+        route_m=None,
     )
 
 
@@ -326,6 +360,8 @@ def plan_problem(
         # the paper's unseeded algorithms run once, as the paper ran them
         if ok or not s.seeded or time.perf_counter() - t0 > s.time_limit_s:
             break
+        if s.end == "rtl" and _only_rtl_fails(problem, path_m, s):
+            break  # RTL flies a straight line home at RTL_ALTITUDE: no other path moves it
         best["done"] = 0
     t1 = time.perf_counter()
     if runs > 1:
@@ -339,8 +375,22 @@ def plan_problem(
             f"launch on course {course:03.0f} deg (the first leg's): NAV_TAKEOFF climbs out on the heading "
             "it is launched on, and the climb-out was checked on that course"
         )
-    items = mission_for(problem, path_m, s.frame)
+    way_home = None
+    if s.end == "return":
+        try:
+            way_home = plan_problem(return_problem(problem, path_m[-1, 2]), s.updated(end="loiter"))
+        except NoPathError as exc:
+            raise NoPathError(f"no path home from the goal: {str(exc).removeprefix('no path: ')}") from None
+        notes.append(
+            f"the way home: {way_home.length_m / 1000:.2f} km from the goal's loiter to a loiter over home at "
+            f"{way_home.problem.goal_loiter_alt_m:.0f} m"
+        )
+    items = mission_for(problem, path_m, s.frame, way_home)
     check = check_mission(items, problem.terrain, problem.zones_m, problem.limits, s.clearance_m)
+    if s.end == "rtl" and not check.ok:
+        advice = rtl_advice(items, check, problem.terrain, problem.zones_m, s.clearance_m)
+        if advice:
+            notes.append(advice)
     t2 = time.perf_counter()
     return Plan(
         problem,
@@ -357,7 +407,17 @@ def plan_problem(
         seed,
         runs,
         notes,
+        way_home,
     )
+
+
+def _only_rtl_fails(problem: Problem, path_m: np.ndarray, s: PlanSettings) -> bool:
+    """Whether the mission of ``path_m`` fails the check on its RTL return alone."""
+    items = mission_for(problem, path_m, s.frame)
+    check = check_mission(items, problem.terrain, problem.zones_m, problem.limits, s.clearance_m)
+    kinds = {leg.kind for leg in check.legs if leg.flags}
+    from_legs = sum(len(leg.flags) for leg in check.legs)  # one problem per flag; others are not a leg's
+    return kinds == {"rtl"} and len(check.problems) == from_legs
 
 
 def launch_course_deg(lat_deg: np.ndarray, lon_deg: np.ndarray) -> float:
@@ -368,10 +428,19 @@ def launch_course_deg(lat_deg: np.ndarray, lon_deg: np.ndarray) -> float:
     return float(course) % 360.0
 
 
-def mission_for(problem: Problem, path_m: np.ndarray, frame: str = "amsl") -> list[MissionItem]:
+def mission_for(
+    problem: Problem, path_m: np.ndarray, frame: str = "amsl", way_home: Plan | None = None
+) -> list[MissionItem]:
     """The mission items of a path ``(M, 3)`` of ``problem`` (start, waypoints, goal), as the
     cost lays it out: takeoff, the loiter climb over home if the path starts higher, the legs,
-    the problem's end at the goal."""
+    the problem's end at the goal; or, with ``way_home``, the turn back on a circle at the
+    goal (climbing or descending to the way home's first altitude), its legs and the loiter
+    over home."""
+    end, turn_at, turn_z, goal_loiter = problem.end, None, None, problem.goal_loiter_alt_m
+    if way_home is not None:
+        end, turn_at, turn_z = "return", len(path_m) - 1, float(way_home.path_m[0, 2])
+        goal_loiter = way_home.problem.goal_loiter_alt_m
+        path_m = np.vstack([path_m, way_home.path_m[1:]])
     lat, lon = problem.frame.to_geo(path_m[:, 0], path_m[:, 1])
     terrain = problem.terrain
     return build_mission(
@@ -381,8 +450,10 @@ def mission_for(problem: Problem, path_m: np.ndarray, frame: str = "amsl") -> li
         home_alt_amsl_m=problem.home_alt_m,
         terrain_amsl_m=terrain.amsl_at,
         frame=frame,
-        end=problem.end,
+        end=end,
         goal_ground_amsl_m=float(terrain.height_at(path_m[-1, 0], path_m[-1, 1])),
         takeoff_alt_amsl_m=problem.takeoff_alt_m,
-        goal_loiter_alt_amsl_m=problem.goal_loiter_alt_m if problem.end == "loiter" else None,
+        goal_loiter_alt_amsl_m=goal_loiter if end in ("loiter", "return") else None,
+        turn_at=turn_at,
+        turn_alt_amsl_m=turn_z,
     )

@@ -171,8 +171,13 @@ def build_problem(
     dem_crs: str | None = None,
     limits: VehicleLimits | None = None,
     end: str = "loiter",
+    round_trip: bool = False,
 ) -> Problem:
     """Read the terrain around start, goal and zones and set up the search space.
+
+    The local frame is centred midway between start and goal, or at the start for a
+    ``round_trip`` (a mission that ends back at home): the frame ``check`` builds for the
+    mission from home to its last position, so both read the DEM onto the same grid.
 
     The mission area is the bounding box of start, goal and the zones' circles, grown by
     ``margin_m`` on every side and cut to the DEM's coverage. Without an ALT, start and
@@ -194,7 +199,8 @@ def build_problem(
     start, goal = (
         GeoPoint(round(p.lat_deg, DEG_DECIMALS), round(p.lon_deg, DEG_DECIMALS), p.alt_m) for p in (start, goal)
     )
-    frame = mission_frame(start.lat_deg, start.lon_deg, goal.lat_deg, goal.lon_deg)
+    far = start if round_trip else goal
+    frame = mission_frame(start.lat_deg, start.lon_deg, far.lat_deg, far.lon_deg)
     sx, sy = (float(v) for v in frame.to_local(start.lat_deg, start.lon_deg))
     gx, gy = (float(v) for v in frame.to_local(goal.lat_deg, goal.lon_deg))
     if math.hypot(gx - sx, gy - sy) < 1.0:

@@ -464,9 +464,10 @@ def _lay_out(problem: Problem, route: np.ndarray, grow: float, max_waypoints: in
     climb_out[s < run] = -np.inf  # the climb-out has its own rule (above the terrain), judged as flown
     ds = np.maximum(s[1:] - np.maximum(s[:-1], run), 0.0)  # distance past the climb-out's end
     p = profile(climb_out, ds, climb, sink, takeoff_z, z_goal)
-    top = float(p[0])
+    # the first leg begins where the climb-out ends, at the takeoff altitude: it needs the clearance there
+    top = max(float(p[0]), _need_at(problem, route, pts, s, run) if run > 0 else -np.inf)
     if top > takeoff_z + 0.5:
-        longer = _longer_climb_out(problem, route, need, s, corner_idx, climb, sink, takeoff_z, z_goal)
+        longer = _longer_climb_out(problem, route, pts, need, s, corner_idx, climb, sink, takeoff_z, z_goal)
         if longer is not None:
             takeoff_z, run, climb_out, p = longer
             top = float(p[0])
@@ -582,7 +583,13 @@ def _loiter_room(problem: Problem, centre, z: float, name: str, height: float, s
         )
 
 
-def _longer_climb_out(problem: Problem, route, need, s, corner_idx, climb, sink, takeoff_z, z_goal):
+def _need_at(problem: Problem, route, pts, s, d: float) -> float:
+    """The altitude the seed needs ``d`` along its samples ``pts`` (distances ``s``): as :func:`_ground_near`."""
+    x, y = np.interp(d, s, pts[:, 0]), np.interp(d, s, pts[:, 1])
+    return float(_ground_near(problem, np.array([[x, y]]), route)[0]) + problem.clearance_m
+
+
+def _longer_climb_out(problem: Problem, route, pts, need, s, corner_idx, climb, sink, takeoff_z, z_goal):
     """A higher NAV_TAKEOFF altitude that makes a loiter climb over home unneeded, if there is one.
 
     The climb-out then runs on along the first leg (never past its end) until the first leg's
@@ -603,6 +610,7 @@ def _longer_climb_out(problem: Problem, route, need, s, corner_idx, climb, sink,
         co[s < run] = -np.inf
         ds = np.maximum(s[1:] - np.maximum(s[:-1], run), 0.0)
         p = profile(co, ds, climb, sink, z, z_goal)
+        p[0] = max(p[0], _need_at(problem, route, pts, s, run))  # clear where the climb-out ends
         if p[0] <= z + 0.01:
             low = climb_out_clearance(np.ascontiguousarray(t.heights_m, float), t.grid, hx, hy, problem.home_alt_m,
                                       hx, hy, route[1][0], route[1][1], z, run)  # fmt: skip

@@ -32,9 +32,9 @@ def dense_points(items, home_ground_m: float, step_m: float = 5.0) -> np.ndarray
     assert all(it.frame == 0 for it in nav), "the reference reads AMSL (frame 0) missions"
     pts = [(it.lat_deg, it.lon_deg, it.alt_m) for it in nav]
     out = []
-    for it in nav:
-        if it.command in (17, 31):
-            alt = it.alt_m if it.command == 17 else min(it.alt_m, nav[0].alt_m)
+    for k, it in enumerate(nav):
+        if it.command in (17, 31):  # a NAV_LOITER_TO_ALT climbs or descends from where it is reached
+            alt = it.alt_m if it.command == 17 else min(it.alt_m, nav[k - 1].alt_m)
             az = np.linspace(-180.0, 180.0, int(2 * np.pi * LOITER_R_M / step_m), endpoint=False)
             n = az.size
             lon, lat, _ = GEOD.fwd(np.full(n, it.lon_deg), np.full(n, it.lat_deg), az, np.full(n, LOITER_R_M))

@@ -74,6 +74,61 @@ def test_a_solvable_route_gives_a_mission_that_check_and_the_raw_pixels_pass(rou
     assert zone_margin_m > 0.0, "the path enters a zone"
 
 
+@pytest.mark.parametrize("route", SCENARIOS, ids=lambda p: p.stem)
+def test_end_return_flies_a_planned_way_home_that_check_and_the_raw_pixels_pass(route, tmp_path, dems):
+    """``--end return``: out to the goal, back on a circle there (NAV_LOITER_TO_ALT), a planned
+    way home and a loiter over home; the whole mission passes check and the raw pixels."""
+    from pyproj import Geod
+
+    out = tmp_path / "m.waypoints"
+    r = run("plan", "--scenario", route, "--end", "return", "--out", out)
+    assert r.exit_code == 0, r.output
+    items = read_wpl(out)
+    sc = load_scenario(route)
+    turn = [k for k, it in enumerate(items) if it.command == 31 and k > 2]
+    assert len(turn) == 1, [it.command for it in items]
+    at_goal = items[turn[0]]
+    assert (at_goal.lat_deg, at_goal.lon_deg) == pytest.approx((sc.goal.lat_deg, sc.goal.lon_deg))
+    assert items[-1].command == 17 and (items[-1].lat_deg, items[-1].lon_deg) == pytest.approx(
+        (sc.start.lat_deg, sc.start.lon_deg)
+    )
+    assert items[-1].alt_m >= items[1].alt_m  # over home at least at the takeoff's altitude
+    back = items[turn[0] :]
+    _, _, d = Geod(ellps="WGS84").inv(
+        [it.lon_deg for it in back[:-1]], [it.lat_deg for it in back[:-1]],
+        [it.lon_deg for it in back[1:]], [it.lat_deg for it in back[1:]],
+    )  # fmt: skip
+    _, _, direct = Geod(ellps="WGS84").inv(sc.goal.lon_deg, sc.goal.lat_deg, sc.start.lon_deg, sc.start.lat_deg)
+    assert direct <= sum(d) <= 1.5 * direct  # a way home, not a wander
+    zones = tmp_path / "zones.geojson"
+    zones.write_text(json.dumps(zones_to_geojson(sc.zones)))
+    checked = run("check", out, "--dem", sc.dem_paths[0], "--zones", zones)
+    assert checked.exit_code == 0, checked.output
+    lowest_m, zone_margin_m = raw_pixel_margins(items, sc.dem_paths[0], sc.zones)
+    assert lowest_m >= 50.0 and zone_margin_m > 0.0, (lowest_m, zone_margin_m)
+
+
+def test_end_rtl_says_what_the_straight_line_home_crosses_and_the_altitude_that_clears_it(tmp_path, dems):
+    """RTL's line home from the Daklak goal crosses a ridge and zones: ``plan`` says where, and
+    the RTL_ALTITUDE that clears the ridge, which ``check --params`` confirms (and one 5 m lower
+    does not); it tells the user the zones need ``--end return``, and does not retry for 10 s."""
+    route = MISSIONS / "daklak.toml"
+    out = tmp_path / "m.waypoints"
+    r = run("plan", "--scenario", route, "--end", "rtl", "--out", out)
+    assert r.exit_code == 1 and "optimiser runs" not in r.output, r.output
+    m = re.search(r"RTL_ALTITUDE (\d+) m \(now 100 m\) would clear it", r.output)
+    assert m and "which no altitude clears" in r.output and "--end return" in r.output, r.output
+    needed = int(m.group(1))
+    assert run("plan", "--scenario", route, "--end", "rtl", "--out", out, "--force").exit_code == 0
+    sc = load_scenario(route)
+    for alt, clears in ((needed, True), (needed - 5, False)):
+        params = tmp_path / "plane.parm"
+        params.write_text(f"RTL_ALTITUDE {alt}\n")
+        checked = run("check", out, "--dem", sc.dem_paths[0], "--params", params)
+        rtl_low = [line for line in checked.output.splitlines() if "the RTL return" in line and "above terrain" in line]
+        assert (rtl_low == []) == clears, checked.output
+
+
 @pytest.mark.parametrize("route", NO_PATH, ids=lambda p: p.stem)
 def test_an_unsolvable_route_exits_1_with_its_reason_and_writes_nothing(route, tmp_path, dems):
     out = tmp_path / "m.waypoints"
