@@ -105,6 +105,11 @@ class MissionCheck:
     #: for a mission with above-terrain (frame 10/11) items: the check of the same mission flown
     #: with those altitudes above home, as ArduPlane does without terrain data
     fallback: MissionCheck | None = None
+    #: what was judged, for the figures: home (x, y, ground), the flown points ``(F, 4)``
+    #: (x, y, z_in, z_out) with their loiter radii, and the climb-out's gradient
+    home_m: np.ndarray | None = None
+    flown_m: np.ndarray | None = None
+    radii_m: list[float] = field(default_factory=list)
 
     @property
     def ok(self) -> bool:
@@ -186,6 +191,7 @@ def check_mission(
     lims = [p.limits for p in at]
     table, climb_out = judge_flight(terrain, flown, at, kinds, radii, home_m, zones_m, clearance_m)
     result.climb_out_clearance_m = climb_out
+    result.home_m, result.flown_m, result.radii_m = home_m, np.array(flown, float), [max(r, 0.0) for r in radii]
     if kinds[0] in ("takeoff", "start") and climb_out < 0:
         result.problems.append(
             f"the climb-out from home meets terrain {-climb_out:.0f} m above the "

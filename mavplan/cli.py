@@ -430,13 +430,14 @@ def plan(
             r = result.result
             figures = mission_figures(
                 terrain,
-                result.path_m,
+                result.check,
                 result.problem.zones_m,
                 result.problem.clearance_m,
                 plot_dir,
                 Path(out).stem,
                 history=(r.history_evaluations, r.history),
                 outputs=staged,
+                zone_names=[z.name for z in result.problem.zones],
             )
             outputs += [str(f) for f in figures]
         if upload_to:
@@ -788,10 +789,20 @@ def convert(source, target, out_format, zones, dems, dem_crs) -> None:
 @click.option("--dem-crs", help="CRS for DEM tiles that carry none.")
 @click.option("--zones", type=click.Path(path_type=Path), help="GeoJSON danger zones.")
 @click.option("--clearance", "clearance_m", default=50.0, show_default=True, type=float, help="Clearance band, m.")
-@click.option("--out-dir", default="figures", show_default=True, type=click.Path(path_type=Path))
-def plot(mission, dems, dem_crs, zones, clearance_m, out_dir) -> None:
-    """Draw a MISSION over its terrain: plan view, elevation profile and 3D view (PNG and SVG)."""
+@click.option(
+    "--out-dir",
+    default="figures",
+    show_default=True,
+    type=click.Path(path_type=Path),
+    help="Folder the figures are written into (made if missing).",
+)
+@click.option("--svg", is_flag=True, default=False, help="Also write SVG (slower) beside each PNG.")
+@_vehicle_options
+def plot(mission, dems, dem_crs, zones, clearance_m, out_dir, svg, **vehicle) -> None:
+    """Draw a MISSION over its terrain as check judges it: plan view, elevation profile and 3D
+    view (PNG; --svg also SVG), what fails in red. Exit 1 if it fails the check (after drawing)."""
     from .check import check_against_dem
+    from .errors import CheckFailed
     from .fileio import check_folder
     from .formats import read_mission
     from .plots import mission_figures
@@ -800,20 +811,20 @@ def plot(mission, dems, dem_crs, zones, clearance_m, out_dir) -> None:
     check_folder(out_dir, "--out-dir folder")
     items = read_mission(mission)
     zone_list = read_zones_geojson(zones) if zones else []
-    result, terrain = check_against_dem(items, list(dems), zones=zone_list, clearance_m=clearance_m, dem_crs=dem_crs)
-    path_m = _flown_path(result)
-    files = mission_figures(
-        terrain, path_m, zones_to_local(zone_list, terrain.frame), clearance_m, out_dir, Path(mission).stem
+    result, terrain = check_against_dem(
+        items, list(dems), zones=zone_list, limits=_limits(**vehicle), clearance_m=clearance_m, dem_crs=dem_crs
     )
-    click.echo("wrote " + ", ".join(str(f) for f in files))
-
-
-def _flown_path(result):
-    import numpy as np
-
     if not result.legs:
         raise InputError("the mission has no leg to draw")
-    return np.array([result.legs[0].a_m, *(leg.b_m for leg in result.legs)])
+    files = mission_figures(
+        terrain, result, zones_to_local(zone_list, terrain.frame), clearance_m, out_dir, Path(mission).stem,
+        formats=("png", "svg") if svg else ("png",), zone_names=[z.name for z in zone_list],
+    )  # fmt: skip
+    click.echo("wrote " + ", ".join(str(f) for f in files))
+    if not result.ok:
+        for problem in result.problems:
+            click.echo(f"  - {problem}")
+        raise CheckFailed(f"the mission fails the check ({len(result.problems)} problems, drawn in red)", result)
 
 
 def _flight_line(check) -> str:

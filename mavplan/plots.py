@@ -4,6 +4,7 @@ view (the paper's Figure 4), and convergence curves (its Figure 5)."""
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -91,13 +92,6 @@ def convergence_figure(records: Sequence, path: str | Path, title: str = "", out
 
 #: The profile samples every half cell, or this many points in all if that is fewer
 MAX_PROFILE_POINTS = 50_000
-#: At most this many waypoint labels in a figure (a 65535-item mission would take hours to draw)
-MAX_LABELS = 60
-
-
-def _label_step(n: int) -> int:
-    """Label every k-th waypoint so that at most :data:`MAX_LABELS` are drawn."""
-    return max(1, -(-n // MAX_LABELS))
 
 
 def _extent_km(terrain):
@@ -106,227 +100,309 @@ def _extent_km(terrain):
     return [x0 / 1000, (x0 + cols * c) / 1000, (y0 - rows * c) / 1000, y0 / 1000]
 
 
+#: what the figures draw in which colour: red is kept for what fails the check
+ZONE_COLOUR, PATH_COLOUR, BAD_COLOUR = "#7b2cbf", "navy", "red"
+
+
+@dataclass
+class Drawing:
+    """A checked mission as the figures draw it, from :class:`~mavplan.check.MissionCheck`'s
+    own flown geometry: the points ``check`` judged, their item numbers, what failed and where.
+
+    Distances in km in the plan, altitudes in m AMSL.
+    """
+
+    vertices: np.ndarray  # (F, 4): x, y (km), z_in, z_out
+    seqs: list[int]  # the mission item at each vertex
+    radii_km: list[float]  # loiter circle at each vertex (0: none)
+    bad_leg: list[bool]  # leg j (vertex j to j+1) fails the check
+    lows: list[tuple[float, float, float, str]]  # x, y (km), z, label: each failing leg's worst point
+    climb_out: np.ndarray | None  # (2, 3): home on the ground to where NAV_TAKEOFF levels off
+    climb_out_bad: bool
+    zones: list[tuple[float, float, float, str]]  # x, y, radius (km), name
+    problems: list[str]
+
+    @classmethod
+    def of(cls, check, zones_m: np.ndarray, zone_names: Sequence[str] = ()) -> Drawing:
+        f = check.flown_m
+        v = np.column_stack([f[:, 0] / 1000, f[:, 1] / 1000, f[:, 2], f[:, 3]])
+        legs = check.legs
+        seqs = [legs[0].start_seq, *(leg.end_seq for leg in legs)]
+        lows = []
+        for leg in legs:
+            if not leg.clearance_ok:
+                x, y = leg.lowest_at_m
+                t = np.hypot(x - leg.a_m[0], y - leg.a_m[1]) / max(np.hypot(*(leg.b_m[:2] - leg.a_m[:2])), 1e-9)
+                z = float(leg.a_m[2] + min(t, 1.0) * (leg.b_m[2] - leg.a_m[2]))
+                lows.append((x / 1000, y / 1000, z, f"leg {leg.index}: {leg.short_clearance_m:.0f} m"))
+        climb = None
+        bad_climb = any(p.startswith("the climb-out") for p in check.problems)
+        if check.home_m is not None and len(f) > 1:
+            hx, hy, hz = check.home_m
+            run = max(f[0, 2] - hz, 0.0) / check.limits.climb_gradient
+            d = np.array([f[1, 0] - f[0, 0], f[1, 1] - f[0, 1]])
+            if run > 0 and np.hypot(*d) > 0:
+                e = np.array([hx, hy]) + d / np.hypot(*d) * min(run, np.hypot(*d))
+                climb = np.array([[hx / 1000, hy / 1000, hz], [e[0] / 1000, e[1] / 1000, f[0, 2]]])
+        names = list(zone_names) + [""] * len(zones_m)
+        zones = [(x / 1000, y / 1000, d / 2000, names[k] or f"zone {k + 1}") for k, (x, y, d) in enumerate(zones_m)]
+        return cls(
+            v, seqs, [r / 1000 for r in check.radii_m], [bool(leg.flags) for leg in legs], lows, climb, bad_climb,
+            zones, list(check.problems),
+        )  # fmt: skip
+
+    @property
+    def ok(self) -> bool:
+        return not self.problems
+
+
+def _geo_axes(ax, terrain) -> None:
+    """Latitude and longitude on the top and right axes (the frame is local, so they are near-linear)."""
+    frame = terrain.frame
+    ext = _extent_km(terrain)
+    xs = np.linspace(ext[0], ext[1], 50)
+    ys = np.linspace(ext[2], ext[3], 50)
+    _, lon = frame.to_geo(xs * 1000, np.zeros_like(xs))
+    lat, _ = frame.to_geo(np.zeros_like(ys), ys * 1000)
+    lon, lat = np.asarray(lon, float), np.asarray(lat, float)
+    top = ax.secondary_xaxis("top", functions=(lambda x: np.interp(x, xs, lon), lambda v: np.interp(v, lon, xs)))
+    right = ax.secondary_yaxis("right", functions=(lambda y: np.interp(y, ys, lat), lambda v: np.interp(v, lat, ys)))
+    top.set_xlabel("longitude (deg E)", fontsize=8)
+    right.set_ylabel("latitude (deg N)", fontsize=8)
+    for a in (top, right):
+        a.tick_params(labelsize=7)
+
+
+def _vertex_labels(where: np.ndarray, min_gap: float) -> list[int]:
+    """Which vertices to label so that labels keep ``min_gap`` apart (``where``: (N,) or (N, 2)
+    positions), the first always, and failing ends are never dropped by the caller."""
+    where = np.asarray(where, float).reshape(len(where), -1)
+    keep = [0]
+    for k in range(1, len(where)):
+        if np.linalg.norm(where[k] - where[keep[-1]]) >= min_gap:
+            keep.append(k)
+    return keep
+
+
 def plan_view(
     terrain,
-    path_m: np.ndarray,
-    zones_m: np.ndarray,
+    drawing: Drawing,
     path: Path,
-    formats=("png", "svg"),
+    formats=("png",),
     title: str = "",
     outputs: OutputSet | None = None,
 ) -> list[Path]:
-    """Hillshaded terrain with contours, danger zones, the path and numbered waypoints, scale bar, north arrow."""
+    """Hillshaded terrain with contours, labelled danger zones, the flown path with its item
+    numbers and altitudes, loiter circles, the climb-out, what fails in red; scale bar,
+    north arrow, km and lat/lon axes."""
     plt = _pyplot()
     from matplotlib.colors import LightSource
+    from matplotlib.patches import Circle
 
+    d = drawing
     h = np.where(terrain.known, terrain.heights_m, np.nan) if terrain.known is not None else terrain.heights_m
     lo, hi = np.nanmin(h), np.nanmax(h)
     ext = _extent_km(terrain)
     aspect = (ext[3] - ext[2]) / max(ext[1] - ext[0], 1e-9)
-    fig, ax = plt.subplots(figsize=(9, min(max(9 * aspect * 0.85 + 1.2, 4), 11)), layout="constrained")
+    fig, ax = plt.subplots(figsize=(10, min(max(8 * aspect + 1.5, 4.5), 11)), layout="constrained")
     shade = LightSource(315, 45).shade(
         np.nan_to_num(h, nan=lo), cmap=plt.cm.terrain, vert_exag=2, blend_mode="soft", vmin=lo, vmax=hi
     )
-    ext = _extent_km(terrain)
     ax.imshow(shade, extent=ext, origin="upper", interpolation="bilinear")
     rows, cols = terrain.shape
     xs = (terrain.x0_m + (np.arange(cols) + 0.5) * terrain.cell_m) / 1000
     ys = (terrain.y0_m - (np.arange(rows) + 0.5) * terrain.cell_m) / 1000
     cs = ax.contour(
-        xs, ys, h, levels=np.arange(np.floor(lo / 100) * 100, hi + 100, 100), colors="k", linewidths=0.3, alpha=0.6
+        xs, ys, h, levels=np.arange(np.floor(lo / 100) * 100, hi + 100, 100), colors="k", linewidths=0.3, alpha=0.5
     )
     ax.clabel(cs, fontsize=6, fmt="%d m")
-    from matplotlib.patches import Circle
-
-    for k, (x, y, d) in enumerate(zones_m):
-        ax.add_patch(
-            Circle(
-                (x / 1000, y / 1000),
-                d / 2000,
-                facecolor="red",
-                alpha=0.25,
-                edgecolor="darkred",
-                lw=1.2,
-                label="danger zone" if k == 0 else None,
-            )
-        )
-    ax.plot(path_m[:, 0] / 1000, path_m[:, 1] / 1000, "-", color="navy", lw=2, label="path")
-    ax.plot(path_m[:, 0] / 1000, path_m[:, 1] / 1000, "o", color="white", mec="navy", ms=7)
-    every = _label_step(len(path_m))
-    for k, (x, y, _z) in enumerate(path_m):
-        if k % every and k != len(path_m) - 1:
-            continue
-        label = "S" if k == 0 else "G" if k == len(path_m) - 1 else str(k)
-        ax.annotate(
-            label,
-            (x / 1000, y / 1000),
-            xytext=(6, 6),
-            textcoords="offset points",
-            fontsize=9,
-            fontweight="bold",
-            color="navy",
-        )
+    for k, (x, y, r, name) in enumerate(d.zones):
+        ax.add_patch(Circle((x, y), r, facecolor=ZONE_COLOUR, alpha=0.18, edgecolor=ZONE_COLOUR, lw=1.5,
+                            hatch="//", label="danger zone" if k == 0 else None))  # fmt: skip
+        ax.annotate(name, (x, y), ha="center", va="center", fontsize=8, color=ZONE_COLOUR, fontweight="bold")
+    v = d.vertices
+    for j in range(len(v) - 1):
+        bad = d.bad_leg[j]
+        ax.plot(v[j : j + 2, 0], v[j : j + 2, 1], "-", color=BAD_COLOUR if bad else PATH_COLOUR, lw=3 if bad else 2,
+                label=None, zorder=3)  # fmt: skip
+    ax.plot([], [], "-", color=PATH_COLOUR, lw=2, label="flown path (as check judges it)")
+    for k, r in enumerate(d.radii_km):
+        if r > 0:
+            ax.add_patch(Circle((v[k, 0], v[k, 1]), r, fill=False, edgecolor=PATH_COLOUR, lw=1.2, ls="-", zorder=3))
+    if d.climb_out is not None:
+        c = d.climb_out
+        ax.plot(c[:, 0], c[:, 1], "--", color=BAD_COLOUR if d.climb_out_bad else "k", lw=2, zorder=4,
+                label="climb-out (NAV_TAKEOFF)")  # fmt: skip
+    ax.plot(v[:, 0], v[:, 1], "o", color="white", mec=PATH_COLOUR, ms=6, zorder=4)
+    for k in _vertex_labels(v[:, :2], (ext[1] - ext[0]) / 14):
+        ax.annotate(f"{d.seqs[k]}: {v[k, 3]:.0f} m", (v[k, 0], v[k, 1]), xytext=(5, 5), textcoords="offset points",
+                    fontsize=7, color=PATH_COLOUR, zorder=5)  # fmt: skip
+    for x, y, _z, text in d.lows:
+        ax.plot(x, y, "X", color=BAD_COLOUR, ms=11, mec="white", zorder=6)
+        ax.annotate(text, (x, y), xytext=(6, -12), textcoords="offset points", fontsize=8, color=BAD_COLOUR,
+                    fontweight="bold", zorder=6)  # fmt: skip
+    if d.lows:
+        ax.plot([], [], "X", color=BAD_COLOUR, ms=9, label="below the clearance (check)")
+    if any(d.bad_leg):
+        ax.plot([], [], "-", color=BAD_COLOUR, lw=3, label="leg that fails the check")
     ax.set_xlim(ext[0], ext[1])
     ax.set_ylim(ext[2], ext[3])
     ax.set_aspect("equal")
     ax.set_xlabel("east (km)")
     ax.set_ylabel("north (km)")
-    # scale bar (a round length near a fifth of the width) and north arrow, bottom left / top right
+    _geo_axes(ax, terrain)
     width = ext[1] - ext[0]
     bar = [b for b in (0.5, 1, 2, 5, 10, 20) if b <= width / 4][-1] if width > 2 else 0.5
     x0, y0 = ext[0] + 0.05 * width, ext[2] + 0.05 * (ext[3] - ext[2])
     ax.plot([x0, x0 + bar], [y0, y0], color="k", lw=4, solid_capstyle="butt")
     ax.text(x0 + bar / 2, y0 + 0.02 * (ext[3] - ext[2]), f"{bar:g} km", ha="center", va="bottom", fontsize=9)
-    # the north arrow in the top corner farther from the path
-    fx = (path_m[:, 0] / 1000 - ext[0]) / (ext[1] - ext[0])
-    fy = (path_m[:, 1] / 1000 - ext[2]) / (ext[3] - ext[2])
-    corner = max((0.05, 0.95), key=lambda cx: np.min(np.hypot(fx - cx, fy - 0.9)))
-    ax.annotate(
-        "N",
-        xy=(corner, 0.95),
-        xytext=(corner, 0.85),
-        xycoords="axes fraction",
-        ha="center",
-        fontsize=12,
-        fontweight="bold",
-        arrowprops=dict(arrowstyle="-|>", color="k", lw=1.5),
-    )
+    ax.annotate("N", xy=(0.95, 0.95), xytext=(0.95, 0.85), xycoords="axes fraction", ha="center", fontsize=12,
+                fontweight="bold", arrowprops=dict(arrowstyle="-|>", color="k", lw=1.5))  # fmt: skip
     sm = plt.cm.ScalarMappable(cmap=plt.cm.terrain, norm=plt.Normalize(lo, hi))
-    fig.colorbar(sm, ax=ax, shrink=0.7, label="terrain (m AMSL)")
-    ax.legend(loc="lower right", fontsize=8)
-    ax.set_title(title or "Plan view")
+    fig.colorbar(sm, ax=ax, shrink=0.6, label="terrain (m AMSL)", location="left")
+    # the legend outside the map: it hides nothing
+    ax.legend(loc="upper left", bbox_to_anchor=(1.12, 1.0), fontsize=8, borderaxespad=0)
+    verdict = "passes the check" if d.ok else f"FAILS the check ({len(d.problems)} problems, in red)"
+    ax.set_title(f"{title or 'Plan view'}: {verdict}", color="k" if d.ok else BAD_COLOUR)
     return _save(fig, path, formats, outputs=outputs)
+
+
+def _along(d: Drawing, terrain):
+    """Samples along the flown legs (every half cell, within reason): distance (km), x, y, z, leg."""
+    v = d.vertices
+    runs = np.hypot(*np.diff(v[:, :2], axis=0).T) * 1000
+    step = max(terrain.cell_m / 2, float(runs.sum()) / MAX_PROFILE_POINTS)
+    dist, pts, leg = [], [], []
+    s0 = 0.0
+    for j, run in enumerate(runs):
+        n = max(int(run / step), 2)
+        t = np.linspace(0, 1, n)
+        a = np.array([v[j, 0] * 1000, v[j, 1] * 1000, v[j, 3]])
+        b = np.array([v[j + 1, 0] * 1000, v[j + 1, 1] * 1000, v[j + 1, 2]])
+        pts.append(a + t[:, None] * (b - a))
+        dist.append((s0 + t * run) / 1000)
+        leg.append(np.full(n, j))
+        s0 += run
+    return np.concatenate(dist), np.vstack(pts), np.concatenate(leg), np.r_[0.0, np.cumsum(runs)] / 1000
 
 
 def profile(
     terrain,
-    path_m: np.ndarray,
+    drawing: Drawing,
     zones_m: np.ndarray,
     clearance_m: float,
     path: Path,
-    formats=("png", "svg"),
+    formats=("png",),
     title: str = "",
     outputs: OutputSet | None = None,
 ) -> list[Path]:
-    """Flight altitude and terrain along the path, the clearance band, zone crossings shaded."""
+    """Flight altitude and terrain along the flown legs, the clearance band, the climb-out,
+    zone crossings shaded, item numbers, what fails in red."""
     plt = _pyplot()
-    pts, dist, inside = [], [], []
-    s0 = 0.0
-    total = float(np.hypot(*np.diff(path_m[:, :2], axis=0).T).sum())
-    step = max(terrain.cell_m / 2, total / MAX_PROFILE_POINTS)  # every half cell, within reason
-    for a, b in zip(path_m[:-1], path_m[1:]):
-        run = float(np.hypot(*(b[:2] - a[:2])))
-        n = max(int(run / step), 2)
-        t = np.linspace(0, 1, n)
-        seg = a + t[:, None] * (b - a)
-        pts.append(seg)
-        dist.append(s0 + t * run)
-        if len(zones_m):
-            d = np.hypot(seg[:, None, 0] - zones_m[None, :, 0], seg[:, None, 1] - zones_m[None, :, 1])
-            inside.append((d < zones_m[None, :, 2] / 2).any(axis=1))
-        else:
-            inside.append(np.zeros(n, bool))
-        s0 += run
-    pts, dist, inside = np.vstack(pts), np.concatenate(dist) / 1000, np.concatenate(inside)
+    d = drawing
+    dist, pts, leg, at = _along(d, terrain)
+    inside = np.zeros(len(pts), bool)
+    for x, y, dd in zones_m:
+        inside |= np.hypot(pts[:, 0] - x, pts[:, 1] - y) < dd / 2
     ground = terrain.highest_near(pts[:, 0], pts[:, 1])
-    fig, ax = plt.subplots(figsize=(10, 4.2), layout="constrained")
-    ax.fill_between(
-        dist,
-        np.minimum(ground.min(), pts[:, 2].min()) - 20,
-        ground,
-        color="saddlebrown",
-        alpha=0.5,
-        lw=0,
-        label="terrain (highest nearby cell)",
-    )
-    ax.fill_between(
-        dist, ground, ground + clearance_m, color="orange", alpha=0.3, lw=0, label=f"clearance band ({clearance_m:g} m)"
-    )
-    ax.plot(dist, pts[:, 2], color="navy", lw=2, label="flight altitude")
+    fig, ax = plt.subplots(figsize=(11, 4.4), layout="constrained")
+    base = float(min(ground.min(), pts[:, 2].min())) - 20
+    ax.fill_between(dist, base, ground, color="saddlebrown", alpha=0.5, lw=0, label="terrain (highest nearby cell)")
+    ax.fill_between(dist, ground, ground + clearance_m, color="orange", alpha=0.3, lw=0,
+                    label=f"clearance band ({clearance_m:g} m)")  # fmt: skip
+    for j in range(len(d.vertices) - 1):
+        sel = leg == j
+        bad = d.bad_leg[j]
+        ax.plot(dist[sel], pts[sel, 2], color=BAD_COLOUR if bad else PATH_COLOUR, lw=2.6 if bad else 1.8)
+    ax.plot([], [], color=PATH_COLOUR, lw=1.8, label="flight altitude")
+    if any(d.bad_leg):
+        ax.plot([], [], color=BAD_COLOUR, lw=2.6, label="leg that fails the check")
+    if d.climb_out is not None:  # from home on the ground, along the first leg
+        c = d.climb_out
+        run = float(np.hypot(*(c[1, :2] - c[0, :2])))
+        ax.plot([-run, 0.0], [c[0, 2], c[1, 2]], "--", color=BAD_COLOUR if d.climb_out_bad else "k", lw=1.8,
+                label="climb-out from home")  # fmt: skip
     edges = np.flatnonzero(np.diff(np.r_[0, inside.astype(int), 0]))
     for k, (i0, i1) in enumerate(zip(edges[::2], edges[1::2])):
-        ax.axvspan(
-            dist[i0],
-            dist[min(i1, len(dist) - 1)],
-            color="red",
-            alpha=0.15,
-            lw=0,
-            label="inside a danger zone" if k == 0 else None,
-        )
-    legs = np.cumsum([0] + [float(np.hypot(*(b[:2] - a[:2]))) for a, b in zip(path_m[:-1], path_m[1:])]) / 1000
-    every = _label_step(len(legs))
-    for k, x in enumerate(legs):
-        if k % every and k != len(legs) - 1:
-            continue
-        ax.axvline(x, color="0.4", lw=0.6, ls=":")
-        ax.text(
-            x,
-            1.01,
-            "S" if k == 0 else "G" if k == len(legs) - 1 else str(k),
-            transform=ax.get_xaxis_transform(),
-            ha="center",
-            va="bottom",
-            fontsize=8,
-        )
-    ax.set_xlim(0, dist[-1])
-    ax.set_xlabel("distance along the path (km)")
+        ax.axvspan(dist[i0], dist[min(i1, len(dist) - 1)], color=ZONE_COLOUR, alpha=0.2, lw=0,
+                   label="inside a danger zone" if k == 0 else None)  # fmt: skip
+    v = d.vertices
+    for x, y, z, text in d.lows:  # where along the path: the nearest sample to the worst point
+        i = int(np.argmin(np.hypot(pts[:, 0] / 1000 - x, pts[:, 1] / 1000 - y)))
+        ax.plot(dist[i], z, "X", color=BAD_COLOUR, ms=10, mec="white", zorder=5)
+        ax.annotate(text, (dist[i], z), xytext=(5, 8), textcoords="offset points", color=BAD_COLOUR, fontsize=8,
+                    fontweight="bold")  # fmt: skip
+    for k in _vertex_labels(at, at[-1] / 45):
+        ax.axvline(at[k], color="0.4", lw=0.5, ls=":")
+        ax.text(at[k], 1.01, str(d.seqs[k]), transform=ax.get_xaxis_transform(), ha="center", va="bottom", fontsize=7)
+    left = -float(np.hypot(*(d.climb_out[1, :2] - d.climb_out[0, :2]))) if d.climb_out is not None else 0.0
+    ax.set_xlim(left, dist[-1])
+    ax.set_xlabel("distance along the flown path (km; the climb-out before 0)")
     ax.set_ylabel("altitude (m AMSL)")
-    ax.set_title(title or "Elevation profile", pad=14)
-    ax.legend(loc="upper right", fontsize=8)
+    verdict = "passes the check" if d.ok else "FAILS the check (in red)"
+    ax.set_title(f"{title or 'Elevation profile'}: {verdict}; mission item numbers above", pad=14,
+                 color="k" if d.ok else BAD_COLOUR)  # fmt: skip
+    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, borderaxespad=0)
     ax.grid(True, lw=0.3, alpha=0.5)
+    del v
     return _save(fig, path, formats, outputs=outputs)
 
 
 def view_3d(
     terrain,
-    path_m: np.ndarray,
-    zones_m: np.ndarray,
+    drawing: Drawing,
     path: Path,
-    formats=("png", "svg"),
+    formats=("png",),
     title: str = "",
     outputs: OutputSet | None = None,
 ) -> list[Path]:
-    """The terrain surface with the path, waypoints and danger cylinders (the paper's Figure 4)."""
+    """The terrain surface with the flown path, item numbers, labelled danger cylinders and
+    what fails in red (the paper's Figure 4)."""
     plt = _pyplot()
-
+    d = drawing
     rows, cols = terrain.shape
-    step = max(1, int(max(rows, cols) / 120))
+    step = max(1, int(max(rows, cols) / 100))
     h = terrain.heights_m[::step, ::step]
     if terrain.known is not None:
         h = np.where(terrain.known[::step, ::step], h, np.nan)
     xs = (terrain.x0_m + (np.arange(0, cols, step) + 0.5) * terrain.cell_m) / 1000
     ys = (terrain.y0_m - (np.arange(0, rows, step) + 0.5) * terrain.cell_m) / 1000
     xx, yy = np.meshgrid(xs, ys)
-    fig = plt.figure(figsize=(10, 7), layout="constrained")
+    fig = plt.figure(figsize=(11, 7.5), layout="constrained")
     # computed_zorder off: drawn in order, so the path and zones stay visible over the surface
     ax = fig.add_subplot(projection="3d", computed_zorder=False)
     ax.plot_surface(xx, yy, h, cmap="terrain", linewidth=0, antialiased=False, alpha=0.85, rstride=1, cstride=1)
-    top = float(max(np.nanmax(h), path_m[:, 2].max())) + 100
-    for x, y, d in zones_m:
+    v = d.vertices
+    top = float(max(np.nanmax(h), v[:, 2:].max())) + 100
+    for x, y, r, name in d.zones:
         ang = np.linspace(0, 2 * np.pi, 40)
-        z = np.linspace(float(np.nanmin(h)), top, 2)
-        a, zz = np.meshgrid(ang, z)
-        ax.plot_surface(
-            x / 1000 + d / 2000 * np.cos(a), y / 1000 + d / 2000 * np.sin(a), zz, color="red", alpha=0.2, linewidth=0
-        )
-    ax.plot(path_m[:, 0] / 1000, path_m[:, 1] / 1000, path_m[:, 2], color="navy", lw=2.5, label="path")
-    ax.scatter(
-        path_m[:, 0] / 1000,
-        path_m[:, 1] / 1000,
-        path_m[:, 2],
-        color="white",
-        edgecolor="k",
-        s=30,
-        depthshade=False,
-        label="waypoints",
-    )
+        a, zz = np.meshgrid(ang, np.linspace(float(np.nanmin(h)), top, 2))
+        ax.plot_surface(x + r * np.cos(a), y + r * np.sin(a), zz, color=ZONE_COLOUR, alpha=0.2, linewidth=0)
+        ax.text(x, y, top, name, color=ZONE_COLOUR, fontsize=8, ha="center")
+    for j in range(len(v) - 1):
+        bad = d.bad_leg[j]
+        ax.plot(v[j : j + 2, 0], v[j : j + 2, 1], [v[j, 3], v[j + 1, 2]], color=BAD_COLOUR if bad else PATH_COLOUR,
+                lw=3 if bad else 2.2)  # fmt: skip
+    ax.plot([], [], color=PATH_COLOUR, lw=2.2, label="flown path")
+    if any(d.bad_leg):
+        ax.plot([], [], color=BAD_COLOUR, lw=3, label="leg that fails the check")
+    if d.climb_out is not None:
+        c = d.climb_out
+        ax.plot(c[:, 0], c[:, 1], c[:, 2], "--", color=BAD_COLOUR if d.climb_out_bad else "k", lw=2, label="climb-out")
+    ax.scatter(v[:, 0], v[:, 1], v[:, 2], color="white", edgecolor="k", s=20, depthshade=False, label="waypoints")
+    for k in _vertex_labels(v[:, :2], float(np.ptp(xs)) / 12):
+        ax.text(v[k, 0], v[k, 1], v[k, 2] + 30, str(d.seqs[k]), fontsize=7, color=PATH_COLOUR)
+    for x, y, z, text in d.lows:
+        ax.scatter([x], [y], [z], color=BAD_COLOUR, marker="X", s=80, depthshade=False)
+        ax.text(x, y, z + 60, text, color=BAD_COLOUR, fontsize=8, fontweight="bold")
     ax.set_xlabel("east (km)")
     ax.set_ylabel("north (km)")
     ax.set_zlabel("altitude (m AMSL)")
     width, depth = float(np.ptp(xs)), float(np.ptp(ys))
     ax.set_box_aspect((width, depth, 0.35 * max(width, depth)))
     ax.view_init(elev=35, azim=-60)
-    ax.set_title(title or "3D view")
+    verdict = "passes the check" if d.ok else "FAILS the check (in red)"
+    ax.set_title(f"{title or '3D view'}: {verdict}", color="k" if d.ok else BAD_COLOUR)
     ax.legend(loc="upper left", fontsize=8)
     return _save(fig, path, formats, outputs=outputs)
 
@@ -335,7 +411,7 @@ def run_convergence(
     history_evaluations: np.ndarray,
     history_cost: np.ndarray,
     path: Path,
-    formats=("png", "svg"),
+    formats=("png",),
     title: str = "",
     outputs: OutputSet | None = None,
 ) -> list[Path]:
@@ -349,35 +425,31 @@ def run_convergence(
 
 def mission_figures(
     terrain,
-    path_m: np.ndarray,
+    check,
     zones_m: np.ndarray,
     clearance_m: float,
     out_dir: str | Path,
     name: str = "mission",
     history=None,
-    formats=("png", "svg"),
+    formats=("png",),
     outputs: OutputSet | None = None,
+    zone_names: Sequence[str] = (),
 ) -> list[Path]:
-    """All figures of a mission into ``out_dir``: plan view, profile, 3D view and (given a run) convergence.
+    """All figures of a checked mission (``check``: its :class:`~mavplan.check.MissionCheck`)
+    into ``out_dir``: plan view, profile, 3D view and (given a run) convergence.
 
     With ``outputs`` the files are staged there and appear at its commit (the folder too, if
     it has to be made); without, they are written now, all or none.
     """
     out_dir = Path(out_dir)
+    d = Drawing.of(check, zones_m, zone_names)
     with OutputSet() as own:
         out = outputs if outputs is not None else own
-        files = plan_view(terrain, path_m, zones_m, out_dir / f"{name}_plan", formats, f"{name}: plan view", out)
+        files = plan_view(terrain, d, out_dir / f"{name}_plan", formats, f"{name}: plan view", out)
         files += profile(
-            terrain,
-            path_m,
-            zones_m,
-            clearance_m,
-            out_dir / f"{name}_profile",
-            formats,
-            f"{name}: elevation profile",
-            out,
+            terrain, d, zones_m, clearance_m, out_dir / f"{name}_profile", formats, f"{name}: profile", out
         )
-        files += view_3d(terrain, path_m, zones_m, out_dir / f"{name}_3d", formats, f"{name}: 3D view", out)
+        files += view_3d(terrain, d, out_dir / f"{name}_3d", formats, f"{name}: 3D view", out)
         if history is not None:
             files += run_convergence(*history, out_dir / f"{name}_convergence", formats, f"{name}: convergence", out)
         own.commit()

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import xml.etree.ElementTree as ET
 
+import numpy as np
 import pytest
 from click.testing import CliRunner
 
@@ -165,6 +166,7 @@ def test_plot_command_and_plan_plot_write_every_figure(planned, tmp_path, dems):
             str(planned / "zones.geojson"),
             "--out-dir",
             str(out),
+            "--svg",
         ],
     )
     assert r.exit_code == 0, r.output
@@ -193,6 +195,42 @@ def test_plot_command_and_plan_plot_write_every_figure(planned, tmp_path, dems):
         "p_3d.png",
         "p_convergence.png",
     }
+
+
+def _red_pixels(png) -> int:
+    import matplotlib.image
+
+    rgb = matplotlib.image.imread(png)[..., :3]
+    return int(((rgb[..., 0] > 0.85) & (rgb[..., 1] < 0.2) & (rgb[..., 2] < 0.2)).sum())
+
+
+def test_plot_marks_what_fails_in_red_and_exits_1(planned, tmp_path, dems):
+    """The same mission with one waypoint put 141 m into the ground: the plot is drawn, every
+    figure shows red (the failing legs, the worst point) where the good mission's show none,
+    the worst point is the one check names, and the exit is 1."""
+    import dataclasses
+
+    from mavplan.check import check_against_dem
+    from mavplan.formats import write_mission
+    from mavplan.plots import Drawing
+
+    items = read_mission(planned / "m.plan")
+    k = next(k for k, it in enumerate(items) if k > 3 and it.command == 16)
+    low = [*items[:k], dataclasses.replace(items[k], alt_m=items[k].alt_m - 141.0), *items[k + 1 :]]
+    bad = tmp_path / "low.waypoints"
+    write_mission(low, bad)
+    for mission, code in ((planned / "m.plan", 0), (bad, 1)):
+        out = tmp_path / mission.stem
+        r = CliRunner().invoke(main, ["plot", str(mission), "--dem", str(dems / "daklak.tif"), "--out-dir", str(out)])
+        assert r.exit_code == code, r.output
+        red = [_red_pixels(out / f"{mission.stem}_{kind}.png") for kind in ("plan", "profile", "3d")]
+        assert all(n > 200 for n in red) if code else all(n < 20 for n in red), red
+    assert "fails the check" in r.output and "drawn in red" in r.output
+    result, _ = check_against_dem(low, [dems / "daklak.tif"])
+    d = Drawing.of(result, np.zeros((0, 3)))
+    assert d.bad_leg == [bool(leg.flags) for leg in result.legs] and any(d.bad_leg)
+    worst = min((leg for leg in result.legs if not leg.clearance_ok), key=lambda leg: leg.short_clearance_m)
+    assert f"leg {worst.index}: {worst.short_clearance_m:.0f} m" in [text for *_, text in d.lows]
 
 
 def test_json_summary(tmp_path, dems):
