@@ -354,9 +354,7 @@ def plan(
     from .fileio import OutputSet, check_folder, check_writable
     from .formats import format_of, mission_text
     from .planner import PlanSettings, plan_mission
-    from .problem import GeoPoint
-    from .scenario import demo_scenario, load_scenario
-    from .zones import read_zones_geojson
+    from .scenario import plan_inputs
 
     t0 = time.perf_counter()
     # everything that can be refused is refused before the work
@@ -370,21 +368,10 @@ def plan(
         parse_connection(upload_to)
         if force:
             raise InputError("--force writes an unsafe mission to a file only; it is never uploaded (drop --upload)")
-    if scenario is not None:
-        sc = load_scenario(scenario)
-    elif dems:
-        sc = None
-    elif start or goal:
-        raise InputError("--start and --goal need --dem (or use --scenario)")
-    else:
-        sc = demo_scenario()
+    sc, demo = plan_inputs(scenario, dems=dems, start=start, goal=goal, zones=zones)
+    if demo:
         click.echo(f"no --dem or --scenario: planning the built-in demo on {sc.name}", err=True)
-    dem_paths = list(dems) or sc.dem_paths
-    start_pt = GeoPoint.parse(start, "start") if start else (sc.start if sc else None)
-    goal_pt = GeoPoint.parse(goal, "goal") if goal else (sc.goal if sc else None)
-    if start_pt is None or goal_pt is None:
-        raise InputError("give --start and --goal (or a --scenario)")
-    zone_list = read_zones_geojson(zones) if zones else (sc.zones if sc else [])
+    dem_paths, start_pt, goal_pt, zone_list = sc.dem_paths, sc.start, sc.goal, sc.zones
     limits = _limits(**_pop_vehicle(options))
     if paper:
         options["corridor"] = False
@@ -393,7 +380,7 @@ def plan(
             options["clearance_m"] = 0.0
     if paper or no_seed:
         options["seeded"] = False
-    settings = PlanSettings().updated(**(sc.settings if sc else {})).updated(dem_crs=dem_crs, **options)
+    settings = PlanSettings().updated(**sc.settings).updated(dem_crs=dem_crs, **options)
     bar = None if quiet else _optimise_progress()
     result = plan_mission(dem_paths, start_pt, goal_pt, zone_list, settings, limits, progress=bar)
     say = (lambda *a, **k: None) if as_json else click.echo
@@ -628,18 +615,19 @@ def upload(mission, connect, no_verify, dems, dem_crs, zones, fence, clearance_m
     verify it by reading it back."""
     from .check import check_before_upload
     from .errors import CheckFailed
-    from .formats import read_mission
+    from .formats import mission_zones, read_mission
     from .link import check_link_settings
-    from .zones import read_zones_geojson
 
     vehicle = _pop_vehicle(options)
     items = read_mission(mission)
     check_link_settings(connect, **{k: v for k, v in options.items() if k != "quiet"})
-    if fence and zones is None:
-        raise InputError("--fence needs --zones (the danger zones to upload)")
     if no_check and (dems or force):
         raise InputError("--no-check sends the mission unchecked: drop --dem and --force, or --no-check")
-    zone_list = read_zones_geojson(zones) if zones else []
+    zone_list, zones_from = mission_zones(mission, zones)
+    if zones is None and zone_list:
+        click.echo(f"note: judged against the {len(zone_list)} exclusion circles of {zones_from}", err=True)
+    if fence and not zone_list:
+        raise InputError("--fence needs --zones (the danger zones to upload), or a .plan with a geofence")
     try:
         result = check_before_upload(
             items, list(dems), zones=zone_list, limits=_limits(**vehicle), clearance_m=clearance_m,
@@ -688,11 +676,13 @@ def upload(mission, connect, no_verify, dems, dem_crs, zones, fence, clearance_m
 def check(mission, dems, dem_crs, zones, clearance_m, **vehicle) -> None:
     """Check any MISSION (QGC WPL 110 or .plan): terrain clearance, zones, turns, climbs. Exit 1 if it fails."""
     from .check import check_against_dem, fallback_line, rtl_advice
-    from .formats import read_mission
-    from .zones import read_zones_geojson, zones_to_local
+    from .formats import mission_zones, read_mission
+    from .zones import zones_to_local
 
     items = read_mission(mission)
-    zone_list = read_zones_geojson(zones) if zones else []
+    zone_list, zones_from = mission_zones(mission, zones)
+    if zones is None and zone_list:
+        click.echo(f"note: judged against the {len(zone_list)} exclusion circles of {zones_from}", err=True)
     result, terrain = check_against_dem(
         items, list(dems), zones=zone_list, limits=_limits(**vehicle), clearance_m=clearance_m, dem_crs=dem_crs
     )
@@ -804,13 +794,15 @@ def plot(mission, dems, dem_crs, zones, clearance_m, out_dir, svg, **vehicle) ->
     from .check import check_against_dem
     from .errors import CheckFailed
     from .fileio import check_folder
-    from .formats import read_mission
+    from .formats import mission_zones, read_mission
     from .plots import mission_figures
-    from .zones import read_zones_geojson, zones_to_local
+    from .zones import zones_to_local
 
     check_folder(out_dir, "--out-dir folder")
     items = read_mission(mission)
-    zone_list = read_zones_geojson(zones) if zones else []
+    zone_list, zones_from = mission_zones(mission, zones)
+    if zones is None and zone_list:
+        click.echo(f"note: judged against the {len(zone_list)} exclusion circles of {zones_from}", err=True)
     result, terrain = check_against_dem(
         items, list(dems), zones=zone_list, limits=_limits(**vehicle), clearance_m=clearance_m, dem_crs=dem_crs
     )
@@ -908,9 +900,12 @@ def _print_summary(p: Plan, say=click.echo) -> None:
     say(_flight_line(p.check))
     r = p.result
     start = "from the grid search's path" if p.seed is not None else "unseeded"
+    stopped = r.stopped
+    if stopped == "iterations" and p.settings.evaluations is not None:  # the iterations came from the budget
+        stopped = f"the budget of {p.settings.evaluations} evaluations (whole swarms of {p.settings.swarm_size})"
     say(
         f"{p.settings.algorithm} ({start}, {p.problem.n_waypoints} waypoints): {r.iterations} iterations,"
-        f" {r.evaluations} evaluations, stopped on {r.stopped}; seed {p.settings.seed}; plan time"
+        f" {r.evaluations} evaluations, stopped on {stopped}; seed {p.settings.seed}; plan time"
         f" {p.timings_s['total']:.2f} s"
     )
     for note in p.notes:

@@ -55,6 +55,24 @@ DEFAULT_WAYPOINTS = 5
 PATIENCE = 5
 
 
+#: the command-line option of each setting whose name differs from its scenario key
+OPTIONS = {
+    "clearance_m": "--clearance",
+    "margin_m": "--margin",
+    "time_limit_s": "--time-limit",
+    "swarm_size": "--swarm-size",
+    "seeded": "--no-seed",
+    "corridor": "--paper",
+    "flyable": "--paper",
+}
+
+
+def _called(name: str) -> str:
+    """A setting as the user wrote it: the option, and the scenario key ([planner] table)."""
+    option = OPTIONS.get(name, "--" + name.replace("_", "-"))
+    return f"{option} ({name} in a scenario)"
+
+
 @dataclass
 class PlanSettings:
     """Every setting of a plan, with its default. Names are the scenario file's keys."""
@@ -112,16 +130,20 @@ class PlanSettings:
         for name, choices in (("algorithm", ALGORITHMS), ("frame", tuple(FRAMES)), ("end", END_ACTIONS)):
             v = getattr(self, name)
             if not isinstance(v, str) or v not in choices:
-                raise InputError(f"{name} must be one of {', '.join(choices)}, got {shown(v)}")
+                raise InputError(f"{_called(name)} must be one of {', '.join(choices)}, got {shown(v)}")
         for name in ("corridor", "flyable", "seeded"):
             if not isinstance(getattr(self, name), bool):
-                raise InputError(f"{name} must be true or false, got {shown(getattr(self, name))}")
+                raise InputError(f"{_called(name)} must be true or false, got {shown(getattr(self, name))}")
         if self.dem_crs is not None and not isinstance(self.dem_crs, str):
-            raise InputError(f"dem_crs must be a CRS string such as 'EPSG:4326', got {shown(self.dem_crs)}")
+            raise InputError(
+                f"{_called('dem_crs')} must be a CRS string such as 'EPSG:4326', got {shown(self.dem_crs)}"
+            )
         if self.waypoints != "auto" and (
             isinstance(self.waypoints, bool) or not isinstance(self.waypoints, int) or not 1 <= self.waypoints <= 100
         ):
-            raise InputError(f"waypoints must be 'auto' or an integer from 1 to 100, got {shown(self.waypoints)}")
+            raise InputError(
+                f"{_called('waypoints')} must be 'auto' or an integer from 1 to 100, got {shown(self.waypoints)}"
+            )
         if self.flyable and not self.corridor:
             raise InputError("the paper's model (corridor = false) has no turn or climb terms: set flyable = false too")
         if self.seeded and not self.corridor:
@@ -130,15 +152,15 @@ class PlanSettings:
         for name, least, most in limits:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or not least <= v <= most:
-                raise InputError(f"{name} must be an integer from {least} to {most}, got {shown(v)}")
+                raise InputError(f"{_called(name)} must be an integer from {least} to {most}, got {shown(v)}")
         if self.evaluations is not None and (
             isinstance(self.evaluations, bool) or not isinstance(self.evaluations, int) or self.evaluations < 1
         ):
-            raise InputError(f"evaluations must be a positive integer, got {shown(self.evaluations)}")
+            raise InputError(f"{_called('evaluations')} must be a positive integer, got {shown(self.evaluations)}")
         for name in ("clearance_m", "margin_m", "w", "a1", "a2", "time_limit_s"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v) or v < 0:
-                raise InputError(f"{name} must be a non-negative number, got {shown(v)}")
+                raise InputError(f"{_called(name)} must be a non-negative number, got {shown(v)}")
 
 
 @dataclass

@@ -9,13 +9,14 @@ coordinate (:meth:`Problem.decode`), so every optimiser works on the unit cube.
 from __future__ import annotations
 
 import math
+import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from .errors import DEMError, InputError, ZoneError
+from .errors import DEMError, InputError, MavplanWarning, ZoneError
 from .fileio import as_number, parse_float, shown
 from .geodesy import DEG_DECIMALS, LocalFrame, ceil_cm, mission_frame
 from .terrain import Bounds, TerrainGrid, dem_bounds_local, load_terrain
@@ -213,9 +214,22 @@ def build_problem(
             raise DEMError(f"{name} {p.lat_deg:.6f},{p.lon_deg:.6f} is outside the DEM")
         for i, (zx, zy, d) in enumerate(zones_m):
             if math.hypot(x - zx, y - zy) < d / 2:
-                label = zones[i].name or f"zone {i}"
+                label = zones[i].name or f"#{i + 1}"
                 raise ZoneError(f"{name} {p.lat_deg:.6f},{p.lon_deg:.6f} is inside danger zone {label}")
 
+    for i, (zx, zy, d) in enumerate(zones_m):
+        # off the DEM a zone cannot touch the mission (which stays on the DEM): often lat and lon swapped
+        gap = math.hypot(
+            max(coverage.xmin_m - zx, 0, zx - coverage.xmax_m), max(coverage.ymin_m - zy, 0, zy - coverage.ymax_m)
+        )
+        if gap > d / 2:
+            label = zones[i].name or f"#{i + 1}"
+            warnings.warn(
+                f"danger zone {label} at {zones[i].lat_deg:.6f},{zones[i].lon_deg:.6f} lies off the DEM, "
+                f"{gap / 1000:.0f} km beyond its edge: it cannot touch this mission (are its lat and lon swapped?)",
+                MavplanWarning,
+                stacklevel=2,
+            )
     xs = [sx, gx, *(zones_m[:, 0] - zones_m[:, 2] / 2), *(zones_m[:, 0] + zones_m[:, 2] / 2)]
     ys = [sy, gy, *(zones_m[:, 1] - zones_m[:, 2] / 2), *(zones_m[:, 1] + zones_m[:, 2] / 2)]
     # whatever the margin, the grid holds the ground around start and goal that the climb-out

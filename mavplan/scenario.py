@@ -21,6 +21,7 @@ Example (paths are relative to the scenario file)::
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -40,21 +41,65 @@ class Scenario:
     name: str
     #: DEM tiles; GDAL virtual paths (``/vsicurl/...``) are kept as strings
     dem_paths: list[str | Path]
-    start: GeoPoint
-    goal: GeoPoint
+    #: None only in a scenario read with ``partial=True`` (options give what it lacks)
+    start: GeoPoint | None
+    goal: GeoPoint | None
     zones: list[DangerZone] = field(default_factory=list)
     #: PlanSettings overrides
     settings: dict = field(default_factory=dict)
     description: str = ""
 
 
-def load_scenario(path: str | Path) -> Scenario:
-    """Read a scenario TOML file. Raises :class:`ScenarioError` on anything malformed."""
+def load_scenario(path: str | Path, partial: bool = False) -> Scenario:
+    """Read a scenario TOML file. Raises :class:`ScenarioError` on anything malformed.
+
+    ``partial``: ``dem``, ``start`` and ``goal`` may be missing (the caller's options give them).
+    """
     p = Path(path)
-    return parse_scenario(read_text(p, "scenario file", ScenarioError, max_bytes=2**20), p)
+    return parse_scenario(read_text(p, "scenario file", ScenarioError, max_bytes=2**20), p, partial)
 
 
-def parse_scenario(text: str, path: str | Path) -> Scenario:
+def plan_inputs(
+    scenario: str | Path | None = None,
+    *,
+    dems: Sequence[str | Path] = (),
+    start: str | None = None,
+    goal: str | None = None,
+    zones: str | Path | None = None,
+) -> tuple[Scenario, bool]:
+    """What to plan, from a scenario file and the options given: the one rule of which wins.
+
+    An option wins over the scenario's key, and fills a key the scenario lacks (``--goal``
+    for a scenario without ``goal``); ``--zones`` replaces the scenario's zones. With
+    neither a scenario nor ``dems``, the built-in demo is planned (returns ``(scenario,
+    True)``); ``start`` and ``goal`` without a DEM are refused.
+
+    Raises:
+        InputError: a start, goal or DEM that nothing gives; ScenarioError: a bad scenario.
+    """
+    from .errors import InputError
+
+    if scenario is not None:
+        sc = load_scenario(scenario, partial=True)
+    elif dems:
+        sc = Scenario(name="mission", dem_paths=[], start=None, goal=None)
+    elif start or goal:
+        raise InputError("--start and --goal need --dem (or use --scenario)")
+    else:
+        return demo_scenario(), True
+    sc.dem_paths = list(dems) or sc.dem_paths
+    sc.start = GeoPoint.parse(start, "start") if start else sc.start
+    sc.goal = GeoPoint.parse(goal, "goal") if goal else sc.goal
+    if zones is not None:
+        sc.zones = read_zones_geojson(zones)
+    where = f" in {Path(scenario).name}" if scenario is not None else ""
+    for name, value in (("--dem", sc.dem_paths), ("--start", sc.start), ("--goal", sc.goal)):
+        if not value:
+            raise InputError(f"no {name[2:]}: give {name} (or put '{name[2:]}'{where or ' in a --scenario'})")
+    return sc, False
+
+
+def parse_scenario(text: str, path: str | Path, partial: bool = False) -> Scenario:
     """A scenario from TOML text; ``path`` is where it stands (relative paths in it start there)."""
     p = Path(path)
     doc = load_toml(text, str(p), ScenarioError)
@@ -63,10 +108,11 @@ def parse_scenario(text: str, path: str | Path) -> Scenario:
         raise ScenarioError(f"{p}: unknown key(s) {', '.join(unknown)}")
     base = p.parent
     for key in ("dem", "start", "goal"):
-        if key not in doc:
+        if key not in doc and not partial:
             raise ScenarioError(f"{p}: missing '{key}'")
-    dems = doc["dem"] if isinstance(doc["dem"], list) else [doc["dem"]]
-    if not dems or not all(isinstance(d, str) for d in dems):
+    dems = doc.get("dem", [])
+    dems = dems if isinstance(dems, list) else [dems]
+    if (not dems and "dem" in doc) or not all(isinstance(d, str) for d in dems):
         raise ScenarioError(f"{p}: 'dem' must be a path or a list of paths")
     zones: list[DangerZone] = []
     if "zones_file" in doc:
@@ -91,8 +137,8 @@ def parse_scenario(text: str, path: str | Path) -> Scenario:
     return Scenario(
         name=str(doc.get("name", p.stem)),
         dem_paths=[d if is_vsi(d) else base / d for d in dems],
-        start=_point(doc["start"], f"{p.name}: start"),
-        goal=_point(doc["goal"], f"{p.name}: goal"),
+        start=_point(doc["start"], f"{p.name}: start") if "start" in doc else None,
+        goal=_point(doc["goal"], f"{p.name}: goal") if "goal" in doc else None,
         zones=zones,
         settings=settings,
         description=str(doc.get("description", "")),

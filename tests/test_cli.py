@@ -158,7 +158,10 @@ BAD = {
     "zone without radius": (["--zones", "{tmp}/noradius.geojson"], "radius_m or diameter_m"),
     "start in a zone": (["--zones", "{tmp}/onstart.geojson"], "inside danger zone"),
     "scenario not TOML": (["--scenario", "{tmp}/bad.toml"], "not valid TOML"),
-    "scenario missing goal": (["--scenario", "{tmp}/nogoal.toml"], "missing 'goal'"),
+    "scenario missing goal": (
+        ["--scenario", "{tmp}/nogoal.toml"],
+        "no goal: give --goal (or put 'goal' in nogoal.toml)",
+    ),
     "negative clearance": (["--clearance", "-5"], "clearance"),
     "DEM without CRS": (["--dem", "{tmp}/nocrs.tif"], "no CRS"),
     "output folder missing": (["--out", "{tmp}/no/such/m.waypoints"], "does not exist"),
@@ -167,8 +170,11 @@ BAD = {
     "truncated DEM": (["--dem", "{tmp}/truncated.tif"], "cannot read DEM"),
     "output is a device": (["--out", "/dev/null"], "not a regular file"),
     "garbage --dem-crs": (["--dem", "{tmp}/nocrs.tif", "--dem-crs", "EPSG:nope"], "is not a CRS"),
-    "wrong type in scenario": (["--scenario", "{tmp}/badtype.toml"], "corridor must be true or false"),
-    "list for a choice": (["--scenario", "{tmp}/badframe.toml"], "frame must be one of"),
+    "wrong type in scenario": (
+        ["--scenario", "{tmp}/badtype.toml"],
+        "--paper (corridor in a scenario) must be true or false",
+    ),
+    "list for a choice": (["--scenario", "{tmp}/badframe.toml"], "--frame (frame in a scenario) must be one of"),
 }
 
 
@@ -357,3 +363,41 @@ def test_plan_with_each_algorithm_and_an_evaluation_budget(algorithm, tmp_path):
     generation = 3 * waypoints * max(1, 30 // (3 * waypoints)) if algorithm == "de" else 30
     assert 1200 - 2 * generation <= evaluations <= 1200
     assert read_wpl(out)[-1].command == 17
+
+
+def test_the_readme_example_runs_with_the_files_that_ship(tmp_path, dems, monkeypatch):
+    """README's first example, from the project folder: its zones and parameter files ship."""
+    import re
+    import shlex
+
+    readme = (MISSIONS.parent / "README.md").read_text()
+    block = readme.split("## Using it", 1)[1].split("```", 2)[1]
+    first = block.strip().split("\n\n")[0].splitlines()
+    cmd = " ".join(line.rstrip("\\").strip() for line in first[:2])
+    args = shlex.split(cmd)[1:]
+    assert args[0] == "plan" and "missions/zones.geojson" in args and "missions/plane.parm" in args, args
+    args = [a.replace("../shared/dems", str(dems)) for a in args]
+    monkeypatch.chdir(MISSIONS.parent)
+    out = tmp_path / "mission.waypoints"
+    args[args.index("--out") + 1] = str(out)
+    r = run(*args)
+    assert r.exit_code == 0 and "feasible: yes" in r.output, r.output
+    checked = run("check", out, "--dem", dems / "daklak.tif", "--zones", "missions/zones.geojson",
+                  "--params", "missions/plane.parm")  # fmt: skip
+    assert checked.exit_code == 0 and re.search(r"PASS: clears the terrain by 5\d\.\d m", checked.output)
+
+
+def test_options_fill_what_a_scenario_lacks(tmp_path, dems):
+    """A scenario without a goal plans with --goal (options win over and fill the scenario);
+    without one, the message names the option and the file."""
+    text = (MISSIONS / "daklak.toml").read_text()
+    lacking = tmp_path / "nogoal.toml"
+    lines = [line for line in text.splitlines() if not line.startswith("goal")]
+    lacking.write_text("\n".join(lines).replace("../../shared/dems", str(dems)) + "\n")
+    sc = load_scenario(MISSIONS / "daklak.toml")
+    goal = f"{sc.goal.lat_deg},{sc.goal.lon_deg}"
+    r = CliRunner().invoke(main, ["plan", "--scenario", lacking, "--goal", goal, "--out", tmp_path / "m.waypoints",
+                                  *QUICK, "--quiet"])  # fmt: skip
+    assert r.exit_code == 0, r.output
+    r = CliRunner().invoke(main, ["plan", "--scenario", lacking, "--out", tmp_path / "n.waypoints"])
+    assert r.exit_code == 2 and "no goal: give --goal (or put 'goal' in nogoal.toml)" in r.output, r.output

@@ -241,7 +241,7 @@ def test_a_utf8_bom_is_read(tmp_path, dems, planned):
     [
         (["--wind", "1e308"], "wind margin (--wind) must be a number from 0 to 100 m/s"),
         (["--airspeed", "nan"], "airspeed (--airspeed, AIRSPEED_CRUISE) must be a number"),
-        (["--clearance", "inf"], "clearance_m must be a non-negative number"),
+        (["--clearance", "inf"], "--clearance (clearance_m in a scenario) must be a non-negative number"),
         (["--upload", "udpout:127.0.0.1:99999"], "port 99999 is not 1-65535"),
         (["--bogus", "1"], "No such option '--bogus'"),
         (["--force", "--upload", "udpout:127.0.0.1:14550"], "--force writes an unsafe mission to a file only"),

@@ -259,3 +259,43 @@ def test_progress_bar_only_on_a_terminal(monkeypatch, capsys):
     assert "9060/9060 evaluations, best 0.4100, feasible yes" in err and "#" * 30 in err
     bar(9060, 9060, 0.41, False)  # feasibility is the cost's own verdict, not a threshold on the cost
     assert "feasible not yet" in capsys.readouterr().err
+
+
+def test_a_plans_own_geofence_is_what_check_and_plot_judge_it_against(planned, tmp_path, dems):
+    """A .plan's exclusion circles are its danger zones when no --zones is given (they used to
+    be dropped): check finds the same incursion as with the zones given as GeoJSON; a fence
+    mavplan cannot model (polygons, inclusion) is refused in one line."""
+    rtl = tmp_path / "rtl.waypoints"
+    r = CliRunner().invoke(main, ["plan", "--scenario", str(MISSIONS / "daklak.toml"), "--end", "rtl", "--force",
+                                  "--out", str(rtl), "--quiet"])  # fmt: skip
+    assert r.exit_code == 0, r.output
+    plan = tmp_path / "rtl.plan"
+    zones = planned / "zones.geojson"
+    assert CliRunner().invoke(main, ["convert", str(rtl), str(plan), "--zones", str(zones)]).exit_code == 0
+    dem = str(dems / "daklak.tif")
+    own = CliRunner().invoke(main, ["check", str(plan), "--dem", dem])
+    given = CliRunner().invoke(main, ["check", str(rtl), "--dem", dem, "--zones", str(zones)])
+    assert own.exit_code == given.exit_code == 1
+    inside = [line for line in own.stdout.splitlines() if "inside danger zones" in line and line.startswith("  - ")]
+    assert inside and inside == [line for line in given.stdout.splitlines() if "inside danger zones" in line
+                                 and line.startswith("  - ")]  # fmt: skip
+    assert "exclusion circles of the geofence of rtl.plan" in own.stderr
+    doc = json.loads(plan.read_text())
+    doc["geoFence"]["polygons"] = [{"version": 1, "inclusion": False, "polygon": [[13.2, 108.0], [13.3, 108.0]]}]
+    plan.write_text(json.dumps(doc))
+    r = CliRunner().invoke(main, ["check", str(plan), "--dem", dem])
+    assert r.exit_code == 2 and r.stderr.strip().endswith(
+        "polygons, which mavplan does not model; give --zones instead"
+    )
+
+
+def test_a_zone_off_the_dem_is_said_out_loud(tmp_path, dems):
+    far = tmp_path / "far.geojson"
+    point = {"type": "Point", "coordinates": [100.0, 10.0]}
+    zone = {"type": "Feature", "geometry": point, "properties": {"radius_m": 500, "name": "Far"}}
+    far.write_text(json.dumps({"type": "FeatureCollection", "features": [zone]}))
+    r = CliRunner().invoke(main, ["plan", "--dem", str(dems / "daklak.tif"), "--start", "13.21,108.005", "--goal",
+                                  "13.262,108.105", "--zones", str(far), "--out", str(tmp_path / "m.waypoints"),
+                                  "--quiet"])  # fmt: skip
+    assert r.exit_code == 0 and "danger zone Far at 10.000000,100.000000 lies off the DEM" in r.stderr, r.stderr
+    assert "lat and lon swapped" in r.stderr

@@ -13,7 +13,7 @@ from pathlib import Path
 from ..errors import InputError
 from ..fileio import shown, write_text_atomic
 from .geo import geojson_text, kml_document
-from .qgcplan import plan_text, read_plan
+from .qgcplan import plan_text, read_plan, read_plan_fence
 from .wpl import format_wpl, parse_wpl, read_wpl
 
 __all__ = [
@@ -21,6 +21,7 @@ __all__ = [
     "format_of",
     "format_wpl",
     "mission_text",
+    "mission_zones",
     "parse_wpl",
     "read_mission",
     "read_wpl",
@@ -76,6 +77,19 @@ def read_mission(path: str | Path):
     if implied in ("geojson", "kml"):
         raise InputError(f"{p.name}: {implied} files are written for viewing, not read as missions")
     return read_wpl(p)
+
+
+def mission_zones(mission: str | Path, zones: str | Path | None = None) -> tuple[list, str]:
+    """The danger zones a mission is judged against, and where they came from: ``zones`` (a
+    GeoJSON file) if given, else a .plan's own geofence circles, else none."""
+    from ..zones import read_zones_geojson
+
+    if zones is not None:
+        return read_zones_geojson(zones), str(zones)
+    if EXTENSIONS.get(Path(mission).suffix.lower()) == "plan":
+        fence = read_plan_fence(mission)
+        return fence, f"the geofence of {Path(mission).name}" if fence else ""
+    return [], ""
 
 
 def mission_text(

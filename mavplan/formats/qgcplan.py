@@ -118,6 +118,46 @@ def parse_plan(doc, name: str = "plan") -> list[MissionItem]:
     return items
 
 
+def parse_plan_fence(doc, name: str = "plan") -> list:
+    """The exclusion circles of a .plan object's geofence, as danger zones ([] without a fence).
+
+    Raises:
+        InputError: inclusion circles or polygons, which mavplan does not model (pass
+            ``--zones`` to check against circles of your own instead).
+    """
+    from ..zones import DangerZone
+
+    fence = doc.get("geoFence") if isinstance(doc, dict) else None
+    if not isinstance(fence, dict) or fence.get("version") in (None, 1):  # QGC ignores such a fence too
+        return []
+    circles, polygons = fence.get("circles", []), fence.get("polygons", [])
+    if not isinstance(circles, list) or not isinstance(polygons, list):
+        raise InputError(f"{name}: geoFence circles and polygons must be lists")
+    if polygons:
+        raise InputError(f"{name}: its geofence has polygons, which mavplan does not model; give --zones instead")
+    zones = []
+    for n, c in enumerate(circles, start=1):
+        where = f"{name}: geofence circle {n}"
+        circle = c.get("circle") if isinstance(c, dict) else None
+        centre = circle.get("center") if isinstance(circle, dict) else None
+        if not (isinstance(centre, list) and len(centre) == 2) or "radius" not in circle:
+            raise InputError(f"{where} needs circle.center [lat, lon] and circle.radius")
+        if c.get("inclusion") is not False:
+            raise InputError(f"{where} is an inclusion fence, which mavplan does not model; give --zones instead")
+        lat, lon = (as_number(v, f"{where}: center") for v in centre)
+        radius = as_number(circle["radius"], f"{where}: radius")
+        if not (-90 <= lat <= 90 and -180 <= lon <= 180 and 0 < radius < 1e6):
+            raise InputError(f"{where}: centre {lat:g},{lon:g} or radius {radius:g} m is out of range")
+        zones.append(DangerZone(lat, lon, 2 * radius, f"fence {n}"))
+    return zones
+
+
+def read_plan_fence(path: str | Path) -> list:
+    """The exclusion circles of a .plan file's geofence (:func:`parse_plan_fence`)."""
+    p = Path(path)
+    return parse_plan_fence(load_json(read_text(p, "plan file"), p.name), p.name)
+
+
 def read_plan(path: str | Path) -> list[MissionItem]:
     """Read the mission of a .plan file."""
     p = Path(path)
