@@ -184,7 +184,7 @@ _format_option = click.option(
     "--format",
     "out_format",
     type=click.Choice(["wpl", "plan", "geojson", "kml"], case_sensitive=False),
-    help="Output format [default: from the extension: .waypoints/.txt QGC WPL 110, .plan, .geojson, .kml].",
+    help="Output format [default from the extension: .waypoints/.txt QGC WPL 110, .plan, .geojson, .kml].",
 )
 
 
@@ -220,7 +220,7 @@ def main(debug: bool) -> None:
     """Plan terrain-safe fixed-wing missions from DEM tiles and danger zones."""
 
 
-@main.command()
+@main.command(short_help="Plan a terrain-safe mission from START to GOAL.")
 @click.option(
     "--dem",
     "dems",
@@ -240,7 +240,11 @@ def main(debug: bool) -> None:
     "--zones", type=click.Path(path_type=Path), help="GeoJSON FeatureCollection of Points with radius_m or diameter_m."
 )
 @click.option(
-    "--out", "out", required=True, type=click.Path(path_type=Path), help="Mission file to write (QGC WPL 110)."
+    "--out",
+    "out",
+    required=True,
+    type=click.Path(path_type=Path),
+    help="Mission file to write: .waypoints/.txt (QGC WPL 110), .plan, .geojson or .kml (or --format).",
 )
 @click.option(
     "--clearance",
@@ -313,7 +317,7 @@ def main(debug: bool) -> None:
     help="Then upload the mission to this MAVLink connection (e.g. udpout:127.0.0.1:14550) and verify it.",
 )
 @click.option("--fence", is_flag=True, default=False, help="With --upload: also upload the zones as exclusion fences.")
-@click.option("--baud", default=115200, show_default=True, help="With --upload to a serial port.")
+@click.option("--baud", default=115200, help="With --upload to a serial port [default 115200].")
 @_vehicle_options
 @_format_option
 @click.option(
@@ -444,39 +448,35 @@ def plan(
         raise link_error
 
 
-@main.command()
+@main.command(short_help="Reproduce the paper's Table 2 and Figure 5.")
 @click.option(
     "--scenario",
     "scenarios",
     multiple=True,
     type=click.Path(path_type=Path),
-    help="Scenario TOML (repeatable) [default: missions/*.toml].",
+    help="Scenario TOML (repeatable) [default missions/*.toml].",
 )
 @click.option(
     "--algorithms",
     default="ga,pso,apso,mpso,de,mpso+seed",
-    show_default=True,
-    help="Comma-separated algorithms, in the table's column order; NAME+seed starts from the grid search's path.",
+    help="Comma-separated algorithms, in the table's column order; NAME+seed starts from the grid search's path"
+    " [default ga,pso,apso,mpso,de,mpso+seed].",
 )
-@click.option("--runs", default=10, show_default=True, type=click.IntRange(1), help="Seeded runs: seeds 0..runs-1.")
+@click.option("--runs", default=10, type=click.IntRange(1), help="Seeded runs: seeds 0..runs-1 [default 10].")
 @click.option(
     "--evaluations",
     default=9060,
-    show_default=True,
     type=click.IntRange(1),
-    help="Cost evaluations per run, the same for every algorithm.",
+    help="Cost evaluations per run, the same for every algorithm [default 9060].",
 )
-@click.option(
-    "--swarm-size", default=60, show_default=True, type=click.IntRange(1), help="Particles, or GA/DE population."
-)
-@click.option("--jobs", type=click.IntRange(1), help="Worker processes [default: every core].")
+@click.option("--swarm-size", default=60, type=click.IntRange(1), help="Particles, or GA/DE population [default 60].")
+@click.option("--jobs", type=click.IntRange(1), help="Worker processes [default every core].")
 @click.option(
     "--out",
     "out_dir",
     default="results",
-    show_default=True,
     type=click.Path(path_type=Path),
-    help="Folder for table2.md, table2.csv, runs.csv and the figures.",
+    help="Folder for table2.md, table2.csv, runs.csv and the figures [default results].",
 )
 def experiment(scenarios, algorithms, runs, evaluations, swarm_size, jobs, out_dir) -> None:
     """Reproduce the paper's Table 2 and Figure 5: every algorithm, seeded runs, equal budgets."""
@@ -517,21 +517,20 @@ _LINK_OPTIONS = [
         metavar="CONNECT",
         help="pymavlink connection: udpout:HOST:PORT, udpin:0.0.0.0:PORT, tcp:HOST:PORT, /dev/ttyACM0.",
     ),
-    click.option("--baud", default=115200, show_default=True, help="Serial baud rate."),
+    click.option("--baud", default=115200, help="Serial baud rate [default 115200]."),
     click.option(
         "--heartbeat-timeout",
         "heartbeat_timeout_s",
         default=10.0,
-        show_default=True,
-        help="Seconds to wait for the vehicle's HEARTBEAT.",
+        help="Seconds to wait for the vehicle's HEARTBEAT [default 10].",
     ),
-    click.option("--target-system", type=int, help="Vehicle system id, 1-255 [default: from its heartbeat]."),
-    click.option("--target-component", type=int, help="Vehicle component id, 1-255 [default: from its heartbeat]."),
+    click.option("--target-system", type=int, help="Vehicle system id, 1-255 [default from its heartbeat]."),
+    click.option("--target-component", type=int, help="Vehicle component id, 1-255 [default from its heartbeat]."),
     click.option(
         "--timeout",
         "deadline_s",
         type=float,
-        help="Seconds each transfer (upload, download, read-back) may take in all [default: 30 + 2 per item].",
+        help="Seconds each transfer (upload, download, read-back) may take in all [default 30 + 2 per item].",
     ),
 ]
 
@@ -586,7 +585,7 @@ def _upload(items, connect, *, fence=(), verify=True, quiet=False, **link_option
         )
 
 
-@main.command()
+@main.command(short_help="Check a mission, upload it to a vehicle and verify it.")
 @click.argument("mission", type=click.Path(path_type=Path))
 @_link_options
 @click.option("--no-verify", is_flag=True, default=False, help="Do not read the mission back to compare it.")
@@ -652,7 +651,7 @@ def upload(mission, connect, no_verify, dems, dem_crs, zones, fence, clearance_m
     _upload(items, connect, fence=zone_list if fence else [], verify=not no_verify, **options)
 
 
-@main.command()
+@main.command(short_help="Check any mission against terrain, zones and the aircraft.")
 @click.argument("mission", type=click.Path(path_type=Path))
 @click.option(
     "--dem",
@@ -668,14 +667,14 @@ def upload(mission, connect, no_verify, dems, dem_crs, zones, fence, clearance_m
     "--clearance",
     "clearance_m",
     default=50.0,
-    show_default=True,
     type=float,
-    help="Required height above terrain, metres.",
+    help="Required height above terrain, metres [default 50].",
 )
 @_vehicle_options
 def check(mission, dems, dem_crs, zones, clearance_m, **vehicle) -> None:
     """Check any MISSION (QGC WPL 110 or .plan): terrain clearance, zones, turns, climbs. Exit 1 if it fails."""
     from .check import check_against_dem, fallback_line, rtl_advice
+    from .errors import CheckFailed
     from .formats import mission_zones, read_mission
     from .zones import zones_to_local
 
@@ -716,10 +715,10 @@ def check(mission, dems, dem_crs, zones, clearance_m, **vehicle) -> None:
     if advice:
         click.echo(f"  {advice}")
     click.echo(f"FAIL: {len(result.problems)} problem(s)")
-    sys.exit(1)
+    raise CheckFailed(f"the mission fails the check ({len(result.problems)} problems)", result)
 
 
-@main.command()
+@main.command(short_help="Read the mission on board a vehicle into a file.")
 @_link_options
 @click.option(
     "--out",
@@ -742,7 +741,7 @@ def download(connect, out, out_format, quiet, **link_options) -> None:
     click.echo(f"downloaded {len(items)} items in {stats.elapsed_s:.2f} s ({_retries(stats)}); wrote {out}")
 
 
-@main.command()
+@main.command(short_help="Convert a mission between WPL, .plan, GeoJSON and KML.")
 @click.argument("source", type=click.Path(path_type=Path))
 @click.argument("target", type=click.Path(path_type=Path))
 @_format_option
@@ -773,18 +772,17 @@ def convert(source, target, out_format, zones, dems, dem_crs) -> None:
     click.echo(f"wrote {target} ({fmt}, {len(items)} items)")
 
 
-@main.command()
+@main.command(short_help="Draw a mission over its terrain, failures in red.")
 @click.argument("mission", type=click.Path(path_type=Path))
 @click.option("--dem", "dems", multiple=True, required=True, type=click.Path(path_type=Path), help="DEM tile(s).")
 @click.option("--dem-crs", help="CRS for DEM tiles that carry none.")
 @click.option("--zones", type=click.Path(path_type=Path), help="GeoJSON danger zones.")
-@click.option("--clearance", "clearance_m", default=50.0, show_default=True, type=float, help="Clearance band, m.")
+@click.option("--clearance", "clearance_m", default=50.0, type=float, help="Clearance band, metres [default 50].")
 @click.option(
     "--out-dir",
     default="figures",
-    show_default=True,
     type=click.Path(path_type=Path),
-    help="Folder the figures are written into (made if missing).",
+    help="Folder the figures are written into, made if missing [default figures].",
 )
 @click.option("--svg", is_flag=True, default=False, help="Also write SVG (slower) beside each PNG.")
 @_vehicle_options

@@ -401,3 +401,17 @@ def test_options_fill_what_a_scenario_lacks(tmp_path, dems):
     assert r.exit_code == 0, r.output
     r = CliRunner().invoke(main, ["plan", "--scenario", lacking, "--out", tmp_path / "n.waypoints"])
     assert r.exit_code == 2 and "no goal: give --goal (or put 'goal' in nogoal.toml)" in r.output, r.output
+
+
+def test_help_is_even():
+    """Every command's summary is whole in the command list, every default is written one way
+    ("[default X]", never click's "[default: X]"), and every option says what it is for."""
+    top = run("--help").output
+    listed = top.split("Commands:", 1)[1]
+    assert "..." not in listed and len([line for line in listed.splitlines() if line.strip()]) == len(main.commands)
+    for name, command in main.commands.items():
+        text = run(name, "--help").output
+        assert "[default: " not in text, name
+        for param in command.params:
+            if isinstance(param, __import__("click").Option):
+                assert param.help, f"{name} {param.opts[0]} has no help"
