@@ -386,7 +386,14 @@ def plan(
         options["seeded"] = False
     settings = PlanSettings().updated(**sc.settings).updated(dem_crs=dem_crs, **options)
     bar = None if quiet else _optimise_progress()
-    result = plan_mission(dem_paths, start_pt, goal_pt, zone_list, settings, limits, progress=bar)
+
+    def progress(*state) -> None:  # a signal whose KeyboardInterrupt a library swallowed still stops the run
+        if interrupted():
+            raise KeyboardInterrupt
+        if bar is not None:
+            bar(*state)
+
+    result = plan_mission(dem_paths, start_pt, goal_pt, zone_list, settings, limits, progress=progress)
     say = (lambda *a, **k: None) if as_json else click.echo
     outputs: list[str] = []
     _print_summary(result, say)

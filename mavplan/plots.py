@@ -217,9 +217,11 @@ def plan_view(
     )
     ax.clabel(cs, fontsize=6, fmt="%d m")
     for k, (x, y, r, name) in enumerate(d.zones):
-        ax.add_patch(Circle((x, y), r, facecolor=ZONE_COLOUR, alpha=0.18, edgecolor=ZONE_COLOUR, lw=1.5,
-                            hatch="//", label="danger zone" if k == 0 else None))  # fmt: skip
-        ax.annotate(name, (x, y), ha="center", va="center", fontsize=8, color=ZONE_COLOUR, fontweight="bold")
+        ax.add_patch(Circle((x, y), r, facecolor=ZONE_COLOUR, alpha=0.25, edgecolor="none", hatch="//",
+                            label="danger zone" if k == 0 else None))  # fmt: skip
+        ax.add_patch(Circle((x, y), r, fill=False, edgecolor=ZONE_COLOUR, lw=2))
+        ax.annotate(name, (x, y), ha="center", va="center", fontsize=9, color="white", fontweight="bold",
+                    bbox=dict(boxstyle="round,pad=0.15", fc=ZONE_COLOUR, ec="none", alpha=0.85))  # fmt: skip
     v = d.vertices
     for j in range(len(v) - 1):
         bad = d.bad_leg[j]

@@ -415,7 +415,10 @@ def test_a_signal_mid_plan_exits_130_and_leaves_nothing(tmp_path, dems, sig):
     )  # fmt: skip
     time.sleep(4.0)  # well into the optimisation
     p.send_signal(sig)
-    _, err = p.communicate(timeout=30)
+    try:
+        _, err = p.communicate(timeout=30)
+    finally:
+        p.kill()  # never leave a 100-million-evaluation plan running
     assert p.returncode == 130 and err.strip().splitlines()[-1] == "mavplan: interrupted", err
     assert "Traceback" not in err and leftovers(tmp_path) == []
 
@@ -455,6 +458,30 @@ def test_a_signal_a_library_swallowed_still_ends_the_run(tmp_path, dems, monkeyp
     out = tmp_path / "m.waypoints"
     r = cli("plan", "--dem", dems / "daklak.tif", *DAKLAK, *QUICK, "--out", out, "--plot", tmp_path / "figs")
     assert r.exit_code == 130 and r.stderr == "mavplan: interrupted\n" and leftovers(tmp_path) == []
+
+
+def test_a_signal_swallowed_during_the_optimisation_stops_it_at_once(tmp_path, dems, monkeypatch):
+    """A SIGTERM whose KeyboardInterrupt a library swallowed (numba compiling, GDAL's logger)
+    used to leave a --quiet plan of 100 million evaluations running for hours: the planner's
+    progress callback now looks at the signal flag after every batch."""
+    import mavplan.cli
+    import mavplan.cost
+
+    real = mavplan.cost.PathCost.terms
+    calls = []
+
+    def terms_then_signal(self, paths):
+        calls.append(1)
+        if len(calls) == 3:
+            mavplan.cli._SIGNALLED.append(signal.SIGTERM)  # as if the handler ran and its exception vanished
+        return real(self, paths)
+
+    monkeypatch.setattr(mavplan.cost.PathCost, "terms", terms_then_signal)
+    t0 = time.monotonic()
+    r = cli("plan", "--dem", dems / "daklak.tif", *DAKLAK, "--evaluations", "100000000", "--no-seed", "--quiet",
+            "--out", tmp_path / "m.waypoints")  # fmt: skip
+    assert r.exit_code == 130 and r.stderr == "mavplan: interrupted\n", r.output
+    assert time.monotonic() - t0 < 10 and len(calls) < 10 and leftovers(tmp_path) == []
 
 
 def test_dems_that_could_block_for_ever_are_refused_or_bounded(tmp_path, dems, monkeypatch):
