@@ -397,10 +397,10 @@ def rtl_advice(
 
         if limits.rtl_at_current_altitude:
             parts.append("RTL_ALTITUDE is -1 (the current altitude): set one that clears it")
-        elif not clears(limits.rtl_altitude_m + 3000.0):
+        elif not clears(min(limits.rtl_altitude_m + 3000.0, 32767.0)):  # (RTL_ALTITUDE's largest value)
             parts.append("no RTL_ALTITUDE up to 3000 m more clears it")
         else:
-            lo, hi = limits.rtl_altitude_m, limits.rtl_altitude_m + 3000.0
+            lo, hi = limits.rtl_altitude_m, min(limits.rtl_altitude_m + 3000.0, 32767.0)
             while hi - lo > 1.0:  # the lowest whole metre that clears
                 mid = (lo + hi) / 2
                 lo, hi = (lo, mid) if clears(mid) else (mid, hi)

@@ -619,7 +619,7 @@ def _upload(items, connect, *, fence=(), verify=True, quiet=False, **link_option
 def upload(mission, connect, no_verify, dems, dem_crs, zones, fence, clearance_m, no_check, force, **options) -> None:
     """Check a MISSION (QGC WPL 110 or .plan) against the terrain, upload it to a vehicle and
     verify it by reading it back."""
-    from .check import check_before_upload
+    from .check import check_before_upload, fallback_line
     from .errors import CheckFailed
     from .formats import mission_zones, read_mission
     from .link import check_link_settings
@@ -655,6 +655,8 @@ def upload(mission, connect, no_verify, dems, dem_crs, zones, fence, clearance_m
             f"checked: clears the terrain by {result.min_clearance_m:.1f} m (>= {clearance_m:g}), enters no zone,"
             " every turn and climb within the aircraft's limits"
         )
+    if result is not None and fallback_line(result):
+        click.echo(f"mavplan: warning: {fallback_line(result)}", err=True)
     _upload(items, connect, fence=zone_list if fence else [], verify=not no_verify, **options)
 
 

@@ -366,15 +366,19 @@ def bilinear(h, grid, x, y):
 
 
 @njit(cache=True, nogil=True)
-def climb_out_clearance(h, grid, hx, hy, hz, sx, sy, tx, ty, top_z, run):
+def climb_out_clearance(h, grid, hx, hy, hz, sx, sy, tx, ty, top_z, run, whole=False):
     """Lowest height above the terrain of the climb-out from home (``hx, hy`` on the ground ``hz``)
-    towards ``t`` through ``s`` at home, reaching ``top_z`` after ``run``; the first cell is not judged."""
+    towards ``t`` through ``s`` at home, reaching ``top_z`` after ``run``; the first cell is not judged.
+
+    It ends at ``t`` if that is nearer, unless ``whole``: before a loiter over home NAV_TAKEOFF
+    climbs on, past the first waypoint's position, until its altitude.
+    """
     cell = grid[2]
     if run <= cell:
         return 1e300
     dx, dy = tx - sx, ty - sy
     d = np.sqrt(dx * dx + dy * dy)
-    f = min(run / d, 1.0) if d > 0.0 else 0.0
+    f = (run / d if whole else min(run / d, 1.0)) if d > 0.0 else 0.0
     ex, ey = sx + dx * f, sy + dy * f
     step = cell / 4.0
     n = max(int(np.ceil(np.sqrt((ex - hx) ** 2 + (ey - hy) ** 2) / step)), 1)
@@ -394,7 +398,8 @@ def back_to_home_loiter(leg, m, k, grid, zones, home, pts, run, loiter_r, turn_r
     NAV_TAKEOFF holds its course until the altitude is reached, ``run`` out from home; only then
     does the aircraft turn back for the loiter. The turn-around is judged as both circles of the
     turn radius tangent to the course there (the autopilot may turn either way), and the way
-    back as a straight line to the circle, all with the full clearance.
+    back as straight lines to the circle from the course's end and from where either half
+    turn ends (two turn radii to its side), all with the full clearance.
     """
     hx, hy = home[0], home[1]
     dx, dy = pts[1, 0] - pts[0, 0], pts[1, 1] - pts[0, 1]
@@ -412,12 +417,14 @@ def back_to_home_loiter(leg, m, k, grid, zones, home, pts, run, loiter_r, turn_r
     for side in (-1.0, 1.0):
         under += _arc(leg, m, k, grid, zones, ex - side * uy * turn_r, ey + side * ux * turn_r, turn_r, 0.0,
                       2.0 * np.pi, z, z, clearance)  # fmt: skip
-    back = np.sqrt((ex - cx) ** 2 + (ey - cy) ** 2)
-    if back <= loiter_r:
-        return under
-    bx, by = cx + (ex - cx) * loiter_r / back, cy + (ey - cy) * loiter_r / back
-    under += _walk(leg, m, k, grid, ex, ey, z, bx, by, z, clearance, -1e301, 0.0)
-    leg[ZONE] += _zone_length(ex, ey, bx, by, back - loiter_r, zones)
+    for side in (0.0, -2.0, 2.0):  # from the course's end, and from the end of either half turn
+        sx, sy = ex - side * uy * turn_r, ey + side * ux * turn_r
+        back = np.sqrt((sx - cx) ** 2 + (sy - cy) ** 2)
+        if back <= loiter_r:
+            continue
+        bx, by = cx + (sx - cx) * loiter_r / back, cy + (sy - cy) * loiter_r / back
+        under += _walk(leg, m, k, grid, sx, sy, z, bx, by, z, clearance, -1e301, 0.0)
+        leg[ZONE] += _zone_length(sx, sy, bx, by, back - loiter_r, zones)
     return under
 
 
@@ -448,8 +455,9 @@ def evaluate_flight(
     if nl >= 1 and (kind[0] == TAKEOFF or kind[0] == START):
         takeoff_run = max(pts[0, 2] - home[2], 0.0) / climb_g[0]
         climb_out = climb_out_clearance(
-            h, grid, home[0], home[1], home[2], pts[0, 0], pts[0, 1], pts[1, 0], pts[1, 1], pts[0, 2], takeoff_run
-        )
+            h, grid, home[0], home[1], home[2], pts[0, 0], pts[0, 1], pts[1, 0], pts[1, 1], pts[0, 2], takeoff_run,
+            radius[0] > 0.0,
+        )  # fmt: skip
     # the first leg begins where the climb-out ends, unless a loiter over home climbs on first:
     # then it leaves the loiter and is flown whole
     lead = takeoff_run if radius[0] <= 0.0 else 0.0

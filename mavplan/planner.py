@@ -391,7 +391,7 @@ def plan_problem(
 
     terms = judge.terms(path_m[None]).row(0)
     lat, lon = problem.frame.to_geo(path_m[:, 0], path_m[:, 1])
-    if problem.takeoff_run_m > 0 and path_m[0, 2] <= problem.takeoff_alt_m:  # a climb-out (no loiter climb)
+    if problem.takeoff_run_m > 0:  # the climb-out (and the way back to a loiter over home) was judged on it
         course = launch_course_deg(lat, lon)
         notes.append(
             f"launch on course {course:03.0f} deg (the first leg's): NAV_TAKEOFF climbs out on the heading "
@@ -400,7 +400,7 @@ def plan_problem(
     way_home = None
     if s.end == "return":
         try:
-            way_home = plan_problem(return_problem(problem, path_m[-1, 2]), s.updated(end="loiter"))
+            way_home = plan_problem(return_problem(problem, path_m[-1, 2]), s.updated(end="loiter"), progress)
         except NoPathError as exc:
             raise NoPathError(f"no path home from the goal: {str(exc).removeprefix('no path: ')}") from None
         notes.append(

@@ -37,7 +37,7 @@ def _save(fig, path: Path, formats: Sequence[str], dpi: int = 110, outputs: Outp
         with OutputSet() as own:
             target = outputs if outputs is not None else own
             for ext in formats:
-                p = Path(path).with_suffix(f".{ext}")
+                p = Path(f"{path}.{ext}")  # (not with_suffix: a name with dots would lose its view's suffix)
                 target.add(p, lambda f, ext=ext: fig.savefig(f, dpi=dpi, format=ext))
                 out.append(p)
             own.commit()
@@ -84,7 +84,8 @@ def convergence_figure(records: Sequence, path: str | Path, title: str = "", out
         ax, grid[0], f"{title}: best cost against evaluations (band: best to worst run)" if title else "Convergence"
     )
     ax.legend(fontsize=8, loc="upper right")
-    _save(fig, Path(path), (Path(path).suffix.lstrip(".") or "png",), dpi=120, outputs=outputs)
+    p = Path(path)
+    _save(fig, p.with_suffix("") if p.suffix else p, (p.suffix.lstrip(".") or "png",), dpi=120, outputs=outputs)
 
 
 # ----------------------------------------------------------------------------- mission figures

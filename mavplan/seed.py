@@ -412,7 +412,9 @@ def _departure(problem: Problem, towards, way_back: float | None = None) -> np.n
     route_course = math.atan2(towards[1] - hy, towards[0] - hx)
     if way_back is None and (run <= t.cell_m or clear(route_course, zones=False)):
         return None
-    for k in range(1, 37):  # 5 degree steps either way, the nearest first
+    # 5 degree steps either way, the nearest first; for a loiter climb no more than a right angle
+    # off (its first leg leaves home on that course and turns onto the route at the departure point)
+    for k in range(1, 19 if way_back is not None else 37):
         for course in (route_course + math.radians(5 * k), route_course - math.radians(5 * k)):
             if clear(course):
                 return np.array([hx + math.cos(course) * reach, hy + math.sin(course) * reach])
@@ -600,7 +602,8 @@ def _longer_climb_out(problem: Problem, route, pts, need, s, corner_idx, climb, 
 
     lim, t = problem.limits, problem.terrain
     hx, hy = problem.start_m[:2]
-    first_m = float(s[corner_idx[1]])
+    # the climb-out ends before the first corner's turn begins (WP_RADIUS or the turn's own room)
+    first_m = float(s[corner_idx[1]]) - (max(lim.wp_radius_m, lim.turn_radius_m) + t.cell_m if len(route) > 2 else 0.0)
     z = takeoff_z
     for _ in range(30):  # each round raises the altitude to what the profile then needs
         run = (z - problem.home_alt_m) / lim.climb_gradient

@@ -166,6 +166,44 @@ def test_the_way_back_to_a_loiter_over_home_is_flown_at_the_takeoff_altitude(hil
         assert result.problems == ["leg 1 passes 30.0 m above terrain (needs 50 m)"], result.problems
 
 
+def _home_loiter_mission(frame, first_east_m: float) -> list:
+    wp = frame.to_geo(first_east_m, 0.0)
+    return [
+        MissionItem(0, 0, 16, lat_deg=HOME[0], lon_deg=HOME[1], alt_m=200.0, current=1),
+        MissionItem(1, 3, 22, param1=15, lat_deg=HOME[0], lon_deg=HOME[1], alt_m=150.0),
+        MissionItem(2, 3, 31, lat_deg=HOME[0], lon_deg=HOME[1], alt_m=300.0),
+        MissionItem(3, 3, 16, lat_deg=float(wp[0]), lon_deg=float(wp[1]), alt_m=300.0),
+        MissionItem(4, 3, 17, lat_deg=float(wp[0]), lon_deg=float(wp[1]), alt_m=300.0),
+    ]
+
+
+def test_the_way_back_after_either_half_turn_is_judged():
+    """After turning back at the climb-out's end the aircraft is two turn radii (98 m) to one
+    side: a 130 m ridge 75-110 m south of the course, clear of the climb-out and of both turn
+    circles, is 20 m under the way back from the right-hand turn (it passed, found by a review)."""
+    frame = LocalFrame(*HOME)
+    h = np.full((80, 80), 200.0)
+    c = -40 * 30.0 + (np.arange(80) + 0.5) * 30.0
+    h[np.ix_((-c > 75) & (-c < 110), (c > 100) & (c < 550))] += 130.0  # rows run north to south
+    t = TerrainGrid(h, -40 * 30.0, 40 * 30.0, 30.0, frame, np.ones_like(h, bool))
+    result = check_mission(_home_loiter_mission(frame, 1000.0), t, np.zeros((0, 3)), VehicleLimits(), 50.0)
+    assert result.problems == ["leg 1 passes 20.0 m above terrain (needs 50 m)"], result.problems
+
+
+@pytest.mark.parametrize("first_east_m", [100.0, 1500.0])
+def test_before_a_loiter_over_home_the_climb_out_runs_past_a_near_first_waypoint(first_east_m):
+    """NAV_TAKEOFF climbs on its course until its altitude (644 m out), wherever the first
+    waypoint is: a ridge 300 m out that the climb meets is found with the first waypoint 100 m
+    out too (that climb-out used to be cut at the waypoint and passed)."""
+    frame = LocalFrame(*HOME)
+    h = np.full((80, 80), 200.0)
+    c = -40 * 30.0 + (np.arange(80) + 0.5) * 30.0
+    h[:, (c > 280) & (c < 320)] += 90.0  # the climb is 70 m above home there
+    t = TerrainGrid(h, -40 * 30.0, 40 * 30.0, 30.0, frame, np.ones_like(h, bool))
+    result = check_mission(_home_loiter_mission(frame, first_east_m), t, np.zeros((0, 3)), VehicleLimits(), 50.0)
+    assert any(p.startswith("the climb-out from home meets terrain") for p in result.problems), result.problems
+
+
 @pytest.mark.parametrize("hill_m", [0.0, 100.0])
 def test_a_terrain_frame_mission_is_also_judged_as_flown_above_home(hill_m):
     """Without terrain data ArduPlane flies frame-10 altitudes above home: 60 m above a 100 m
