@@ -142,8 +142,9 @@ class Drawing:
             hx, hy, hz = check.home_m
             run = max(f[0, 2] - hz, 0.0) / check.limits.climb_gradient
             d = np.array([f[1, 0] - f[0, 0], f[1, 1] - f[0, 1]])
-            if run > 0 and np.hypot(*d) > 0:
-                e = np.array([hx, hy]) + d / np.hypot(*d) * min(run, np.hypot(*d))
+            if run > 0 and np.hypot(*d) > 0:  # (before a loiter over home it runs past the first waypoint)
+                reach = run if check.radii_m and check.radii_m[0] > 0 else min(run, np.hypot(*d))
+                e = np.array([hx, hy]) + d / np.hypot(*d) * reach
                 climb = np.array([[hx / 1000, hy / 1000, hz], [e[0] / 1000, e[1] / 1000, f[0, 2]]])
         names = list(zone_names) + [""] * len(zones_m)
         zones = [(x / 1000, y / 1000, d / 2000, names[k] or f"zone {k + 1}") for k, (x, y, d) in enumerate(zones_m)]
