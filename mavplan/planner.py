@@ -17,7 +17,7 @@
    (:func:`~mavplan.check.check_mission`) against the aircraft's own limits.
 
 With ``end = "return"`` the way home is planned the same way (:func:`return_problem`: from
-the goal's loiter, in the air, to a loiter over home at the start's altitude), and the
+the goal's loiter, in the air, to a loiter over home at the takeoff's altitude), and the
 mission turns back at the goal on a NAV_LOITER_TO_ALT circle; the whole is checked.
 
 It returns a :class:`Plan`; writing or uploading it is the caller's decision
@@ -270,12 +270,11 @@ def return_problem(problem: Problem, arrive_z: float) -> Problem:
 
     It starts in the air, at the arriving altitude or the goal loiter's if that is higher
     (home is taken there, so there is no climb-out; a climb it needs is made on the goal's
-    circle; ``check`` judges the turn at the goal at the lower of the two), and ends over home at the
-    start's altitude (the highest ground within 150 m of home plus the clearance), on the
-    same terrain, zones and aircraft.
+    circle; ``check`` judges the turn at the goal at the lower of the two), and ends in a
+    loiter over home at the takeoff's altitude (at least the highest ground within 150 m of
+    home plus the clearance, so the 60 m circle clears the ground), on the same terrain,
+    zones and aircraft.
     """
-    # over home at the takeoff's altitude: at least the highest ground within 150 m of home
-    # plus the clearance, so the 60 m circle there clears the ground
     z = max(float(problem.goal_loiter_alt_m), float(arrive_z))
     return dataclasses.replace(
         problem,
