@@ -377,14 +377,7 @@ def plan(
         click.echo(f"no --dem or --scenario: planning the built-in demo on {sc.name}", err=True)
     dem_paths, start_pt, goal_pt, zone_list = sc.dem_paths, sc.start, sc.goal, sc.zones
     limits = _limits(**_pop_vehicle(options))
-    if paper:
-        options["corridor"] = False
-        options["flyable"] = False
-        if options["clearance_m"] is None:
-            options["clearance_m"] = 0.0
-    if paper or no_seed:
-        options["seeded"] = False
-    settings = PlanSettings().updated(**sc.settings).updated(dem_crs=dem_crs, **options)
+    settings = PlanSettings.resolve(sc.settings, dict(options, dem_crs=dem_crs), paper=paper, no_seed=no_seed)
     bar = None if quiet else _optimise_progress()
 
     def progress(*state) -> None:  # a signal whose KeyboardInterrupt a library swallowed still stops the run

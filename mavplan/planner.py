@@ -55,6 +55,8 @@ DEFAULT_WAYPOINTS = 5
 PATIENCE = 5
 
 
+#: what the paper's model sets (:meth:`PlanSettings.paper`)
+_PAPER = ("corridor", "flyable", "seeded", "clearance_m")
 #: the command-line option of each setting whose name differs from its scenario key
 OPTIONS = {
     "clearance_m": "--clearance",
@@ -102,6 +104,27 @@ class PlanSettings:
     frame: str = "amsl"
     end: str = "loiter"
     dem_crs: str | None = None
+
+    @classmethod
+    def paper(cls, **changes) -> PlanSettings:
+        """The paper's exact model, unseeded: terrain compared at the Bresenham cell only
+        (eq. 10), no turn or climb terms, no clearance; ``changes`` on top."""
+        return cls(corridor=False, flyable=False, seeded=False, clearance_m=0.0).updated(**changes)
+
+    @classmethod
+    def resolve(cls, scenario: dict, options: dict, *, paper: bool = False, no_seed: bool = False) -> PlanSettings:
+        """The settings of a plan, the one rule of which input wins: the defaults, then the
+        scenario's ``[planner]`` table, then the options given (``None``: not given).
+
+        ``paper`` (``--paper``) takes the paper's model over both, but a clearance given as an
+        option is kept; ``no_seed`` (``--no-seed``) starts the swarm at random.
+        """
+        s = cls().updated(**scenario).updated(**options)
+        if paper:
+            s = cls.paper(**{f.name: getattr(s, f.name) for f in fields(s) if f.name not in _PAPER}).updated(
+                clearance_m=options.get("clearance_m")
+            )
+        return s.updated(seeded=False) if no_seed else s
 
     def updated(self, **changes) -> PlanSettings:
         """A copy with ``changes`` applied; ``None`` values are ignored, unknown keys refused."""

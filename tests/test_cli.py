@@ -415,3 +415,19 @@ def test_help_is_even():
         for param in command.params:
             if isinstance(param, __import__("click").Option):
                 assert param.help, f"{name} {param.opts[0]} has no help"
+
+
+def test_settings_resolve_in_one_rule():
+    """Defaults, then the scenario, then the options; --paper's model over both but for a
+    clearance given as an option; --no-seed only unseeds."""
+    from mavplan.planner import PlanSettings
+
+    sc = {"clearance_m": 80.0, "swarm_size": 40, "seed": 3}
+    s = PlanSettings.resolve(sc, {"swarm_size": 30, "seed": None})
+    assert (s.clearance_m, s.swarm_size, s.seed, s.seeded, s.corridor) == (80.0, 30, 3, True, True)
+    p = PlanSettings.resolve(sc, {"swarm_size": None}, paper=True)
+    assert (p.clearance_m, p.swarm_size, p.seed, p.seeded, p.corridor, p.flyable) == (0.0, 40, 3, False, False, False)
+    assert PlanSettings.resolve(sc, {"clearance_m": 20.0}, paper=True).clearance_m == 20.0
+    n = PlanSettings.resolve(sc, {}, no_seed=True)
+    assert (n.seeded, n.corridor, n.clearance_m) == (False, True, 80.0)
+    assert PlanSettings.paper() == PlanSettings.resolve({}, {}, paper=True)
