@@ -105,8 +105,8 @@ class MissionCheck:
     #: for a mission with above-terrain (frame 10/11) items: the check of the same mission flown
     #: with those altitudes above home, as ArduPlane does without terrain data
     fallback: MissionCheck | None = None
-    #: what was judged, for the figures: home (x, y, ground), the flown points ``(F, 4)``
-    #: (x, y, z_in, z_out) with their loiter radii, and the climb-out's gradient
+    #: what was judged, for the figures: home (x, y, ground) and the flown points ``(F, 4)``
+    #: (x, y, z_in, z_out) with their loiter radii
     home_m: np.ndarray | None = None
     flown_m: np.ndarray | None = None
     radii_m: list[float] = field(default_factory=list)
@@ -397,10 +397,10 @@ def rtl_advice(
 
         if limits.rtl_at_current_altitude:
             parts.append("RTL_ALTITUDE is -1 (the current altitude): set one that clears it")
-        elif not clears(min(limits.rtl_altitude_m + 3000.0, 32767.0)):  # (RTL_ALTITUDE's largest value)
+        elif not clears(top := min(limits.rtl_altitude_m + 3000.0, 32767.0)):  # (RTL_ALTITUDE's largest value)
             parts.append("no RTL_ALTITUDE up to 3000 m more clears it")
         else:
-            lo, hi = limits.rtl_altitude_m, min(limits.rtl_altitude_m + 3000.0, 32767.0)
+            lo, hi = limits.rtl_altitude_m, top
             while hi - lo > 1.0:  # the lowest whole metre that clears
                 mid = (lo + hi) / 2
                 lo, hi = (lo, mid) if clears(mid) else (mid, hi)

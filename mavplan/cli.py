@@ -180,6 +180,13 @@ _VEHICLE_OPTIONS = [
 ]
 
 
+def _dem_option(help_text: str, required: bool = False):
+    """``--dem`` (repeatable: tiles are mosaicked) as every command takes it."""
+    return click.option(
+        "--dem", "dems", multiple=True, required=required, type=click.Path(path_type=Path), help=help_text
+    )
+
+
 _format_option = click.option(
     "--format",
     "out_format",
@@ -221,13 +228,7 @@ def main(debug: bool) -> None:
 
 
 @main.command(short_help="Plan a terrain-safe mission from START to GOAL.")
-@click.option(
-    "--dem",
-    "dems",
-    multiple=True,
-    type=click.Path(path_type=Path),
-    help="DEM tile (GeoTIFF, SRTM .hgt, any raster with a CRS); repeat to mosaic tiles.",
-)
+@_dem_option("DEM tile (GeoTIFF, SRTM .hgt, any raster with a CRS); repeat to mosaic tiles.")
 @click.option("--dem-crs", help="CRS for DEM tiles that carry none, e.g. EPSG:4326.")
 @click.option(
     "--scenario",
@@ -589,13 +590,7 @@ def _upload(items, connect, *, fence=(), verify=True, quiet=False, **link_option
 @click.argument("mission", type=click.Path(path_type=Path))
 @_link_options
 @click.option("--no-verify", is_flag=True, default=False, help="Do not read the mission back to compare it.")
-@click.option(
-    "--dem",
-    "dems",
-    multiple=True,
-    type=click.Path(path_type=Path),
-    help="DEM tile(s) to check the mission against before it is sent (required unless --no-check).",
-)
+@_dem_option("DEM tile(s) to check the mission against before it is sent (required unless --no-check).")
 @click.option("--dem-crs", help="CRS for DEM tiles that carry none.")
 @click.option(
     "--zones",
@@ -655,14 +650,7 @@ def upload(mission, connect, no_verify, dems, dem_crs, zones, fence, clearance_m
 
 @main.command(short_help="Check any mission against terrain, zones and the aircraft.")
 @click.argument("mission", type=click.Path(path_type=Path))
-@click.option(
-    "--dem",
-    "dems",
-    multiple=True,
-    required=True,
-    type=click.Path(path_type=Path),
-    help="DEM tile(s) under the mission; repeat to mosaic.",
-)
+@_dem_option("DEM tile(s) under the mission; repeat to mosaic.", required=True)
 @click.option("--dem-crs", help="CRS for DEM tiles that carry none.")
 @click.option("--zones", type=click.Path(path_type=Path), help="GeoJSON danger zones the mission must avoid.")
 @click.option(
@@ -748,13 +736,7 @@ def download(connect, out, out_format, quiet, **link_options) -> None:
 @click.argument("target", type=click.Path(path_type=Path))
 @_format_option
 @click.option("--zones", type=click.Path(path_type=Path), help="GeoJSON danger zones to include (.plan fence, maps).")
-@click.option(
-    "--dem",
-    "dems",
-    multiple=True,
-    type=click.Path(path_type=Path),
-    help="DEM, for absolute altitudes of terrain-relative items in GeoJSON and KML.",
-)
+@_dem_option("DEM, for absolute altitudes of terrain-relative items in GeoJSON and KML.")
 @click.option("--dem-crs", help="CRS for DEM tiles that carry none.")
 def convert(source, target, out_format, zones, dems, dem_crs) -> None:
     """Convert a mission between QGC WPL 110 and .plan, or draw it as GeoJSON or KML."""
@@ -776,7 +758,7 @@ def convert(source, target, out_format, zones, dems, dem_crs) -> None:
 
 @main.command(short_help="Draw a mission over its terrain, failures in red.")
 @click.argument("mission", type=click.Path(path_type=Path))
-@click.option("--dem", "dems", multiple=True, required=True, type=click.Path(path_type=Path), help="DEM tile(s).")
+@_dem_option("DEM tile(s).", required=True)
 @click.option("--dem-crs", help="CRS for DEM tiles that carry none.")
 @click.option("--zones", type=click.Path(path_type=Path), help="GeoJSON danger zones.")
 @click.option("--clearance", "clearance_m", default=50.0, type=float, help="Clearance band, metres [default 50].")

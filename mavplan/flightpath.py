@@ -392,6 +392,16 @@ def climb_out_clearance(h, grid, hx, hy, hz, sx, sy, tx, ty, top_z, run, whole=F
 
 
 @njit(cache=True, nogil=True)
+def reset_leg(leg):
+    """A leg's row before anything is judged on it: nothing short, nothing low, nothing inside."""
+    for q in range(N_FIELDS):
+        leg[q] = 0.0
+    leg[SHORTFALL] = -1e300
+    leg[MIN_CLEARANCE] = 1e300
+    leg[SHORT_CLEARANCE] = 1e300
+
+
+@njit(cache=True, nogil=True)
 def back_to_home_loiter(leg, m, k, grid, zones, home, pts, run, loiter_r, turn_r, clearance):
     """Judge the way from the climb-out's end back to a loiter over home, at the takeoff altitude.
 
@@ -444,11 +454,7 @@ def evaluate_flight(
     f = pts.shape[0]
     nl = f - 1
     for j in range(nl):
-        for q in range(N_FIELDS):
-            legs[j, q] = 0.0
-        legs[j, SHORTFALL] = -1e300
-        legs[j, MIN_CLEARANCE] = 1e300
-        legs[j, SHORT_CLEARANCE] = 1e300
+        reset_leg(legs[j])
     radii = radius.copy()
     takeoff_run = 0.0
     climb_out = 1e300

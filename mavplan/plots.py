@@ -330,7 +330,6 @@ def profile(
     for k, (i0, i1) in enumerate(zip(edges[::2], edges[1::2])):
         ax.axvspan(dist[i0], dist[min(i1, len(dist) - 1)], color=ZONE_COLOUR, alpha=0.2, lw=0,
                    label="inside a danger zone" if k == 0 else None)  # fmt: skip
-    v = d.vertices
     for x, y, z, text in d.lows:  # where along the path: the nearest sample to the worst point
         i = int(np.argmin(np.hypot(pts[:, 0] / 1000 - x, pts[:, 1] / 1000 - y)))
         ax.plot(dist[i], z, "X", color=BAD_COLOUR, ms=10, mec="white", zorder=5)
@@ -348,7 +347,6 @@ def profile(
                  color="k" if d.ok else BAD_COLOUR)  # fmt: skip
     ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, borderaxespad=0)
     ax.grid(True, lw=0.3, alpha=0.5)
-    del v
     return _save(fig, path, formats, outputs=outputs)
 
 

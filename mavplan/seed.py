@@ -625,12 +625,12 @@ def _longer_climb_out(problem: Problem, route, pts, need, s, corner_idx, climb, 
 def _way_back_clear(problem: Problem, towards, z: float) -> bool:
     """Whether the climb-out to ``z`` (towards ``towards``) can turn and fly back clear to a loiter
     over home, judged by :func:`mavplan.flightpath.back_to_home_loiter`, ``check``'s own rule."""
-    from .flightpath import MIN_CLEARANCE, N_FIELDS, OFF_DEM, SHORT_CLEARANCE, SHORTFALL, ZONE, back_to_home_loiter
+    from .flightpath import N_FIELDS, OFF_DEM, SHORTFALL, ZONE, back_to_home_loiter, reset_leg
 
     t, lim = problem.terrain, problem.limits
     m, k = t.dual
     leg = np.zeros(N_FIELDS)
-    leg[SHORTFALL], leg[MIN_CLEARANCE], leg[SHORT_CLEARANCE] = -1e300, 1e300, 1e300
+    reset_leg(leg)
     home = np.array([*problem.start_m[:2], problem.home_alt_m], float)
     pts = np.array([[*problem.start_m[:2], z, z], [towards[0], towards[1], z, z]], float)
     run = max(z - problem.home_alt_m, 0.0) / lim.climb_gradient
