@@ -1,5 +1,5 @@
 """``python -m mavplan``: the same as the ``mavplan`` command."""
 
-from .cli import main
+from .cli import run
 
-main()
+run()

@@ -110,6 +110,8 @@ class MissionCheck:
     home_m: np.ndarray | None = None
     flown_m: np.ndarray | None = None
     radii_m: list[float] = field(default_factory=list)
+    #: above-home (frame 3/6) items below home: the lowest such altitude (m, negative) and its item
+    below_home: tuple[float, int] | None = None
 
     @property
     def ok(self) -> bool:
@@ -132,6 +134,38 @@ class MissionCheck:
     def tightest_turn(self) -> Leg | None:
         turns = [leg for leg in self.legs if leg.turn_needed_m > 0]
         return max(turns, key=lambda leg: leg.turn_needed_m / max(leg.turn_room_m, 1e-9), default=None)
+
+    def summary(self) -> dict:
+        """The verdict as plain data, ready for JSON (a value that is not finite is None)."""
+        turn, steep = self.tightest_turn, self.steepest
+        return json_ready(
+            {
+                "ok": self.ok,
+                "problems": list(self.problems),
+                "warnings": warning_lines(self),
+                "min_clearance_m": self.min_clearance_m,
+                "required_clearance_m": self.clearance_m,
+                "zone_incursion_m": self.zone_m,
+                "turn_radius_m": self.limits.turn_radius_m,
+                "climb_gradient": self.limits.climb_gradient,
+                "tightest_turn_m": None if turn is None else {"needed": turn.turn_needed_m, "room": turn.turn_room_m},
+                "steepest": None if steep is None else {"gradient": steep.gradient, "limit": steep.gradient_limit},
+            }
+        )
+
+
+def json_ready(value):
+    """``value`` with numpy scalars made Python ones and every float that is not finite made None
+    (JSON has no inf or NaN)."""
+    if isinstance(value, dict):
+        return {k: json_ready(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [json_ready(v) for v in value]
+    if isinstance(value, np.generic):
+        value = value.item()
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
 
 
 def check_mission(
@@ -248,6 +282,10 @@ def check_mission(
                 f"{name} is too short for the turns (and climb-out) at its ends: they need {need:.0f} m of its "
                 f"{leg.run_m:.0f} m"
             )
+    relative = [it for it in items[1:] if it.frame in _RELATIVE_FRAMES and it.command in _ALTITUDE_COMMANDS]
+    lowest = min(relative, key=lambda it: it.alt_m, default=None)
+    if lowest is not None and lowest.alt_m < 0:
+        result.below_home = (float(lowest.alt_m), lowest.seq)
     terrain_frames = (Frame.GLOBAL_TERRAIN_ALT, Frame.GLOBAL_TERRAIN_ALT_INT)  # (every reader sends 11 as 10)
     if any(it.frame in terrain_frames for it in items[1:]):
         # ArduPlane flies frame-10 altitudes only with TERRAIN_ENABLE and terrain data for the
@@ -409,6 +447,28 @@ def rtl_advice(
     if inside > 0:
         parts.append(f"it flies {inside:.0f} m inside danger zones, which no altitude clears")
     return "; ".join(parts) + " (--end return plans a way home)"
+
+
+_RELATIVE_FRAMES = (Frame.GLOBAL_RELATIVE_ALT, Frame.GLOBAL_RELATIVE_ALT_INT)
+#: commands whose altitude is where the aircraft flies (not RTL's, whose altitude is a parameter)
+_ALTITUDE_COMMANDS = frozenset({16, 17, 18, 19, 21, 22, 30, 31})
+
+
+def warning_lines(result: MissionCheck) -> list[str]:
+    """What a pilot must know about a mission that passes or fails alike: each a line, for every
+    command (``plan``, ``check``, ``upload``) to print."""
+    return [line for line in (fallback_line(result), below_home_line(result)) if line]
+
+
+def below_home_line(result: MissionCheck) -> str | None:
+    """Above-home altitudes below home, in one line (None: there are none)."""
+    if result.below_home is None:
+        return None
+    alt_m, seq = result.below_home
+    return (
+        f"above-home (frame 3) altitudes go down to {alt_m:.0f} m (item {seq}): ArduPlane measures them from "
+        "the home it sets where it arms, so armed anywhere but this mission's home every altitude moves with it"
+    )
 
 
 def fallback_line(result: MissionCheck) -> str | None:

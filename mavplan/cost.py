@@ -127,15 +127,19 @@ class PathCost:
         self.evaluations += len(paths_m)
         p, t = self.problem, self.problem.terrain
         # eq. 3's normalisations and the zones, the same for both models
-        shared = (self._zones, self._direct_m, self._zone_sum_m, p.z_min_m, p.z_max_m, self.penalty)
+        # (the kernel is compiled for exactly these types: a Python int would compile another version)
+        shared = (self._zones, self._direct_m, self._zone_sum_m, float(p.z_min_m), float(p.z_max_m), self.penalty)
+        clearance_m = float(p.clearance_m)
         if self.corridor:
             m, k = t.dual
             heights = np.ascontiguousarray(t.heights_m, dtype=np.float64)
             out = flight_terms(
-                paths_m, m, k, heights, t.grid, p.clearance_m, *shared, self._cfg, self.flyable, self._spare
+                paths_m, m, k, heights, t.grid, clearance_m, *shared, self._cfg, self.flyable, self._spare
             )
         else:
-            out = swarm_terms(paths_m, self._surface, t.x0_m, t.y0_m, t.cell_m, p.clearance_m, *shared)
+            out = swarm_terms(
+                paths_m, self._surface, float(t.x0_m), float(t.y0_m), float(t.cell_m), clearance_m, *shared
+            )
         return CostTerms(*(out[:, k] for k in range(6)))
 
     def flight_table(self, path_m: np.ndarray) -> np.ndarray:

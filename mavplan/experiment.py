@@ -34,6 +34,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .errors import InputError
+from .optimisers import ALGORITHMS
 from .planner import (
     DEFAULT_WAYPOINTS,
     PlanSettings,
@@ -45,7 +47,7 @@ from .planner import (
 )
 from .problem import Problem
 from .scenario import load_scenario
-from .solve import seed_population, solve
+from .solve import seed_population, solve, traced
 
 #: The paper's Table 2 (cost mean, standard deviation), for the results' README.
 PAPER_TABLE2 = {
@@ -65,9 +67,12 @@ class RunRecord:
     cost: float
     evaluations: int
     wall_s: float
+    #: the run as its objective saw it (:class:`~mavplan.solve.Trace`): evaluations spent, best
+    #: cost so far, and whether that best path was feasible, after each batch
     history_evaluations: np.ndarray
     history_cost: np.ndarray
-    #: no penalty term (collision, turn, climb) in the best path's cost
+    history_feasible: np.ndarray
+    #: the best path is feasible (:attr:`mavplan.cost.CostTerms.feasible`, as ``check`` judges)
     feasible: bool = True
 
 
@@ -88,6 +93,19 @@ class Summary:
 
 #: the suffix of a seeded algorithm's name
 SEEDED = "+seed"
+
+
+def parse_algorithms(text: str) -> list[str]:
+    """``"ga,pso,MPSO+seed"`` as the experiment's column names (lower case), refusing an unknown one."""
+    names = [a.strip().lower() for a in text.split(",") if a.strip()]
+    unknown = [a for a in names if a.removesuffix(SEEDED) not in ALGORITHMS]
+    if unknown or not names:
+        raise InputError(
+            f"unknown algorithm(s) {', '.join(unknown) or '(none given)'} in --algorithms; choose from "
+            f"{', '.join(ALGORITHMS)} (NAME{SEEDED} starts from the grid search's path)"
+        )
+    return names
+
 
 _PROBLEMS: dict[str, tuple[str, Problem, PlanSettings]] = {}
 
@@ -118,13 +136,12 @@ def _run(job: tuple[str, str, int, int, int]) -> RunRecord:
     if settings.seeded:
         problem, path, _, _ = seeded_start(problem, settings)
         init = seed_population(problem, path[1:-1], seed)
-    cost = objective_for(problem, settings)
-    r = solve(problem, cost, optimiser_for(settings, problem.dim, evaluations), seed, init)
+    judge = judge_for(problem, settings)
+    objective, trace = traced(problem, objective_for(problem, settings), judge)
+    r = solve(problem, objective, optimiser_for(settings, problem.dim, evaluations), seed, init)
     wall = time.perf_counter() - t0
-    feasible = bool(judge_for(problem, settings).terms(problem.decode(r.best_x[None])).feasible[0])
-    return RunRecord(
-        name, algorithm, seed, r.best_cost, r.evaluations, wall, r.history_evaluations, r.history, feasible
-    )
+    feasible = bool(judge.terms(problem.decode(r.best_x[None])).feasible[0])
+    return RunRecord(name, algorithm, seed, r.best_cost, r.evaluations, wall, *trace.arrays(), feasible)
 
 
 def run_experiment(

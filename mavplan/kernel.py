@@ -1,7 +1,10 @@
 """The compiled cost kernel: every cost term for a whole swarm in one pass.
 
-numba (``@njit(cache=True)``) compiles it the first time this module is imported and caches
-the machine code beside this file, so later processes load it in a fraction of a second.
+numba (``@njit(cache=True)``) compiles each function at its first call and caches the machine
+code beside this file, so later processes load only the functions they call (the paper's
+model is not loaded by a default plan). :class:`mavplan.cost.PathCost` passes every argument
+with one fixed type (float64 and float32 arrays, floats, bools), so each has one compiled
+version.
 
 Two models of collision (:mod:`mavplan.cost` has the definitions):
 
@@ -91,14 +94,7 @@ def _under_cells(surface, x0, y0, cell, clearance, ax, ay, az, bx, by, bz):
     return under, steps + 1
 
 
-# Explicit signatures: compiled (or loaded from numba's cache) when this module is imported,
-# not at the first evaluation inside a timed plan.
-@njit(
-    "float64[:, ::1](float64[:, :, ::1], float32[:, ::1], float64, float64, float64, float64, "
-    "float64[:, ::1], float64, float64, float64, float64, float64)",
-    cache=True,
-    nogil=True,
-)
+@njit(cache=True, nogil=True)
 def swarm_terms(paths, surface, x0, y0, cell, clearance, zones, direct_m, zone_sum_m, z_min, z_max, penalty):
     """The paper's cost terms ``(N, 6)`` of paths ``(N, M, 3)``: eq. 3's length, altitude,
     collision (eq. 10, the Bresenham cells) and danger (eq. 8); no turn or climb terms."""
@@ -128,11 +124,7 @@ def swarm_terms(paths, surface, x0, y0, cell, clearance, zones, direct_m, zone_s
     return out
 
 
-@njit(
-    "UniTuple(int64, 2)(float64[:, :, ::1], float32[:, ::1], float64, float64, float64, float64)",
-    cache=True,
-    nogil=True,
-)
+@njit(cache=True, nogil=True)
 def bare_walk(paths, surface, x0, y0, cell, clearance):
     """The floor every evaluation pays: walk each leg's Bresenham cells and compare the leg's
     altitude with the terrain, nothing else (no zones, no corridor, no clamping: legs must
@@ -236,12 +228,7 @@ def layout(path, cfg, pts, radius, kind):
     return mm + (0 if end == END_LOITER else 1)
 
 
-@njit(
-    "float64[:, ::1](float64[:, :, ::1], float32[:, ::1], boolean[:, ::1], float64[:, ::1], float64[::1], float64, "
-    "float64[:, ::1], float64, float64, float64, float64, float64, float64[::1], boolean, float64[::1])",
-    cache=True,
-    nogil=True,
-)
+@njit(cache=True, nogil=True)
 def flight_terms(
     paths, m, k, h, grid, clearance, zones, direct_m, zone_sum_m, z_min, z_max, penalty, cfg, flyable, spare
 ):

@@ -35,7 +35,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .check import MissionCheck, check_mission, rtl_advice
+from .check import MissionCheck, check_mission, json_ready, rtl_advice
 from .cost import PathCost
 from .errors import InputError, MavplanWarning
 from .fileio import shown
@@ -43,7 +43,7 @@ from .mission import END_ACTIONS, FRAMES, MissionItem, build_mission
 from .optimisers import ALGORITHMS, Optimiser, OptimiseResult, make_optimiser
 from .problem import GeoPoint, Problem, build_problem
 from .seed import NoPathError, Seed, find_seed, repair, seeded_problem
-from .solve import seed_population, solve
+from .solve import Trace, seed_population, solve, traced
 from .vehicle import VehicleLimits
 from .zones import DangerZone
 
@@ -201,6 +201,8 @@ class Plan:
     check: MissionCheck
     items: list[MissionItem]
     result: OptimiseResult
+    #: the last optimiser run as its objective saw it (the convergence figure draws it)
+    trace: Trace
     timings_s: dict[str, float] = field(default_factory=dict)
     #: the grid search's path (None: unseeded)
     seed: Seed | None = None
@@ -225,6 +227,38 @@ class Plan:
     @property
     def length_m(self) -> float:
         return float(np.linalg.norm(np.diff(self.path_m, axis=0), axis=1).sum())
+
+    def summary(self) -> dict:
+        """The plan as plain data, ready for JSON (a value that is not finite is None): costs,
+        the check, the search and the timings. ``mavplan plan`` prints its text from this, and
+        ``--json`` prints it as it is."""
+        c, r, s = self.check, self.result, self.settings
+        stopped = r.stopped
+        if stopped == "iterations" and s.evaluations is not None:  # the iterations came from the budget
+            stopped = "budget"
+        return json_ready(
+            {
+                "cost": dict(self.terms),
+                "model": "flight" if s.flyable else "paper",
+                "feasible": self.feasible,
+                "path_km": self.length_m / 1000,
+                "way_home_km": None if self.way_home is None else self.way_home.length_m / 1000,
+                "items": len(self.items),
+                "algorithm": s.algorithm,
+                "seed": s.seed,
+                "seeded": self.seed is not None,
+                "waypoints": self.problem.n_waypoints,
+                "swarm_size": s.swarm_size,
+                "budget": s.budget,
+                "runs": self.runs,
+                "evaluations": r.evaluations,
+                "iterations": r.iterations,
+                "stopped": stopped,
+                "check": c.summary(),
+                "notes": list(self.notes),
+                "timings_s": dict(self.timings_s),
+            }
+        )
 
 
 def plan_mission(
@@ -375,21 +409,14 @@ def plan_problem(
     if fallback is not None and not judge.terms(fallback[None]).feasible[0]:
         fallback = None
     optimiser = optimiser_for(s, problem.dim)
-    best = {"cost": float("inf"), "feasible": False, "done": 0}
 
-    def objective(u: np.ndarray) -> np.ndarray:
-        terms = cost.terms(problem.decode(u))
-        total = terms.total
-        i = int(np.argmin(total))
-        if total[i] < best["cost"]:
-            best["cost"], best["feasible"] = float(total[i]), bool(terms.feasible[i])
-        best["done"] += len(total)
+    def on_batch(done: int, best: float, feasible: bool) -> None:
         if progress is not None:
-            progress(best["done"], s.budget, best["cost"], best["feasible"])
-        return total
+            progress(done, s.budget, best, feasible)
 
     runs = 0
     while True:
+        objective, trace = traced(problem, cost, judge, on_batch)  # each run its own trace
         result = solve(problem, objective, optimiser, s.seed + runs, init)
         runs += 1
         path_m = problem.quantised(problem.decode(result.best_x[None])[0])
@@ -406,7 +433,6 @@ def plan_problem(
             break
         if s.end == "rtl" and _only_rtl_fails(problem, path_m, s):
             break  # RTL flies a straight line home at RTL_ALTITUDE: no other path moves it
-        best["done"] = 0
     t1 = time.perf_counter()
     if runs > 1:
         notes.append(f"{runs} optimiser runs (seeds {s.seed} to {s.seed + runs - 1})")
@@ -447,6 +473,7 @@ def plan_problem(
         check,
         items,
         result,
+        trace,
         {"optimise": t1 - t0, "mission": t2 - t1, "total": t2 - t0},
         seed,
         runs,

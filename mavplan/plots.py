@@ -9,10 +9,11 @@ from pathlib import Path
 
 import numpy as np
 
-from .cost import PENALTY
 from .fileio import OutputSet
 
 #: colours fixed per algorithm so figures of different terrains read alike
+#: a convergence plot's infeasible stretch: a slate grey, unlike any text's antialiased grey
+INFEASIBLE_COLOUR = "#7f8fa6"
 COLOURS = {"mpso": "tab:red", "apso": "tab:blue", "pso": "tab:green", "ga": "tab:orange", "de": "tab:purple"}
 
 
@@ -46,10 +47,8 @@ def _save(fig, path: Path, formats: Sequence[str], dpi: int = 110, outputs: Outp
     return out
 
 
-def _cost_axes(ax, x0: float, title: str) -> None:
-    """The axes of a convergence plot: log cost against evaluations, the penalty's line."""
-    ax.axhline(PENALTY, color="0.3", ls="--", lw=0.8)
-    ax.text(x0, PENALTY, "a penalty (infeasible) adds 3", va="bottom", ha="left", fontsize=8, color="0.3")
+def _cost_axes(ax, title: str) -> None:
+    """The axes of a convergence plot: log cost against evaluations."""
     ax.set_yscale("log")
     ax.set_xlabel("cost evaluations")
     ax.set_ylabel("best cost F (log scale)")
@@ -64,8 +63,20 @@ def best_so_far(history_evaluations: np.ndarray, history_cost: np.ndarray, grid:
     return np.where(idx >= 0, best[np.clip(idx, 0, None)], np.nan)
 
 
+def feasible_from(evaluations: np.ndarray, feasible: np.ndarray) -> float:
+    """The evaluations after which a run's best path stays feasible (inf: it never does)."""
+    feasible = np.asarray(feasible, bool)
+    if not len(feasible) or not feasible[-1]:
+        return np.inf
+    bad = np.flatnonzero(~feasible)
+    return float(evaluations[bad[-1] + 1] if len(bad) else evaluations[0])
+
+
 def convergence_figure(records: Sequence, path: str | Path, title: str = "", outputs: OutputSet | None = None) -> None:
-    """Best cost against evaluations: mean over the runs of each algorithm, band from best to worst run."""
+    """Best cost against evaluations: mean over the runs of each algorithm, band from best to
+    worst run. The mean is dotted until every run's best path is feasible (the one rule,
+    recorded per batch in each run's trace), solid after; an algorithm whose runs do not all
+    get there says so in the legend."""
     plt = _pyplot()
     top = max(int(r.history_evaluations[-1]) for r in records)
     grid = np.linspace(0, top, 300)
@@ -77,12 +88,21 @@ def convergence_figure(records: Sequence, path: str | Path, title: str = "", out
         # a seeded run in its algorithm's colour, dashed
         colour = COLOURS.get(algorithm.removesuffix("+seed"))
         style = "--" if algorithm.endswith("+seed") else "-"
+        all_feasible = max(feasible_from(r.history_evaluations, r.history_feasible) for r in runs)
+        mean = curves[:, ok].mean(axis=0)
+        after = grid[ok] >= all_feasible
         label = f"{algorithm} (mean of {len(runs)})"
-        ax.plot(grid[ok], curves[:, ok].mean(axis=0), style, color=colour, lw=1.8, label=label)
+        if not after.any():
+            label += ", not all feasible"
+        # the infeasible stretch joins the feasible one at its first point, so the line is unbroken
+        before = ~after | np.r_[after[1:] & ~after[:-1], False]
+        ax.plot(grid[ok][before], mean[before], ":", color=colour, lw=1.4)
+        ax.plot(grid[ok][after], mean[after], style, color=colour, lw=1.8, label=label)
+        if not after.any():
+            ax.plot([], [], ":", color=colour, lw=1.4, label=label)
         ax.fill_between(grid[ok], curves[:, ok].min(axis=0), curves[:, ok].max(axis=0), color=colour, alpha=0.15, lw=0)
-    _cost_axes(
-        ax, grid[0], f"{title}: best cost against evaluations (band: best to worst run)" if title else "Convergence"
-    )
+    ax.plot([], [], ":", color="0.4", lw=1.4, label="dotted: some run's best path infeasible")
+    _cost_axes(ax, f"{title}: best cost against evaluations (band: best to worst run)" if title else "Convergence")
     ax.legend(fontsize=8, loc="upper right")
     p = Path(path)
     _save(fig, p.with_suffix("") if p.suffix else p, (p.suffix.lstrip(".") or "png",), dpi=120, outputs=outputs)
@@ -410,18 +430,29 @@ def view_3d(
 
 
 def run_convergence(
-    history_evaluations: np.ndarray,
-    history_cost: np.ndarray,
+    trace,
     path: Path,
     formats=("png",),
     title: str = "",
     outputs: OutputSet | None = None,
 ) -> list[Path]:
-    """Best cost of one run against evaluations (the paper's Figure 5 for a single plan)."""
+    """Best cost of one run against evaluations (the paper's Figure 5 for a single plan), from
+    its :class:`~mavplan.solve.Trace`: slate grey where the best path so far is infeasible, red
+    where it is feasible."""
     plt = _pyplot()
+    evaluations, cost, feasible = trace.arrays()
     fig, ax = plt.subplots(figsize=(7, 4), layout="constrained")
-    ax.step(history_evaluations, np.minimum.accumulate(history_cost), where="post", color="tab:red", lw=1.8)
-    _cost_axes(ax, history_evaluations[0], title or "Convergence")
+    # the whole run in slate grey, then its feasible stretch over it in red (NaN leaves a gap in a step)
+    if not feasible.all():
+        ax.step(evaluations, cost, where="post", color=INFEASIBLE_COLOUR, lw=1.8, label="best path infeasible")
+    if feasible.any():
+        ax.step(evaluations, np.where(feasible, cost, np.nan), where="post", color="tab:red", lw=1.8,
+                label="best path feasible")  # fmt: skip
+    _cost_axes(ax, title or "Convergence")
+    if feasible.any():
+        first = evaluations[int(np.argmax(feasible))]
+        ax.axvline(first, color="tab:red", ls=":", lw=0.8)
+    ax.legend(fontsize=8, loc="upper right")
     return _save(fig, path, formats, outputs=outputs)
 
 
@@ -432,7 +463,7 @@ def mission_figures(
     clearance_m: float,
     out_dir: str | Path,
     name: str = "mission",
-    history=None,
+    trace=None,
     formats=("png",),
     outputs: OutputSet | None = None,
     zone_names: Sequence[str] = (),
@@ -452,7 +483,7 @@ def mission_figures(
             terrain, d, zones_m, clearance_m, out_dir / f"{name}_profile", formats, f"{name}: profile", out
         )
         files += view_3d(terrain, d, out_dir / f"{name}_3d", formats, f"{name}: 3D view", out)
-        if history is not None:
-            files += run_convergence(*history, out_dir / f"{name}_convergence", formats, f"{name}: convergence", out)
+        if trace is not None and trace.evaluations:
+            files += run_convergence(trace, out_dir / f"{name}_convergence", formats, f"{name}: convergence", out)
         own.commit()
     return files

@@ -8,7 +8,9 @@ Prints, measured in this run on this machine (medians; ratios against a baseline
 2. planning time at the defaults per shipped scenario and per hard route (missions/routes),
    one core, library (DEM read to checked mission items);
 3. `mavplan plan` per scenario: the library's plan time and the whole process (interpreter
-   start and imports included), JIT cache warm; and one cold run with an empty numba cache;
+   start and imports included), JIT cache warm, against two floors measured alongside (the
+   core stack's imports; the same plus numba calling one cached function); and one cold
+   run with an empty numba cache;
 4. peak RSS of a plan;
 5. a 4 x 4 mosaic (16 times the area) against the single tile, same start and goal;
 6. how the cost of one path grows with waypoints and path length in cells;
@@ -119,28 +121,45 @@ def run_plan(args: list[str], env: dict | None = None) -> tuple[float, float]:
     return float(re.search(r"plan time ([0-9.]+) s", out).group(1)), wall
 
 
+#: the floors under a `mavplan plan` process, each a process of its own: the core stack's imports
+#: (what the issue calls the import floor), and the same plus numba calling one cached function
+#: (what any numba kernel costs a process before it does any work)
+CORE = "import numpy, rasterio, pyproj, click, pymavlink"
+NUMBA_FLOOR = CORE + "; import nbfloor; nbfloor.one(1.0)"
+NBFLOOR = "from numba import njit\n\n\n@njit(cache=True)\ndef one(x):\n    return x + 1.0\n"
+
+
+def timed(code: str, env: dict | None = None) -> float:
+    t0 = time.perf_counter()
+    subprocess.run([sys.executable, "-c", code], check=True, env=env)
+    return time.perf_counter() - t0
+
+
 def plans(repeats: int) -> None:
     print(f"\n3. mavplan plan, default settings (median of {repeats}; cold = empty numba cache)")
-    print("   imports: a process that only imports the planner (Python, numpy, rasterio, pyproj, numba")
-    print("   and its cached kernel), measured alongside: the floor under every process")
+    print("   measured alongside, interleaved: core = a process importing numpy, rasterio, pyproj, click")
+    print("   and pymavlink; numba = the same plus numba calling one cached function (any numba kernel's floor)")
     print(
-        f"   {'scenario':10} {'plan s':>7} {'process s':>10} {'imports s':>10} {'process/imports':>16}"
-        f" {'cold plan s':>12} {'cold process s':>15}"
+        f"   {'scenario':10} {'plan s':>7} {'process s':>10} {'core s':>7} {'numba s':>8} {'process/core':>13}"
+        f" {'process/numba':>14} {'cold plan s':>12} {'cold process s':>15}"
     )
     with tempfile.TemporaryDirectory() as tmp:
+        (Path(tmp) / "nbfloor.py").write_text(NBFLOOR)
+        floor_env = {**os.environ, "PYTHONPATH": tmp}
+        timed(NUMBA_FLOOR, floor_env)  # compile and cache it once
         for path in SCENARIOS:
             args = ["--scenario", str(path), "--out", f"{tmp}/m.waypoints"]
             cold = run_plan(args, env={**os.environ, "NUMBA_CACHE_DIR": f"{tmp}/cache-{path.stem}"})
-            warm, imports = [], []
-            for _ in range(repeats):  # interleaved, so that both see the same machine
+            warm, core, numba = [], [], []
+            for _ in range(repeats):  # interleaved, so that all three see the same machine
                 warm.append(run_plan(args))
-                t0 = time.perf_counter()
-                subprocess.run([sys.executable, "-c", "import mavplan.planner, mavplan.cli"], check=True)
-                imports.append(time.perf_counter() - t0)
-            process, floor = statistics.median(w[1] for w in warm), statistics.median(imports)
+                core.append(timed(CORE))
+                numba.append(timed(NUMBA_FLOOR, floor_env))
+            process = statistics.median(w[1] for w in warm)
+            core_s, numba_s = statistics.median(core), statistics.median(numba)
             print(
-                f"   {path.stem:10} {statistics.median(w[0] for w in warm):7.2f} {process:10.2f} {floor:10.2f}"
-                f" {process / floor:16.2f} {cold[0]:12.2f} {cold[1]:15.2f}"
+                f"   {path.stem:10} {statistics.median(w[0] for w in warm):7.2f} {process:10.2f} {core_s:7.2f}"
+                f" {numba_s:8.2f} {process / core_s:13.2f} {process / numba_s:14.2f} {cold[0]:12.2f} {cold[1]:15.2f}"
             )
     print("\n4. peak RSS of a whole `mavplan plan` process (warm cache)")
     code = (

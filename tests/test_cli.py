@@ -6,6 +6,7 @@ import json
 import os
 import subprocess
 import sys
+import textwrap
 from pathlib import Path
 
 import numpy as np
@@ -14,10 +15,11 @@ import rasterio
 from click.testing import CliRunner
 
 from mavplan.cli import main
+from mavplan.errors import InputError
 from mavplan.formats import read_wpl
 from mavplan.scenario import load_scenario
 
-from .conftest import MISSIONS, SCENARIOS, write_without_crs
+from .conftest import DEMS, MISSIONS, SCENARIOS, write_without_crs
 
 QUICK = ["--swarm-size", "20", "--iterations", "30", "--waypoints", "3"]
 
@@ -80,7 +82,9 @@ def test_frames_and_end_actions(tmp_path, dems):
     assert r.exit_code == 1 and "the RTL return" in r.output and not out.exists()
     for end, cmd in (("rtl", 20), ("land", 21)):
         out = tmp_path / f"{end}.waypoints"
-        assert run("plan", "--scenario", sc, "--out", out, "--end", end, "--force", *QUICK).exit_code == 0
+        # (no flyable landing exists here: one second of further runs is as good as ten)
+        r = run("plan", "--scenario", sc, "--out", out, "--end", end, "--force", "--time-limit", 1, *QUICK)
+        assert r.exit_code == 0
         last = read_wpl(out)[-1]
         assert last.command == cmd
         if end == "land":
@@ -178,6 +182,10 @@ BAD = {
 }
 
 
+#: cases run as a process of their own: GDAL and PROJ print from C, which only a real process shows
+IN_A_PROCESS = {"truncated DEM", "garbage --dem-crs", "unreadable DEM"}
+
+
 @pytest.mark.parametrize("case", sorted(BAD))
 def test_bad_input_is_one_line_exit_2_and_no_file(case, tmp_path, dems):
     (tmp_path / "junk.tif").write_text("not a raster")
@@ -239,14 +247,19 @@ def test_bad_input_is_one_line_exit_2_and_no_file(case, tmp_path, dems):
     out = tmp_path / "m.waypoints"
     if "--out" not in args:
         args += ["--out", str(out)]
-    proc = subprocess.run(
-        [sys.executable, "-m", "mavplan", "plan", *args, *QUICK], capture_output=True, text=True, timeout=120
-    )
-    assert proc.returncode == 2, proc.stderr
-    lines = proc.stderr.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("mavplan: error:"), proc.stderr
+    if case in IN_A_PROCESS:  # where GDAL's own printing could add lines: the whole process, as a user runs it
+        proc = subprocess.run(
+            [sys.executable, "-m", "mavplan", "plan", *args, *QUICK], capture_output=True, text=True, timeout=120
+        )
+        code, stderr = proc.returncode, proc.stderr
+    else:  # in process: the same handling of errors, a second each faster
+        r = CliRunner().invoke(main, ["plan", *args, *QUICK])
+        code, stderr = r.exit_code, r.stderr
+    assert code == 2, stderr
+    lines = stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("mavplan: error:"), stderr
     assert message in lines[0]
-    assert "Traceback" not in proc.stderr
+    assert "Traceback" not in stderr
     assert not out.exists()
     assert not list(tmp_path.glob(".m.waypoints*"))
     assert Path("/dev/null").is_char_device()
@@ -317,7 +330,7 @@ def test_output_keeps_permissions_follows_symlinks(tmp_path):
 
 def test_warnings_for_land_and_an_unneeded_dem_crs(tmp_path, dems):
     out = tmp_path / "m.waypoints"
-    r = run("plan", "--scenario", MISSIONS / "daklak.toml", "--out", out, "--end", "land", *QUICK)
+    r = run("plan", "--scenario", MISSIONS / "daklak.toml", "--out", out, "--end", "land", "--time-limit", 1, *QUICK)
     # NAV_LAND right after the goal's waypoint is a vertical drop: the check refuses it
     assert r.exit_code == 1 and "mavplan: warning: --end land" in r.output and not out.exists()
     assert "the landing approach (leg" in r.output and "sinks at inf %" in r.output
@@ -431,3 +444,77 @@ def test_settings_resolve_in_one_rule():
     n = PlanSettings.resolve(sc, {}, no_seed=True)
     assert (n.seeded, n.corridor, n.clearance_m) == (False, True, 80.0)
     assert PlanSettings.paper() == PlanSettings.resolve({}, {}, paper=True)
+
+
+def test_choices_come_from_the_registries_and_ignore_case(tmp_path):
+    """Every algorithm, format, frame and end action the library registers is offered, in any case."""
+    from mavplan.experiment import parse_algorithms
+    from mavplan.formats import FORMATS
+    from mavplan.mission import END_ACTIONS, FRAMES
+    from mavplan.optimisers import ALGORITHMS
+
+    out = tmp_path / "m.plan"
+    r = run("plan", "--scenario", MISSIONS / "daklak.toml", "--out", out, "--algorithm", "MPSO", "--format", "PLAN",
+            "--frame", "Relative", "--end", "LOITER", *QUICK)  # fmt: skip
+    assert r.exit_code == 0, r.output
+    assert {it["frame"] for it in json.loads(out.read_text())["mission"]["items"][1:]} == {3}
+    for option, names in (("--algorithm", ALGORITHMS), ("--frame", FRAMES), ("--end", END_ACTIONS)):
+        r = CliRunner().invoke(main, ["plan", option, "nonesuch", "--out", str(tmp_path / "x.waypoints")])
+        assert r.exit_code == 2 and len(r.stderr.splitlines()) == 1, r.stderr
+        assert all(f"'{name}'" in r.stderr for name in names) and f"'{option}'" in r.stderr
+    r = CliRunner().invoke(main, ["convert", str(out), str(tmp_path / "x.txt"), "--format", "gpx"])
+    assert r.exit_code == 2 and all(f"'{name}'" in r.stderr for name in FORMATS), r.stderr
+    assert parse_algorithms("GA, mpso+SEED") == ["ga", "mpso+seed"]
+    with pytest.raises(InputError, match=r"unknown algorithm\(s\) sa in --algorithms; choose from mpso, apso"):
+        parse_algorithms("ga,sa")
+
+
+def test_altitudes_below_home_are_said(tmp_path):
+    """Dakrong descends from its ridge: above-home altitudes go far below zero, which a pilot must
+    be told (the mission moves with wherever the aircraft arms). The line names the lowest item,
+    read back from the file; the same mission in AMSL says nothing."""
+    rel, amsl = tmp_path / "rel.waypoints", tmp_path / "amsl.waypoints"
+    r = run("plan", "--scenario", MISSIONS / "dakrong.toml", "--out", rel, "--frame", "relative", "--quiet")
+    assert r.exit_code == 0, r.output
+    items = read_wpl(rel)
+    lowest = min((it for it in items[1:] if it.frame == 3 and it.command != 20), key=lambda it: it.alt_m)
+    assert lowest.alt_m < -1000
+    said = f"altitudes go down to {lowest.alt_m:.0f} m (item {lowest.seq})"
+    assert said in r.output
+    checked = run("check", rel, "--dem", DEMS / "ngoanmuc.tif")
+    assert checked.exit_code == 0 and f"warning: above-home (frame 3) {said}" in checked.output
+    r = run("plan", "--scenario", MISSIONS / "dakrong.toml", "--out", amsl, "--quiet")
+    assert r.exit_code == 0 and "above-home" not in r.output and "go down to" not in r.output
+
+
+COMMAND_IMPORTS = textwrap.dedent(
+    """
+    import sys
+    from mavplan.cli import main
+    try:
+        main(sys.argv[1:])
+    except SystemExit as exc:
+        code = exc.code
+    heavy = {"matplotlib", "pymavlink", "dask", "mavsdk"}
+    print(code, sorted(heavy & {m.split(".")[0] for m in sys.modules}))
+    """
+)
+
+
+def test_a_command_imports_only_what_it_uses(tmp_path):
+    """No figures, no link: ``plan`` and ``check`` load neither matplotlib nor pymavlink (their
+    imports are a fifth of a second of every run); ``plan --plot`` does load matplotlib."""
+
+    def imports(*args):
+        p = subprocess.run([sys.executable, "-c", COMMAND_IMPORTS, *map(str, args)], capture_output=True, text=True,
+                           timeout=120, cwd=tmp_path)  # fmt: skip
+        code, _, heavy = p.stdout.strip().splitlines()[-1].partition(" ")
+        return int(code), heavy
+
+    out = tmp_path / "m.waypoints"
+    assert imports("plan", "--scenario", MISSIONS / "daklak.toml", "--out", out, "--quiet") == (0, "[]")
+    assert imports("check", out, "--dem", DEMS / "daklak.tif") == (0, "[]")
+    assert imports("plan", "--scenario", MISSIONS / "daklak.toml", "--out", out, "--plot", tmp_path, "--quiet") == (
+        0,
+        "['matplotlib']",
+    )

@@ -444,14 +444,14 @@ def test_ctrl_c_on_an_experiment_stops_its_workers_quietly(tmp_path):
 
 def test_a_signal_a_library_swallowed_still_ends_the_run(tmp_path, dems, monkeypatch):
     """A KeyboardInterrupt raised inside a C callback (GDAL's logger) can be lost: the run must still stop."""
-    import mavplan.cli
+    import mavplan.cli.app
     import mavplan.planner
 
     real = mavplan.planner.plan_mission
 
     def plan_then_signal(*a, **k):
         result = real(*a, **k)
-        mavplan.cli._SIGNALLED.append(signal.SIGTERM)  # as if the handler ran and its exception vanished
+        mavplan.cli.app._SIGNALLED.append(signal.SIGTERM)  # as if the handler ran and its exception vanished
         return result
 
     monkeypatch.setattr(mavplan.planner, "plan_mission", plan_then_signal)
@@ -464,7 +464,7 @@ def test_a_signal_swallowed_during_the_optimisation_stops_it_at_once(tmp_path, d
     """A SIGTERM whose KeyboardInterrupt a library swallowed (numba compiling, GDAL's logger)
     used to leave a --quiet plan of 100 million evaluations running for hours: the planner's
     progress callback now looks at the signal flag after every batch."""
-    import mavplan.cli
+    import mavplan.cli.app
     import mavplan.cost
 
     real = mavplan.cost.PathCost.terms
@@ -473,7 +473,7 @@ def test_a_signal_swallowed_during_the_optimisation_stops_it_at_once(tmp_path, d
     def terms_then_signal(self, paths):
         calls.append(1)
         if len(calls) == 3:
-            mavplan.cli._SIGNALLED.append(signal.SIGTERM)  # as if the handler ran and its exception vanished
+            mavplan.cli.app._SIGNALLED.append(signal.SIGTERM)  # as if the handler ran and its exception vanished
         return real(self, paths)
 
     monkeypatch.setattr(mavplan.cost.PathCost, "terms", terms_then_signal)
@@ -651,3 +651,17 @@ def test_choices_are_case_insensitive(planned, tmp_path):
             "--out", tmp_path / "m.waypoints")  # fmt: skip
     assert r.exit_code == 0, r.output
     assert "mpso (" in r.stdout
+
+
+def test_a_reader_that_goes_away_ends_the_process_quietly(tmp_path):
+    """``mavplan check m.waypoints ... | head -0``: the console entry point's quick exit still
+    reports the broken pipe as exit 141 (as Unix tools do), with nothing on stderr."""
+    out = tmp_path / "m.waypoints"
+    assert cli("plan", "--dem", DEMS / "daklak.tif", *DAKLAK, *QUICK, "--out", out).exit_code == 0
+    p = subprocess.Popen([sys.executable, "-m", "mavplan", "check", str(out), *map(str, CHECKED)],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE)  # fmt: skip
+    p.stdout.close()  # before it has written a line
+    _, err = p.communicate(timeout=120)
+    assert p.returncode == 141 and err == b"", err
+    p = subprocess.run([sys.executable, "-m", "mavplan", "check", str(out), *map(str, CHECKED)], capture_output=True)
+    assert p.returncode == 0 and p.stdout.decode().splitlines()[-1].startswith("PASS")  # flushed before the exit

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 import xml.etree.ElementTree as ET
 
 import numpy as np
@@ -248,12 +249,12 @@ def test_json_summary(tmp_path, dems):
 def test_progress_bar_only_on_a_terminal(monkeypatch, capsys):
     import sys
 
-    from mavplan import cli
+    from mavplan.cli import plan as cli
 
     monkeypatch.setattr(sys.stderr, "isatty", lambda: False, raising=False)
-    assert cli._optimise_progress() is None
+    assert cli.optimise_progress() is None
     monkeypatch.setattr(sys.stderr, "isatty", lambda: True, raising=False)
-    bar = cli._optimise_progress()
+    bar = cli.optimise_progress()
     bar(9060, 9060, 0.41, True)
     err = capsys.readouterr().err
     assert "9060/9060 evaluations, best 0.4100, feasible yes" in err and "#" * 30 in err
@@ -299,3 +300,93 @@ def test_a_zone_off_the_dem_is_said_out_loud(tmp_path, dems):
                                   "--quiet"])  # fmt: skip
     assert r.exit_code == 0 and "danger zone Far at 10.000000,100.000000 lies off the DEM" in r.stderr, r.stderr
     assert "lat and lon swapped" in r.stderr
+
+
+def _pixels_near(png, rgb_wanted, tolerance=0.05) -> int:
+    import matplotlib.image
+
+    rgb = matplotlib.image.imread(png)[..., :3]
+    return int((np.abs(rgb - np.array(rgb_wanted)) < tolerance).all(axis=-1).sum())
+
+
+def _grey_pixels(png) -> int:  # the convergence plot's infeasible stretch (INFEASIBLE_COLOUR)
+    return _pixels_near(png, (0.498, 0.561, 0.651))
+
+
+def _feasible_pixels(png) -> int:  # its feasible stretch (matplotlib's tab:red)
+    return _pixels_near(png, (0.839, 0.153, 0.157))
+
+
+def test_the_convergence_trace_judges_feasibility_by_the_one_rule(dems, tmp_path):
+    """Each batch's flag says whether its best path so far passes ``check`` once written as a
+    mission (the one rule, judged here by check itself, not by the cost); an unseeded run starts
+    infeasible and becomes feasible, so both verdicts are asserted; its figure shows both, a
+    seeded plan's none of the grey."""
+    from mavplan.check import check_mission
+    from mavplan.planner import PlanSettings, judge_for, mission_for, objective_for, optimiser_for, read_problem
+    from mavplan.plots import run_convergence
+    from mavplan.solve import solve, traced
+
+    sc = load_scenario(MISSIONS / "daklak.toml")
+    settings = PlanSettings(swarm_size=30, iterations=25, waypoints=4, seeded=False)
+    problem = read_problem(sc.dem_paths, sc.start, sc.goal, sc.zones, settings)
+    cost, judge = objective_for(problem, settings), judge_for(problem, settings)
+    inner, trace = traced(problem, cost, judge)
+    bests = []
+
+    def objective(u):  # keep each batch's best path so far, to check it independently
+        total = inner(u)
+        i = int(np.argmin(total))
+        if not bests or total[i] < bests[-1][0]:
+            bests.append((float(total[i]), problem.decode(u[i : i + 1])[0]))
+        else:
+            bests.append(bests[-1])
+        return total
+
+    solve(problem, objective, optimiser_for(settings, problem.dim), 0)
+    assert [c for c, _ in bests] == trace.cost and len(trace.feasible) == 26
+    verdicts = {}
+    for (_, path), flag in zip(bests, trace.feasible):
+        key = path.tobytes()
+        if key not in verdicts:
+            items = mission_for(problem, path, settings.frame)
+            verdicts[key] = check_mission(items, problem.terrain, problem.zones_m, problem.limits, 50.0).ok
+        assert flag == verdicts[key]
+    assert not trace.feasible[0] and trace.feasible[-1]  # both verdicts occur
+    png = run_convergence(trace, tmp_path / "unseeded", title="unseeded")[0]
+    assert _grey_pixels(png) > 100 and _feasible_pixels(png) > 100
+
+    r = CliRunner().invoke(main, ["plan", "--scenario", MISSIONS / "daklak.toml", "--out", tmp_path / "s.waypoints",
+                                  "--plot", tmp_path / "figs", "--quiet"])  # fmt: skip
+    assert r.exit_code == 0, r.output
+    seeded = tmp_path / "figs" / "s_convergence.png"
+    assert _grey_pixels(seeded) < 20 and _feasible_pixels(seeded) > 100  # feasible from the first batch
+
+
+def test_the_text_summary_and_json_are_one_summary(tmp_path):
+    """What ``plan`` prints is :meth:`Plan.summary` as text; ``--json`` prints the same summary
+    (strict JSON: no NaN or Infinity anywhere)."""
+    from mavplan.cli.plan import summary_lines
+
+    sc = MISSIONS / "dakrong.toml"
+    text = CliRunner().invoke(main, ["plan", "--scenario", sc, "--out", tmp_path / "a.waypoints", "--quiet"])
+    js = CliRunner().invoke(main, ["plan", "--scenario", sc, "--out", tmp_path / "b.waypoints", "--json"])
+    assert text.exit_code == 0 and js.exit_code == 0
+    doc = json.loads(js.stdout, parse_constant=lambda c: pytest.fail(f"{c} in the JSON"))
+
+    def timeless(lines):
+        return [re.sub(r"plan time [0-9.]+ s", "plan time T s", line) for line in lines]
+
+    printed = text.stdout.splitlines()
+    assert timeless(printed[: len(summary_lines(doc))]) == timeless(summary_lines(doc))
+    assert doc["path_km"] == pytest.approx(float(re.search(r"path ([0-9.]+) km", text.stdout).group(1)), abs=0.006)
+    assert doc["check"]["warnings"] == [] and doc["stopped"] in ("stalled", "iterations", "converged")
+
+
+def test_a_check_with_nothing_flown_summarises_without_infinities():
+    from mavplan.check import MissionCheck
+    from mavplan.vehicle import VehicleLimits
+
+    s = MissionCheck([], 50.0, VehicleLimits()).summary()
+    assert s["min_clearance_m"] is None and s["steepest"] is None
+    json.dumps(s, allow_nan=False)

@@ -1,0 +1,140 @@
+"""Commands over mission files: ``check``, ``convert`` and ``plot``."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import click
+
+from ..errors import InputError
+from .app import main
+from .options import (
+    clearance_option,
+    dem_crs_option,
+    dem_option,
+    flight_line,
+    format_option,
+    pop_limits,
+    vehicle_options,
+    zones_note,
+)
+
+
+@main.command(short_help="Check any mission against terrain, zones and the aircraft.")
+@click.argument("mission", type=click.Path(path_type=Path))
+@dem_option("DEM tile(s) under the mission; repeat to mosaic.", required=True)
+@dem_crs_option
+@click.option("--zones", type=click.Path(path_type=Path), help="GeoJSON danger zones the mission must avoid.")
+@clearance_option()
+@vehicle_options
+def check(mission, dems, dem_crs, zones, clearance_m, **vehicle) -> None:
+    """Check any MISSION (QGC WPL 110 or .plan): terrain clearance, zones, turns, climbs. Exit 1 if it fails."""
+    from ..check import check_against_dem, rtl_advice, warning_lines
+    from ..errors import CheckFailed
+    from ..formats import read_mission
+    from ..zones import zones_to_local
+
+    items = read_mission(mission)
+    zone_list = zones_note(mission, zones)
+    result, terrain = check_against_dem(
+        items, list(dems), zones=zone_list, limits=pop_limits(vehicle), clearance_m=clearance_m, dem_crs=dem_crs
+    )
+    click.echo(
+        f"{'leg':>3} {'items':>7} {'length m':>9} {'gradient':>9} {'limit':>6} {'clearance m':>11}"
+        f" {'lowest at (lat, lon)':>24} {'zone m':>7} {'turn needs/room m':>18}"
+    )
+    for leg in result.legs:
+        lat, lon = terrain.frame.to_geo(*leg.lowest_at_m)
+        turn = f"{leg.turn_needed_m:.0f}/{max(leg.turn_room_m, 0):.0f}" if leg.turn_needed_m else "-"
+        flags = "".join(f" {flag}" for flag in leg.flags)
+        click.echo(
+            f"{leg.index:3d} {leg.start_seq:>3}-{leg.end_seq:<3} {leg.run_m:9.0f} {100 * leg.gradient:8.1f}%"
+            f" {100 * leg.gradient_limit:5.1f}% {leg.min_clearance_m:11.1f} {float(lat):11.6f},{float(lon):12.6f}"
+            f" {leg.zone_m:7.0f} {turn:>18}{flags}"
+        )
+    for note in result.notes:
+        click.echo(f"note: {note}")
+    click.echo(flight_line(result.summary()))
+    for line in warning_lines(result):
+        click.echo(f"warning: {line}")
+    if result.ok:
+        click.echo(
+            f"PASS: clears the terrain by {result.min_clearance_m:.1f} m (>= {clearance_m:g}), enters no zone,"
+            " every turn and climb is within the aircraft's limits"
+        )
+        return
+    for problem in result.problems:
+        click.echo(f"  - {problem}")
+    advice = rtl_advice(items, result, terrain, zones_to_local(zone_list, terrain.frame), clearance_m)
+    if advice:
+        click.echo(f"  {advice}")
+    click.echo(f"FAIL: {len(result.problems)} problem(s)")
+    raise CheckFailed(f"the mission fails the check ({len(result.problems)} problems)", result)
+
+
+@main.command(short_help="Convert a mission between WPL, .plan, GeoJSON and KML.")
+@click.argument("source", type=click.Path(path_type=Path))
+@click.argument("target", type=click.Path(path_type=Path))
+@format_option
+@click.option("--zones", type=click.Path(path_type=Path), help="GeoJSON danger zones to include (.plan fence, maps).")
+@dem_option("DEM, for absolute altitudes of terrain-relative items in GeoJSON and KML.")
+@dem_crs_option
+def convert(source, target, out_format, zones, dems, dem_crs) -> None:
+    """Convert a mission between QGC WPL 110 and .plan, or draw it as GeoJSON or KML."""
+    from ..fileio import check_writable
+    from ..formats import format_of, read_mission, write_mission
+    from ..zones import read_zones_geojson
+
+    check_writable(target)
+    fmt = format_of(target, out_format)
+    items = read_mission(source)
+    terrain_amsl = None
+    if dems:
+        from ..check import terrain_lookup
+
+        terrain_amsl = terrain_lookup(items, list(dems), dem_crs=dem_crs)
+    write_mission(items, target, fmt, zones=read_zones_geojson(zones) if zones else [], terrain_amsl=terrain_amsl)
+    click.echo(f"wrote {target} ({fmt}, {len(items)} items)")
+
+
+@main.command(short_help="Draw a mission over its terrain, failures in red.")
+@click.argument("mission", type=click.Path(path_type=Path))
+@dem_option("DEM tile(s).", required=True)
+@dem_crs_option
+@click.option("--zones", type=click.Path(path_type=Path), help="GeoJSON danger zones.")
+@clearance_option("Clearance band, metres [default 50].")
+@click.option(
+    "--out-dir",
+    default="figures",
+    type=click.Path(path_type=Path),
+    help="Folder the figures are written into, made if missing [default figures].",
+)
+@click.option("--svg", is_flag=True, default=False, help="Also write SVG (slower) beside each PNG.")
+@vehicle_options
+def plot(mission, dems, dem_crs, zones, clearance_m, out_dir, svg, **vehicle) -> None:
+    """Draw a MISSION over its terrain as check judges it: plan view, elevation profile and 3D
+    view (PNG; --svg also SVG), what fails in red. Exit 1 if it fails the check (after drawing)."""
+    from ..check import check_against_dem
+    from ..errors import CheckFailed
+    from ..fileio import check_folder
+    from ..formats import read_mission
+    from ..plots import mission_figures
+    from ..zones import zones_to_local
+
+    check_folder(out_dir, "--out-dir folder")
+    items = read_mission(mission)
+    zone_list = zones_note(mission, zones)
+    result, terrain = check_against_dem(
+        items, list(dems), zones=zone_list, limits=pop_limits(vehicle), clearance_m=clearance_m, dem_crs=dem_crs
+    )
+    if not result.legs:
+        raise InputError("the mission has no leg to draw")
+    files = mission_figures(
+        terrain, result, zones_to_local(zone_list, terrain.frame), clearance_m, out_dir, Path(mission).stem,
+        formats=("png", "svg") if svg else ("png",), zone_names=[z.name for z in zone_list],
+    )  # fmt: skip
+    click.echo("wrote " + ", ".join(str(f) for f in files))
+    if not result.ok:
+        for problem in result.problems:
+            click.echo(f"  - {problem}")
+        raise CheckFailed(f"the mission fails the check ({len(result.problems)} problems, drawn in red)", result)

@@ -1,0 +1,172 @@
+"""Options more than one command takes, and the small helpers that turn them into library arguments.
+
+Choices come from the library's registries (:data:`~mavplan.optimisers.ALGORITHMS`,
+:data:`~mavplan.formats.FORMATS`, :data:`~mavplan.mission.FRAMES`,
+:data:`~mavplan.mission.END_ACTIONS`), so a new algorithm or format is offered without
+touching the command line. Every choice is case-insensitive.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import click
+
+from ..formats import FORMATS
+from ..mission import END_ACTIONS, FRAMES
+from ..optimisers import ALGORITHMS
+
+
+def choice(names) -> click.Choice:
+    """A case-insensitive choice of a registry's names."""
+    return click.Choice(list(names), case_sensitive=False)
+
+
+ALGORITHM_CHOICE = choice(ALGORITHMS)
+FRAME_CHOICE = choice(FRAMES)
+END_CHOICE = choice(END_ACTIONS)
+
+
+class _WaypointCount(click.ParamType):
+    """``--waypoints``: a whole number, or ``auto``."""
+
+    name = "N|auto"
+
+    def convert(self, value, param, ctx):
+        if isinstance(value, int) or value == "auto":
+            return value
+        text = str(value).strip().lower()
+        if text == "auto":
+            return "auto"
+        if text.isascii() and text.isdigit():
+            return int(text)
+        self.fail(f"{value!r} is not a whole number or 'auto'", param, ctx)
+
+
+WAYPOINTS = _WaypointCount()
+
+
+def dem_option(help_text: str, required: bool = False):
+    """``--dem`` (repeatable: tiles are mosaicked) as every command takes it."""
+    return click.option(
+        "--dem", "dems", multiple=True, required=required, type=click.Path(path_type=Path), help=help_text
+    )
+
+
+def dem_crs_option(f):
+    return click.option("--dem-crs", help="CRS for DEM tiles that carry none, e.g. EPSG:4326.")(f)
+
+
+format_option = click.option(
+    "--format",
+    "out_format",
+    type=choice(FORMATS),
+    help="Output format [default from the extension: .waypoints/.txt QGC WPL 110, .plan, .geojson, .kml].",
+)
+
+#: the aircraft's limits: the parameter file, then each one by itself (an option wins over the file)
+VEHICLE_NAMES = ("params_file", "airspeed_mps", "roll_limit_deg", "climb_max_mps", "sink_max_mps", "wp_radius_m",
+                 "wind_mps")  # fmt: skip
+
+_VEHICLE_OPTIONS = [
+    click.option(
+        "--params",
+        "params_file",
+        type=click.Path(path_type=Path),
+        help="ArduPilot parameter file (NAME VALUE per line) for the aircraft's limits.",
+    ),
+    click.option("--airspeed", "airspeed_mps", type=float, help="Cruise airspeed, m/s [AIRSPEED_CRUISE, 22]."),
+    click.option("--roll-limit", "roll_limit_deg", type=float, help="Bank limit, degrees [ROLL_LIMIT_DEG, 45]."),
+    click.option("--climb-max", "climb_max_mps", type=float, help="Climb rate, m/s [TECS_CLMB_MAX, 5]."),
+    click.option("--sink-max", "sink_max_mps", type=float, help="Sink rate, m/s [TECS_SINK_MAX, 5]."),
+    click.option("--wp-radius", "wp_radius_m", type=float, help="Waypoint radius, m [WP_RADIUS, 90]."),
+    click.option("--wind", "wind_mps", type=float, help="Wind margin added to the airspeed for turns, m/s [0]."),
+]
+
+
+def vehicle_options(f):
+    for option in reversed(_VEHICLE_OPTIONS):
+        f = option(f)
+    return f
+
+
+def pop_limits(options: dict):
+    """Take the vehicle options out of ``options``: the :class:`~mavplan.vehicle.VehicleLimits` they give."""
+    from ..vehicle import limits_from_params, read_params
+
+    given = {name: options.pop(name) for name in VEHICLE_NAMES}
+    params_file = given.pop("params_file")
+    return limits_from_params(read_params(params_file) if params_file else None, **given)
+
+
+def clearance_option(help_text: str = "Required height above terrain, metres [default 50]."):
+    return click.option("--clearance", "clearance_m", default=50.0, type=float, help=help_text)
+
+
+_LINK_OPTIONS = [
+    click.option(
+        "--connect",
+        required=True,
+        metavar="CONNECT",
+        help="pymavlink connection: udpout:HOST:PORT, udpin:0.0.0.0:PORT, tcp:HOST:PORT, /dev/ttyACM0.",
+    ),
+    click.option("--baud", default=115200, help="Serial baud rate [default 115200]."),
+    click.option(
+        "--heartbeat-timeout",
+        "heartbeat_timeout_s",
+        default=10.0,
+        help="Seconds to wait for the vehicle's HEARTBEAT [default 10].",
+    ),
+    click.option("--target-system", type=int, help="Vehicle system id, 1-255 [default from its heartbeat]."),
+    click.option("--target-component", type=int, help="Vehicle component id, 1-255 [default from its heartbeat]."),
+    click.option(
+        "--timeout",
+        "deadline_s",
+        type=float,
+        help="Seconds each transfer (upload, download, read-back) may take in all [default 30 + 2 per item].",
+    ),
+    click.option("--quiet", is_flag=True, default=False, help="No progress line on stderr."),
+]
+
+
+def link_options(f):
+    for option in reversed(_LINK_OPTIONS):
+        f = option(f)
+    return f
+
+
+def item_progress(label: str, quiet: bool = False):
+    """An items-done/total line on stderr, redrawn in place on a terminal (none if ``quiet``)."""
+    tty = sys.stderr.isatty() and not quiet
+
+    def show(done: int, total: int) -> None:
+        if tty:
+            click.echo(f"\r{label} {done}/{total}", err=True, nl=done == total)
+
+    return show
+
+
+def zones_note(mission, zones) -> list:
+    """The zones a mission is judged against (``--zones``, else its own .plan geofence), saying which."""
+    from ..formats import mission_zones
+
+    zone_list, zones_from = mission_zones(mission, zones)
+    if zones is None and zone_list:
+        click.echo(f"note: judged against the {len(zone_list)} exclusion circles of {zones_from}", err=True)
+    return zone_list
+
+
+def flight_line(check: dict) -> str:
+    """The aircraft's turn radius and climb gradient against the tightest turn and steepest leg."""
+    parts = []
+    if check["tightest_turn_m"] is not None:
+        turn = check["tightest_turn_m"]
+        parts.append(f"tightest turn needs {turn['needed']:.0f} m of {max(turn['room'] or 0, 0):.0f} m")
+    if check["steepest"] is not None:
+        steep = check["steepest"]
+        gradient = f"{100 * steep['gradient']:+.1f} %" if steep["gradient"] is not None else "vertical"
+        parts.append(f"steepest leg {gradient} (limit {100 * steep['limit']:.1f} %)")
+    return f"aircraft: R {check['turn_radius_m']:.0f} m, climb {100 * check['climb_gradient']:.1f} %; " + "; ".join(
+        parts
+    )

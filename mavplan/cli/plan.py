@@ -1,0 +1,297 @@
+"""``mavplan plan``: plan a mission, write it (and figures), and optionally upload it."""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from pathlib import Path
+
+import click
+
+from ..errors import InfeasiblePlanError, InputError
+from .app import interrupted, main
+from .options import (
+    ALGORITHM_CHOICE,
+    END_CHOICE,
+    FRAME_CHOICE,
+    WAYPOINTS,
+    dem_crs_option,
+    dem_option,
+    flight_line,
+    format_option,
+    pop_limits,
+    vehicle_options,
+)
+from .vehicle import send_mission
+
+
+@main.command(short_help="Plan a terrain-safe mission from START to GOAL.")
+@dem_option("DEM tile (GeoTIFF, SRTM .hgt, any raster with a CRS); repeat to mosaic tiles.")
+@dem_crs_option
+@click.option(
+    "--scenario",
+    type=click.Path(path_type=Path),
+    help="TOML scenario with DEM, start, goal, zones and settings; options override it.",
+)
+@click.option("--start", help="Start as LAT,LON or LAT,LON,ALT (ALT metres AMSL).")
+@click.option("--goal", help="Goal as LAT,LON or LAT,LON,ALT.")
+@click.option(
+    "--zones", type=click.Path(path_type=Path), help="GeoJSON FeatureCollection of Points with radius_m or diameter_m."
+)
+@click.option(
+    "--out",
+    "out",
+    required=True,
+    type=click.Path(path_type=Path),
+    help="Mission file to write: .waypoints/.txt (QGC WPL 110), .plan, .geojson or .kml (or --format).",
+)
+@click.option(
+    "--clearance",
+    "clearance_m",
+    type=float,
+    help="Minimum height above terrain, metres [default 50; 0 is the paper's model].",
+)
+@click.option(
+    "--margin", "margin_m", type=float, help="Search area around start, goal and zones, metres [default 1500]."
+)
+@click.option(
+    "--waypoints",
+    type=WAYPOINTS,
+    help="Intermediate waypoints to optimise: a number, or auto (the route's own count; 5 unseeded) [default auto].",
+)
+@click.option(
+    "--algorithm",
+    type=ALGORITHM_CHOICE,
+    help="mpso: the paper's PSO with adaptive mutation; apso: time-varying coefficients;"
+    " pso: standard; ga: real-coded GA; de: scipy's differential evolution [default mpso].",
+)
+@click.option("--swarm-size", type=int, help="Particles, or GA/DE population [default 60].")
+@click.option("--iterations", type=int, help="Iterations at most [default 150].")
+@click.option(
+    "--evaluations",
+    type=int,
+    help="Budget of cost evaluations, the same for every algorithm [default swarm x (iterations + 1)].",
+)
+@click.option("--w", type=float, help="Inertia weight w of eq. 12 [default 0.7298].")
+@click.option("--a1", type=float, help="Personal influence a1 of eq. 12 [default 1.49618].")
+@click.option("--a2", type=float, help="Social influence a2 of eq. 12 [default 1.49618].")
+@click.option("--seed", type=int, help="Random seed; the same seed gives the same mission [default 0].")
+@click.option(
+    "--frame",
+    type=FRAME_CHOICE,
+    help="Altitude frame of the items: amsl (0), relative to home (3), terrain (10) [default amsl].",
+)
+@click.option(
+    "--end",
+    type=END_CHOICE,
+    help="At the goal: loiter there, RTL (its straight line home), land, or return: fly a planned way home"
+    " and loiter over home [default loiter].",
+)
+@click.option(
+    "--paper",
+    is_flag=True,
+    default=False,
+    help="The paper's exact model, unseeded: no clearance, terrain compared at the Bresenham cell only.",
+)
+@click.option(
+    "--no-seed",
+    "no_seed",
+    is_flag=True,
+    default=False,
+    help="Start the swarm at random (the paper's algorithm) instead of from the grid search's safe path.",
+)
+@click.option(
+    "--time-limit",
+    "time_limit_s",
+    type=float,
+    help="Seconds of planning within which further runs are made while the best path is infeasible [default 10].",
+)
+@click.option(
+    "--force", is_flag=True, default=False, help="Write the mission even if it hits terrain or enters a danger zone."
+)
+@click.option(
+    "--upload",
+    "upload_to",
+    metavar="CONNECT",
+    help="Then upload the mission to this MAVLink connection (e.g. udpout:127.0.0.1:14550) and verify it.",
+)
+@click.option("--fence", is_flag=True, default=False, help="With --upload: also upload the zones as exclusion fences.")
+@click.option("--baud", default=115200, help="With --upload to a serial port [default 115200].")
+@vehicle_options
+@format_option
+@click.option(
+    "--plot",
+    "plot_dir",
+    type=click.Path(path_type=Path),
+    help="Also draw the plan view, profile, 3D view and convergence into this folder.",
+)
+@click.option("--quiet", is_flag=True, default=False, help="No progress bar on stderr.")
+@click.option(
+    "--json",
+    "as_json",
+    is_flag=True,
+    default=False,
+    help="Print a machine-readable summary (costs, checks, timings, outputs) on stdout instead of text.",
+)
+def plan(
+    dems,
+    dem_crs,
+    scenario,
+    start,
+    goal,
+    zones,
+    out,
+    paper,
+    no_seed,
+    force,
+    upload_to,
+    fence,
+    baud,
+    out_format,
+    plot_dir,
+    quiet,
+    as_json,
+    **options,
+) -> None:
+    """Optimise a path from START to GOAL and write it as a mission file."""
+    from ..fileio import OutputSet, check_folder, check_writable
+    from ..formats import format_of, mission_text
+    from ..planner import PlanSettings, plan_mission
+    from ..scenario import plan_inputs
+
+    t0 = time.perf_counter()
+    # everything that can be refused is refused before the work
+    check_writable(out)
+    fmt = format_of(out, out_format)
+    if plot_dir is not None:
+        check_folder(plot_dir, "--plot folder")
+    if upload_to:
+        from ..link import LinkError, parse_connection  # (pymavlink's import costs 0.1 s a plan)
+
+        parse_connection(upload_to)
+        if force:
+            raise InputError("--force writes an unsafe mission to a file only; it is never uploaded (drop --upload)")
+    sc, demo = plan_inputs(scenario, dems=dems, start=start, goal=goal, zones=zones)
+    if demo:
+        click.echo(f"no --dem or --scenario: planning the built-in demo on {sc.name}", err=True)
+    limits = pop_limits(options)
+    settings = PlanSettings.resolve(sc.settings, dict(options, dem_crs=dem_crs), paper=paper, no_seed=no_seed)
+    bar = None if quiet else optimise_progress()
+
+    def progress(*state) -> None:  # a signal whose KeyboardInterrupt a library swallowed still stops the run
+        if interrupted():
+            raise KeyboardInterrupt
+        if bar is not None:
+            bar(*state)
+
+    result = plan_mission(sc.dem_paths, sc.start, sc.goal, sc.zones, settings, limits, progress=progress)
+    summary = result.summary()
+    say = (lambda *a, **k: None) if as_json else click.echo
+    for line in summary_lines(summary):
+        say(line)
+    outputs: list[str] = []
+    if not result.feasible:
+        reasons = "; ".join(result.check.problems) or "it hits terrain"
+        if not force:
+            if as_json:
+                click.echo(json.dumps(dict(summary, written=False, outputs=outputs), indent=2))
+            raise InfeasiblePlanError(
+                f"no safe path found ({reasons}); nothing written (use --force to write it anyway)"
+            )
+        click.echo(f"mavplan: warning: writing an UNSAFE mission because of --force: {reasons}", err=True)
+    terrain = result.problem.terrain
+    link_error = None
+    # one commit point: the mission and the figures appear together after all of them are
+    # written (and after an upload), or none of them does
+    with OutputSet() as staged:
+        text = mission_text(
+            result.items,
+            fmt,
+            name=Path(out).stem,
+            zones=result.problem.zones,
+            terrain_amsl=terrain.amsl_at,
+            cruise_speed_mps=limits.airspeed_mps,
+        )
+        staged.add_text(out, text)
+        outputs.append(str(out))
+        figures = []
+        if plot_dir is not None:
+            from ..plots import mission_figures
+
+            figures = mission_figures(
+                terrain,
+                result.check,
+                result.problem.zones_m,
+                result.problem.clearance_m,
+                plot_dir,
+                Path(out).stem,
+                trace=result.trace,
+                outputs=staged,
+                zone_names=[z.name for z in result.problem.zones],
+            )
+            outputs += [str(f) for f in figures]
+        if upload_to:
+            try:
+                send_mission(result.items, upload_to, fence=result.problem.zones if fence else (), baud=baud,
+                             quiet=quiet)  # fmt: skip
+            except LinkError as exc:  # the mission is good: write it, then report the link's failure
+                link_error = exc
+        if interrupted():
+            raise KeyboardInterrupt  # never commit after a signal, even one a library swallowed
+        staged.commit()
+    say(f"wrote {out} ({fmt}, {len(result.items)} items) in {time.perf_counter() - t0:.2f} s")
+    if figures:
+        say("wrote " + ", ".join(str(f) for f in figures))
+    if as_json:
+        click.echo(json.dumps(dict(summary, written=True, outputs=outputs), indent=2))
+    if link_error is not None:
+        raise link_error
+
+
+def summary_lines(s: dict) -> list[str]:
+    """The text of :meth:`~mavplan.planner.Plan.summary`, as ``mavplan plan`` prints it."""
+    t, c = s["cost"], s["check"]
+    flight = f" + turn {t['turn']:.4f} + climb {t['climb']:.4f}" if s["model"] == "flight" else " (paper's model)"
+    lowest = "none" if c["min_clearance_m"] is None else f"{c['min_clearance_m']:.1f} m"
+    start = "from the grid search's path" if s["seeded"] else "unseeded"
+    stopped = s["stopped"]
+    if stopped == "budget":
+        stopped = f"the budget of {s['budget']} evaluations (whole swarms of {s['swarm_size']})"
+    lines = [
+        f"cost {t['total']:.4f} = length {t['length']:.4f} + altitude {t['altitude']:.4f}"
+        f" + collision {t['collision']:.4f} + danger {t['danger']:.4f}{flight}",
+        f"feasible: {'yes' if s['feasible'] else 'NO'}; path {s['path_km']:.2f} km; min clearance {lowest}"
+        f" (required {c['required_clearance_m']:g} m); zone incursion {c['zone_incursion_m']:.0f} m",
+        flight_line(c),
+        f"{s['algorithm']} ({start}, {s['waypoints']} waypoints): {s['iterations']} iterations,"
+        f" {s['evaluations']} evaluations, stopped on {stopped}; seed {s['seed']}; plan time"
+        f" {s['timings_s']['total']:.2f} s",
+    ]
+    lines += [f"note: {note}" for note in s["notes"]]
+    lines += [f"warning: {line}" for line in c["warnings"]]
+    return lines
+
+
+def optimise_progress():
+    """A one-line progress bar on stderr while optimising, or None when stderr is not a terminal."""
+    if not sys.stderr.isatty():
+        return None
+    state = {"last": 0.0}
+
+    def show(done: int, total: int, best: float, best_feasible: bool) -> None:
+        now = time.monotonic()
+        if now - state["last"] < 0.1 and done < total:
+            return
+        state["last"] = now
+        width = 30
+        filled = int(width * min(done / max(total, 1), 1.0))
+        feasible = "yes" if best_feasible else "not yet"
+        click.echo(
+            f"\r[{'#' * filled}{'.' * (width - filled)}] {done}/{total} evaluations, best {best:.4f},"
+            f" feasible {feasible}",
+            err=True,
+            nl=done >= total,
+        )
+
+    return show

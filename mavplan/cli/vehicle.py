@@ -1,0 +1,135 @@
+"""Commands that talk to a vehicle: ``upload`` (checked first) and ``download``."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import click
+
+from ..errors import InputError
+from .app import main
+from .options import (
+    clearance_option,
+    dem_crs_option,
+    dem_option,
+    format_option,
+    item_progress,
+    link_options,
+    pop_limits,
+    vehicle_options,
+    zones_note,
+)
+
+
+def _retries(stats) -> str:
+    return f"{stats.resent} resends, {stats.restarts} restarts"
+
+
+def send_mission(items, connect, *, fence=(), verify=True, quiet=False, **link_options) -> None:
+    """Upload ``items`` (and ``fence`` zones as exclusion circles) and read them back, printing
+    what happened. The mission is validated before any connection is made."""
+    from ..link import MissionLink, MissionMismatch, upload_mission
+    from ..mission import fence_items, validate_items
+
+    fence = fence_items(fence)
+    validate_items(items, "the mission to upload")
+    with MissionLink(connect, progress=item_progress("items", quiet), **link_options) as link:
+        click.echo(f"vehicle {link.target_system}:{link.target_component} on {connect}")
+        try:
+            report = upload_mission(link, items, fence=fence, verify=verify)
+        except MissionMismatch as exc:
+            for line in exc.differences:
+                click.echo(f"  {line}", err=True)
+            raise
+    m = report.mission
+    click.echo(f"uploaded {len(items)} items in {m.elapsed_s:.2f} s ({_retries(m)})")
+    if report.fence:
+        click.echo(
+            f"uploaded {len(fence)} fence circles in {report.fence.elapsed_s:.2f} s ({report.fence.resent} resends)"
+        )
+    if report.verify:
+        click.echo(
+            f"verified: the vehicle holds exactly this mission{' and fence' if fence else ''}"
+            f" (read back in {report.verify.elapsed_s:.2f} s, {_retries(report.verify)})"
+        )
+
+
+@main.command(short_help="Check a mission, upload it to a vehicle and verify it.")
+@click.argument("mission", type=click.Path(path_type=Path))
+@link_options
+@click.option("--no-verify", is_flag=True, default=False, help="Do not read the mission back to compare it.")
+@dem_option("DEM tile(s) to check the mission against before it is sent (required unless --no-check).")
+@dem_crs_option
+@click.option(
+    "--zones",
+    type=click.Path(path_type=Path),
+    help="GeoJSON danger zones: checked against, and with --fence uploaded as exclusion circles.",
+)
+@click.option("--fence", is_flag=True, default=False, help="Also upload the --zones as exclusion circle fences.")
+@clearance_option()
+@vehicle_options
+@click.option("--no-check", is_flag=True, default=False, help="Send the mission without checking it first.")
+@click.option("--force", is_flag=True, default=False, help="Send a mission that fails the check all the same.")
+def upload(mission, connect, no_verify, dems, dem_crs, zones, fence, clearance_m, no_check, force, **options) -> None:
+    """Check a MISSION (QGC WPL 110 or .plan) against the terrain, upload it to a vehicle and
+    verify it by reading it back."""
+    from ..check import check_before_upload, warning_lines
+    from ..errors import CheckFailed
+    from ..formats import read_mission
+    from ..link import check_link_settings
+
+    limits = pop_limits(options)
+    items = read_mission(mission)
+    check_link_settings(connect, **{k: v for k, v in options.items() if k != "quiet"})
+    if no_check and (dems or force):
+        raise InputError("--no-check sends the mission unchecked: drop --dem and --force, or --no-check")
+    zone_list = zones_note(mission, zones)
+    if fence and not zone_list:
+        raise InputError("--fence needs --zones (the danger zones to upload), or a .plan with a geofence")
+    try:
+        result = check_before_upload(
+            items, list(dems), zones=zone_list, limits=limits, clearance_m=clearance_m, dem_crs=dem_crs,
+            skip=no_check, force=force,
+        )  # fmt: skip
+    except CheckFailed as exc:
+        for problem in exc.result.problems:
+            click.echo(f"  - {problem}", err=True)
+        raise
+    if result is None:
+        click.echo("mavplan: warning: --no-check: the mission is sent without a check against the terrain", err=True)
+    elif not result.ok:
+        for problem in result.problems:
+            click.echo(f"  - {problem}", err=True)
+        click.echo(f"mavplan: warning: --force: uploading a mission that fails the check ({len(result.problems)} "
+                   "problems)", err=True)  # fmt: skip
+    else:
+        click.echo(
+            f"checked: clears the terrain by {result.min_clearance_m:.1f} m (>= {clearance_m:g}), enters no zone,"
+            " every turn and climb within the aircraft's limits"
+        )
+    for line in warning_lines(result) if result is not None else ():
+        click.echo(f"mavplan: warning: {line}", err=True)
+    send_mission(items, connect, fence=zone_list if fence else [], verify=not no_verify, **options)
+
+
+@main.command(short_help="Read the mission on board a vehicle into a file.")
+@link_options
+@click.option(
+    "--out",
+    required=True,
+    type=click.Path(path_type=Path),
+    help="File to write: QGC WPL 110, or .plan, .geojson, .kml by extension or --format.",
+)
+@format_option
+def download(connect, out, out_format, quiet, **link_options) -> None:
+    """Read the mission on board a vehicle into a mission file."""
+    from ..fileio import check_writable
+    from ..formats import format_of, write_mission
+    from ..link import MissionLink
+
+    check_writable(out)
+    format_of(out, out_format)
+    with MissionLink(connect, progress=item_progress("items", quiet), **link_options) as link:
+        items, stats = link.download()
+    write_mission(items, out, out_format)
+    click.echo(f"downloaded {len(items)} items in {stats.elapsed_s:.2f} s ({_retries(stats)}); wrote {out}")
