@@ -122,10 +122,10 @@ def run_plan(args: list[str], env: dict | None = None) -> tuple[float, float]:
 
 
 #: the floors under a `mavplan plan` process, each a process of its own: the core stack's imports
-#: (what the issue calls the import floor), and the same plus numba calling one cached function
-#: (what any numba kernel costs a process before it does any work)
+#: (the import floor), and the same plus numba calling one cached function, ending as `mavplan`
+#: does without the interpreter's teardown (what any numba kernel costs a process before work)
 CORE = "import numpy, rasterio, pyproj, click, pymavlink"
-NUMBA_FLOOR = CORE + "; import nbfloor; nbfloor.one(1.0)"
+NUMBA_FLOOR = CORE + "; import nbfloor, os; nbfloor.one(1.0); os._exit(0)"
 NBFLOOR = "from numba import njit\n\n\n@njit(cache=True)\ndef one(x):\n    return x + 1.0\n"
 
 
