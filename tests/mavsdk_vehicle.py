@@ -1,6 +1,6 @@
 """A MAVLink autopilot for tests: MAVSDK's C++ MissionRawServer (vehicle side of the mission protocol).
 
-    python tests/mavsdk_vehicle.py PORT
+    python tests/mavsdk_vehicle.py PORT [TIMEOUT_S]
 
 Listens on udpin://127.0.0.1:PORT, prints ``ready`` and then one JSON line per mission it
 receives: ``{"result": ..., "items": [[seq, frame, command, current, autocontinue, p1, p2,
@@ -23,11 +23,12 @@ TIMEOUT_S = 1.5
 
 def main() -> None:
     port = int(sys.argv[1])
+    timeout_s = float(sys.argv[2]) if len(sys.argv) > 2 else TIMEOUT_S
     mavsdk = Mavsdk(Configuration.create_with_component_type(ComponentType.AUTOPILOT))
-    # MAVSDK's mission timeout defaults to 0.5 s; give it the MAVLink protocol's 1.5 s, as an
-    # autopilot has (the C API has the setter, the Python wrapper does not expose it).
+    # MAVSDK's mission timeout defaults to 0.5 s; by default give it the MAVLink protocol's
+    # 1.5 s, as an autopilot has (the C API has the setter, the Python wrapper does not expose it).
     mavsdk._lib.mavsdk_set_timeout_s.argtypes = [ctypes.c_void_p, ctypes.c_double]
-    mavsdk._lib.mavsdk_set_timeout_s(mavsdk._handle, TIMEOUT_S)
+    mavsdk._lib.mavsdk_set_timeout_s(mavsdk._handle, timeout_s)
     result = mavsdk.add_any_connection(f"udpin://127.0.0.1:{port}")
     server = MissionRawServer(mavsdk.server_component())
 

@@ -5,7 +5,9 @@ Everything listens on 127.0.0.1 only, and every loop is bounded in time.
 
 from __future__ import annotations
 
+import heapq
 import json
+import os
 import queue
 import random
 import select
@@ -16,7 +18,9 @@ import threading
 import time
 from pathlib import Path
 
-from mavplan.link import mavlink  # the MAVLink 2 dialect; importing mavplan.link selects MAVLink 2
+from mavplan.link import mavlink  # the MAVLink 2 dialect
+
+os.environ["MAVLINK20"] = "1"  # the scripted peers' pymavlink connections speak MAVLink 2, as ours do
 from mavplan.mission import MissionItem
 
 HERE = Path(__file__).resolve().parent
@@ -31,10 +35,10 @@ def free_udp_port() -> int:
 class Vehicle:
     """MAVSDK's MissionRawServer as an autopilot on ``udpin://127.0.0.1:port``, in its own process."""
 
-    def __init__(self, port: int | None = None):
+    def __init__(self, port: int | None = None, timeout_s: float = 1.5):
         self.port = port or free_udp_port()
         self.proc = subprocess.Popen(
-            [sys.executable, str(HERE / "mavsdk_vehicle.py"), str(self.port)],
+            [sys.executable, str(HERE / "mavsdk_vehicle.py"), str(self.port), str(timeout_s)],
             stdin=subprocess.PIPE,
             stdout=subprocess.PIPE,
             stderr=subprocess.DEVNULL,
@@ -93,9 +97,17 @@ class Relay:
         nack_component: int | None = None,
         only_heartbeats_up: bool = False,
         legacy_requests: bool = False,
+        duplicate: float = 0.0,
+        delay_s: float = 0.0,
+        jitter_s: float = 0.0,
+        garbage: float = 0.0,
         max_s: float = 120.0,
     ):
         self.vehicle = ("127.0.0.1", vehicle_port)
+        # the radio's other faults, each way: duplicated, delayed (and reordered) and garbled datagrams
+        self.duplicate, self.delay_s, self.jitter_s, self.garbage = duplicate, delay_s, jitter_s, garbage
+        self.pending: list = []  # (due, order, socket, data, address) of delayed datagrams
+        self.order = 0
         self.loss, self.rng = loss, random.Random(seed)
         self.nack, self.only_heartbeats_up, self.legacy = nack, only_heartbeats_up, legacy_requests
         self.nack_on, self.nack_component = nack_on, nack_component
@@ -128,9 +140,25 @@ class Relay:
         self.passed[way] += 1
         return False
 
+    def _pass(self, sock, data: bytes, address) -> None:
+        """Send ``data`` on with the radio's faults: perhaps garbage first, twice, later."""
+        for _ in range(2 if self.rng.random() < self.duplicate else 1):
+            if self.rng.random() < self.garbage:
+                sock.sendto(bytes(self.rng.randrange(256) for _ in range(self.rng.randrange(1, 40))), address)
+            delay = self.delay_s + self.rng.random() * self.jitter_s
+            if delay <= 0:
+                sock.sendto(data, address)
+            else:
+                self.order += 1
+                heapq.heappush(self.pending, (time.monotonic() + delay, self.order, sock, data, address))
+
     def _loop(self) -> None:
         while not self.stop.is_set() and time.monotonic() < self.deadline:
-            ready, _, _ = select.select([self.front, self.back], [], [], 0.05)
+            while self.pending and self.pending[0][0] <= time.monotonic():
+                _, _, sock, data, address = heapq.heappop(self.pending)
+                sock.sendto(data, address)
+            wait = min(0.05, max(0.0, self.pending[0][0] - time.monotonic())) if self.pending else 0.05
+            ready, _, _ = select.select([self.front, self.back], [], [], wait)
             for sock in ready:
                 data, addr = sock.recvfrom(65535)
                 if sock is self.front:
@@ -149,12 +177,12 @@ class Relay:
                         if self.nack_component is None:
                             continue  # answered instead of the vehicle; a NACK to another GCS passes on
                     if not self._lost("up"):
-                        self.back.sendto(data, self.vehicle)
+                        self._pass(self.back, data, self.vehicle)
                 elif self.client is not None:
                     if self.legacy:
                         data = b"".join(self._legacy(m) for m in self._messages(self.down_parser, data)) or data
                     if not self._lost("down"):
-                        self.front.sendto(data, self.client)
+                        self._pass(self.front, data, self.client)
 
     def _legacy(self, m) -> bytes:
         if m.get_type() == "MISSION_REQUEST_INT":
