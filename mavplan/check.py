@@ -35,7 +35,7 @@ import numpy as np
 from . import flightpath as fp
 from .fileio import shown
 from .flight import FlownPoint, resolve_mission
-from .mission import Frame, MissionItem
+from .mission import Command, Frame, MissionItem
 from .terrain import TerrainGrid
 from .vehicle import VehicleLimits
 
@@ -451,7 +451,10 @@ def rtl_advice(
 
 _RELATIVE_FRAMES = (Frame.GLOBAL_RELATIVE_ALT, Frame.GLOBAL_RELATIVE_ALT_INT)
 #: commands whose altitude is where the aircraft flies (not RTL's, whose altitude is a parameter)
-_ALTITUDE_COMMANDS = frozenset({16, 17, 18, 19, 21, 22, 30, 31})
+_ALTITUDE_COMMANDS = frozenset(
+    {Command.NAV_WAYPOINT, Command.NAV_LOITER_UNLIM, Command.NAV_LOITER_TURNS, Command.NAV_LOITER_TIME,
+     Command.NAV_LAND, Command.NAV_TAKEOFF, Command.NAV_CONTINUE_AND_CHANGE_ALT, Command.NAV_LOITER_TO_ALT}
+)  # fmt: skip
 
 
 def warning_lines(result: MissionCheck) -> list[str]:

@@ -94,12 +94,11 @@ def convergence_figure(records: Sequence, path: str | Path, title: str = "", out
         label = f"{algorithm} (mean of {len(runs)})"
         if not after.any():
             label += ", not all feasible"
-        # the infeasible stretch joins the feasible one at its first point, so the line is unbroken
-        before = ~after | np.r_[after[1:] & ~after[:-1], False]
-        ax.plot(grid[ok][before], mean[before], ":", color=colour, lw=1.4)
-        ax.plot(grid[ok][after], mean[after], style, color=colour, lw=1.8, label=label)
-        if not after.any():
-            ax.plot([], [], ":", color=colour, lw=1.4, label=label)
+        # the infeasible stretch runs on to the feasible one's first point, so the line is unbroken
+        before = ~after | np.r_[False, after[1:] & ~after[:-1]]
+        ax.plot(grid[ok][before], mean[before], ":", color=colour, lw=1.4, label=None if after.any() else label)
+        if after.any():
+            ax.plot(grid[ok][after], mean[after], style, color=colour, lw=1.8, label=label)
         ax.fill_between(grid[ok], curves[:, ok].min(axis=0), curves[:, ok].max(axis=0), color=colour, alpha=0.15, lw=0)
     ax.plot([], [], ":", color="0.4", lw=1.4, label="dotted: some run's best path infeasible")
     _cost_axes(ax, f"{title}: best cost against evaluations (band: best to worst run)" if title else "Convergence")
