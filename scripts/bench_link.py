@@ -39,12 +39,15 @@ def main() -> None:
     ap.add_argument("--code", type=Path, help="measure the mavplan package in this folder")
     args = ap.parse_args()
     sys.path.insert(0, str(ROOT))
-    if args.code:
+    from tests.peers import Relay, Vehicle  # (this checkout's peers, whichever mavplan is measured)
+
+    if args.code:  # forget this checkout's mavplan, and measure the other one
+        for name in [m for m in sys.modules if m == "mavplan" or m.startswith("mavplan.")]:
+            del sys.modules[name]
         sys.path.insert(0, str(args.code.resolve()))
     import mavplan
     from mavplan.link import MissionLink, upload_mission
     from mavplan.mission import MissionItem
-    from tests.peers import Relay, Vehicle
 
     items = [MissionItem(0, 0, 16, lat_deg=11.8, lon_deg=108.5, alt_m=1000.0)] + [
         MissionItem(i, 3, 16, lat_deg=11.8 + 0.001 * i, lon_deg=108.5 + 0.002 * i, alt_m=100.0 + i) for i in range(1, 9)

@@ -24,7 +24,11 @@ TIMEOUT_S = 1.5
 def main() -> None:
     port = int(sys.argv[1])
     timeout_s = float(sys.argv[2]) if len(sys.argv) > 2 else TIMEOUT_S
-    mavsdk = Mavsdk(Configuration.create_with_component_type(ComponentType.AUTOPILOT))
+    config = Configuration.create_with_component_type(ComponentType.AUTOPILOT)
+    # an autopilot sends its HEARTBEAT from power-on, not only once a ground station spoke
+    config._lib.mavsdk_configuration_set_always_send_heartbeats.argtypes = [ctypes.c_void_p, ctypes.c_int]
+    config._lib.mavsdk_configuration_set_always_send_heartbeats(config._handle, 1)
+    mavsdk = Mavsdk(config)
     # MAVSDK's mission timeout defaults to 0.5 s; by default give it the MAVLink protocol's
     # 1.5 s, as an autopilot has (the C API has the setter, the Python wrapper does not expose it).
     mavsdk._lib.mavsdk_set_timeout_s.argtypes = [ctypes.c_void_p, ctypes.c_double]

@@ -74,6 +74,39 @@ class Vehicle:
             self.proc.wait(timeout=5)
 
 
+class VehiclePool:
+    """Each :meth:`take` gives a vehicle started while the previous test ran.
+
+    It has been up for a while, as an autopilot is before a ground station connects: its
+    HEARTBEAT comes at a random point of its 1 s period, not a full second after start.
+    """
+
+    def __init__(self, **kwargs):
+        self.kwargs = kwargs
+        self._next = self._start()
+
+    def _start(self) -> tuple[threading.Thread, list]:
+        box: list = []
+        thread = threading.Thread(target=lambda: box.append(Vehicle(**self.kwargs)), daemon=True)
+        thread.start()
+        return thread, box
+
+    def _join(self) -> Vehicle:
+        thread, box = self._next
+        thread.join(timeout=30)
+        if not box:
+            raise RuntimeError("MAVSDK vehicle did not start")
+        return box[0]
+
+    def take(self) -> Vehicle:
+        vehicle = self._join()
+        self._next = self._start()
+        return vehicle
+
+    def close(self) -> None:
+        self._join().close()
+
+
 class Relay:
     """A UDP relay between a ground station and a vehicle that can lose or answer messages.
 

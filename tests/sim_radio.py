@@ -9,7 +9,11 @@ MissionRawServer behaves (measured in this repository against mavsdk 4.1): it re
 items in order and re-requests after its own timeout, at most 5 times, then abandons the
 transfer silently; it ignores a duplicate MISSION_COUNT or an item it does not want, answers
 every request for an item while a download runs, and ignores them once it has abandoned it.
-It can reboot mid-transfer (silent for a while, then idle, its uncommitted upload lost).
+While it serves a download it ignores another MISSION_REQUEST_LIST (its own timer resends the
+count); while it receives an upload it ignores a cancel, and answers a MISSION_REQUEST_LIST only
+once the upload has ended (its work queue).
+It answers a PING request, and can reboot mid-transfer (silent for a while, then idle, its
+uncommitted upload lost).
 """
 
 from __future__ import annotations
@@ -65,13 +69,14 @@ class SimVehicle:
         self.boots = 0
         self.counts_received = 0
         self.tries, self.last, self.down_s = 0, None, 2.0
+        self.queued = None  # a MISSION_REQUEST_LIST that came during an upload
 
     def due(self) -> float:
         reboot = self.reboot_at if self.reboot_at is not None else float("inf")
         return min(self.timer, reboot, self.down_until if self.down_until > 0 else float("inf"))
 
     def reboot(self, now: float, down_s: float) -> None:
-        self.state, self.timer, self.down_until = "idle", float("inf"), now + down_s
+        self.state, self.timer, self.down_until, self.queued = "idle", float("inf"), now + down_s, None
         self.boots += 1
 
     def tick(self, now: float) -> list:
@@ -86,8 +91,7 @@ class SimVehicle:
         if now < self.timer:
             return []
         if self.last is None or self.tries >= self.retries:  # MAVSDK gives up silently
-            self.state, self.timer = "idle", float("inf")
-            return []
+            return self._idle(now)
         self.tries += 1
         self.timer = now + self.timeout_s
         return [self.last]
@@ -101,6 +105,8 @@ class SimVehicle:
             return []  # rebooting
         kind, gcs = msg.get_type(), (msg.get_srcSystem(), msg.get_srcComponent())
         mtype = getattr(msg, "mission_type", 0)
+        if kind == "PING" and msg.target_system == 0:  # MAVSDK answers a PING request
+            return [mavlink.MAVLink_ping_message(msg.time_usec, msg.seq, *gcs)]
         if kind == "MISSION_COUNT":
             self.counts_received += 1
             if self.state == "receiving":
@@ -115,10 +121,15 @@ class SimVehicle:
                 return []  # not the one it wants
             self.got.append(msg)
             if len(self.got) == self.count:
-                self.held[mtype], self.state, self.timer = list(self.got), "idle", float("inf")
-                return [mavlink.MAVLink_mission_ack_message(*gcs, 0, mtype)]
+                self.held[mtype] = list(self.got)
+                return [mavlink.MAVLink_mission_ack_message(*gcs, 0, mtype), *self._idle(now)]
             return self._out(mavlink.MAVLink_mission_request_int_message(*gcs, len(self.got), mtype), now)
         if kind == "MISSION_REQUEST_LIST":
+            if self.state == "sending":
+                return []  # busy with the download it began
+            if self.state == "receiving":
+                self.queued = msg
+                return []
             items = self.held.get(mtype, [])
             self.state, self.mtype, self.sending = "sending", mtype, items
             return self._out(mavlink.MAVLink_mission_count_message(*gcs, len(items), mtype), now)
@@ -129,9 +140,15 @@ class SimVehicle:
                 self.timer, self.last = now + self.timeout_s * (self.retries + 1), None
                 return [mavlink.MAVLink_mission_item_int_message(*gcs, *[getattr(item, f) for f in _ITEM_FIELDS])]
             return []
-        if kind == "MISSION_ACK" and self.state in ("sending", "receiving"):
+        if kind == "MISSION_ACK" and self.state == "sending":
             self.state, self.timer = "idle", float("inf")
         return []
+
+    def _idle(self, now: float) -> list:
+        """The transfer under way ended: the next one queued, if any, begins."""
+        self.state, self.timer = "idle", float("inf")
+        queued, self.queued = self.queued, None
+        return self.handle(queued, now) if queued is not None else []
 
 
 _ITEM_FIELDS = ("seq", "frame", "command", "current", "autocontinue", "param1", "param2", "param3", "param4",
@@ -142,8 +159,10 @@ class SimRadio:
     """A transport to a :class:`SimVehicle` over two :class:`Channel`\\ s, in virtual time."""
 
     def __init__(self, vehicle: SimVehicle, up: Channel | None = None, down: Channel | None = None,
-                 seed: int = 0, heartbeat_s: float = 1.0):  # fmt: skip
+                 seed: int = 0, heartbeat_s: float = 1.0, drop_once: tuple[str, ...] = ()):  # fmt: skip
         self.vehicle, self.up, self.down = vehicle, up or Channel(), down or Channel()
+        #: message types whose first sending (either way) is lost
+        self.drop_once = set(drop_once)
         self.rng = random.Random(seed)
         self.clock = VirtualClock()
         self.source = GCS
@@ -174,14 +193,22 @@ class SimRadio:
             at = self.clock.t + ch.delay_s + self.rng.random() * ch.jitter_s
             heapq.heappush(self._events, (at, next(self._order), way, data))
 
+    def _dropped_once(self, message) -> bool:
+        if message.get_type() in self.drop_once:
+            self.drop_once.discard(message.get_type())
+            return True
+        return False
+
     def _vehicle_sends(self, msgs) -> None:
         for m in msgs:
-            self._transmit("down", m.pack(self._veh_enc))
+            if not self._dropped_once(m):
+                self._transmit("down", m.pack(self._veh_enc))
 
     # the transport
     def send(self, message) -> None:
         self.sent_types.append(message.get_type())
-        self._transmit("up", message.pack(self._gcs_enc))
+        if not self._dropped_once(message):
+            self._transmit("up", message.pack(self._gcs_enc))
 
     def recv(self, timeout_s: float):
         end = self.clock.t + max(timeout_s, 0.0)

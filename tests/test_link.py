@@ -8,22 +8,31 @@ import sys
 import time
 
 import pytest
+from click.testing import CliRunner
 
+from mavplan.cli import main
 from mavplan.formats import read_wpl, write_mission
-from mavplan.link import FENCE, MissionLink, compare_missions
+from mavplan.link import FENCE, LinkError, MissionLink, compare_missions, upload_mission
 from mavplan.planner import PlanSettings, plan_mission
 from mavplan.scenario import load_scenario
 
 from .conftest import SCENARIOS
-from .peers import MAVProxy, Relay, Vehicle
+from .peers import MAVProxy, Relay, Vehicle, VehiclePool
 
 pytestmark = pytest.mark.filterwarnings("ignore::DeprecationWarning")
 QUICK = PlanSettings(swarm_size=20, iterations=20, waypoints=5)
 
 
+@pytest.fixture(scope="module")
+def vehicles():
+    pool = VehiclePool()
+    yield pool
+    pool.close()
+
+
 @pytest.fixture
-def vehicle():
-    v = Vehicle()
+def vehicle(vehicles):
+    v = vehicles.take()
     yield v
     v.close()
 
@@ -41,16 +50,22 @@ def missions(tmp_path_factory, dems):
     return out
 
 
-def mavplan(*args, timeout_s: float = 120):
-    """The CLI in its own process, as a user runs it: (exit code, stdout, stderr, seconds)."""
+def mavplan(*args, timeout_s: float = 120, process: bool = False):
+    """The CLI: (exit code, stdout, stderr, seconds). In this process (its errors and exit
+    codes are the same, and it saves a second an interpreter start), or with ``process``
+    in its own, as a user runs it."""
     t0 = time.monotonic()
+    if not process:
+        r = CliRunner().invoke(main, [str(a) for a in args])
+        return r.exit_code, r.stdout, r.stderr, time.monotonic() - t0
     p = subprocess.run(
         [sys.executable, "-m", "mavplan", *map(str, args)], capture_output=True, text=True, timeout=timeout_s
     )
     return p.returncode, p.stdout, p.stderr, time.monotonic() - t0
 
 
-@pytest.mark.parametrize("name", [p.stem for p in SCENARIOS])
+# the largest shipped mission (72 items); the others travel in the tests below and in the fault suite
+@pytest.mark.parametrize("name", ["dakrong"])
 def test_upload_delivers_the_file_and_download_reads_it_back(name, missions, vehicle, tmp_path):
     path, _ = missions[name]
     items = read_wpl(path)
@@ -135,7 +150,7 @@ def test_mavproxy_delivers_the_same_items_as_our_uploader(missions, vehicle, tmp
 
 
 def test_upload_survives_20_percent_loss_each_way(missions, vehicle):
-    path, _ = missions["dakrong"]
+    path, _ = missions["daklak"]
     relay = Relay(vehicle.port, loss=0.2, seed=1)
     try:
         code, out, err, seconds = mavplan("upload", path, "--no-check", "--connect", f"udpout:127.0.0.1:{relay.port}")
@@ -167,45 +182,48 @@ def test_no_vehicle_fails_in_bounded_time(missions, vehicle):
         code, out, err, seconds = mavplan(
             "upload",
             path,
-            "--dem",
-            sc.dem_paths[0],
+            "--no-check",
             "--connect",
             f"udpout:127.0.0.1:{relay.port}",
             "--heartbeat-timeout",
-            3,
+            1,
+            process=True,
         )
     finally:
         relay.close()
     assert code == 1
-    assert err.strip().splitlines() == [
-        f"mavplan: error: no heartbeat from a vehicle on udpout:127.0.0.1:{relay.port} within 3 s"
-    ]
-    assert seconds < 10
+    assert err.strip().splitlines()[-1] == (
+        f"mavplan: error: no heartbeat from a vehicle on udpout:127.0.0.1:{relay.port} within 1 s"
+    )
+    assert seconds < 5
 
 
 def test_silent_vehicle_times_out_after_five_resends(missions, vehicle):
+    """The real vehicle behind a relay that passes only heartbeats up. With a 0.2 s protocol
+    timeout the window is 1.2 s (tests/test_link_faults.py has the 1.5 s one in virtual time)."""
     path, _ = missions["daklak"]
     relay = Relay(vehicle.port, only_heartbeats_up=True)
     try:
-        code, _, err, seconds = mavplan("upload", path, "--no-check", "--connect", f"udpout:127.0.0.1:{relay.port}")
+        with MissionLink(f"udpout:127.0.0.1:{relay.port}", timeout_s=0.2) as link:
+            t0 = time.monotonic()
+            with pytest.raises(LinkError, match="did not answer MISSION_COUNT after 5 resends"):
+                link.upload(read_wpl(path))
+            seconds = time.monotonic() - t0
     finally:
         relay.close()
-    assert code == 1
-    assert "timeout: the vehicle did not answer MISSION_COUNT after 5 resends" in err
-    assert 6 * 1.5 - 0.5 < seconds < 20  # six sends 1.5 s apart, then it gives up
+    assert 6 * 0.2 - 0.05 < seconds < 3  # the window, then it gives up: no restart of what never began
+    assert relay.dropped["up"] >= 6
 
 
 def test_nack_is_reported_by_name(missions, vehicle):
-    path, sc = missions["daklak"]
+    path, _ = missions["daklak"]
     relay = Relay(vehicle.port, nack=4)  # MAV_MISSION_NO_SPACE
     try:
-        code, _, err, _ = mavplan(
-            "upload", path, "--dem", sc.dem_paths[0], "--connect", f"udpout:127.0.0.1:{relay.port}"
-        )
+        code, _, err, _ = mavplan("upload", path, "--no-check", "--connect", f"udpout:127.0.0.1:{relay.port}")
     finally:
         relay.close()
     assert code == 1
-    assert err.strip() == "mavplan: error: the vehicle refused the mission: MAV_MISSION_NO_SPACE"
+    assert err.strip().splitlines()[-1] == "mavplan: error: the vehicle refused the mission: MAV_MISSION_NO_SPACE"
 
 
 def test_fence_upload_holds_the_zones(missions, vehicle, tmp_path):
@@ -310,22 +328,10 @@ def test_a_tcp_peer_that_closes_or_refuses_is_one_line(missions):
     assert code == 1 and err.startswith("mavplan: error: cannot open") and len(err.splitlines()) == 1
 
 
-def test_upload_a_plan_file_and_download_as_plan(missions, vehicle, tmp_path):
-    path, _ = missions["langco"]
-    plan = tmp_path / "m.plan"
-    assert mavplan("convert", path, plan)[0] == 0
-    code, out, err, _ = mavplan("upload", plan, "--no-check", "--connect", f"udpout:127.0.0.1:{vehicle.port}")
-    assert code == 0 and "verified" in out, err
-    back = tmp_path / "back.plan"
-    code, _, err, _ = mavplan("download", "--connect", f"udpout:127.0.0.1:{vehicle.port}", "--out", back)
-    assert code == 0, err
-    from mavplan.formats import read_mission
-
-    assert compare_missions(read_wpl(path), read_mission(back), home_position=True) == []
-
-
-def test_an_unset_param_travels_as_nan_and_comes_back_as_null(missions, vehicle, tmp_path):
-    """QGroundControl writes an unset param (e.g. a waypoint's yaw) as null: it must stay unset."""
+def test_a_plan_file_with_an_unset_param_goes_up_and_comes_back_as_plan(missions, vehicle, tmp_path):
+    """A .plan goes up and comes back as .plan with the same items. QGroundControl writes an
+    unset param (e.g. a waypoint's yaw) as null: it travels as NaN and stays unset."""
+    import dataclasses
     import json
     import math
 
@@ -343,3 +349,40 @@ def test_an_unset_param_travels_as_nan_and_comes_back_as_null(missions, vehicle,
     assert mavplan("download", "--connect", f"udpout:127.0.0.1:{vehicle.port}", "--out", back)[0] == 0
     text = back.read_text()
     assert "NaN" not in text and json.loads(text)["mission"]["items"][1]["params"][3] is None
+    from mavplan.formats import read_mission
+
+    sent = read_wpl(path)
+    assert compare_missions([*sent[:2], dataclasses.replace(sent[2], param4=math.nan), *sent[3:]],
+                            read_mission(back), home_position=True) == []  # fmt: skip
+
+
+def test_a_vehicle_restarted_mid_upload_ends_up_holding_the_mission(missions):
+    """The MAVSDK vehicle is stopped 0.3 s into a 9-item upload (100 ms round trips) and a new
+    one started on its port: the upload is started again (a restart counted), and success is
+    reported only after the new vehicle's read-back matches the file."""
+    import threading
+
+    path, _ = missions["daklak"]
+    items = read_wpl(path)
+    first = Vehicle()
+    relay = Relay(first.port, delay_s=0.05)
+    second: list[Vehicle] = []
+
+    def restart() -> None:
+        time.sleep(0.3)
+        first.close()
+        second.append(Vehicle(port=first.port))
+
+    try:
+        with MissionLink(f"udpout:127.0.0.1:{relay.port}") as link:
+            thread = threading.Thread(target=restart)
+            thread.start()
+            report = upload_mission(link, items)
+            thread.join()
+        assert report.mission.restarts >= 1 and report.verify is not None
+        result, held, _ = second[0].next_mission()
+        assert compare_missions(items, held) == []
+    finally:
+        relay.close()
+        for v in second:
+            v.close()

@@ -11,10 +11,20 @@ from __future__ import annotations
 
 import pytest
 
-from mavplan.link import FENCE, MISSION, LinkError, MissionLink, RetryPolicy, from_wire, upload_mission
+from mavplan.link import (
+    FENCE,
+    MISSION,
+    LinkError,
+    MissionLink,
+    RetryPolicy,
+    from_wire,
+    mavlink,
+    to_wire,
+    upload_mission,
+)
 from mavplan.mission import MissionItem
 
-from .sim_radio import Channel, SimRadio, SimVehicle
+from .sim_radio import GCS, Channel, SimRadio, SimVehicle
 
 ITEMS = [MissionItem(0, 0, 16, lat_deg=11.8, lon_deg=108.5, alt_m=1000.0)] + [
     MissionItem(i, 3, 16, lat_deg=11.8 + 0.001 * i, lon_deg=108.5 + 0.002 * i, alt_m=100.0 + i) for i in range(1, 9)
@@ -51,26 +61,15 @@ def transfer(up: Channel, down: Channel, seed: int, vehicle_timeout_s: float = 1
     return report, elapsed, radio, v
 
 
-#: (loss, vehicle timeout) -> seeds of 10 that must succeed. 30 % loss against the 1.5 s vehicle
-#: fails 1 seed of 10 today (a MISSION_REQUEST_LIST unanswered for the whole window, and a
-#: transfer that never began is not restarted): issue 13's 10/10 is not met there yet.
-MUST_SUCCEED = {(0.2, 0.5): 10, (0.2, 1.5): 10, (0.3, 0.5): 10, (0.3, 1.5): 9}
-
-
 @pytest.mark.parametrize("vehicle_timeout_s", [0.5, 1.5])
 @pytest.mark.parametrize("loss", [0.2, 0.3])
 def test_lossy_radio_every_seed_succeeds(loss, vehicle_timeout_s):
-    resends, ok = 0, 0
+    resends = 0
     for seed in range(10):
-        try:
-            r, elapsed, radio, _ = transfer(Channel(loss=loss), Channel(loss=loss), seed, vehicle_timeout_s)
-        except LinkError:
-            continue  # (the vehicle's state after a failure is not judged: nothing was reported as done)
-        ok += 1
+        r, elapsed, radio, _ = transfer(Channel(loss=loss), Channel(loss=loss), seed, vehicle_timeout_s)
         resends += r.mission.resent + r.fence.resent + r.verify.resent
         assert radio.stats.lost["up"] + radio.stats.lost["down"] > 0
         assert r.mission.restarts + r.fence.restarts + r.verify.restarts <= 3 * 4  # bounded by the policy
-    assert ok >= MUST_SUCCEED[loss, vehicle_timeout_s]
     assert resends > 10  # the losses were repaired by our resends, not only by the vehicle's
 
 
@@ -82,8 +81,8 @@ def test_a_clean_link_sends_each_message_once():
 
 
 def test_a_slow_radio_gets_no_spurious_resend():
-    """200 ms each way and no loss: the first message waits the protocol's 1.5 s, and every
-    later timeout follows the measured 0.4 s round trip with room to spare."""
+    """200 ms each way and no loss: the PING sent while the vehicle was looked for timed the
+    0.4 s round trip, and every timeout follows it with room to spare."""
     for seed in range(5):
         r, elapsed, radio, _ = transfer(Channel(delay_s=0.2, jitter_s=0.01), Channel(delay_s=0.2, jitter_s=0.01), seed)
         assert (r.mission.resent, r.fence.resent, r.verify.resent) == (0, 0, 0)
@@ -101,13 +100,15 @@ def test_garbage_bytes_on_the_radio_are_ignored():
     for seed in range(5):
         # (into our parser: how the vehicle's own parser copes is the vehicle's business)
         r, _, _, _ = transfer(Channel(), Channel(garbage=0.3), seed)
-        assert r.mission.restarts == r.verify.restarts == 0
+        # (a request garbled on every try for two protocol timeouts looks like a vehicle gone
+        # silent: at most one restart, and the read-back in transfer() confirms the result)
+        assert r.mission.restarts + r.fence.restarts <= 1 and r.verify.restarts == 0
 
 
 def test_a_vehicle_that_reboots_mid_upload_gets_the_whole_mission():
-    """Silent for 2 s from 2 ms into the upload, then idle with nothing held: the upload is
+    """Silent for 2 s from 4 ms into the upload, then idle with nothing held: the upload is
     started again (a restart counted), and the read-back confirms it."""
-    r, _, radio, v = transfer(Channel(delay_s=0.001), Channel(delay_s=0.001), 0, reboot_at=0.004, down_s=2.0)
+    r, _, radio, v = transfer(Channel(delay_s=0.001), Channel(delay_s=0.001), 0, reboot_at=0.056, down_s=2.0)
     assert v.boots == 1 and r.mission.restarts >= 1
 
 
@@ -133,6 +134,49 @@ def test_no_vehicle_at_all_ends_at_the_heartbeat_timeout():
     assert 3.0 <= radio.clock() < 3.3
 
 
+def test_the_round_trip_is_timed_before_the_first_transfer():
+    """The PING that goes out with our first HEARTBEAT times the round trip (on a 200 ms radio
+    its answer comes after the HEARTBEAT, while the first MISSION_COUNT is out): that lost
+    count is resent after 1.25 x 0.4 s, not the protocol's 1.5 s. A vehicle that answers no
+    PING leaves the protocol's timeout in force."""
+    slow = Channel(delay_s=0.2)
+    radio = SimRadio(SimVehicle(), slow, slow, seed=0, drop_once=("MISSION_COUNT",))
+    counts = []
+    send = radio.send
+    radio.send = lambda m: (counts.append(radio.clock()) if m.get_type() == "MISSION_COUNT" else None, send(m))
+    with link_over(radio) as link:
+        stats = link.upload(ITEMS)  # (the PING's answer comes while MISSION_COUNT is out)
+        assert link.policy.samples >= 1 and link.policy.srtt_s == pytest.approx(0.4, abs=0.01)
+    assert len(counts) == 2 and stats.resent >= 1
+    assert counts[1] - counts[0] == pytest.approx(0.5, abs=0.06)  # 1.25 x 0.4 s, timed by the PING
+
+    with link_over(SimRadio(SimVehicle(), Channel(), Channel(), seed=0)) as link:
+        assert link.policy.srtt_s == pytest.approx(0.001, abs=1e-4)  # a fast radio: known on connecting
+    v = SimVehicle()
+    real = v.handle
+    v.handle = lambda msg, now: [] if msg.get_type() == "PING" else real(msg, now)
+    with link_over(SimRadio(v, Channel(), Channel(), seed=0)) as link:
+        assert link.policy.srtt_s is None and link.policy.rto_s() == 1.5
+
+
+def test_a_lost_count_of_a_download_costs_a_resend_not_the_vehicles_timeout():
+    """MAVSDK's server, its MISSION_COUNT lost, ignores another MISSION_REQUEST_LIST until its own
+    timeout resends the count (1.5 s). The resent request goes after a cancel, which ends that
+    download, a moment apart: the download is done well before the vehicle's timeout."""
+    v = SimVehicle(timeout_s=1.5)
+    v.held[MISSION] = [
+        mavlink.MAVLink_mission_item_int_message(*GCS, **{**to_wire(it), "mission_type": MISSION}) for it in ITEMS
+    ]
+    radio = SimRadio(v, Channel(), Channel(), seed=0, drop_once=("MISSION_COUNT",))
+    with link_over(radio) as link:
+        t0 = radio.clock()
+        items, stats = link.download()
+    assert radio.clock() - t0 < 0.5 and stats.resent == 1 and stats.restarts == 0
+    assert same(items[1:], ITEMS[1:])
+    first = radio.sent_types.index("MISSION_REQUEST_LIST")
+    assert radio.sent_types[first + 1 : first + 3] == ["MISSION_ACK", "MISSION_REQUEST_LIST"]
+
+
 def test_the_policy_follows_the_round_trip_and_ignores_late_answers():
     p = RetryPolicy(clock=lambda: 0.0)
     assert p.rto_s() == 1.5  # the protocol's, before a sample
@@ -148,3 +192,46 @@ def test_the_policy_follows_the_round_trip_and_ignores_late_answers():
         q.sample(0.001)
     assert q.rto_s() == 0.1  # the floor
     assert q.window_s() == 9.0
+
+
+def count_then(v: SimVehicle, answer):
+    """The vehicle's handler: a count of 2 for MISSION_REQUEST_LIST, ``answer(request)`` for the rest."""
+    real = v.handle
+
+    def handle(msg, now):
+        gcs = (msg.get_srcSystem(), msg.get_srcComponent())
+        if msg.get_type() == "MISSION_REQUEST_LIST":
+            return [mavlink.MAVLink_mission_count_message(*gcs, 2, 0)]
+        return answer(msg, gcs) if msg.get_type() == "MISSION_REQUEST_INT" else real(msg, now)
+
+    return handle
+
+
+def test_a_download_whose_vehicle_falls_silent_is_restarted_then_fails():
+    """A vehicle that gives a count and then never sends an item: after two protocol timeouts
+    of silence the download starts again (the vehicle gave it up, or rebooted), three times."""
+    v = SimVehicle()
+    radio = SimRadio(v, Channel(), Channel(), seed=0)
+    with link_over(radio) as link:
+        v.handle = count_then(v, lambda msg, gcs: [])
+        t0 = radio.clock()
+        with pytest.raises(LinkError, match="fell silent during the download"):
+            link.download()
+        assert 4 * 3.0 <= radio.clock() - t0 < 4 * 3.0 + 1.0
+        assert radio.sent_types.count("MISSION_REQUEST_LIST") == 4
+
+
+def test_a_download_that_never_ends_stops_at_the_deadline_of_its_count():
+    """A vehicle that gives a count of 2 and answers every request with item 0: the default
+    deadline is 30 s + 2 s an item of the count it gave (34 s), not of the largest mission possible."""
+    from mavplan.link import DeadlineExceeded
+
+    v = SimVehicle()
+    radio = SimRadio(v, Channel(), Channel(), seed=0)
+    item0 = {**to_wire(ITEMS[0]), "mission_type": MISSION}
+    with link_over(radio) as link:
+        v.handle = count_then(v, lambda msg, gcs: [mavlink.MAVLink_mission_item_int_message(*gcs, **item0)])
+        t0 = radio.clock()
+        with pytest.raises(DeadlineExceeded, match="deadline of 34 s"):
+            link.download()
+        assert 34.0 <= radio.clock() - t0 < 34.5

@@ -90,6 +90,22 @@ def from_wire(msg) -> MissionItem:
 # ----------------------------------------------------------------------------- messages
 
 
+def heartbeat_message():
+    """Our HEARTBEAT, as a ground station: sent every second while the link is in use (a vehicle
+    learns our address from it, and a rebooted one finds us again)."""
+    return mavlink.MAVLink_heartbeat_message(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0, 3)
+
+
+def ping_message(seq: int, time_usec: int):
+    """A PING request (to every system): MAVSDK and PX4 answer it with the same seq."""
+    return mavlink.MAVLink_ping_message(time_usec, seq, 0, 0)
+
+
+def timesync_message(ts1: int):
+    """A TIMESYNC request (tc1 0): ArduPilot and PX4 answer it with our ts1 and theirs in tc1."""
+    return mavlink.MAVLink_timesync_message(0, ts1)
+
+
 def count_message(target: tuple[int, int], count: int, mission_type: int):
     return mavlink.MAVLink_mission_count_message(*target, count, mission_type)
 

@@ -34,6 +34,10 @@ BACKOFF = 1.5
 #: round trips the estimate is taken over, and the margin on their median
 SAMPLES = 16
 MARGIN = 1.25
+#: the longest pause between one message and the next that must not overtake it, and the
+#: pause before any round trip is known
+SETTLE_MAX_S = 0.25
+SETTLE_FIRST_S = 0.05
 #: times one transfer is started again after a step ran out of retries (or the vehicle
 #: abandoned it): a vehicle gives up on a transfer after its own retries, or reboots
 RESTARTS = 3
@@ -82,6 +86,14 @@ class RetryPolicy:
             return self.timeout_s
         base = max(self.floor_s, MARGIN * self.srtt_s + 4.0 * self.rttvar_s)
         return min(self.timeout_s, base * BACKOFF**attempt)
+
+    def settle_s(self) -> float:
+        """How long a message just sent may still be on its way behind the next one (a radio that
+        reorders): a quarter of the round trip and four times its variation, at most
+        :data:`SETTLE_MAX_S`, and :data:`SETTLE_FIRST_S` before any is known."""
+        if self.srtt_s is None:
+            return SETTLE_FIRST_S
+        return min(SETTLE_MAX_S, 0.25 * self.srtt_s + 4.0 * self.rttvar_s)
 
     def window_s(self) -> float:
         """How long one step waits for an answer in all before it fails: the protocol's

@@ -18,14 +18,24 @@ from dataclasses import dataclass
 
 from ..errors import InputError
 from ..mission import MAX_ITEMS, MissionItem, validate_items
-from .codec import FENCE, MISSION, cancel_message, compare_missions, mavlink, to_wire
+from .codec import (
+    FENCE,
+    MISSION,
+    cancel_message,
+    compare_missions,
+    heartbeat_message,
+    mavlink,
+    ping_message,
+    timesync_message,
+    to_wire,
+)
 from .errors import DeadlineExceeded, LinkError, LinkTimeout, MissionMismatch, VehicleRefused
 from .retry import RETRIES, TIMEOUT_S, RetryPolicy
 from .transfers import Clear, Download, Restart, Transfer, TransferStats, Unconfirmed, Upload
 from .transport import PymavlinkTransport, Transport, check_link_settings, check_range
 
-#: the longest pause between one transfer's end and the next one's start
-SETTLE_MAX_S = 0.25
+#: our HEARTBEAT's period, as MAVLink asks of every component
+HEARTBEAT_S = 1.0
 
 
 def transfer_deadline_s(count: int) -> float:
@@ -41,20 +51,67 @@ def is_vehicle(msg) -> bool:
     return msg.type != mavlink.MAV_TYPE_GCS and msg.autopilot != mavlink.MAV_AUTOPILOT_INVALID
 
 
-def discover(transport: Transport, policy: RetryPolicy, timeout_s: float, name: str) -> tuple[int, int]:
+class RoundTripProbe:
+    """Times the round trip before any transfer: a PING (MAVSDK and PX4 answer it) and a
+    TIMESYNC request (ArduPilot and PX4 do) go out with each HEARTBEAT while the vehicle is
+    looked for, and each answer is a sample. Without one, a transfer's first message would be
+    resent only after the protocol's 1.5 s (a 200 ms radio must not see an early resend)."""
+
+    def __init__(self, source: tuple[int, int]):
+        self.source = source
+        self._pings: dict[int, float] = {}  # seq -> when sent
+        self._syncs: dict[int, float] = {}  # ts1 -> when sent
+        self.samples: list[tuple[tuple[int, int], float]] = []  # (who answered, seconds)
+
+    def messages(self, now: float) -> list:
+        seq = len(self._pings)
+        ts1 = int(now * 1e9) * 8 + (seq % 8)  # unique, and not a vehicle's own clock
+        self._pings[seq], self._syncs[ts1] = now, now
+        return [ping_message(seq, int(now * 1e6)), timesync_message(ts1)]
+
+    def on_message(self, msg, now: float) -> None:
+        kind, sender = msg.get_type(), (msg.get_srcSystem(), msg.get_srcComponent())
+        if kind == "PING" and (msg.target_system, msg.target_component) == self.source:
+            sent = self._pings.pop(msg.seq, None)
+        elif kind == "TIMESYNC" and msg.tc1 != 0:
+            sent = self._syncs.pop(msg.ts1, None)
+        else:
+            return
+        if sent is not None:
+            self.samples.append((sender, now - sent))
+
+    def feed(self, policy: RetryPolicy, target: tuple[int, int]) -> int:
+        """Give the policy the samples of ``target`` (once each); returns how many."""
+        fed = 0
+        for sender, rtt_s in self.samples:
+            if sender == target:
+                policy.sample(rtt_s)
+                fed += 1
+        self.samples.clear()
+        return fed
+
+
+def discover(transport: Transport, policy: RetryPolicy, timeout_s: float, name: str,
+             probe: RoundTripProbe | None = None) -> tuple[int, int]:  # fmt: skip
     """The (system, component) of the first vehicle that sends a HEARTBEAT within ``timeout_s``.
 
-    Our own HEARTBEAT goes out every second meanwhile: a ``udpout`` vehicle learns our address from it.
+    Our own HEARTBEAT goes out every second meanwhile (a ``udpout`` vehicle learns our
+    address from it), with the ``probe``'s messages.
     """
     deadline = policy.now() + timeout_s
     next_beat = policy.now()
     while policy.now() < deadline:
         if policy.now() >= next_beat:
-            transport.send(mavlink.MAVLink_heartbeat_message(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID,
-                                                             0, 0, 0, 3))  # fmt: skip
-            next_beat = policy.now() + 1.0
+            transport.send(heartbeat_message())
+            for message in probe.messages(policy.now()) if probe else ():
+                transport.send(message)
+            next_beat = policy.now() + HEARTBEAT_S
         msg = transport.recv(min(0.2, max(deadline - policy.now(), 0.0)))
-        if msg is not None and msg.get_type() == "HEARTBEAT" and is_vehicle(msg):
+        if msg is None:
+            continue
+        if probe:
+            probe.on_message(msg, policy.now())
+        if msg.get_type() == "HEARTBEAT" and is_vehicle(msg):
             return msg.get_srcSystem(), msg.get_srcComponent()
     raise LinkError(f"no heartbeat from a vehicle on {name} within {timeout_s:g} s")
 
@@ -66,31 +123,66 @@ def addressed_to_us(msg, target: tuple[int, int], source: tuple[int, int]) -> bo
     return getattr(msg, "target_system", 0) in (0, source[0]) and getattr(msg, "target_component", 0) in (0, source[1])
 
 
+def wait(transport: Transport, policy: RetryPolicy, seconds: float,
+         on_message: Callable[[object, float], None] | None = None) -> None:  # fmt: skip
+    """Let ``seconds`` pass on the transport (what arrives meanwhile belongs to no transfer,
+    but may be shown to ``on_message``)."""
+    end = policy.now() + seconds
+    while (left := end - policy.now()) > 0:
+        msg = transport.recv(left)
+        if msg is not None and on_message is not None:
+            on_message(msg, policy.now())
+
+
+def cancel(transport: Transport, policy: RetryPolicy, target: tuple[int, int], mission_type: int,
+           on_message: Callable[[object, float], None] | None = None) -> None:  # fmt: skip
+    """The protocol's cancel, and time for it to arrive before anything sent after it.
+
+    A vehicle still serving a transfer whose end it missed (MAVSDK's server keeps one open
+    after a ground station went away, or after an attempt of ours that failed) ignores a new
+    one until its own timeouts run out; the cancel ends it, and an idle vehicle ignores it.
+    """
+    transport.send(cancel_message(target, mission_type))
+    wait(transport, policy, policy.settle_s(), on_message)
+
+
 def run_transfer(
     transport: Transport,
     make: Callable[[], Transfer],
     policy: RetryPolicy,
-    deadline_s: float,
+    deadline_s: float | Callable[[Transfer], float],
     unconfirmed_ok: bool = False,
+    answered_before: bool = False,
+    probe: RoundTripProbe | None = None,
 ) -> tuple[object, TransferStats]:
     """Run the machine ``make()`` builds to its end; returns its result and what it took.
 
+    ``deadline_s``: seconds for the whole transfer, restarts included, or a function of the
+    machine giving them (a download's default depends on the count the vehicle gives).
+
     ``unconfirmed_ok``: an upload whose every item was sent but whose ACK never came ends
     there, ``stats.confirmed`` False, for a read-back to decide; otherwise it starts again.
+
+    ``probe``: answers to it that come during the transfer (a slow radio) are round trips
+    too, and the outstanding message's timer follows them.
+
+    ``answered_before``: the vehicle answered an earlier transfer on this link, so one that
+    goes unanswered from its first message is restarted too (the vehicle may still be busy
+    with the earlier one: MAVSDK's server ignores a new transfer until it gives that up).
 
     Raises:
         LinkTimeout, VehicleRefused, LinkError: as the machine raises them, once the restarts are spent.
         DeadlineExceeded: the transfer did not end within ``deadline_s``.
     """
     t0 = policy.now()
-    deadline = t0 + deadline_s
+    limit_s = deadline_s if callable(deadline_s) else (lambda machine: deadline_s)
     total = TransferStats()
-    machine, began = None, False
+    machine, began = None, answered_before
     try:
         while True:
             machine = make()
             try:
-                _drive(transport, machine, policy, deadline, deadline_s)
+                _drive(transport, machine, policy, t0, limit_s, probe)
                 total.add(machine.stats)
                 break
             except (LinkTimeout, Restart) as exc:
@@ -102,9 +194,7 @@ def run_transfer(
                 if total.restarts >= policy.restarts or not began:
                     raise LinkTimeout(str(exc)) from None
                 total.restarts += 1
-                # end the vehicle's side of the old attempt first: one still receiving would
-                # ignore the new MISSION_COUNT until its own timeouts ran out
-                transport.send(cancel_message(machine.target, machine.mission_type))
+                cancel(transport, policy, machine.target, machine.mission_type)
                 total.sent += 1
     except VehicleRefused:
         raise  # the vehicle ended it; it is idle
@@ -119,17 +209,28 @@ def run_transfer(
     return machine.result, total
 
 
-def _drive(transport: Transport, machine: Transfer, policy: RetryPolicy, deadline: float, deadline_s: float) -> None:
+def _drive(transport: Transport, machine: Transfer, policy: RetryPolicy, t0: float,
+           limit_s: Callable[[Transfer], float], probe: RoundTripProbe | None) -> None:  # fmt: skip
     for message in machine.start(policy.now()):
         transport.send(message)
+    next_beat = policy.now() + HEARTBEAT_S
     while not machine.done:
         now = policy.now()
+        deadline_s = limit_s(machine)
+        deadline = t0 + deadline_s
         if now >= deadline:
             raise DeadlineExceeded(f"{machine.what} did not finish within its deadline of {deadline_s:g} s")
-        wait = min(machine.timer, deadline) - now
+        if now >= next_beat:
+            transport.send(heartbeat_message())
+            next_beat = now + HEARTBEAT_S
+        wait = min(machine.timer, deadline, next_beat) - now
         msg = transport.recv(wait) if wait > 0 else None
         now = policy.now()
         out = []
+        if msg is not None and probe is not None:
+            probe.on_message(msg, now)
+            if probe.feed(policy, machine.target):
+                machine.retime()
         if msg is not None and msg.get_type() != "BAD_DATA" and addressed_to_us(msg, machine.target, transport.source):
             out = machine.on_message(msg, now)
         if not machine.done and now >= machine.timer:  # (even while other traffic keeps arriving)
@@ -171,14 +272,20 @@ class MissionLink:
         self.progress = progress
         self.connect_string = connect
         self.transport = transport or PymavlinkTransport(connect, baud=baud)
+        self._probe = probe = RoundTripProbe(self.transport.source)
         try:
-            found = discover(self.transport, self.policy, heartbeat_timeout_s, connect)
+            found = discover(self.transport, self.policy, heartbeat_timeout_s, connect, probe)
+            self.target_system = target_system if target_system is not None else found[0]
+            self.target_component = target_component if target_component is not None else found[1]
+            # a transfer some earlier ground station left open on the vehicle ends here (and an
+            # answer to the probe may still come)
+            cancel(self.transport, self.policy, self.target, MISSION, probe.on_message)
         except BaseException:
             self.close()
             raise
-        self.target_system = target_system if target_system is not None else found[0]
-        self.target_component = target_component if target_component is not None else found[1]
+        probe.feed(self.policy, self.target)
         self._settle_until = 0.0
+        self._answered = False  # whether a transfer on this link was answered
 
     def __enter__(self) -> MissionLink:
         return self
@@ -193,24 +300,29 @@ class MissionLink:
     def target(self) -> tuple[int, int]:
         return (self.target_system, self.target_component)
 
-    def _run(self, make: Callable[[], Transfer], deadline_s: float, unconfirmed_ok: bool = False):
+    def _run(self, make: Callable[[], Transfer], deadline_s, unconfirmed_ok: bool = False):
         """Run one transfer, not before the last one's final message has had time to arrive.
 
         (A download ends with our MISSION_ACK; MAVSDK's server ends whatever transfer it is
         serving on any ACK, so on a radio that reorders, the next transfer's first message
         must not overtake it.)"""
-        while (left := self._settle_until - self.policy.now()) > 0:
-            self.transport.recv(left)
-        result, stats = run_transfer(self.transport, make, self.policy, deadline_s, unconfirmed_ok)
-        srtt = self.policy.srtt_s or 0.0
-        self._settle_until = self.policy.now() + min(SETTLE_MAX_S, 0.25 * srtt + 4.0 * self.policy.rttvar_s)
+        wait(self.transport, self.policy, self._settle_until - self.policy.now())
+        result, stats = run_transfer(self.transport, make, self.policy, deadline_s, unconfirmed_ok,
+                                     answered_before=self._answered, probe=self._probe)  # fmt: skip
+        self._settle_until = self.policy.now() + self.policy.settle_s()
+        self._answered = True
         return result, stats
 
-    def _deadline(self, deadline_s: float | None, count: int) -> float:
+    def _deadline(self, deadline_s: float | None, count: int | None):
+        """The given deadline, else the link's, else :func:`transfer_deadline_s` of ``count``
+        (None: of the count the vehicle gives, once it has)."""
         deadline_s = deadline_s if deadline_s is not None else self.deadline_s
-        deadline_s = transfer_deadline_s(count) if deadline_s is None else deadline_s
-        check_range("--timeout", deadline_s, 0.01, 7 * 86400)
-        return deadline_s
+        if deadline_s is not None:
+            check_range("--timeout", deadline_s, 0.01, 7 * 86400)
+            return deadline_s
+        if count is None:
+            return lambda m: transfer_deadline_s(m.count if m.state != "list" else MAX_ITEMS)
+        return transfer_deadline_s(count)
 
     def upload(
         self,
@@ -247,7 +359,7 @@ class MissionLink:
         """
         items, stats = self._run(
             lambda: Download(self.target, mission_type, self.policy, self.progress),
-            self._deadline(deadline_s, MAX_ITEMS),  # (the count is not known before)
+            self._deadline(deadline_s, None),
         )
         try:
             validate_items(items, "the vehicle's mission")

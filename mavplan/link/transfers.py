@@ -65,6 +65,13 @@ DUPLICATE_S = 0.2
 INVALID_SEQUENCE = mavlink.MAV_MISSION_INVALID_SEQUENCE
 #: resends of an upload's last item without an ACK after which the upload starts again
 UNCONFIRMED_RESENDS = 2
+#: protocol timeouts of silence after which a vehicle that answered a transfer's first step
+#: has given it up, or rebooted: a vehicle still in it re-requests (or answers) within one
+SILENT_TIMEOUTS = 2
+#: the first step of each transfer: a vehicle that never answered it is not known to be there
+FIRST_STEPS = ("new", "count", "list", "clear")
+#: items beyond the last requested that go with a resend, at most
+AHEAD = 4
 #: copies of a download's final MISSION_ACK
 FINAL_ACKS = 3
 
@@ -114,6 +121,8 @@ class Transfer:
         self._sent_at = self._first_sent_at = 0.0  # when it was last and first sent
         self._attempts = 0  # resends of it
         self._timed = False  # whether its answer times the round trip (sent once, Karn's rule)
+        self._heard = 0.0  # when the vehicle last said anything about this transfer
+        self._resends_unheard = 0  # our resends since then
         self.result = None
 
     @property
@@ -138,6 +147,14 @@ class Transfer:
             self.policy.sample(now - self._sent_at)
         self._last, self.timer, self._timed = None, float("inf"), False
 
+    def _hear(self, now: float) -> None:
+        self._heard, self._resends_unheard = now, 0
+
+    def retime(self) -> None:
+        """The policy learnt of a round trip while a message was outstanding: its timer follows."""
+        if self._last is not None:
+            self.timer = min(self.timer, self._sent_at + self.policy.rto_s(self._attempts))
+
     def _finish(self, result=None) -> None:
         self.state, self.result, self.timer, self._last = "done", result, float("inf"), None
 
@@ -145,12 +162,17 @@ class Transfer:
         return getattr(msg, "mission_type", 0) == self.mission_type
 
     def on_timeout(self, now: float) -> list:
-        """The outstanding message went unanswered: resend it, or give up after the retries.
-
-        From the second resend of a transfer's first message on, the protocol's cancel goes
-        first: a vehicle still serving an earlier transfer whose end it missed is deaf to a
-        new one (MAVSDK), and the cancel ends it; an idle vehicle ignores it."""
+        """The outstanding message went unanswered: resend it, or give up after the retries."""
         if self._last is None:
+            return []
+        silent_until = self._heard + SILENT_TIMEOUTS * self.policy.timeout_s
+        silent = self._resends_unheard >= UNCONFIRMED_RESENDS and now >= silent_until - 1e-9
+        if self.state not in FIRST_STEPS and silent:
+            raise Restart(f"the vehicle fell silent during {self.what} (it gave it up, or rebooted)")
+        window_end = self._first_sent_at + self.policy.window_s()
+        if self._attempts >= self.policy.retries and now < window_end - 1e-9:  # (woken to check the silence)
+            checks = self.state not in FIRST_STEPS and self._resends_unheard >= UNCONFIRMED_RESENDS
+            self.timer = min(window_end, silent_until) if checks else window_end
             return []
         if self._attempts >= self.policy.retries:
             raise LinkTimeout(
@@ -161,13 +183,13 @@ class Transfer:
         self._sent_at = now
         self.timer = now + self.policy.rto_s(self._attempts)
         if self._attempts == self.policy.retries:  # the last resend: wait out the protocol's whole window
-            self.timer = max(self.timer, self._first_sent_at + self.policy.window_s())
-        out = [self._last]
-        if self.state in ("count", "list", "clear") and self._attempts >= 2:
-            out.insert(0, cancel_message(self.target, self.mission_type))
-        self.stats.sent += len(out)
+            self.timer = max(self.timer, window_end)
+        self._resends_unheard += 1
+        if self.state not in FIRST_STEPS and self._resends_unheard >= UNCONFIRMED_RESENDS:
+            self.timer = min(self.timer, max(silent_until, now + self.policy.floor_s))
+        self.stats.sent += 1
         self.stats.resent += 1
-        return out
+        return [self._last]
 
     def start(self, now: float) -> list:
         raise NotImplementedError
@@ -190,12 +212,14 @@ class Upload(Transfer):
 
     def start(self, now: float) -> list:
         self.state = "count"
+        self._hear(now)
         return self._send(count_message(self.target, len(self.wire), self.mission_type), "MISSION_COUNT", now)
 
     def on_message(self, msg, now: float) -> list:
-        if self.done or not self._ours(msg):
-            return []
         kind, n = msg.get_type(), len(self.wire)
+        if self.done or not self._ours(msg) or kind not in (*REQUESTS, "MISSION_ACK"):
+            return []
+        self._hear(now)
         if kind in REQUESTS:
             seq = msg.seq
             if not 0 <= seq < n:
@@ -238,20 +262,35 @@ class Upload(Transfer):
         return []
 
     def on_timeout(self, now: float) -> list:
-        """Resend the last message (MISSION_COUNT or an item), and send the next item with it: a
-        lost request for it is the other half of the losses, and a vehicle that wants neither
+        """Resend the last message (MISSION_COUNT or an item), and send the next items with it: a
+        lost request for them is the other half of the losses, and a vehicle that wants none
         drops it (MAVSDK), NACKs it without ending the transfer (ArduPilot) or ignores it (PX4). With
-        every item requested and no ACK after :data:`UNCONFIRMED_RESENDS`, the vehicle's ACK was
-        lost or it already holds the upload: start it again (cheap) rather than wait."""
+        every item sent, :data:`UNCONFIRMED_RESENDS` resends and the protocol's timeout
+        without a word, the vehicle's ACK was lost or it gave up: :class:`Unconfirmed`."""
         n = len(self.wire)
-        if self.state == "items" and self.highest == n - 1 and self._attempts >= UNCONFIRMED_RESENDS:
-            raise Unconfirmed(f"no MISSION_ACK after the last item of the {type_name(self.mission_type)} was sent "
-                              f"{self._attempts + 1} times")  # fmt: skip
+        # (the last item may have gone with a resend: the vehicle then accepted it unasked). A
+        # vehicle still receiving re-requests within the protocol's timeout, so only a silence
+        # that long means it is done (measured: MAVSDK's server, still receiving after a
+        # shorter one, ignores the read-back and the cancel until it gives up)
+        quiet_until = self._heard + self.policy.timeout_s
+        if self.sent_upto == n - 1 and self._attempts >= UNCONFIRMED_RESENDS:
+            if now >= quiet_until - 1e-9:
+                raise Unconfirmed(f"no MISSION_ACK after the last item of the {type_name(self.mission_type)} "
+                                  f"was sent {self._attempts + 1} times")  # fmt: skip
+            if self._attempts >= self.policy.retries:  # every resend spent: only the silence is awaited
+                self.timer = quiet_until
+                return []
         out = super().on_timeout(now)
-        if out and self.highest + 1 < n:  # (with MISSION_COUNT: item 0, for a lost first request)
-            self.stats.sent += 1
-            self.sent_upto = max(self.sent_upto, self.highest + 1)
-            out.append(item_message(self.target, self.wire[self.highest + 1]))
+        # the items after it, one more each time, up to AHEAD: a vehicle that took one sent
+        # unasked (its request for the next lost too) is further on than its last request says
+        upto = min(self.sent_upto + 1, self.highest + AHEAD, n - 1)
+        if out:  # (with MISSION_COUNT: from item 0, for a lost first request)
+            for seq in range(self.highest + 1, upto + 1):
+                out.append(item_message(self.target, self.wire[seq]))
+                self.stats.sent += 1
+            self.sent_upto = max(self.sent_upto, upto)
+        if self.sent_upto == n - 1:  # be there when the silence that decides it is long enough
+            self.timer = min(self.timer, max(self._heard + self.policy.timeout_s, now + self.policy.floor_s))
         return out
 
 
@@ -267,8 +306,26 @@ class Download(Transfer):
         self.what = f"the download of the {type_name(mission_type)}"
 
     def start(self, now: float) -> list:
-        self.state = "list"
+        self.state, self._cancelled = "list", False
+        self._hear(now)
         return self._send(request_list_message(self.target, self.mission_type), "MISSION_REQUEST_LIST", now)
+
+    def on_timeout(self, now: float) -> list:
+        """Resend the outstanding message; MISSION_REQUEST_LIST after a cancel, a moment apart.
+
+        A vehicle whose MISSION_COUNT was lost serves the download it began and ignores another
+        MISSION_REQUEST_LIST until its own timeout resends the count (MAVSDK's server, measured:
+        0.5-1.5 s); the cancel ends that download (an idle vehicle ignores it), and the pause
+        keeps a reordering radio from delivering it after the new request."""
+        if self.state == "list" and self._last is not None and not self._cancelled:
+            if self._attempts >= self.policy.retries:
+                return super().on_timeout(now)  # (it raises)
+            self._cancelled = True
+            self.timer = now + self.policy.settle_s()
+            self.stats.sent += 1
+            return [cancel_message(self.target, self.mission_type)]
+        self._cancelled = False
+        return super().on_timeout(now)
 
     def _request_next(self, now: float) -> list:
         if len(self.items) == self.count:
@@ -285,6 +342,8 @@ class Download(Transfer):
         if self.done or not self._ours(msg):
             return []
         kind = msg.get_type()
+        if kind in ("MISSION_COUNT", *ITEMS):
+            self._hear(now)
         if kind == "MISSION_COUNT":
             if self.state != "list":
                 return []  # the answer to a resent MISSION_REQUEST_LIST, already had
