@@ -23,9 +23,6 @@ from __future__ import annotations
 
 import csv
 import io
-import multiprocessing
-import os
-import signal
 import statistics
 import time
 from collections.abc import Callable, Sequence
@@ -35,6 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import InputError
+from .executors import Scheduler, map_jobs
 from .optimisers import ALGORITHMS
 from .planner import (
     DEFAULT_WAYPOINTS,
@@ -153,8 +151,13 @@ def run_experiment(
     population: int = 60,
     jobs: int | None = None,
     progress: Callable[[int, int], None] | None = None,
+    scheduler: Scheduler | None = None,
 ) -> list[RunRecord]:
-    """Run every (scenario, algorithm, seed) with the same budget; results in a fixed order."""
+    """Run every (scenario, algorithm, seed) with the same budget; results in a fixed order.
+
+    ``scheduler``: where the runs go (:func:`~mavplan.executors.map_jobs`; default a pool of
+    ``jobs`` processes). Each run is seeded, so every scheduler gives the same records but
+    their wall times."""
     jobs_list = [
         (str(s), a, int(seed), evaluations, population) for s in scenarios for a in algorithms for seed in seeds
     ]
@@ -163,40 +166,7 @@ def run_experiment(
         for a in algorithms:
             settings = _settings(base, a, population, 0)
             optimiser_for(settings, 3 * (settings.waypoint_count or DEFAULT_WAYPOINTS), evaluations)
-    workers = max(1, min(jobs or os.cpu_count() or 1, len(jobs_list)))
-    records: list[RunRecord] = []
-    if workers == 1:
-        for i, job in enumerate(jobs_list):
-            records.append(_run(job))
-            if progress:
-                progress(i + 1, len(jobs_list))
-        return records
-    # workers are forked with Ctrl-C blocked, so that none can catch it before its initializer
-    # has told it to leave Ctrl-C to us; on an interrupt or an error they are terminated
-    blocked = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
-    try:
-        pool = multiprocessing.get_context("fork").Pool(workers, initializer=_worker_signals)
-    finally:
-        signal.pthread_sigmask(signal.SIG_SETMASK, blocked)
-    try:
-        for i, rec in enumerate(pool.imap(_run, jobs_list, chunksize=1)):
-            records.append(rec)
-            if progress:
-                progress(i + 1, len(jobs_list))
-    except BaseException:
-        pool.terminate()
-        pool.join()
-        raise
-    pool.close()
-    pool.join()
-    return records
-
-
-def _worker_signals() -> None:
-    """Workers leave Ctrl-C to the parent (which cancels them) and die quietly on SIGTERM."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    signal.signal(signal.SIGTERM, signal.SIG_DFL)
-    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
+    return map_jobs(_run, jobs_list, scheduler=scheduler, workers=jobs, progress=progress)
 
 
 def summarise(records: Sequence[RunRecord]) -> list[Summary]:

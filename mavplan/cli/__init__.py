@@ -4,7 +4,7 @@
 command family has its module, importing which registers its commands.
 """
 
-from . import experiment, missions, plan, vehicle  # noqa: F401 (each registers its commands)
+from . import batch, experiment, missions, plan, vehicle  # noqa: F401 (each registers its commands)
 from .app import interrupted, main, run
 
 __all__ = ["interrupted", "main", "run"]

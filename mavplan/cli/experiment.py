@@ -34,7 +34,12 @@ from .app import main
     help="Cost evaluations per run, the same for every algorithm [default 9060].",
 )
 @click.option("--swarm-size", default=60, type=click.IntRange(1), help="Particles, or GA/DE population [default 60].")
-@click.option("--jobs", type=click.IntRange(1), help="Worker processes [default every core].")
+@click.option("--jobs", type=click.IntRange(1), help="Worker processes of the local pool [default every core].")
+@click.option(
+    "--scheduler",
+    help="Where the runs go: local:N (a Dask LocalCluster of N workers) or tcp://HOST:8786 (a running Dask"
+    " scheduler) [default the local process pool].",
+)
 @click.option(
     "--out",
     "out_dir",
@@ -42,11 +47,13 @@ from .app import main
     type=click.Path(path_type=Path),
     help="Folder for table2.md, table2.csv, runs.csv and the figures [default results].",
 )
-def experiment(scenarios, algorithms, runs, evaluations, swarm_size, jobs, out_dir) -> None:
+def experiment(scenarios, algorithms, runs, evaluations, swarm_size, jobs, scheduler, out_dir) -> None:
     """Reproduce the paper's Table 2 and Figure 5: every algorithm, seeded runs, equal budgets."""
+    from ..executors import parse_scheduler
     from ..experiment import parse_algorithms, run_experiment, summarise, table_markdown, write_results
     from ..fileio import check_folder
 
+    where = parse_scheduler(scheduler)
     check_folder(out_dir, "--out folder")
     names = parse_algorithms(algorithms)
     paths = list(scenarios) or sorted(Path("missions").glob("*.toml"))
@@ -60,8 +67,9 @@ def experiment(scenarios, algorithms, runs, evaluations, swarm_size, jobs, out_d
             click.echo(f"\r{done}/{total} runs, {time.perf_counter() - t0:.0f} s", err=True, nl=done == total)
 
     records = run_experiment(
-        paths, names, range(runs), evaluations=evaluations, population=swarm_size, jobs=jobs, progress=progress
-    )
+        paths, names, range(runs), evaluations=evaluations, population=swarm_size, jobs=jobs, progress=progress,
+        scheduler=where,
+    )  # fmt: skip
     click.echo(table_markdown(summarise(records)))
     written = write_results(records, out_dir)
     click.echo(f"{total} runs in {time.perf_counter() - t0:.1f} s; wrote {', '.join(str(p) for p in written)}")

@@ -1,0 +1,78 @@
+"""``mavplan batch``: many routes over one DEM mosaic, on this machine or a Dask cluster."""
+
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+
+import click
+
+from ..errors import InfeasiblePlanError
+from .app import main
+from .options import ALGORITHM_CHOICE, END_CHOICE, FRAME_CHOICE, WAYPOINTS, choice, dem_option
+
+
+@main.command(short_help="Plan many routes (a CSV or GeoJSON of start/goal pairs) into one folder.")
+@click.argument("routes", type=click.Path(path_type=Path))
+@dem_option("DEM tile, folder of tiles, or /vsicurl/ or /vsis3/ URL (repeatable; mosaicked).", required=True)
+@click.option("--out-dir", required=True, type=click.Path(path_type=Path), help="Folder for the missions and summary.")
+@click.option(
+    "--format",
+    "out_format",
+    default="wpl",
+    type=choice(("wpl", "plan", "geojson", "kml")),
+    help="Mission format: wpl (.waypoints), plan, geojson or kml [default wpl].",
+)
+@click.option("--clearance", "clearance_m", type=float, help="Height above terrain, metres [default 50].")
+@click.option("--algorithm", type=ALGORITHM_CHOICE, help="Optimiser for every route [default mpso].")
+@click.option("--waypoints", type=WAYPOINTS, help="Intermediate waypoints, N or auto [default auto].")
+@click.option("--seed", type=int, help="Random seed of every route without its own [default 0].")
+@click.option("--frame", type=FRAME_CHOICE, help="Altitude frame [default amsl].")
+@click.option("--end", type=END_CHOICE, help="What the mission does at the goal [default loiter].")
+@click.option("--jobs", type=click.IntRange(1), help="Worker processes of the local pool [default every core].")
+@click.option(
+    "--scheduler",
+    help="Where the routes go: local:N (a Dask LocalCluster of N workers) or tcp://HOST:8786 (a running Dask"
+    " scheduler) [default the local process pool].",
+)
+@click.option("--quiet", is_flag=True, default=False, help="No progress bar on stderr.")
+def batch(routes, dems, out_dir, out_format, clearance_m, algorithm, waypoints, seed, frame, end, jobs, scheduler,
+          quiet) -> None:  # fmt: skip
+    """Plan every route of ROUTES (CSV with id,start_lat,start_lon,goal_lat,goal_lon and optional
+    start_alt, goal_alt, zones and planner-setting columns; or a GeoJSON FeatureCollection of
+    LineStrings) and write OUT_DIR/<id>.<ext>, summary.csv and summary.geojson. A rerun skips
+    the routes whose inputs are unchanged. Exit 0 when every route has a mission, 1 otherwise."""
+    from ..batch import run_batch
+    from ..executors import parse_scheduler
+
+    where = parse_scheduler(scheduler)
+    settings = dict(clearance_m=clearance_m, algorithm=algorithm, waypoints=waypoints, seed=seed, frame=frame,
+                    end=end)  # fmt: skip
+    t0 = time.perf_counter()
+    show = not quiet and sys.stderr.isatty()
+
+    def progress(done: int, total: int) -> None:
+        if show:
+            bar = "#" * (30 * done // total)
+            click.echo(f"\r[{bar:<30}] {done}/{total} routes, {time.perf_counter() - t0:.0f} s", err=True,
+                       nl=done == total)  # fmt: skip
+
+    report = run_batch(routes, dems, out_dir, fmt=out_format.lower(), settings=settings, scheduler=where,
+                       workers=jobs, progress=progress)  # fmt: skip
+    ordered = sorted(report.counts().items(), key=lambda c: (c[0] != "ok", c))  # ok first
+    counts = ", ".join(f"{n} {status}" for status, n in ordered)
+    total = len(report.results)
+    rate = report.planned / report.seconds if report.seconds > 0 else 0.0
+    click.echo(
+        f"{total} routes ({counts}): {report.planned} planned, {report.skipped} unchanged, in "
+        f"{report.seconds:.1f} s ({rate:.2f} routes/s) on {where.describe()}; wrote "
+        f"{', '.join(str(p) for p in report.outputs)}"
+    )
+    failed = [r for r in report.results if not r.written]
+    if failed:
+        first = failed[0]
+        raise InfeasiblePlanError(
+            f"{len(failed)} of {total} routes have no mission (first: {first.id}, {first.status}: "
+            f"{first.reason.removeprefix('no path: ')[:200]}); see {report.outputs[0]}"
+        )
