@@ -51,6 +51,11 @@ SUMMARY_FIELDS = (
     "turn", "climb", "length_km", "min_clearance_m", "seconds", "key",
 )  # fmt: skip
 RECORDS = ".mavplan-batch"
+#: optimiser runs a route may take while its best path is infeasible (a count, not the plan
+#: command's time limit: a batch's missions then do not depend on how busy its workers are)
+BATCH_MAX_RUNS = 3
+#: ids whose mission file would be the summary's
+RESERVED_IDS = ("summary",)
 DEM_SUFFIXES = (".tif", ".tiff", ".vrt", ".hgt", ".dem", ".asc", ".img", ".dt0", ".dt1", ".dt2")
 
 
@@ -132,9 +137,12 @@ def read_routes(path: str | Path) -> list[Route | BadRoute]:
     for where, row in rows:
         rid = str(row.get("id", "") or "").strip()
         try:
-            if rid in seen:  # (a bad row's id counts too: ids name the files)
-                raise InputError(f"{p.name}: {where}: route id {rid!r} is used twice")
-            seen.add(rid)
+            # (a bad row's id counts too: ids name the files, and some file systems ignore case)
+            if rid.casefold() in seen:
+                raise InputError(f"{p.name}: {where}: route id {rid!r} is used twice (ignoring case)")
+            seen.add(rid.casefold())
+            if rid.casefold() in RESERVED_IDS:
+                raise InputError(f"{p.name}: {where}: route id {rid!r} is the name of the batch's summary")
             routes.append(_route(row, p.parent, f"{p.name}: {where}"))
         except InputError as exc:
             routes.append(BadRoute(rid or f"({where})", str(exc)))
@@ -214,32 +222,39 @@ def _route(row: dict, base: Path, where: str) -> Route:
     zones = value("zones")
     if zones is not None:
         z = str(zones).strip()
-        zones = z if is_vsi(z) else str(base / z)
+        zones = z if is_vsi(z) else os.path.abspath(base / z)  # (workers elsewhere get the whole path)
     settings = {k: _setting(k, row[k], where) for k in SETTINGS if value(k) is not None}
-    PlanSettings().updated(**settings)  # refuse a bad value here, with the route's name
+    try:
+        PlanSettings().updated(**settings)  # refuse a bad value here, with the route's name
+    except (TypeError, ValueError, OverflowError) as exc:  # a value of a kind no check expects
+        raise InputError(f"{where}: a planner setting has a value of the wrong kind ({exc})") from None
     return Route(rid, start, goal, zones, settings)
 
 
 def _number(v, what: str) -> float:
-    if isinstance(v, bool):
-        raise InputError(f"{what} must be a number, got {v!r}")
-    if isinstance(v, (int, float)):
-        x = float(v)
-    else:
-        try:
-            x = float(str(v).strip())
-        except ValueError:
-            raise InputError(f"{what} must be a number, got {str(v)[:40]!r}") from None
+    if isinstance(v, bool) or not isinstance(v, (int, float, str)):
+        raise InputError(f"{what} must be a number, got {str(v)[:40]!r}")
+    try:
+        x = float(v.strip() if isinstance(v, str) else v)
+    except (ValueError, OverflowError):
+        raise InputError(f"{what} must be a finite number, got {str(v)[:40]!r}") from None
     if not math.isfinite(x):
         raise InputError(f"{what} must be a finite number, got {str(v)[:40]!r}")
     return x
 
 
 def _setting(key: str, raw, where: str):
-    """A setting's value typed as PlanSettings holds it (CSV cells are text)."""
+    """A setting's value typed as PlanSettings holds it (CSV cells are text; a GeoJSON's
+    numbers and booleans must already be of the setting's kind)."""
     default = getattr(PlanSettings(), key)
     if not isinstance(raw, str):
-        return raw  # GeoJSON: typed already
+        if isinstance(default, float) and not isinstance(raw, bool) and isinstance(raw, (int, float)):
+            return _number(raw, f"{where}: {key}")
+        if isinstance(raw, int) and not isinstance(raw, bool) and abs(raw) >= 2**63:
+            raise InputError(f"{where}: {key} {str(raw)[:40]} is out of range")
+        if isinstance(raw, (list, dict)):
+            raise InputError(f"{where}: {key} must be a single value, got {str(raw)[:40]}")
+        return raw
     text = raw.strip()
     if isinstance(default, bool):
         if text.lower() not in ("true", "false"):
@@ -269,14 +284,15 @@ def dem_files(paths: Sequence[str | Path]) -> list[str]:
     for p in paths:
         s = str(p)
         if not is_vsi(s) and Path(s).is_dir():
-            found = sorted(str(f) for f in Path(s).iterdir() if f.suffix.lower() in DEM_SUFFIXES and f.is_file())
+            found = sorted(os.path.abspath(f) for f in Path(s).iterdir() if f.suffix.lower() in DEM_SUFFIXES
+                           and f.is_file())  # fmt: skip
             if not found:
                 raise InputError(f"--dem {s}: the folder holds no raster ({', '.join(DEM_SUFFIXES)})")
             out += found
         elif not is_vsi(s) and not Path(s).is_file():
             raise InputError(f"--dem {s}: no such file or folder")
         else:
-            out.append(s)
+            out.append(s if is_vsi(s) else os.path.abspath(s))
     return out
 
 
@@ -404,7 +420,7 @@ def run_batch(
     dems = dem_files(dem_paths)
     if not dems:
         raise InputError("no DEM: give --dem (files, a folder, or /vsicurl/ URLs)")
-    base = PlanSettings().updated(**(settings or {}))
+    base = PlanSettings().updated(max_runs=BATCH_MAX_RUNS).updated(**(settings or {}))
     ext = next(e for e, f in EXTENSIONS.items() if f == fmt)
     routes = read_routes(routes_path)
     records = out / RECORDS
@@ -412,14 +428,22 @@ def run_batch(
 
     results: list[RouteResult | None] = [None] * len(routes)
     jobs: list[tuple[int, RouteJob]] = []
+    good_ids = {r.id.casefold() for r in routes if isinstance(r, Route)}
+
+    def refused(i: int, rid: str, reason: str) -> None:
+        results[i] = RouteResult(rid, "bad input", "", reason=reason)
+        if _ID.match(rid) and rid.casefold() not in good_ids and rid.casefold() not in RESERVED_IDS:
+            _forget(out, records, rid, ext)  # what it held no longer stands for the route's inputs
+
     for i, route in enumerate(routes):
         if isinstance(route, BadRoute):
-            results[i] = RouteResult(route.id, "bad input", "", reason=route.reason)
+            refused(i, route.id, route.reason)
             continue
         try:
             s = base.updated(**route.settings)
         except InputError as exc:
-            results[i] = RouteResult(route.id, "bad input", "", reason=str(exc))
+            good_ids.discard(route.id.casefold())
+            refused(i, route.id, str(exc))
             continue
         key = route_key(route, dems, s, fmt)
         done = _previous(records / f"{route.id}.json", key, out / f"{route.id}{ext}")
@@ -430,22 +454,37 @@ def run_batch(
 
     def arrived(j: int, result: RouteResult) -> None:
         i = jobs[j][0]
+        try:
+            if result.text is not None:
+                write_text_atomic(out / f"{result.id}{ext}", result.text)
+            else:
+                _forget(out, records, result.id, ext)
+        except (InputError, OSError) as exc:  # (a folder in the mission's place, a full disk)
+            result = RouteResult(result.id, "error", result.key, reason=f"cannot write its mission: {exc}",
+                                 seconds=result.seconds)  # fmt: skip
         results[i] = result
-        mission = out / f"{result.id}{ext}"
-        if result.text is not None:
-            write_text_atomic(mission, result.text)
-        elif mission.exists() and not mission.is_dir():
-            mission.unlink()  # an old mission of this id no longer stands for its inputs
         write_text_atomic(records / f"{result.id}.json", json.dumps(_record(result), sort_keys=True))
 
+    def lost(j: int, exc: BaseException) -> RouteResult:
+        route = jobs[j][1].route
+        return RouteResult(route.id, "error", jobs[j][1].key, reason=f"its worker was lost ({type(exc).__name__})")
+
     map_jobs(plan_route, [job for _, job in jobs], scheduler=scheduler, workers=workers, progress=progress,
-             on_result=arrived)  # fmt: skip
+             on_result=arrived, on_error=lost)  # fmt: skip
     final = [r for r in results if r is not None]
     summary_csv, summary_geojson = out / "summary.csv", out / "summary.geojson"
     write_text_atomic(summary_csv, summary_csv_text(final, ext))
     write_text_atomic(summary_geojson, json.dumps(summary_geojson_doc(final, ext), indent=1) + "\n")
-    return BatchReport(final, len(jobs), len(routes) - len(jobs) - sum(isinstance(r, BadRoute) for r in routes),
-                       time.perf_counter() - t0, [summary_csv, summary_geojson])  # fmt: skip
+    refused_now = sum(r.status == "bad input" and not r.key for r in final)
+    return BatchReport(final, len(jobs), len(routes) - len(jobs) - refused_now, time.perf_counter() - t0,
+                       [summary_csv, summary_geojson])  # fmt: skip
+
+
+def _forget(out: Path, records: Path, rid: str, ext: str) -> None:
+    """Remove a route's mission and record: it has none now."""
+    for path in (out / f"{rid}{ext}", records / f"{rid}.json"):
+        if path.is_file():
+            path.unlink()
 
 
 def _record(r: RouteResult) -> dict:
@@ -461,8 +500,8 @@ def _previous(record: Path, key: str, mission: Path) -> RouteResult | None:
         r = RouteResult(**d)
     except (OSError, ValueError, TypeError):
         return None
-    if r.key != key or (r.written and not mission.is_file()):
-        return None
+    if r.key != key or r.status == "error" or (r.written and not mission.is_file()):
+        return None  # (an error may be passing: a URL that timed out, a worker lost)
     return r
 
 

@@ -51,7 +51,7 @@ def parse_scheduler(text: str | None) -> Scheduler:
     t = text.strip()
     if t.lower().startswith("local:"):
         n = t[6:]
-        if not n.isdigit() or not 1 <= int(n) <= 1024:
+        if not re.fullmatch(r"[0-9]{1,4}", n) or not 1 <= int(n) <= 1024:
             raise InputError(f"--scheduler local:N needs N from 1 to 1024 workers, got {t!r}")
         sched = Scheduler("local", workers=int(n))
     elif _ADDRESS.match(t):
@@ -75,12 +75,15 @@ def map_jobs(
     workers: int | None = None,
     progress: Callable[[int, int], None] | None = None,
     on_result: Callable[[int, object], None] | None = None,
+    on_error: Callable[[int, BaseException], object] | None = None,
 ) -> list:
     """``[fn(job) for job in jobs]``, run by ``scheduler`` (default: a pool of ``workers``
     processes, every core if None; one job or one worker runs in this process).
 
     ``on_result(index, result)`` is called in this process as each result arrives (in any
-    order), then ``progress(done, total)``.
+    order), then ``progress(done, total)``. ``on_error(index, exc)``: a job that could not
+    run (its worker died under it and every retry too, or a pool process was lost) gives
+    this result instead of ending the map; without it the error is raised.
     """
     scheduler = scheduler or Scheduler()
     results: list = [None] * len(jobs)
@@ -95,41 +98,51 @@ def map_jobs(
     if not jobs:
         return results
     if scheduler.kind == "pool":
-        _pool(fn, jobs, workers, arrived)
+        _pool(fn, jobs, workers, arrived, on_error)
     else:
-        _dask(fn, jobs, scheduler, arrived)
+        _dask(fn, jobs, scheduler, arrived, on_error)
     return results
 
 
-def _pool(fn: Callable, jobs: Sequence, workers: int | None, arrived) -> None:
+def _pool(fn: Callable, jobs: Sequence, workers: int | None, arrived, on_error) -> None:
+    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+    from concurrent.futures.process import BrokenProcessPool
+
     n = max(1, min(workers or os.cpu_count() or 1, len(jobs)))
     if n == 1:
         for i, job in enumerate(jobs):
             arrived(i, fn(job), i + 1)
         return
     # workers are forked with Ctrl-C blocked, so that none can catch it before its initializer
-    # has told it to leave Ctrl-C to us; on an interrupt or an error they are terminated
+    # has told it to leave Ctrl-C to us; on an interrupt or an error they are ended. A worker
+    # that dies (out of memory, a crash) breaks the pool: its jobs and those after it then
+    # fail with BrokenProcessPool instead of hanging, as multiprocessing.Pool would
     blocked = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
     try:
-        pool = multiprocessing.get_context("fork").Pool(n, initializer=_worker_signals)
+        pool = ProcessPoolExecutor(n, mp_context=multiprocessing.get_context("fork"), initializer=_worker_signals)
+        pending = {pool.submit(fn, job): i for i, job in enumerate(jobs)}
     finally:
         signal.pthread_sigmask(signal.SIG_SETMASK, blocked)
+    done = 0
     try:
-        done = 0
-        for i, result in pool.imap_unordered(_indexed, [(fn, i, job) for i, job in enumerate(jobs)], chunksize=1):
-            done += 1
-            arrived(i, result, done)
+        while pending:
+            finished, _ = wait(pending, return_when=FIRST_COMPLETED)
+            for future in finished:
+                i = pending.pop(future)
+                try:
+                    result = future.result()
+                except BrokenProcessPool as exc:
+                    if on_error is None:
+                        raise
+                    result = on_error(i, exc)
+                done += 1
+                arrived(i, result, done)
     except BaseException:
-        pool.terminate()
-        pool.join()
+        for p in list(getattr(pool, "_processes", {}).values()):  # end the workers now, not after their jobs
+            p.terminate()
+        pool.shutdown(wait=True, cancel_futures=True)
         raise
-    pool.close()
-    pool.join()
-
-
-def _indexed(task: tuple) -> tuple[int, object]:
-    fn, i, job = task
-    return i, fn(job)
+    pool.shutdown(wait=True)
 
 
 def _worker_signals() -> None:
@@ -140,8 +153,8 @@ def _worker_signals() -> None:
 
 
 def dask_client(scheduler: Scheduler):
-    """A Dask ``Client`` for ``scheduler`` (a new LocalCluster, closed with the client, or a
-    connection to a running scheduler). Use as a context manager."""
+    """A Dask ``Client`` for ``scheduler`` (a new LocalCluster, closed with the client by
+    :func:`close_client`, or a connection to a running scheduler)."""
     from distributed import Client, LocalCluster
 
     if scheduler.kind == "local":
@@ -152,8 +165,12 @@ def dask_client(scheduler: Scheduler):
             dashboard_address=None,
             silence_logs=logging.ERROR,
         )
-        client = Client(cluster)
-        client._mavplan_cluster = cluster  # (closed with it, below)
+        try:
+            client = Client(cluster)
+        except BaseException:
+            cluster.close()
+            raise
+        client._mavplan_cluster = cluster
         return client
     try:
         return Client(scheduler.address, timeout="10s")
@@ -161,7 +178,18 @@ def dask_client(scheduler: Scheduler):
         raise InputError(f"cannot reach the Dask scheduler at {scheduler.address}: {exc}") from None
 
 
-def _dask(fn: Callable, jobs: Sequence, scheduler: Scheduler, arrived) -> None:
+def close_client(client) -> None:
+    """Close a :func:`dask_client` client, and its LocalCluster if it made one (even if the
+    client's own close fails)."""
+    cluster = getattr(client, "_mavplan_cluster", None)
+    try:
+        client.close()
+    finally:
+        if cluster is not None:
+            cluster.close()
+
+
+def _dask(fn: Callable, jobs: Sequence, scheduler: Scheduler, arrived, on_error) -> None:
     from distributed import as_completed
 
     client = dask_client(scheduler)
@@ -171,9 +199,13 @@ def _dask(fn: Callable, jobs: Sequence, scheduler: Scheduler, arrived) -> None:
         futures = client.map(fn, list(jobs), pure=False, key=[f"mavplan-{batch}-{i}" for i in range(len(jobs))])
         index = {f.key: i for i, f in enumerate(futures)}
         for done, future in enumerate(as_completed(futures), start=1):
-            arrived(index[future.key], future.result(), done)
+            i = index[future.key]
+            try:
+                result = future.result()
+            except Exception as exc:  # KilledWorker: its workers died under it every time it ran
+                if on_error is None:
+                    raise
+                result = on_error(i, exc)
+            arrived(i, result, done)
     finally:
-        cluster = getattr(client, "_mavplan_cluster", None)
-        client.close()
-        if cluster is not None:
-            cluster.close()
+        close_client(client)

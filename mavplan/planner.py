@@ -12,7 +12,7 @@
 3. **Judge as written**: the best path is taken as its mission carries it (1e-7 degree,
    centimetres up) and judged again; a path that falls short is lifted and judged again,
    and while it is still infeasible further runs (seeds ``seed + 1``, ...) are made within
-   ``settings.time_limit_s``.
+   ``settings.time_limit_s`` (or up to ``settings.max_runs`` runs in all).
 4. **Mission and check**: the path is laid out as mission items and checked independently
    (:func:`~mavplan.check.check_mission`) against the aircraft's own limits.
 
@@ -87,6 +87,9 @@ class PlanSettings:
     seeded: bool = True
     #: further runs while the best path is infeasible stop after this many seconds of planning
     time_limit_s: float = 10.0
+    #: or after this many runs in all, whatever the time (a batch: its result then depends on
+    #: its inputs alone, not on how busy the machine is); None: the time limit rules
+    max_runs: int | None = None
     algorithm: str = "mpso"
     #: particles (PSO), population (GA) or about the population (DE)
     swarm_size: int = 60
@@ -176,6 +179,10 @@ class PlanSettings:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or not least <= v <= most:
                 raise InputError(f"{_called(name)} must be an integer from {least} to {most}, got {shown(v)}")
+        if self.max_runs is not None and (
+            isinstance(self.max_runs, bool) or not isinstance(self.max_runs, int) or not 1 <= self.max_runs <= 1000
+        ):
+            raise InputError(f"{_called('max_runs')} must be an integer from 1 to 1000, got {shown(self.max_runs)}")
         if self.evaluations is not None and (
             isinstance(self.evaluations, bool) or not isinstance(self.evaluations, int) or self.evaluations < 1
         ):
@@ -429,7 +436,8 @@ def plan_problem(
             notes.append("the optimiser's best path fell short as written; the seed path is used")
             path_m, ok = fallback, True
         # the paper's unseeded algorithms run once, as the paper ran them
-        if ok or not s.seeded or time.perf_counter() - t0 > s.time_limit_s:
+        out_of_time = time.perf_counter() - t0 > s.time_limit_s if s.max_runs is None else runs >= s.max_runs
+        if ok or not s.seeded or out_of_time:
             break
         if s.end == "rtl" and _only_rtl_fails(problem, path_m, s):
             break  # RTL flies a straight line home at RTL_ALTITUDE: no other path moves it

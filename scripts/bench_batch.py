@@ -35,10 +35,10 @@ def main() -> None:
     ap.add_argument("--budget", default="20,30", help="each route's swarm size and iterations")
     args = ap.parse_args()
     from mavplan.batch import run_batch
-    from mavplan.executors import Scheduler, dask_client, map_jobs
+    from mavplan.executors import Scheduler, close_client, dask_client, map_jobs
     from tests.route_sets import write_routes
 
-    dems = ROOT.parent / "shared" / "dems"
+    dems = Path(os.environ.get("MAVPLAN_DEMS", ROOT.parent / "shared" / "dems"))
     cores = os.cpu_count() or 1
     budget = tuple(int(v) for v in args.budget.split(","))
     work = Path(tempfile.mkdtemp(prefix="bench-batch-"))
@@ -80,8 +80,7 @@ def main() -> None:
         wait(client.map(_nothing, list(range(n)), pure=False))
         dask_ms = (time.perf_counter() - t0) / n * 1e3
     finally:
-        client.close()
-        client._mavplan_cluster.close()
+        close_client(client)
     print(f"per-task overhead, empty job x {n}: process pool {pool_ms:.2f} ms (pool start included), "
           f"Dask LocalCluster {dask_ms:.2f} ms (cluster up)")  # fmt: skip
 

@@ -15,7 +15,7 @@ from click.testing import CliRunner
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from mavplan.batch import BadRoute, Route, read_routes, run_batch
+from mavplan.batch import BadRoute, Route, plan_route, read_routes, run_batch
 from mavplan.check import check_against_dem
 from mavplan.cli import main
 from mavplan.errors import InputError
@@ -127,30 +127,70 @@ def test_any_csv_gives_routes_or_one_input_error(tmp_path, body):
             assert -90 <= r.start.lat_deg <= 90 and -180 <= r.goal.lon_deg <= 180
 
 
-@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
-@given(doc=st.recursive(
-    st.none() | st.booleans() | st.floats(allow_nan=False) | st.integers() | st.text(max_size=8),
-    lambda inner: st.lists(inner, max_size=4) | st.dictionaries(
-        st.sampled_from(["type", "features", "geometry", "coordinates", "properties", "id", "start_alt", "seed"]),
-        inner, max_size=4),
-    max_leaves=20))  # fmt: skip
-def test_any_json_gives_routes_or_one_input_error(tmp_path, doc):
+_VALUE = (st.none() | st.booleans() | st.integers() | st.integers(min_value=10**18, max_value=10**400)
+          | st.floats() | st.text(max_size=8) | st.lists(st.integers(), max_size=3))  # fmt: skip
+_COORD = st.lists(st.floats() | st.integers(min_value=-(10**400), max_value=10**400) | st.text(max_size=3), max_size=4)
+
+
+@settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(
+    coords=st.lists(_COORD | _VALUE, max_size=4),
+    props=st.dictionaries(st.sampled_from(["id", "start_alt", "goal_alt", "zones", "seed", "clearance_m",
+                                           "waypoints", "flyable", "algorithm", "swarm_size", "end", "bogus"]),
+                          _VALUE, max_size=5),
+    junk=st.recursive(_VALUE, lambda inner: st.lists(inner, max_size=3) | st.dictionaries(
+        st.sampled_from(["type", "features", "geometry", "coordinates", "properties"]), inner, max_size=3),
+        max_leaves=10),
+)  # fmt: skip
+def test_any_geojson_gives_routes_or_one_input_error(tmp_path, coords, props, junk):
+    """Well-formed collections whose coordinates and properties are anything (huge integers,
+    infinities, strings, lists), and junk documents: each route is a Route or a BadRoute,
+    the file a list of them or one InputError; never another exception."""
     f = tmp_path / "r.geojson"
-    for d in (doc, {"type": "FeatureCollection", "features": [doc]}):
-        f.write_text(json.dumps(d))
+    feature = {"type": "Feature", "geometry": {"type": "LineString", "coordinates": coords}, "properties": props}
+    for doc in ({"type": "FeatureCollection", "features": [feature, junk]}, junk):
+        f.write_text(json.dumps(doc))
         try:
             routes = read_routes(f)
         except InputError as exc:
-            assert str(exc)
+            assert str(exc) and "\n" not in str(exc)
             continue
-        assert all(isinstance(r, Route | BadRoute) for r in routes)
+        for r in routes:
+            assert isinstance(r, Route | BadRoute)
+            if isinstance(r, BadRoute):
+                assert r.reason and "\n" not in r.reason
+
+
+def test_hostile_geojson_values_are_bad_routes(tmp_path):
+    def route(coords, **props):
+        return {"type": "Feature", "geometry": {"type": "LineString", "coordinates": coords},
+                "properties": {"id": "x", **props}}  # fmt: skip
+
+    f = tmp_path / "r.geojson"
+    for feature, reason in (
+        (route([[10**400, 13.2], [108.1, 13.3]]), "start_lon must be a finite number"),
+        (route([[108.0, 13.2], [108.1, 13.3]], clearance_m=10**400), "clearance_m must be a finite number"),
+        (route([[108.0, 13.2], [108.1, 13.3]], seed=10**30), "seed"),
+        (route([[108.0, 13.2], [108.1, 13.3]], waypoints=[3]), "waypoints must be a single value"),
+        (route([[108.0, 13.2], [108.1, 13.3]], flyable="yes"), "flyable"),
+    ):
+        f.write_text(json.dumps({"type": "FeatureCollection", "features": [feature]}))
+        (bad,) = read_routes(f)
+        assert isinstance(bad, BadRoute) and reason in bad.reason, bad
+
+
+def test_ids_that_would_share_a_file_are_refused(tmp_path):
+    f = tmp_path / "r.csv"
+    f.write_text(f"{HEADER}\nRidge,13.2,108.0,13.3,108.1\nridge,13.2,108.0,13.3,108.1\nsummary,13.2,108.0,13.3,108.1\n")
+    a, b, c = read_routes(f)
+    assert isinstance(a, Route) and "used twice (ignoring case)" in b.reason and "summary" in c.reason
 
 
 def test_schedulers_are_parsed_or_refused():
     assert parse_scheduler(None) == Scheduler()
     assert parse_scheduler("local:3") == Scheduler("local", workers=3)
     assert parse_scheduler("tcp://10.0.0.5:8786") == Scheduler("dask", address="tcp://10.0.0.5:8786")
-    for bad in ("local:0", "local:x", "dask", "http://host:8786", "tcp://host"):
+    for bad in ("local:0", "local:x", "local:\u00b2", "dask", "http://host:8786", "tcp://host"):
         with pytest.raises(InputError, match="--scheduler"):
             parse_scheduler(bad)
 
@@ -288,3 +328,62 @@ def test_batch_bad_input_is_one_line_and_exit_2(tmp_path, dems):
         r = run("batch", *args)
         assert r.exit_code == 2, r.output
         assert len(r.stderr.strip().splitlines()) == 1 and message in r.stderr, r.stderr
+
+
+def test_a_route_that_turns_bad_loses_its_old_mission(dems, tmp_path):
+    routes = write_routes(tmp_path, 3, seed=7)
+    out = tmp_path / "out"
+    assert run_batch(routes, [dems], out, workers=1).all_written
+    rows = routes.read_text().splitlines()
+    cells = rows[1].split(",")
+    cells[1] = "95"  # its start latitude, now out of range
+    routes.write_text("\n".join([rows[0], ",".join(cells), *rows[2:]]) + "\n")
+    report = run_batch(routes, [dems], out, workers=1)
+    assert report.counts() == {"bad input": 1, "ok": 2} and report.skipped == 2 and report.planned == 0
+    assert not (out / f"{cells[0]}.waypoints").exists() and not (out / ".mavplan-batch" / f"{cells[0]}.json").exists()
+    assert summary_rows(out)[0]["written"] == "no"
+
+
+def test_a_route_that_errored_is_tried_again_on_the_next_run(dems, tmp_path, monkeypatch):
+    import mavplan.batch as batch
+
+    routes = write_routes(tmp_path, 2, seed=8)
+    out = tmp_path / "out"
+    real = batch.plan_route
+
+    def flaky(job):  # as a /vsicurl/ read that timed out would leave it
+        return batch.RouteResult(job.route.id, "error", job.key, reason="timed out") if job.route.id.endswith(
+            "000") else real(job)  # fmt: skip
+
+    monkeypatch.setattr(batch, "plan_route", flaky)
+    assert run_batch(routes, [dems], out, workers=1).counts() == {"ok": 1, "error": 1}
+    monkeypatch.setattr(batch, "plan_route", real)
+    again = run_batch(routes, [dems], out, workers=1)
+    assert again.planned == 1 and again.skipped == 1 and again.all_written
+
+
+def _dies_on_route_002(job):
+    """A job function whose worker process dies on one route (picklable: module level)."""
+    if job.route.id.endswith("002"):
+        os._exit(9)
+    return plan_route(job)  # (the real one, imported before any test patched the module)
+
+
+def test_a_pool_worker_that_dies_fails_its_routes_without_hanging_the_batch(dems, tmp_path, monkeypatch):
+    """A route whose worker process dies (out of memory, a crash): the pool breaks, the routes
+    still pending are recorded as errors, the summary is complete, and a rerun plans them."""
+    import mavplan.batch as batch
+
+    routes = write_routes(tmp_path, 6, seed=9)
+    out = tmp_path / "out"
+    real = batch.plan_route
+    monkeypatch.setattr(batch, "plan_route", _dies_on_route_002)
+    t0 = time.monotonic()
+    report = run_batch(routes, [dems], out, workers=2)
+    assert time.monotonic() - t0 < 60 and len(report.results) == 6
+    counts = report.counts()
+    assert counts.get("error", 0) >= 1 and counts.get("error", 0) + counts.get("ok", 0) == 6
+    assert all("worker was lost" in r.reason for r in report.results if r.status == "error")
+    monkeypatch.setattr(batch, "plan_route", real)
+    again = run_batch(routes, [dems], out, workers=2)
+    assert again.planned == counts["error"] and again.all_written

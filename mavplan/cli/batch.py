@@ -13,7 +13,7 @@ from .app import main
 from .options import ALGORITHM_CHOICE, END_CHOICE, FRAME_CHOICE, WAYPOINTS, choice, dem_option
 
 
-@main.command(short_help="Plan many routes (a CSV or GeoJSON of start/goal pairs) into one folder.")
+@main.command(short_help="Plan many routes (a CSV or GeoJSON) into one folder.")
 @click.argument("routes", type=click.Path(path_type=Path))
 @dem_option("DEM tile, folder of tiles, or /vsicurl/ or /vsis3/ URL (repeatable; mosaicked).", required=True)
 @click.option("--out-dir", required=True, type=click.Path(path_type=Path), help="Folder for the missions and summary.")
