@@ -64,7 +64,7 @@ def mavplan(*args, timeout_s: float = 120, process: bool = False):
     return p.returncode, p.stdout, p.stderr, time.monotonic() - t0
 
 
-# the largest shipped mission (72 items); the others travel in the tests below and in the fault suite
+# the largest shipped mission; the others travel in the tests below and in the fault suite
 @pytest.mark.parametrize("name", ["dakrong"])
 def test_upload_delivers_the_file_and_download_reads_it_back(name, missions, vehicle, tmp_path):
     path, _ = missions[name]
@@ -357,7 +357,7 @@ def test_a_plan_file_with_an_unset_param_goes_up_and_comes_back_as_plan(missions
 
 
 def test_a_vehicle_restarted_mid_upload_ends_up_holding_the_mission(missions):
-    """The MAVSDK vehicle is stopped 0.3 s into a 9-item upload (100 ms round trips) and a new
+    """The MAVSDK vehicle is stopped 0.15 s into a 9-item upload (40 ms round trips) and a new
     one started on its port: the upload is started again (a restart counted), and success is
     reported only after the new vehicle's read-back matches the file."""
     import threading
@@ -365,11 +365,11 @@ def test_a_vehicle_restarted_mid_upload_ends_up_holding_the_mission(missions):
     path, _ = missions["daklak"]
     items = read_wpl(path)
     first = Vehicle()
-    relay = Relay(first.port, delay_s=0.05)
+    relay = Relay(first.port, delay_s=0.02)
     second: list[Vehicle] = []
 
     def restart() -> None:
-        time.sleep(0.3)
+        time.sleep(0.15)
         first.close()
         second.append(Vehicle(port=first.port))
 

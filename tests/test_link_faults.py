@@ -148,10 +148,12 @@ def test_the_round_trip_is_timed_before_the_first_transfer():
         stats = link.upload(ITEMS)  # (the PING's answer comes while MISSION_COUNT is out)
         assert link.policy.samples >= 1 and link.policy.srtt_s == pytest.approx(0.4, abs=0.01)
     assert len(counts) == 2 and stats.resent >= 1
-    assert counts[1] - counts[0] == pytest.approx(0.5, abs=0.06)  # 1.25 x 0.4 s, timed by the PING
+    # one sample: 1.25 x 0.4 s + 4 x half of it (TCP's first variation), not the protocol's 1.5 s
+    assert counts[1] - counts[0] == pytest.approx(1.3, abs=0.06)
 
     with link_over(SimRadio(SimVehicle(), Channel(), Channel(), seed=0)) as link:
         assert link.policy.srtt_s == pytest.approx(0.001, abs=1e-4)  # a fast radio: known on connecting
+        assert link.policy.rto_s() == 0.1  # the floor, from the first message on
     v = SimVehicle()
     real = v.handle
     v.handle = lambda msg, now: [] if msg.get_type() == "PING" else real(msg, now)
@@ -161,8 +163,9 @@ def test_the_round_trip_is_timed_before_the_first_transfer():
 
 def test_a_lost_count_of_a_download_costs_a_resend_not_the_vehicles_timeout():
     """MAVSDK's server, its MISSION_COUNT lost, ignores another MISSION_REQUEST_LIST until its own
-    timeout resends the count (1.5 s). The resent request goes after a cancel, which ends that
-    download, a moment apart: the download is done well before the vehicle's timeout."""
+    timeout resends the count (1.5 s). The first resend goes alone (the first request may be
+    what was lost); the second after a cancel, a moment apart, which ends that download: done
+    well before the vehicle's timeout."""
     v = SimVehicle(timeout_s=1.5)
     v.held[MISSION] = [
         mavlink.MAVLink_mission_item_int_message(*GCS, **{**to_wire(it), "mission_type": MISSION}) for it in ITEMS
@@ -171,10 +174,10 @@ def test_a_lost_count_of_a_download_costs_a_resend_not_the_vehicles_timeout():
     with link_over(radio) as link:
         t0 = radio.clock()
         items, stats = link.download()
-    assert radio.clock() - t0 < 0.5 and stats.resent == 1 and stats.restarts == 0
+    assert radio.clock() - t0 < 0.5 and stats.resent == 2 and stats.restarts == 0
     assert same(items[1:], ITEMS[1:])
     first = radio.sent_types.index("MISSION_REQUEST_LIST")
-    assert radio.sent_types[first + 1 : first + 3] == ["MISSION_ACK", "MISSION_REQUEST_LIST"]
+    assert radio.sent_types[first + 1 : first + 4] == ["MISSION_REQUEST_LIST", "MISSION_ACK", "MISSION_REQUEST_LIST"]
 
 
 def test_the_policy_follows_the_round_trip_and_ignores_late_answers():
@@ -235,3 +238,47 @@ def test_a_download_that_never_ends_stops_at_the_deadline_of_its_count():
         with pytest.raises(DeadlineExceeded, match="deadline of 34 s"):
             link.download()
         assert 34.0 <= radio.clock() - t0 < 34.5
+
+
+def test_the_probe_counts_only_answers_to_what_it_sent():
+    """A PING answer must carry our seq and time and be addressed to us; each counts once per
+    sender; a TIMESYNC answer must carry our ts1. Anything else is no sample."""
+    from mavplan.link.session import RoundTripProbe
+
+    probe = RoundTripProbe(GCS)
+    ping, sync = probe.messages(1.0)
+
+    def reply(msg, src=(1, 1)):
+        msg.pack(mavlink.MAVLink(None, srcSystem=src[0], srcComponent=src[1]))  # (sets the sender)
+        return msg
+
+    for wrong in (
+        mavlink.MAVLink_ping_message(ping.time_usec + 1, ping.seq, *GCS),  # our seq, another time
+        mavlink.MAVLink_ping_message(ping.time_usec, ping.seq, 255, 1),  # not to us
+        mavlink.MAVLink_timesync_message(5, sync.ts1 + 1),  # another ts1
+        mavlink.MAVLink_timesync_message(0, sync.ts1),  # a request, not an answer
+    ):
+        probe.on_message(reply(wrong), 1.2)
+    assert probe.samples == []
+    probe.on_message(reply(mavlink.MAVLink_ping_message(ping.time_usec, ping.seq, *GCS)), 1.25)
+    probe.on_message(reply(mavlink.MAVLink_ping_message(ping.time_usec, ping.seq, *GCS)), 1.3)  # a duplicate
+    probe.on_message(reply(mavlink.MAVLink_timesync_message(7, sync.ts1), src=(1, 154)), 1.4)  # a camera
+    assert probe.samples == [((1, 1), pytest.approx(0.25)), ((1, 154), pytest.approx(0.4))]
+    policy = RetryPolicy(clock=lambda: 0.0)
+    assert probe.feed(policy, (1, 1)) == 1 and policy.srtt_s == pytest.approx(0.25)
+
+
+def test_a_vehicle_that_serves_no_fence_fails_in_bounded_time():
+    """The mission goes up; the fence's MISSION_COUNT is never answered: its transfer is tried
+    three times (the vehicle answered the mission, so it might have been busy) and then fails
+    with what went unanswered, before any deadline."""
+    v = SimVehicle()
+    real = v.handle
+    v.handle = lambda msg, now: [] if getattr(msg, "mission_type", 0) == FENCE else real(msg, now)
+    radio = SimRadio(v, Channel(), Channel(), seed=0)
+    with link_over(radio) as link:
+        t0 = radio.clock()
+        with pytest.raises(LinkError, match="did not answer MISSION_COUNT after 5 resends"):
+            upload_mission(link, ITEMS, fence=FENCE_ITEMS)
+        assert 3 * 9.0 <= radio.clock() - t0 < 3 * 9.0 + 2.0
+    assert radio.sent_types.count("MISSION_COUNT") == 1 + 3 * 6

@@ -33,6 +33,8 @@ FLOOR_S = 0.1
 BACKOFF = 1.5
 #: round trips the estimate is taken over, and the margin on their median
 SAMPLES = 16
+#: below this many samples the variation is taken as half the round trip
+FEW_SAMPLES = 4
 MARGIN = 1.25
 #: the longest pause between one message and the next that must not overtake it, and the
 #: pause before any round trip is known
@@ -71,11 +73,14 @@ class RetryPolicy:
 
     @property
     def rttvar_s(self) -> float:
-        """Its variation: the median absolute deviation of the recent samples."""
+        """Its variation: the median absolute deviation of the recent samples; at least half
+        the round trip while fewer than :data:`FEW_SAMPLES` are known (TCP's first RTTVAR:
+        one sample says nothing of the spread)."""
         if not self.rtts_s:
             return 0.0
         mid = statistics.median(self.rtts_s)
-        return statistics.median(abs(r - mid) for r in self.rtts_s)
+        mad = statistics.median(abs(r - mid) for r in self.rtts_s)
+        return max(mad, mid / 2) if len(self.rtts_s) < FEW_SAMPLES else mad
 
     def now(self) -> float:
         return self.clock()

@@ -13,6 +13,7 @@ cancel so that it returns to idle instead of waiting out its own timeouts.
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
@@ -36,6 +37,9 @@ from .transport import PymavlinkTransport, Transport, check_link_settings, check
 
 #: our HEARTBEAT's period, as MAVLink asks of every component
 HEARTBEAT_S = 1.0
+#: restarts of a transfer whose first message no try got answered, on a link whose vehicle
+#: answered before (a vehicle that does not serve the mission type fails after 3 windows)
+UNANSWERED_RESTARTS = 2
 
 
 def transfer_deadline_s(count: int) -> float:
@@ -55,29 +59,38 @@ class RoundTripProbe:
     """Times the round trip before any transfer: a PING (MAVSDK and PX4 answer it) and a
     TIMESYNC request (ArduPilot and PX4 do) go out with each HEARTBEAT while the vehicle is
     looked for, and each answer is a sample. Without one, a transfer's first message would be
-    resent only after the protocol's 1.5 s (a 200 ms radio must not see an early resend)."""
+    resent only after the protocol's 1.5 s (a 200 ms radio must not see an early resend).
+
+    An answer counts once per sender, and only if it carries what we sent (a PING's seq and
+    time, a TIMESYNC's ts1), so another ground station's PING answered is not ours."""
 
     def __init__(self, source: tuple[int, int]):
         self.source = source
-        self._pings: dict[int, float] = {}  # seq -> when sent
+        self._seq = itertools.count()
+        self._pings: dict[tuple[int, int], float] = {}  # (seq, time_usec) -> when sent
         self._syncs: dict[int, float] = {}  # ts1 -> when sent
+        self._counted: set = set()  # (sender, what) already a sample
         self.samples: list[tuple[tuple[int, int], float]] = []  # (who answered, seconds)
 
     def messages(self, now: float) -> list:
-        seq = len(self._pings)
-        ts1 = int(now * 1e9) * 8 + (seq % 8)  # unique, and not a vehicle's own clock
-        self._pings[seq], self._syncs[ts1] = now, now
-        return [ping_message(seq, int(now * 1e6)), timesync_message(ts1)]
+        seq = next(self._seq)
+        usec = int(now * 1e6) & (2**63 - 1)
+        ts1 = (int(now * 1e9) * 8 + seq % 8) & (2**63 - 1)  # unique, and not a vehicle's own clock
+        self._pings[(seq & 0xFFFFFFFF, usec)], self._syncs[ts1] = now, now
+        return [ping_message(seq & 0xFFFFFFFF, usec), timesync_message(ts1)]
 
     def on_message(self, msg, now: float) -> None:
         kind, sender = msg.get_type(), (msg.get_srcSystem(), msg.get_srcComponent())
         if kind == "PING" and (msg.target_system, msg.target_component) == self.source:
-            sent = self._pings.pop(msg.seq, None)
+            what = ("ping", msg.seq, msg.time_usec)
+            sent = self._pings.get(what[1:])
         elif kind == "TIMESYNC" and msg.tc1 != 0:
-            sent = self._syncs.pop(msg.ts1, None)
+            what = ("sync", msg.ts1)
+            sent = self._syncs.get(msg.ts1)
         else:
             return
-        if sent is not None:
+        if sent is not None and (sender, what) not in self._counted:
+            self._counted.add((sender, what))
             self.samples.append((sender, now - sent))
 
     def feed(self, policy: RetryPolicy, target: tuple[int, int]) -> int:
@@ -134,8 +147,7 @@ def wait(transport: Transport, policy: RetryPolicy, seconds: float,
             on_message(msg, policy.now())
 
 
-def cancel(transport: Transport, policy: RetryPolicy, target: tuple[int, int], mission_type: int,
-           on_message: Callable[[object, float], None] | None = None) -> None:  # fmt: skip
+def cancel(transport: Transport, policy: RetryPolicy, target: tuple[int, int], mission_type: int) -> None:
     """The protocol's cancel, and time for it to arrive before anything sent after it.
 
     A vehicle still serving a transfer whose end it missed (MAVSDK's server keeps one open
@@ -143,7 +155,7 @@ def cancel(transport: Transport, policy: RetryPolicy, target: tuple[int, int], m
     one until its own timeouts run out; the cancel ends it, and an idle vehicle ignores it.
     """
     transport.send(cancel_message(target, mission_type))
-    wait(transport, policy, policy.settle_s(), on_message)
+    wait(transport, policy, policy.settle_s())
 
 
 def run_transfer(
@@ -167,8 +179,9 @@ def run_transfer(
     too, and the outstanding message's timer follows them.
 
     ``answered_before``: the vehicle answered an earlier transfer on this link, so one that
-    goes unanswered from its first message is restarted too (the vehicle may still be busy
-    with the earlier one: MAVSDK's server ignores a new transfer until it gives that up).
+    goes unanswered from its first message is restarted, :data:`UNANSWERED_RESTARTS` times at
+    most (the vehicle may still be busy with the earlier one: MAVSDK's server ignores a new
+    transfer until it gives that up; or every try was lost on a bad radio).
 
     Raises:
         LinkTimeout, VehicleRefused, LinkError: as the machine raises them, once the restarts are spent.
@@ -177,7 +190,8 @@ def run_transfer(
     t0 = policy.now()
     limit_s = deadline_s if callable(deadline_s) else (lambda machine: deadline_s)
     total = TransferStats()
-    machine, began = None, answered_before
+    machine, began = None, False
+    unanswered_restarts = 0  # restarts of a transfer never answered (answered_before)
     try:
         while True:
             machine = make()
@@ -191,7 +205,11 @@ def run_transfer(
                     total.confirmed = False
                     break
                 began = began or machine.state not in ("count", "list", "clear") or isinstance(exc, Restart)
-                if total.restarts >= policy.restarts or not began:
+                if not began:  # never answered: the vehicle is not there, or may still be busy
+                    if not answered_before or unanswered_restarts >= UNANSWERED_RESTARTS:
+                        raise LinkTimeout(str(exc)) from None
+                    unanswered_restarts += 1
+                if total.restarts >= policy.restarts:
                     raise LinkTimeout(str(exc)) from None
                 total.restarts += 1
                 cancel(transport, policy, machine.target, machine.mission_type)
@@ -277,9 +295,9 @@ class MissionLink:
             found = discover(self.transport, self.policy, heartbeat_timeout_s, connect, probe)
             self.target_system = target_system if target_system is not None else found[0]
             self.target_component = target_component if target_component is not None else found[1]
-            # a transfer some earlier ground station left open on the vehicle ends here (and an
-            # answer to the probe may still come)
-            cancel(self.transport, self.policy, self.target, MISSION, probe.on_message)
+            # (an answer to the probe may still come; a transfer some earlier ground station left
+            # open is ended by the first transfer's cancel, only if the vehicle ignores it)
+            wait(self.transport, self.policy, self.policy.settle_s(), probe.on_message)
         except BaseException:
             self.close()
             raise
@@ -321,7 +339,7 @@ class MissionLink:
             check_range("--timeout", deadline_s, 0.01, 7 * 86400)
             return deadline_s
         if count is None:
-            return lambda m: transfer_deadline_s(m.count if m.state != "list" else MAX_ITEMS)
+            return lambda m: transfer_deadline_s(min(m.count, MAX_ITEMS) if m.state != "list" else MAX_ITEMS)
         return transfer_deadline_s(count)
 
     def upload(
@@ -413,9 +431,14 @@ def upload_mission(
                                                    (fence, FENCE, report.fence, True)):  # fmt: skip
         if not sent:
             continue
-        held, stats = link.download(mission_type, deadline_s)
-        report.verify.add(stats)
-        differences = compare_missions(sent, held, home_position=home)
+        try:
+            held, stats = link.download(mission_type, deadline_s)
+            report.verify.add(stats)
+            differences = compare_missions(sent, held, home_position=home)
+        except VehicleRefused:
+            if upload_stats.confirmed:
+                raise
+            differences = ["the vehicle refused the read-back"]  # ArduPilot, still receiving: DENIED
         if differences and not upload_stats.confirmed:  # it never arrived whole: send it again, then judge
             upload_stats.add(link.upload(sent, mission_type, deadline_s))
             held, stats = link.download(mission_type, deadline_s)

@@ -123,6 +123,7 @@ class Transfer:
         self._timed = False  # whether its answer times the round trip (sent once, Karn's rule)
         self._heard = 0.0  # when the vehicle last said anything about this transfer
         self._resends_unheard = 0  # our resends since then
+        self._cancelled = False  # a cancel went out; the first message follows it after a pause
         self.result = None
 
     @property
@@ -132,7 +133,7 @@ class Transfer:
     def _send(self, message, what: str, now: float, timed: bool = True) -> list:
         """Make ``message`` the outstanding one: sent now, resent when its timer runs out."""
         self._last, self._last_what, self._sent_at, self._attempts = message, what, now, 0
-        self._timed, self._first_sent_at = timed, now
+        self._timed, self._first_sent_at, self._cancelled = timed, now, False
         self.timer = now + self.policy.rto_s(0)
         self.stats.sent += 1
         return [message]
@@ -151,9 +152,28 @@ class Transfer:
         self._heard, self._resends_unheard = now, 0
 
     def retime(self) -> None:
-        """The policy learnt of a round trip while a message was outstanding: its timer follows."""
-        if self._last is not None:
+        """The policy learnt of a round trip while a message was outstanding: its timer follows
+        (not during the pause after a cancel, which keeps the cancel ahead of the resend)."""
+        if self._last is not None and not self._cancelled:
             self.timer = min(self.timer, self._sent_at + self.policy.rto_s(self._attempts))
+
+    def _cancel_first(self, now: float) -> list | None:
+        """From the second resend of a transfer's first message on, a cancel goes first, and the
+        message a pause later (the next timeout); None when it is not yet time for one.
+
+        A vehicle still serving an earlier transfer (one whose end it missed, or whose reply we
+        lost: MAVSDK's server, measured, ignores a new MISSION_COUNT or MISSION_REQUEST_LIST
+        then until its own timeout) returns to idle on it; an idle one ignores it. The pause
+        keeps a reordering radio from delivering the cancel after the new request."""
+        if self.state not in ("count", "list") or self._last is None or self._cancelled:
+            self._cancelled = False
+            return None
+        if not 1 <= self._attempts < self.policy.retries:
+            return None
+        self._cancelled = True
+        self.timer = now + self.policy.settle_s()
+        self.stats.sent += 1
+        return [cancel_message(self.target, self.mission_type)]
 
     def _finish(self, result=None) -> None:
         self.state, self.result, self.timer, self._last = "done", result, float("inf"), None
@@ -165,7 +185,9 @@ class Transfer:
         """The outstanding message went unanswered: resend it, or give up after the retries."""
         if self._last is None:
             return []
-        silent_until = self._heard + SILENT_TIMEOUTS * self.policy.timeout_s
+        # (and not before the latest resend had its own timeout to be answered in)
+        silent_until = max(self._heard + SILENT_TIMEOUTS * self.policy.timeout_s,
+                           self._sent_at + self.policy.rto_s(self._attempts))  # fmt: skip
         silent = self._resends_unheard >= UNCONFIRMED_RESENDS and now >= silent_until - 1e-9
         if self.state not in FIRST_STEPS and silent:
             raise Restart(f"the vehicle fell silent during {self.what} (it gave it up, or rebooted)")
@@ -186,7 +208,9 @@ class Transfer:
             self.timer = max(self.timer, window_end)
         self._resends_unheard += 1
         if self.state not in FIRST_STEPS and self._resends_unheard >= UNCONFIRMED_RESENDS:
-            self.timer = min(self.timer, max(silent_until, now + self.policy.floor_s))
+            heard_by = self._heard + SILENT_TIMEOUTS * self.policy.timeout_s
+            check_at = max(heard_by, now + self.policy.rto_s(self._attempts))
+            self.timer = min(self.timer, check_at)
         self.stats.sent += 1
         self.stats.resent += 1
         return [self._last]
@@ -267,6 +291,8 @@ class Upload(Transfer):
         drops it (MAVSDK), NACKs it without ending the transfer (ArduPilot) or ignores it (PX4). With
         every item sent, :data:`UNCONFIRMED_RESENDS` resends and the protocol's timeout
         without a word, the vehicle's ACK was lost or it gave up: :class:`Unconfirmed`."""
+        if (cancel := self._cancel_first(now)) is not None:
+            return cancel
         n = len(self.wire)
         # (the last item may have gone with a resend: the vehicle then accepted it unasked). A
         # vehicle still receiving re-requests within the protocol's timeout, so only a silence
@@ -306,25 +332,15 @@ class Download(Transfer):
         self.what = f"the download of the {type_name(mission_type)}"
 
     def start(self, now: float) -> list:
-        self.state, self._cancelled = "list", False
+        self.state = "list"
         self._hear(now)
         return self._send(request_list_message(self.target, self.mission_type), "MISSION_REQUEST_LIST", now)
 
     def on_timeout(self, now: float) -> list:
-        """Resend the outstanding message; MISSION_REQUEST_LIST after a cancel, a moment apart.
-
-        A vehicle whose MISSION_COUNT was lost serves the download it began and ignores another
-        MISSION_REQUEST_LIST until its own timeout resends the count (MAVSDK's server, measured:
-        0.5-1.5 s); the cancel ends that download (an idle vehicle ignores it), and the pause
-        keeps a reordering radio from delivering it after the new request."""
-        if self.state == "list" and self._last is not None and not self._cancelled:
-            if self._attempts >= self.policy.retries:
-                return super().on_timeout(now)  # (it raises)
-            self._cancelled = True
-            self.timer = now + self.policy.settle_s()
-            self.stats.sent += 1
-            return [cancel_message(self.target, self.mission_type)]
-        self._cancelled = False
+        """Resend the outstanding message (MISSION_REQUEST_LIST from its second resend on
+        after a cancel: :meth:`Transfer._cancel_first`)."""
+        if (cancel := self._cancel_first(now)) is not None:
+            return cancel
         return super().on_timeout(now)
 
     def _request_next(self, now: float) -> list:
@@ -347,6 +363,8 @@ class Download(Transfer):
         if kind == "MISSION_COUNT":
             if self.state != "list":
                 return []  # the answer to a resent MISSION_REQUEST_LIST, already had
+            if self._cancelled:
+                return []  # the download it begins ends with the cancel on its way: the next one counts
             self._answered(now)
             self.state, self.count = "items", int(msg.count)
             return self._request_next(now)
