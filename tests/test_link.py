@@ -358,8 +358,8 @@ def test_a_plan_file_with_an_unset_param_goes_up_and_comes_back_as_plan(missions
 
 def test_a_vehicle_restarted_mid_upload_ends_up_holding_the_mission(missions):
     """The MAVSDK vehicle is stopped 0.15 s into a 9-item upload (40 ms round trips) and a new
-    one started on its port: the upload is started again (a restart counted), and success is
-    reported only after the new vehicle's read-back matches the file."""
+    one started on its port: the mission is sent again, and success is reported only after the
+    new vehicle's read-back matches the file."""
     import threading
 
     path, _ = missions["daklak"]
@@ -379,7 +379,11 @@ def test_a_vehicle_restarted_mid_upload_ends_up_holding_the_mission(missions):
             thread.start()
             report = upload_mission(link, items)
             thread.join()
-        assert report.mission.restarts >= 1 and report.verify is not None
+        # recovered one of two ways: the upload started again, or (its items all sent into the
+        # gap, no ACK) judged by a read-back that found the new vehicle empty and sent it again
+        m = report.mission
+        assert m.restarts >= 1 or (not m.confirmed and m.sent > 2 * len(items)), m
+        assert report.verify is not None
         result, held, _ = second[0].next_mission()
         assert compare_missions(items, held) == []
     finally:

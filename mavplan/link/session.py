@@ -105,8 +105,9 @@ class RoundTripProbe:
 
 
 def discover(transport: Transport, policy: RetryPolicy, timeout_s: float, name: str,
-             probe: RoundTripProbe | None = None) -> tuple[int, int]:  # fmt: skip
-    """The (system, component) of the first vehicle that sends a HEARTBEAT within ``timeout_s``.
+             probe: RoundTripProbe | None = None) -> tuple[int, int, int]:  # fmt: skip
+    """The (system, component, MAV_AUTOPILOT) of the first vehicle that sends a HEARTBEAT
+    within ``timeout_s``.
 
     Our own HEARTBEAT goes out every second meanwhile (a ``udpout`` vehicle learns our
     address from it), with the ``probe``'s messages.
@@ -125,7 +126,7 @@ def discover(transport: Transport, policy: RetryPolicy, timeout_s: float, name: 
         if probe:
             probe.on_message(msg, policy.now())
         if msg.get_type() == "HEARTBEAT" and is_vehicle(msg):
-            return msg.get_srcSystem(), msg.get_srcComponent()
+            return msg.get_srcSystem(), msg.get_srcComponent(), msg.autopilot
     raise LinkError(f"no heartbeat from a vehicle on {name} within {timeout_s:g} s")
 
 
@@ -295,8 +296,13 @@ class MissionLink:
             found = discover(self.transport, self.policy, heartbeat_timeout_s, connect, probe)
             self.target_system = target_system if target_system is not None else found[0]
             self.target_component = target_component if target_component is not None else found[1]
-            # (an answer to the probe may still come; a transfer some earlier ground station left
-            # open is ended by the first transfer's cancel, only if the vehicle ignores it)
+            # a transfer some earlier ground station left open on the vehicle ends here (MAVSDK's
+            # server ignores a new one until its timeout; ArduPilot and an idle MAVSDK ignore the
+            # cancel; PX4 answers a cancel from another partner with a critical warning, so it
+            # gets none: its transfers restart on a new MISSION_COUNT); the probe's answers may
+            # still come meanwhile
+            if found[2] != mavlink.MAV_AUTOPILOT_PX4:
+                self.transport.send(cancel_message(self.target, MISSION))
             wait(self.transport, self.policy, self.policy.settle_s(), probe.on_message)
         except BaseException:
             self.close()

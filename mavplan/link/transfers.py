@@ -70,7 +70,7 @@ UNCONFIRMED_RESENDS = 2
 SILENT_TIMEOUTS = 2
 #: the first step of each transfer: a vehicle that never answered it is not known to be there
 FIRST_STEPS = ("new", "count", "list", "clear")
-#: items beyond the last requested that go with a resend, at most
+#: items beyond the last requested that go with a resend, at most (the furthest ones sent)
 AHEAD = 4
 #: copies of a download's final MISSION_ACK
 FINAL_ACKS = 3
@@ -299,7 +299,7 @@ class Upload(Transfer):
         # that long means it is done (measured: MAVSDK's server, still receiving after a
         # shorter one, ignores the read-back and the cancel until it gives up)
         quiet_until = self._heard + self.policy.timeout_s
-        if self.sent_upto == n - 1 and self._attempts >= UNCONFIRMED_RESENDS:
+        if self.sent_upto == n - 1 and self._attempts >= UNCONFIRMED_RESENDS and self.highest >= 0:  # (it answered)
             if now >= quiet_until - 1e-9:
                 raise Unconfirmed(f"no MISSION_ACK after the last item of the {type_name(self.mission_type)} "
                                   f"was sent {self._attempts + 1} times")  # fmt: skip
@@ -307,11 +307,12 @@ class Upload(Transfer):
                 self.timer = quiet_until
                 return []
         out = super().on_timeout(now)
-        # the items after it, one more each time, up to AHEAD: a vehicle that took one sent
-        # unasked (its request for the next lost too) is further on than its last request says
-        upto = min(self.sent_upto + 1, self.highest + AHEAD, n - 1)
+        # the items after it, one more each time, the last AHEAD of them: a vehicle that took
+        # some sent unasked (its requests for the next lost too) is further on than its last
+        # request says, by as many as its answers lost in a row
+        upto = min(self.sent_upto + 1, n - 1)
         if out:  # (with MISSION_COUNT: from item 0, for a lost first request)
-            for seq in range(self.highest + 1, upto + 1):
+            for seq in range(max(self.highest + 1, upto - AHEAD + 1), upto + 1):
                 out.append(item_message(self.target, self.wire[seq]))
                 self.stats.sent += 1
             self.sent_upto = max(self.sent_upto, upto)
