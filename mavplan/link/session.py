@@ -6,7 +6,8 @@ traffic is not ours) to the machine, fires its timer, and sends what it answers.
 that runs out of retries after the transfer began, or a vehicle that abandoned it, starts
 the transfer again from its first message (at most the policy's ``restarts``): a vehicle
 gives up on a transfer after its own retries, or reboots. A vehicle that never answered
-at all is not there: no restart. Every transfer has an overall deadline
+on this link is not there: no restart of a transfer it never answered (one that answered
+before gets :data:`UNANSWERED_RESTARTS`). Every transfer has an overall deadline
 (:func:`transfer_deadline_s`); after any failure of ours the vehicle is sent the protocol's
 cancel so that it returns to idle instead of waiting out its own timeouts.
 """

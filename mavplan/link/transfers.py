@@ -70,7 +70,8 @@ UNCONFIRMED_RESENDS = 2
 SILENT_TIMEOUTS = 2
 #: the first step of each transfer: a vehicle that never answered it is not known to be there
 FIRST_STEPS = ("new", "count", "list", "clear")
-#: items beyond the last requested that go with a resend, at most (the furthest ones sent)
+#: items beyond the last requested that go with a resend: this many next to it, and as many
+#: of the furthest sent
 AHEAD = 4
 #: copies of a download's final MISSION_ACK
 FINAL_ACKS = 3
@@ -307,12 +308,15 @@ class Upload(Transfer):
                 self.timer = quiet_until
                 return []
         out = super().on_timeout(now)
-        # the items after it, one more each time, the last AHEAD of them: a vehicle that took
-        # some sent unasked (its requests for the next lost too) is further on than its last
-        # request says, by as many as its answers lost in a row
+        # the items after it, one more each time: the AHEAD next to it (the vehicle most likely
+        # wants the next one: its request was lost) and the AHEAD furthest sent (a vehicle that
+        # took some sent unasked, its requests for the next lost too, is further on than its
+        # last request says, by as many as its answers lost in a row)
         upto = min(self.sent_upto + 1, n - 1)
         if out:  # (with MISSION_COUNT: from item 0, for a lost first request)
-            for seq in range(max(self.highest + 1, upto - AHEAD + 1), upto + 1):
+            near = range(self.highest + 1, min(self.highest + AHEAD, upto) + 1)
+            far = range(max(self.highest + AHEAD + 1, upto - AHEAD + 1), upto + 1)
+            for seq in (*near, *far):
                 out.append(item_message(self.target, self.wire[seq]))
                 self.stats.sent += 1
             self.sent_upto = max(self.sent_upto, upto)
