@@ -163,9 +163,8 @@ def test_the_round_trip_is_timed_before_the_first_transfer():
 
 def test_a_lost_count_of_a_download_costs_a_resend_not_the_vehicles_timeout():
     """MAVSDK's server, its MISSION_COUNT lost, ignores another MISSION_REQUEST_LIST until its own
-    timeout resends the count (1.5 s). The first resend goes alone (the first request may be
-    what was lost); the second after a cancel, a moment apart, which ends that download: done
-    well before the vehicle's timeout."""
+    timeout resends the count (1.5 s). The resent request goes after a cancel, a moment apart,
+    which ends that download: done well before the vehicle's timeout."""
     v = SimVehicle(timeout_s=1.5)
     v.held[MISSION] = [
         mavlink.MAVLink_mission_item_int_message(*GCS, **{**to_wire(it), "mission_type": MISSION}) for it in ITEMS
@@ -174,10 +173,10 @@ def test_a_lost_count_of_a_download_costs_a_resend_not_the_vehicles_timeout():
     with link_over(radio) as link:
         t0 = radio.clock()
         items, stats = link.download()
-    assert radio.clock() - t0 < 0.5 and stats.resent == 2 and stats.restarts == 0
+    assert radio.clock() - t0 < 0.3 and stats.resent == 1 and stats.restarts == 0
     assert same(items[1:], ITEMS[1:])
     first = radio.sent_types.index("MISSION_REQUEST_LIST")
-    assert radio.sent_types[first + 1 : first + 4] == ["MISSION_REQUEST_LIST", "MISSION_ACK", "MISSION_REQUEST_LIST"]
+    assert radio.sent_types[first + 1 : first + 3] == ["MISSION_ACK", "MISSION_REQUEST_LIST"]
 
 
 def test_the_policy_follows_the_round_trip_and_ignores_late_answers():
@@ -282,3 +281,23 @@ def test_a_vehicle_that_serves_no_fence_fails_in_bounded_time():
             upload_mission(link, ITEMS, fence=FENCE_ITEMS)
         assert 3 * 9.0 <= radio.clock() - t0 < 3 * 9.0 + 2.0
     assert radio.sent_types.count("MISSION_COUNT") == 1 + 3 * 6
+
+
+def test_a_download_whose_count_is_only_slow_survives_the_cancel():
+    """The round trip underestimated (0.25 s known, 0.4 s real): the request is resent after a
+    cancel before the count arrives. The vehicle ends the first download on the cancel and
+    begins another: the download goes on without a restart or a second window."""
+    v = SimVehicle(timeout_s=1.5)
+    v.held[MISSION] = [
+        mavlink.MAVLink_mission_item_int_message(*GCS, **{**to_wire(it), "mission_type": MISSION}) for it in ITEMS
+    ]
+    slow = Channel(delay_s=0.2)
+    radio = SimRadio(v, slow, slow, seed=0)
+    with link_over(radio) as link:
+        link.policy.rtts_s[:] = [0.25] * 8
+        t0 = radio.clock()
+        items, stats = link.download()
+    assert same(items[1:], ITEMS[1:]) and stats.restarts == 0 and stats.resent >= 1
+    sent = radio.sent_types
+    assert "MISSION_ACK" in sent[sent.index("MISSION_REQUEST_LIST") : sent.index("MISSION_REQUEST_INT")]  # a cancel
+    assert radio.clock() - t0 < 0.4 * (len(ITEMS) + 2) + 1.0

@@ -158,9 +158,12 @@ class Transfer:
         if self._last is not None and not self._cancelled:
             self.timer = min(self.timer, self._sent_at + self.policy.rto_s(self._attempts))
 
+    #: the resend of the first message from which a cancel goes ahead of it (see _cancel_first)
+    cancel_from = 1
+
     def _cancel_first(self, now: float) -> list | None:
-        """From the second resend of a transfer's first message on, a cancel goes first, and the
-        message a pause later (the next timeout); None when it is not yet time for one.
+        """From resend :attr:`cancel_from` + 1 of a transfer's first message on, a cancel goes
+        first, and the message a pause later (the next timeout); None when it is not yet time.
 
         A vehicle still serving an earlier transfer (one whose end it missed, or whose reply we
         lost: MAVSDK's server, measured, ignores a new MISSION_COUNT or MISSION_REQUEST_LIST
@@ -169,7 +172,7 @@ class Transfer:
         if self.state not in ("count", "list") or self._last is None or self._cancelled:
             self._cancelled = False
             return None
-        if not 1 <= self._attempts < self.policy.retries:
+        if not self.cancel_from <= self._attempts < self.policy.retries:
             return None
         self._cancelled = True
         self.timer = now + self.policy.settle_s()
@@ -341,9 +344,14 @@ class Download(Transfer):
         self._hear(now)
         return self._send(request_list_message(self.target, self.mission_type), "MISSION_REQUEST_LIST", now)
 
+    #: a download's count is the one answer lost most often with a cost (the vehicle serving
+    #: it ignores a new request): the cancel goes from the first resend on (a count it brings
+    #: that was only slow is ignored in the pause, so nothing is lost but a round trip)
+    cancel_from = 0
+
     def on_timeout(self, now: float) -> list:
-        """Resend the outstanding message (MISSION_REQUEST_LIST from its second resend on
-        after a cancel: :meth:`Transfer._cancel_first`)."""
+        """Resend the outstanding message (MISSION_REQUEST_LIST after a cancel:
+        :meth:`Transfer._cancel_first`)."""
         if (cancel := self._cancel_first(now)) is not None:
             return cancel
         return super().on_timeout(now)
