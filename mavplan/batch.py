@@ -33,7 +33,7 @@ from pathlib import Path
 from .dem import is_vsi
 from .errors import InputError, MavplanError
 from .executors import Scheduler, map_jobs
-from .fileio import check_folder, load_json, read_text, write_text_atomic
+from .fileio import as_number, check_folder, load_json, parse_float, parse_int, read_text, shown, write_text_atomic
 from .formats import EXTENSIONS, FORMATS, mission_text
 from .planner import PlanSettings
 from .problem import GeoPoint
@@ -232,14 +232,15 @@ def _route(row: dict, base: Path, where: str) -> Route:
 
 
 def _number(v, what: str) -> float:
-    if isinstance(v, bool) or not isinstance(v, (int, float, str)):
-        raise InputError(f"{what} must be a number, got {str(v)[:40]!r}")
-    try:
-        x = float(v.strip() if isinstance(v, str) else v)
-    except (ValueError, OverflowError):
-        raise InputError(f"{what} must be a finite number, got {str(v)[:40]!r}") from None
-    if not math.isfinite(x):
-        raise InputError(f"{what} must be a finite number, got {str(v)[:40]!r}")
+    """A cell (text) or a GeoJSON value as a finite float, by the project's own number rules."""
+    x = parse_float(v) if isinstance(v, str) else None
+    if x is None and not isinstance(v, str):
+        try:
+            x = as_number(v, what)
+        except InputError:
+            pass
+    if x is None:
+        raise InputError(f"{what} must be a finite number, got {shown(v)}")
     return x
 
 
@@ -263,9 +264,10 @@ def _setting(key: str, raw, where: str):
     if key == "waypoints" and text.lower() == "auto":
         return "auto"
     if isinstance(default, int) or key in ("waypoints", "evaluations"):
-        if not re.fullmatch(r"[+-]?\d{1,19}", text):
+        value = parse_int(text)  # (its range is the planner's check)
+        if value is None:
             raise InputError(f"{where}: {key} must be an integer, got {text[:40]!r}")
-        return int(text)
+        return value
     if isinstance(default, float):
         return _number(text, f"{where}: {key}")
     return text.lower() if key in ("algorithm", "frame", "end") else text
