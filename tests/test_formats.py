@@ -280,7 +280,7 @@ def test_a_plans_own_geofence_is_what_check_and_plot_judge_it_against(planned, t
     inside = [line for line in own.stdout.splitlines() if "inside danger zones" in line and line.startswith("  - ")]
     assert inside and inside == [line for line in given.stdout.splitlines() if "inside danger zones" in line
                                  and line.startswith("  - ")]  # fmt: skip
-    assert "exclusion circles of the geofence of rtl.plan" in own.stderr
+    assert "zones of the geofence of rtl.plan" in own.stderr
     doc = json.loads(plan.read_text())
     doc["geoFence"]["polygons"] = [{"version": 1, "inclusion": False, "polygon": [[13.2, 108.0], [13.3, 108.0]]}]
     plan.write_text(json.dumps(doc))
@@ -288,6 +288,45 @@ def test_a_plans_own_geofence_is_what_check_and_plot_judge_it_against(planned, t
     assert r.exit_code == 2 and r.stderr.strip().endswith(
         "polygons, which mavplan does not model; give --zones instead"
     )
+
+
+def test_a_plans_own_fence_is_judged_even_when_zones_are_given(planned, tmp_path, dems):
+    """A .plan's fence circle on the route is judged together with --zones (it used to be dropped
+    when --zones was given, and the check passed): the vehicle holds that fence whatever we were told."""
+    doc = json.loads((planned / "m.plan").read_text())
+    lat, lon = doc["mission"]["items"][len(doc["mission"]["items"]) // 2]["params"][4:6]  # a waypoint on the route
+    doc["geoFence"]["circles"].append({"version": 1, "inclusion": False, "circle": {"center": [lat, lon],
+                                                                                      "radius": 300.0}})  # fmt: skip
+    fenced = tmp_path / "fenced.plan"
+    fenced.write_text(json.dumps(doc))
+    dem = str(dems / "daklak.tif")
+    clean = CliRunner().invoke(main, ["check", str(planned / "m.plan"), "--dem", dem, "--zones",
+                                      str(planned / "zones.geojson")])  # fmt: skip
+    assert clean.exit_code == 0, clean.output
+    r = CliRunner().invoke(main, ["check", str(fenced), "--dem", dem, "--zones", str(planned / "zones.geojson")])
+    assert r.exit_code == 1, r.output
+    assert any("inside danger zones" in line for line in r.stdout.splitlines()), r.stdout
+    assert "and the geofence of fenced.plan" in r.stderr
+
+
+def test_a_plan_with_rally_points_is_refused_not_passed(planned, tmp_path, dems):
+    """ArduPlane's RTL flies to the nearest rally point at its altitude; the check does not judge that
+    way, so a .plan holding rally points is refused in one line (it passed before)."""
+    doc = json.loads((planned / "m.plan").read_text())
+    home = doc["mission"]["plannedHomePosition"]
+    doc["rallyPoints"]["points"] = [[home[0] + 0.03, home[1] + 0.03, 5.0]]  # 4.6 km out, 5 m above home
+    rally = tmp_path / "rally.plan"
+    rally.write_text(json.dumps(doc))
+    for cmd in (["check", str(rally), "--dem", str(dems / "daklak.tif")], ["convert", str(rally),
+                                                                           str(tmp_path / "r.waypoints")]):
+        r = CliRunner().invoke(main, cmd)
+        assert r.exit_code == 2, r.output
+        assert "1 rally point;" in r.stderr and "Traceback" not in r.output
+        assert len(r.stderr.strip().splitlines()) == 1
+    assert not (tmp_path / "r.waypoints").exists()
+    doc["rallyPoints"] = {"version": 2, "points": "x"}
+    rally.write_text(json.dumps(doc))
+    assert CliRunner().invoke(main, ["check", str(rally), "--dem", str(dems / "daklak.tif")]).exit_code == 2
 
 
 def test_a_zone_off_the_dem_is_said_out_loud(tmp_path, dems):

@@ -148,12 +148,12 @@ def item_progress(label: str, quiet: bool = False):
 
 
 def zones_note(mission, zones) -> list:
-    """The zones a mission is judged against (``--zones``, else its own .plan geofence), saying which."""
+    """The zones a mission is judged against (``--zones`` and its own .plan geofence), saying which."""
     from ..formats import mission_zones
 
     zone_list, zones_from = mission_zones(mission, zones)
-    if zones is None and zone_list:
-        click.echo(f"note: judged against the {len(zone_list)} exclusion circles of {zones_from}", err=True)
+    if "geofence" in zones_from:
+        click.echo(f"note: judged against the {len(zone_list)} zones of {zones_from}", err=True)
     return zone_list
 
 

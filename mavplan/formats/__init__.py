@@ -81,15 +81,20 @@ def read_mission(path: str | Path):
 
 def mission_zones(mission: str | Path, zones: str | Path | None = None) -> tuple[list, str]:
     """The danger zones a mission is judged against, and where they came from: ``zones`` (a
-    GeoJSON file) if given, else a .plan's own geofence circles, else none."""
+    GeoJSON file) and a .plan's own geofence circles, both (a fence the vehicle will hold is
+    never dropped because other zones were given)."""
     from ..zones import read_zones_geojson
 
+    found, sources = [], []
     if zones is not None:
-        return read_zones_geojson(zones), str(zones)
+        found += read_zones_geojson(zones)
+        sources.append(str(zones))
     if EXTENSIONS.get(Path(mission).suffix.lower()) == "plan":
         fence = read_plan_fence(mission)
-        return fence, f"the geofence of {Path(mission).name}" if fence else ""
-    return [], ""
+        if fence:
+            found += fence
+            sources.append(f"the geofence of {Path(mission).name}")
+    return found, " and ".join(sources)
 
 
 def mission_text(

@@ -115,7 +115,24 @@ def parse_plan(doc, name: str = "plan") -> list[MissionItem]:
         pos = [as_number(v, f"{where}: param{k}") for k, v in enumerate(params[4:], start=5)]
         items.append(MissionItem(len(items), frame, command, *p, *pos, 0, int(auto)))
     validate_items(items, name)
+    _refuse_rally_points(doc, name)
     return items
+
+
+def _refuse_rally_points(doc: dict, name: str) -> None:
+    """Rally points change where a failsafe RTL flies (ArduPlane goes to the nearest one, at its
+    altitude), which the check does not judge: a plan holding them is refused, not passed."""
+    rally = doc.get("rallyPoints")
+    if rally is None:
+        return
+    points = rally.get("points", []) if isinstance(rally, dict) else None
+    if not isinstance(points, list):
+        raise InputError(f"{name}: rallyPoints.points must be a list")
+    if points:
+        raise InputError(
+            f"{name}: it holds {len(points)} rally point{'s' * (len(points) != 1)}; ArduPlane's RTL flies to the "
+            "nearest one at its altitude, which mavplan does not judge: remove them from the plan to check it"
+        )
 
 
 def parse_plan_fence(doc, name: str = "plan") -> list:
