@@ -317,8 +317,10 @@ def test_a_plan_with_rally_points_is_refused_not_passed(planned, tmp_path, dems)
     doc["rallyPoints"]["points"] = [[home[0] + 0.03, home[1] + 0.03, 5.0]]  # 4.6 km out, 5 m above home
     rally = tmp_path / "rally.plan"
     rally.write_text(json.dumps(doc))
-    for cmd in (["check", str(rally), "--dem", str(dems / "daklak.tif")], ["convert", str(rally),
-                                                                           str(tmp_path / "r.waypoints")]):
+    for cmd in (
+        ["check", str(rally), "--dem", str(dems / "daklak.tif")],
+        ["convert", str(rally), str(tmp_path / "r.waypoints")],
+    ):
         r = CliRunner().invoke(main, cmd)
         assert r.exit_code == 2, r.output
         assert "1 rally point;" in r.stderr and "Traceback" not in r.output
