@@ -7,7 +7,6 @@ The commands live beside it, one module per family (:mod:`.plan`, :mod:`.experim
 from __future__ import annotations
 
 import os
-import signal
 import sys
 import threading
 import traceback
@@ -17,6 +16,10 @@ import click
 
 from .. import __version__
 from ..errors import MavplanError, MavplanWarning
+from .signals import EXIT_INTERRUPTED, MESSAGE, claim_message, enter_command, install_for_process, interrupted
+from .signals import SIGNALLED as _SIGNALLED  # noqa: F401 (tests and plan.py's guard look at it here)
+from .signals import leave_command as _restore_signals
+from .signals import own_threads as _own_threads
 
 
 class _Group(click.Group):
@@ -31,7 +34,7 @@ class _Group(click.Group):
     def main(self, args=None, prog_name=None, complete_var=None, standalone_mode=True, **extra):
         # GDAL's own error printer would add lines to ours; its errors reach us as exceptions
         os.environ.setdefault("CPL_LOG", os.devnull)
-        previous = _handle_signals()
+        previous = enter_command()
         try:
             code = super().main(args, prog_name, complete_var, standalone_mode=False, **extra)
         except _NO_ARGS_IS_HELP as exc:
@@ -45,7 +48,7 @@ class _Group(click.Group):
             click.echo(f"mavplan: error: {_one_line(exc.format_message())}", err=True)
             code = exc.exit_code
         except (click.exceptions.Abort, KeyboardInterrupt):
-            click.echo("mavplan: interrupted", err=True)
+            _say_interrupted()
             code = EXIT_INTERRUPTED
         finally:
             _restore_signals(previous)
@@ -83,11 +86,11 @@ class _Group(click.Group):
             finally:
                 _flush_warnings(caught)
             # Ctrl-C or SIGTERM, even one whose KeyboardInterrupt a library swallowed
-            click.echo("mavplan: interrupted", err=True)
+            _say_interrupted()
             ctx.exit(EXIT_INTERRUPTED)
 
 
-EXIT_INTERNAL, EXIT_INTERRUPTED, EXIT_BROKEN_PIPE = 3, 130, 141
+EXIT_INTERNAL, EXIT_BROKEN_PIPE = 3, 141
 #: click >= 8.2 raises this for a bare ``mavplan``; older versions print the help themselves
 _NO_ARGS_IS_HELP = getattr(click.exceptions, "NoArgsIsHelpError", ())
 
@@ -97,43 +100,9 @@ def _one_line(text: str) -> str:
     return "; ".join(lines)[:500] or "(no message)"
 
 
-#: signals received: a KeyboardInterrupt raised inside a C library's callback can be swallowed
-#: there, so the commit point and the exit also look here
-_SIGNALLED: list[int] = []
-
-
-def _raise_interrupt(signum, frame):
-    _SIGNALLED.append(signum)
-    raise KeyboardInterrupt
-
-
-def interrupted() -> bool:
-    """True once Ctrl-C or SIGTERM has arrived (even if its KeyboardInterrupt was lost)."""
-    return bool(_SIGNALLED)
-
-
-def _quiet_unraisable(unraisable) -> None:
-    """A KeyboardInterrupt that a C callback could not pass on is not printed (it is in _SIGNALLED)."""
-    if not issubclass(unraisable.exc_type, KeyboardInterrupt):
-        sys.__unraisablehook__(unraisable)
-
-
-def _handle_signals():
-    """Ctrl-C and SIGTERM both end a run at once (staged output discarded, exit 130); returns the old handlers."""
-    if threading.current_thread() is not threading.main_thread():
-        return None
-    _SIGNALLED.clear()
-    old = (signal.signal(signal.SIGTERM, _raise_interrupt), signal.signal(signal.SIGINT, _raise_interrupt))
-    old += (sys.unraisablehook,)
-    sys.unraisablehook = _quiet_unraisable
-    return old
-
-
-def _restore_signals(previous) -> None:
-    if previous is not None:
-        signal.signal(signal.SIGTERM, previous[0])
-        signal.signal(signal.SIGINT, previous[1])
-        sys.unraisablehook = previous[2]
+def _say_interrupted() -> None:
+    if claim_message():  # once, even if the signal watchdog (.signals) is ending the process too
+        click.echo(MESSAGE, err=True)
 
 
 def _flush_warnings(caught: list) -> None:
@@ -157,16 +126,20 @@ def run() -> None:
     child process or thread is left (no ``multiprocessing`` was used, whose resource tracker
     expects a proper exit) the process ends without that teardown. Tests call :func:`main`.
     """
+    install_for_process()  # (done already by importing mavplan.cli from the console entry: idempotent)
     try:
         main()
         code = 0
     except SystemExit as exc:
         code = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)
+    except KeyboardInterrupt:  # a signal in main's own last instants, outside its handlers
+        _say_interrupted()
+        code = EXIT_INTERRUPTED
     try:
         sys.stdout.flush()
         sys.stderr.flush()
     except (BrokenPipeError, OSError):
         code = code or EXIT_BROKEN_PIPE
-    if "multiprocessing" in sys.modules or threading.active_count() > 1:
+    if "multiprocessing" in sys.modules or threading.active_count() - _own_threads() > 1:
         sys.exit(code)
     os._exit(code)

@@ -38,7 +38,14 @@ from .app import main
 @click.option(
     "--scheduler",
     help="Where the runs go: local:N (a Dask LocalCluster of N workers) or tcp://HOST:8786 (a running Dask"
-    " scheduler) [default the local process pool].",
+    " scheduler; tls:// with Dask's TLS settings) [default the local process pool].",
+)
+@click.option(
+    "--scheduler-timeout",
+    "scheduler_timeout_s",
+    default=10.0,
+    type=float,
+    help="Seconds a Dask scheduler at tcp:// or tls:// has to answer, at most 600 [default 10].",
 )
 @click.option(
     "--out",
@@ -47,13 +54,14 @@ from .app import main
     type=click.Path(path_type=Path),
     help="Folder for table2.md, table2.csv, runs.csv and the figures [default results].",
 )
-def experiment(scenarios, algorithms, runs, evaluations, swarm_size, jobs, scheduler, out_dir) -> None:
+def experiment(scenarios, algorithms, runs, evaluations, swarm_size, jobs, scheduler, scheduler_timeout_s,
+               out_dir) -> None:  # fmt: skip
     """Reproduce the paper's Table 2 and Figure 5: every algorithm, seeded runs, equal budgets."""
     from ..executors import parse_scheduler
     from ..experiment import parse_algorithms, run_experiment, summarise, table_markdown, write_results
     from ..fileio import check_folder
 
-    where = parse_scheduler(scheduler)
+    where = parse_scheduler(scheduler, scheduler_timeout_s)
     check_folder(out_dir, "--out folder")
     names = parse_algorithms(algorithms)
     paths = list(scenarios) or sorted(Path("missions").glob("*.toml"))
