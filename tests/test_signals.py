@@ -204,3 +204,26 @@ def test_a_forked_workers_signals_do_not_reach_the_parents_watchdog():
     p = subprocess.run([sys.executable, "-c", FORKED], capture_output=True, text=True, timeout=60)
     assert p.returncode == 0 and p.stdout.split() == ["alive", "7", "-15", "False"], (p.returncode, p.stdout)
     assert p.stderr == ""
+
+
+def test_the_watchdog_stands_down_once_the_main_thread_is_leaving(monkeypatch):
+    """A plan signalled about 1.3 s in crashed (exit 139) or lost its message: the main thread had
+    unwound and was tearing the interpreter down when the watchdog woke and ran Python. Once
+    ``finishing()`` is said, a ``hard_exit`` from another thread does nothing."""
+    import threading
+
+    from mavplan.cli import signals
+
+    exits = []
+    monkeypatch.setattr(signals.os, "_exit", exits.append)
+    monkeypatch.setattr(signals._state, "finishing", False)
+    monkeypatch.setattr(signals._state, "said", True)  # (no message in the test's stderr)
+    t = threading.Thread(target=signals.hard_exit)
+    t.start()
+    t.join()
+    assert exits == [signals.EXIT_INTERRUPTED]  # before: the watchdog ends the run
+    signals.finishing()
+    t = threading.Thread(target=signals.hard_exit)
+    t.start()
+    t.join()
+    assert exits == [signals.EXIT_INTERRUPTED]  # after: it stands down

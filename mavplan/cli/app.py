@@ -16,7 +16,15 @@ import click
 
 from .. import __version__
 from ..errors import MavplanError, MavplanWarning
-from .signals import EXIT_INTERRUPTED, MESSAGE, claim_message, enter_command, install_for_process, interrupted
+from .signals import (
+    EXIT_INTERRUPTED,
+    MESSAGE,
+    claim_message,
+    enter_command,
+    finishing,
+    install_for_process,
+    interrupted,
+)
 from .signals import SIGNALLED as _SIGNALLED  # noqa: F401 (tests and plan.py's guard look at it here)
 from .signals import leave_command as _restore_signals
 from .signals import own_threads as _own_threads
@@ -140,6 +148,7 @@ def run() -> None:
         sys.stderr.flush()
     except (BrokenPipeError, OSError):
         code = code or EXIT_BROKEN_PIPE
+    finishing()
     if "multiprocessing" in sys.modules or threading.active_count() - _own_threads() > 1:
         sys.exit(code)
     os._exit(code)

@@ -52,6 +52,7 @@ class _State:
     said = False  # the message is printed once, by whoever ends the run first
     wakeup_r = wakeup_w = -1
     watchdog: threading.Thread | None = None
+    finishing = False  # the main thread is ending the process itself: the watchdog must not race it
 
 
 _state = _State()
@@ -134,9 +135,19 @@ def leave_command(previous) -> None:
         sys.unraisablehook = previous[2]
 
 
+def finishing() -> None:
+    """The main thread has unwound and is leaving (:func:`~mavplan.cli.app.run`'s exit): from now on the
+    watchdog stands down. (Acting during the interpreter's own teardown crashed it: a daemon thread
+    running Python while modules are unloaded.)"""
+    with _exit_lock:
+        _state.finishing = True
+
+
 def hard_exit() -> None:
     """End the process now with exit 130: worker processes first (they would outlive it), then the message."""
     with _exit_lock:
+        if _state.finishing and threading.current_thread() is not threading.main_thread():
+            return  # (the main thread is exiting already, with its own code and message)
         executors = sys.modules.get("mavplan.executors")  # only if it was used; never imported here
         if executors is not None:
             try:
@@ -192,6 +203,8 @@ def _watch(fd: int) -> None:
             break
     start = time.monotonic()
     time.sleep(GRACE_S)
+    if _state.finishing:
+        return
     executors = sys.modules.get("mavplan.executors")
     while executors is not None and executors.unwinding() and time.monotonic() - start < CLOSING_GRACE_S:
         time.sleep(0.05)
