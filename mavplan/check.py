@@ -261,7 +261,9 @@ def check_mission(
         elif leg.kind == "landing":
             name = f"the landing approach (leg {leg.index})"
         if leg.off_dem:
-            result.problems.append(f"{name} (or its turn or loiter) leaves the area the DEM covers")
+            result.problems.append(
+                f"{name} (or its turn or loiter) leaves the area the DEM covers (or crosses a void too wide to fill)"
+            )
         if not leg.clearance_ok:
             needs = f"{clearance_m:g} m"
             if leg.kind == "landing":
@@ -339,7 +341,12 @@ def judge_flight(terrain: TerrainGrid, flown, at, kinds, radii, home_m, zones_m,
 
 
 def terrain_around(
-    points: Sequence[FlownPoint], dem_paths: Sequence, reach_m: float, dem_crs: str | None = None
+    points: Sequence[FlownPoint],
+    dem_paths: Sequence,
+    reach_m: float,
+    dem_crs: str | None = None,
+    *,
+    dem_band: int | None = None,
 ) -> TerrainGrid:
     """The DEM on a local grid around the given flown points, ``reach_m`` beyond them.
 
@@ -356,12 +363,12 @@ def terrain_around(
     last = next((p for p in reversed(points) if p.kind != "rtl"), points[0])
     frame = mission_frame(points[0].lat_deg, points[0].lon_deg, last.lat_deg, last.lon_deg)
     x, y = frame.to_local(lat, lon)
-    coverage = dem_bounds_local(dem_paths, frame, dem_crs)
+    coverage = dem_bounds_local(dem_paths, frame, dem_crs, dem_band=dem_band)
     for p, xi, yi in zip(points, x, y):
         if not coverage.contains(float(xi), float(yi)):
             raise DEMError(f"item {p.seq} at {p.lat_deg:.6f},{p.lon_deg:.6f} is outside the DEM")
     area = Bounds(float(x.min()), float(y.min()), float(x.max()), float(y.max())).expand(reach_m).intersect(coverage)
-    return load_terrain(dem_paths, frame, area, dem_crs=dem_crs)
+    return load_terrain(dem_paths, frame, area, dem_crs=dem_crs, dem_band=dem_band)
 
 
 def _positions(items: Sequence[MissionItem], limits: VehicleLimits) -> list[FlownPoint]:
@@ -387,6 +394,7 @@ def check_against_dem(
     clearance_m: float = 50.0,
     margin_m: float = 1000.0,
     dem_crs: str | None = None,
+    dem_band: int | None = None,
 ) -> tuple[MissionCheck, TerrainGrid]:
     """Read the DEM around a mission (any tool's) and :func:`check_mission` it.
 
@@ -400,7 +408,7 @@ def check_against_dem(
     points = _positions(items, limits)  # refuses bad numbers and frames before any reading
     reach = margin_m + max(p.limits.turn_radius_m for p in points) + max(p.radius_m for p in points)
     reach = max(reach, margin_m + limits.loiter_radius_m)
-    terrain = terrain_around([p for p in points if p.kind != "takeoff"], dem_paths, reach, dem_crs)
+    terrain = terrain_around([p for p in points if p.kind != "takeoff"], dem_paths, reach, dem_crs, dem_band=dem_band)
     return check_mission(items, terrain, zones_to_local(zones, terrain.frame), limits, clearance_m), terrain
 
 
@@ -497,6 +505,7 @@ def check_before_upload(
     limits: VehicleLimits | None = None,
     clearance_m: float = 50.0,
     dem_crs: str | None = None,
+    dem_band: int | None = None,
     skip: bool = False,
     force: bool = False,
 ) -> MissionCheck | None:
@@ -520,7 +529,7 @@ def check_before_upload(
             "for the zones and the aircraft), or --no-check to send it unchecked"
         )
     result, _ = check_against_dem(
-        items, dem_paths, zones=zones, limits=limits, clearance_m=clearance_m, dem_crs=dem_crs
+        items, dem_paths, zones=zones, limits=limits, clearance_m=clearance_m, dem_crs=dem_crs, dem_band=dem_band
     )
     if not result.ok and not force:
         n = len(result.problems)
@@ -532,7 +541,9 @@ def check_before_upload(
     return result
 
 
-def terrain_lookup(items: Sequence[MissionItem], dem_paths: Sequence, margin_m: float = 500.0, dem_crs=None):
+def terrain_lookup(
+    items: Sequence[MissionItem], dem_paths: Sequence, margin_m: float = 500.0, dem_crs=None, *, dem_band=None
+):
     """``f(lat, lon) -> terrain AMSL`` from the DEM around a mission's flown positions."""
     points = _positions(items, VehicleLimits())
-    return terrain_around(points, dem_paths, margin_m, dem_crs).amsl_at
+    return terrain_around(points, dem_paths, margin_m, dem_crs, dem_band=dem_band).amsl_at

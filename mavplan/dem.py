@@ -14,13 +14,22 @@ CRS (``--dem-crs`` only for a tile that has none), its footprint, its pixel size
   needs heights above the geoid (SRTM's EGM96), which is what ArduPilot calls AMSL;
 * heights outside :data:`PLAUSIBLE_M` after conversion (a wrong scale, a spike, ``inf``)
   refuse the tile with one line.
+
+One band is read, chosen on purpose (:func:`choose_band`: the one that says elevation, or
+the only one, or ``--dem-band``); complex values are refused. Before GDAL opens anything,
+every local file it would read (:func:`source_files`: sidecars, archives, a VRT's sources
+parsed from its XML) is stat'ed, so a FIFO or a device cannot block or flood it. Remote reads
+are bounded (:data:`NETWORK_DEFAULTS`, :func:`remote_request_bound_s`).
 """
 
 from __future__ import annotations
 
 import math
 import os
+import re
+import stat
 import warnings
+import xml.etree.ElementTree as ET
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -39,7 +48,7 @@ from rasterio.warp import transform_bounds
 from rasterio.windows import Window
 
 from .errors import DEMError, MavplanWarning
-from .fileio import regular_file, shown
+from .fileio import MAX_FILE_BYTES, regular_file, shown
 
 #: Heights a real terrain can have, metres (Dead Sea shore to above Everest).
 PLAUSIBLE_M = (-500.0, 9000.0)
@@ -93,16 +102,71 @@ VSI_ALLOWED = (
 )  # fmt: skip
 
 
-def _network_limits() -> dict[str, str]:
-    """GDAL's HTTP timeouts, so that a server that never answers cannot hold a plan for ever.
+#: GDAL virtual file systems that read over the network (the others read memory or a local archive)
+VSI_NETWORK = tuple(p for p in VSI_ALLOWED if p not in ("/vsimem/", "/vsizip/", "/vsitar/", "/vsigzip/", "/vsi7z/"))
 
-    The user's own settings (environment variables of the same names) win.
+#: mavplan's HTTP settings for remote DEMs; an environment variable of the same name wins.
+#: GDAL retries a timed-out request too, after GDAL_HTTP_RETRY_DELAY (its default: 30 s), then
+#: 2-2.5 times longer at each retry: with 2 retries a server that accepts and never answers held
+#: a plan over 3 minutes. Here a request gives up after 20 s (10 s to connect) and is retried
+#: once, 1 s later: 41 s at most (:func:`remote_request_bound_s`).
+NETWORK_DEFAULTS = {
+    "GDAL_HTTP_TIMEOUT": "20",
+    "GDAL_HTTP_CONNECTTIMEOUT": "10",
+    "GDAL_HTTP_MAX_RETRY": "1",
+    "GDAL_HTTP_RETRY_DELAY": "1",
+}
+#: GDAL's growth of the retry delay at most (it multiplies it by 2 + a random 0 .. 0.5)
+_RETRY_GROWTH = 2.5
+#: requests of one window's read that may each time out before it fails (measured with GDAL
+#: 3.10: its prefetch of the window, the block's read, and that read again for the block alone)
+READ_ATTEMPTS = 3
+
+
+def is_remote(path: str | Path) -> bool:
+    """True for a DEM read over the network (``/vsicurl/``, ``/vsis3/``, or an archive on one)."""
+    return any(p in str(path) for p in VSI_NETWORK)
+
+
+def _network_limits(path: str | Path | None = None) -> dict[str, str]:
+    """GDAL's HTTP timeouts and retries (:data:`NETWORK_DEFAULTS`), so that a server that never
+    answers cannot hold a plan for ever. The user's own settings (environment variables of the
+    same names) win.
+
+    For a remote DEM, GDAL neither lists its folder nor probes for sidecar files
+    (``GDAL_DISABLE_READDIR_ON_OPEN=EMPTY_DIR``): each probe of a server that stopped answering
+    would be one more timeout, and the DEM is what the one file says (as a COG holds it all).
+    Local DEMs keep their sidecars (an ``.aux.xml``'s offset, a world file).
     """
-    return {
-        "GDAL_HTTP_TIMEOUT": os.environ.get("GDAL_HTTP_TIMEOUT", "30"),
-        "GDAL_HTTP_CONNECTTIMEOUT": os.environ.get("GDAL_HTTP_CONNECTTIMEOUT", "10"),
-        "GDAL_HTTP_MAX_RETRY": os.environ.get("GDAL_HTTP_MAX_RETRY", "2"),
-    }
+    limits = {k: os.environ.get(k, v) for k, v in NETWORK_DEFAULTS.items()}
+    if path is not None and is_remote(path):
+        limits["GDAL_DISABLE_READDIR_ON_OPEN"] = os.environ.get("GDAL_DISABLE_READDIR_ON_OPEN", "EMPTY_DIR")
+    return limits
+
+
+def remote_request_bound_s() -> float:
+    """The longest one HTTP request of a remote DEM may take under the settings in force,
+    retries included: ``(retries + 1) * timeout + delay * (1 + 2.5 + 2.5**2 ...)``; ``inf``
+    when a setting turns the timeout off (0).
+
+    Opening a DEM ends at its first failed request, so this bounds a plan on a server that
+    accepts and never answers; one that stops answering mid-plan fails the window's read
+    within :data:`READ_ATTEMPTS` times this. Either ends the plan with one line.
+    """
+    limits = _network_limits()
+
+    def number(name: str) -> float:
+        try:
+            value = float(limits[name])
+        except ValueError:
+            value = float(NETWORK_DEFAULTS[name])
+        return value if math.isfinite(value) and value >= 0 else float(NETWORK_DEFAULTS[name])
+
+    timeout, retries, delay = (number(n) for n in ("GDAL_HTTP_TIMEOUT", "GDAL_HTTP_MAX_RETRY", "GDAL_HTTP_RETRY_DELAY"))
+    if timeout == 0:
+        return math.inf
+    retries = int(retries)
+    return (retries + 1) * timeout + delay * sum(_RETRY_GROWTH**k for k in range(retries))
 
 
 @dataclass
@@ -118,6 +182,10 @@ class DemSource:
     #: metres per stored unit after scale and offset, and that unit's name
     metres_per_unit: float
     unit: str
+    #: the band the heights are read from (1-based; :func:`choose_band`)
+    band: int = 1
+    #: every local file GDAL reads for it (:func:`source_files`)
+    files: tuple[str, ...] = ()
 
     def __enter__(self) -> DemSource:
         return self
@@ -157,8 +225,8 @@ class DemSource:
             DEMError: unreadable data, or heights outside :data:`PLAUSIBLE_M` after conversion.
         """
         try:
-            with rasterio.Env(**_network_limits()):
-                raw = self.ds.read(1, window=window, masked=True)
+            with rasterio.Env(**_network_limits(self.path)):
+                raw = self.ds.read(self.band, window=window, masked=True)
         except (RasterioIOError, OSError) as exc:
             raise DEMError(f"cannot read DEM {self.path}: {str(exc).splitlines()[0]}") from None
         h = raw.astype(np.float64).filled(np.nan)
@@ -188,34 +256,34 @@ def _check_plausible(h: np.ndarray, src: DemSource) -> None:
         )
 
 
-def open_dem(path: str | Path, dem_crs: str | None = None) -> DemSource:
-    """Open a DEM tile and work out its CRS and vertical conversion.
+def open_dem(path: str | Path, dem_crs: str | None = None, *, dem_band: int | None = None) -> DemSource:
+    """Open a DEM tile, choose its height band and work out its CRS and vertical conversion.
+
+    Every local file it is made of (:func:`source_files`) is stat'ed before GDAL opens it.
+    ``dem_band`` (1-based) chooses the band; by default :func:`choose_band` does.
 
     Raises:
-        DEMError: missing or unreadable file, no band, no CRS (and no ``dem_crs``), no
+        DEMError: missing or unreadable file, a source or sidecar that is not a regular file,
+            no band or no band to choose, complex values, no CRS (and no ``dem_crs``), no
             georeference, ellipsoidal heights, or a vertical unit that cannot be converted.
     """
     name = str(path)
     if is_vsi(name) and not name.startswith(VSI_ALLOWED):
         raise DEMError(f"DEM {name}: this GDAL virtual file system is not read ({', '.join(VSI_ALLOWED)} are)")
-    if not is_vsi(name):
-        regular_file(path, "DEM file", DEMError)
+    ds, files = _open_checked(name)
     try:
-        with warnings.catch_warnings(), rasterio.Env(**_network_limits()):
-            warnings.simplefilter("ignore")  # GDAL's NotGeoreferencedWarning: handled below
-            ds = rasterio.open(name)
-    except (RasterioIOError, OSError, ValueError) as exc:
-        raise DEMError(f"cannot read DEM {name}: {str(exc).splitlines()[0]}") from None
-    try:
-        return _describe(ds, name, dem_crs)
+        src = _describe(ds, name, dem_crs, dem_band)
     except BaseException:
         ds.close()
         raise
+    src.files = files
+    return src
 
 
-def _describe(ds, name: str, dem_crs: str | None) -> DemSource:
+def _describe(ds, name: str, dem_crs: str | None, dem_band: int | None = None) -> DemSource:
     if ds.count < 1:
         raise DEMError(f"DEM {name} has no raster band")
+    band = choose_band(ds, name, dem_band)
     if ds.transform.is_identity:
         raise DEMError(f"DEM {name} has no georeference (identity transform)")
     t = ds.transform
@@ -238,13 +306,90 @@ def _describe(ds, name: str, dem_crs: str | None) -> DemSource:
             )
     crs = own if own is not None else given
     horizontal, crs_unit = _split_crs(crs, name)
-    scale = float(ds.scales[0]) if ds.scales and ds.scales[0] is not None else 1.0
-    offset = float(ds.offsets[0]) if ds.offsets and ds.offsets[0] is not None else 0.0
+    i = band - 1  # scale, offset and unit are the chosen band's
+    scale = float(ds.scales[i]) if ds.scales and ds.scales[i] is not None else 1.0
+    offset = float(ds.offsets[i]) if ds.offsets and ds.offsets[i] is not None else 0.0
     if not (math.isfinite(scale) and math.isfinite(offset)) or scale == 0:
         raise DEMError(f"DEM {name} has a band scale {scale:g} / offset {offset:g} that cannot give heights")
-    band_unit = (ds.units[0] or "").strip() if ds.units else ""
+    band_unit = (ds.units[i] or "").strip() if ds.units else ""
     metres, unit = _vertical_unit(band_unit, crs_unit, name)
-    return DemSource(name, ds, horizontal, scale, offset, metres, unit)
+    return DemSource(name, ds, horizontal, scale, offset, metres, unit, band)
+
+
+#: words of a band's description or metadata that say it holds the terrain's height
+ELEVATION_WORDS = frozenset(
+    "elevation elevations elev height heights altitude altitudes dem dtm dsm terrain orthometric topography".split()
+)
+#: words that say a band is about heights without being them (an error, a mask, a geoid model ...)
+NOT_ELEVATION_WORDS = frozenset(
+    "error errors uncertainty accuracy quality mask flag flags std stddev sigma rmse variance count counts number "
+    "num source id weight weights confidence coverage qa alpha canopy slope aspect hillshade shade difference diff "
+    "change delta geoid undulation ellipsoid ellipsoidal".split()
+)
+#: band metadata items whose value may name what a band holds (netCDF/HDF attributes, GDAL's items)
+_BAND_TEXT_TAGS = frozenset(("description", "long_name", "standard_name", "netcdf_varname", "name", "band_name",
+                             "layer_name", "variable", "unittype"))  # fmt: skip
+#: bands listed at most in a message
+_LISTED_BANDS = 12
+
+
+def _band_text(ds, band: int) -> str:
+    """What a band says it holds: its description and its naming metadata items."""
+    parts = [ds.descriptions[band - 1] or ""]
+    parts += [str(v) for k, v in ds.tags(band).items() if k.lower() in _BAND_TEXT_TAGS]
+    return " ".join(p.strip() for p in parts if p and p.strip())
+
+
+def says_elevation(text: str) -> bool:
+    """True when a band's text names elevation or height (``"elevation"``, ``"DEM"``,
+    ``"height_above_mean_sea_level"``) and nothing that is only about it (``"height error"``)."""
+    spaced = re.sub(r"([a-z])([A-Z])", r"\1 \2", text)  # camelCase: HeightAboveSeaLevel
+    words = set(re.split(r"[^a-z]+", spaced.lower()))
+    return bool(words & ELEVATION_WORDS) and not words & NOT_ELEVATION_WORDS
+
+
+def _band_list(ds, bands) -> str:
+    bands = list(bands)
+    shown_ = [f"{b} {shown(_band_text(ds, b), 60) if _band_text(ds, b) else '(no description)'} {ds.dtypes[b - 1]}"
+              for b in bands[:_LISTED_BANDS]]  # fmt: skip
+    more = f", and {len(bands) - _LISTED_BANDS} more" if len(bands) > _LISTED_BANDS else ""
+    return ", ".join(shown_) + more
+
+
+def choose_band(ds, name: str, dem_band: int | None = None) -> int:
+    """The band (1-based) a DEM's heights are read from: ``dem_band`` if given; else the one
+    band whose description or metadata says elevation or height (:func:`says_elevation`);
+    else the only band. Complex values are refused (their real part is not a height).
+
+    Raises:
+        DEMError: ``dem_band`` out of range, several bands and none (or more than one) saying
+            elevation (the message lists them and names ``--dem-band N``), or a complex band.
+    """
+    n = ds.count
+    if dem_band is not None:
+        if isinstance(dem_band, bool) or not isinstance(dem_band, int) or not 1 <= dem_band <= n:
+            raise DEMError(
+                f"--dem-band {shown(dem_band)}: DEM {name} has {n} band{'s' * (n != 1)} "
+                f"({_band_list(ds, range(1, n + 1))}); give 1 to {n}"
+            )
+        band = dem_band
+    else:
+        said = [b for b in range(1, n + 1) if says_elevation(_band_text(ds, b))]
+        if len(said) > 1:
+            raise DEMError(
+                f"DEM {name}: {len(said)} bands say they hold elevation ({_band_list(ds, said)}); "
+                "choose one with --dem-band N"
+            )
+        if not said and n > 1:
+            raise DEMError(
+                f"DEM {name} has {n} bands and none says it holds elevation ({_band_list(ds, range(1, n + 1))}); "
+                "choose one with --dem-band N"
+            )
+        band = said[0] if said else 1
+    dtype = ds.dtypes[band - 1]
+    if "complex" in dtype:
+        raise DEMError(f"DEM {name}: band {band} holds complex numbers ({dtype}), not heights")
+    return band
 
 
 def _split_crs(crs: CRS, name: str) -> tuple[CRS, tuple[str, float] | None]:
@@ -314,40 +459,273 @@ def _vertical_unit(band_unit: str, crs_unit: tuple[str, float] | None, name: str
     return crs_factor, crs_name
 
 
+# ----------------------------------------------------------------------------- the files a DEM is made of
+
+#: how deep VRTs may nest (a VRT whose source is a VRT whose source ...)
+MAX_VRT_DEPTH = 8
+#: XML elements of a VRT that name a file GDAL opens (GDAL matches element names ignoring case):
+#: simple, complex, raw (VRTRawRasterBand), overview and mask sources, and a warped VRT's dataset
+_VRT_FILE_TAGS = ("sourcefilename", "sourcedataset")
+#: what GDAL looks for to take a file as a VRT, whatever its name (in its first 1024 bytes)
+_VRT_MARK, _HEADER_BYTES = b"<VRTDataset", 1024
+#: archive extensions of GDAL's /vsizip/, /vsitar/ and /vsi7z/ (where the archive's own path ends)
+_ARCHIVE_EXTENSIONS = (".zip", ".kmz", ".dwf", ".ods", ".xlsx", ".xlsm", ".tar", ".tgz", ".tar.gz", ".7z", ".lpk",
+                       ".lpkx", ".mpk", ".mpkx", ".ppkx")  # fmt: skip
+_ARCHIVES = ("/vsizip/", "/vsitar/", "/vsi7z/")
+
+
+def _sidecars(path: str) -> list[str]:
+    """The files beside a raster that GDAL may read with it (those that exist): its PAM
+    ``.aux.xml``, ``.aux``, external overviews ``.ovr``/``.rrd``, mask ``.msk``, world files
+    (``.tfw``, ``.tifw``, ``.wld``, MapInfo ``.tab``) and ``.prj``/``.hdr``, in either case."""
+    folder, base = os.path.split(path)
+    stem, ext = os.path.splitext(base)
+    e = ext[1:]
+    world = [f".{e[0]}{e[-1]}w", f".{e}w"] if len(e) >= 2 else []
+    pairs = [(base, s) for s in (".aux.xml", ".aux", ".ovr", ".msk")]
+    pairs += [(stem, s) for s in (".aux", ".rrd", ".wld", ".tab", ".prj", ".hdr", *world)]
+    names = dict.fromkeys(head + s for head, suffix in pairs for s in (suffix, suffix.upper()))
+    paths = (os.path.join(folder, n) for n in names)
+    return [p for p in paths if p != path and os.path.exists(p)]
+
+
+def _vsi_local(path: str, role: str) -> str | None:
+    """The local file a GDAL virtual path reads: the archive of a ``/vsizip/``, ``/vsitar/``,
+    ``/vsi7z/`` path, the file of a ``/vsigzip/`` one; None for memory and the network.
+
+    Raises:
+        DEMError: a virtual file system mavplan does not read, or an archive that is not a regular file.
+    """
+    if not path.startswith(VSI_ALLOWED):
+        raise DEMError(f"{role} {path}: this GDAL virtual file system is not read ({', '.join(VSI_ALLOWED)} are)")
+    prefix = next((p for p in (*_ARCHIVES, "/vsigzip/") if path.startswith(p)), None)
+    if prefix is None:
+        return None  # /vsimem/ or the network
+    rest = path[len(prefix) :]
+    if rest.startswith("{") and "}" in rest:
+        inner = rest[1 : rest.index("}")]
+    elif prefix == "/vsigzip/":
+        inner = rest
+    else:  # the archive's path ends at the first archive extension that names a file (as GDAL splits it)
+        ends = [m.end() for m in re.finditer("|".join(re.escape(x) for x in _ARCHIVE_EXTENSIONS), rest, re.I)]
+        ends = [i for i in ends if i == len(rest) or rest[i] == "/"]
+        inner = next((rest[:i] for i in ends if is_vsi(rest[:i]) or os.path.lexists(rest[:i])), None)
+        if inner is None:
+            return None  # GDAL's own error names it
+    if is_vsi(inner):
+        return _vsi_local(inner, role)
+    full = os.path.abspath(inner)
+    regular_file(full, f"{role}'s archive", DEMError)
+    return full
+
+
+def _is_vrt(path: str) -> bool:
+    """True when GDAL would take ``path`` (a regular file) as a VRT: its header holds ``<VRTDataset``."""
+    fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK)  # a file turned FIFO since its stat cannot block this
+    try:
+        return stat.S_ISREG(os.fstat(fd).st_mode) and _VRT_MARK in os.read(fd, _HEADER_BYTES)
+    finally:
+        os.close(fd)
+
+
+def _vrt_sources(path: str) -> list[str]:
+    """The files a VRT names (absolute, or GDAL virtual paths), parsed before GDAL opens it:
+    ``relativeToVRT="1"`` paths start at the VRT's folder, others at the working directory."""
+    name = Path(path).name
+    try:
+        size = os.stat(path).st_size
+        if size > MAX_FILE_BYTES:
+            raise DEMError(f"VRT {path} is {size / 2**20:.1f} MB; at most {MAX_FILE_BYTES / 2**20:.0f} MB is read")
+        with open(path, "rb") as f:
+            root = ET.fromstring(f.read(MAX_FILE_BYTES + 1))
+    except ET.ParseError as exc:
+        raise DEMError(f"VRT {path} is not valid XML ({exc})") from None
+    except OSError as exc:
+        raise DEMError(f"cannot read VRT {path}: {exc.strerror or exc}") from None
+    out = []
+    for el in root.iter():
+        if not isinstance(el.tag, str) or el.tag.rsplit("}", 1)[-1].lower() not in _VRT_FILE_TAGS:
+            continue
+        src = (el.text or "").lstrip(" \t\r\n")  # as GDAL's XML parser reads it: a trailing space stays
+        if not src:
+            raise DEMError(f"VRT {name} has an empty <{el.tag}>")
+        if src.lower().startswith("vrt://"):  # GDAL's vrt://path?options connection string
+            src = src[6:].split("?", 1)[0]
+        relative = next((v for k, v in el.attrib.items() if k.lower() == "relativetovrt"), "0").strip()
+        if relative not in ("", "0") and not is_vsi(src) and not os.path.isabs(src):
+            src = os.path.join(os.path.dirname(os.path.abspath(path)), src)
+        out.append(src if is_vsi(src) else os.path.abspath(src))
+    return out
+
+
+def _collect(path: str, role: str, found: dict[str, None], chain: tuple[str, ...] = ()) -> None:
+    """Add to ``found`` every local file GDAL reads for ``path``: itself (or its archive), its
+    sidecars, and a VRT's sources, followed through nested VRTs. Each is stat'ed first, before
+    GDAL opens anything (GDAL blocks for ever on a FIFO, reads ``/dev/zero`` without end).
+
+    Raises:
+        DEMError: a file that is missing (named), not a regular file, or a VRT cycle or too deep a nesting.
+    """
+    if is_vsi(path):
+        archive = _vsi_local(path, role)
+        if archive is not None:
+            found.setdefault(archive)
+        return
+    full = os.path.abspath(path)
+    regular_file(full, role, DEMError)
+    found.setdefault(full)
+    for side in _sidecars(full):
+        regular_file(side, f"sidecar of {Path(full).name}", DEMError)
+        found.setdefault(side)
+    if not _is_vrt(full):
+        return
+    if len(chain) >= MAX_VRT_DEPTH:
+        raise DEMError(f"VRT {chain[0]} nests VRTs more than {MAX_VRT_DEPTH} deep")
+    for src in _vrt_sources(full):
+        if src in chain or src == full:
+            raise DEMError(f"VRT {full} refers back to {src}: a VRT cannot be its own source")
+        if src not in found:  # (a file two VRTs share is stat'ed, and followed, once)
+            _collect(src, f"source of VRT {Path(full).name}", found, (*chain, full))
+
+
+def _listed(ds, name: str, found: dict[str, None]) -> None:
+    """Add the files GDAL says the open dataset reads (its GetFileList) to ``found``, each
+    stat'ed (a VRT inside an archive may name local files our parse could not see)."""
+    for f in ds.files:
+        if is_vsi(f) or os.path.abspath(f) not in found:
+            _collect(f, f"file of DEM {Path(name).name}", found)
+
+
+@contextmanager
+def _printable_errors() -> Iterator[None]:
+    """A DEMError naming a file whose name holds a newline or another control character (a VRT
+    can name anything) keeps to one line: such characters are shown escaped."""
+    try:
+        yield
+    except DEMError as exc:
+        text = str(exc)
+        if text.isprintable():
+            raise
+        raise DEMError("".join(c if c.isprintable() else repr(c)[1:-1] for c in text)) from None
+
+
+def _open_checked(name: str) -> tuple[rasterio.DatasetReader, tuple[str, ...]]:
+    """Open a DEM after every local file it is made of has been stat'ed; returns it and those files."""
+    with _printable_errors():
+        if not is_vsi(name):
+            regular_file(name, "DEM file", DEMError)
+        found: dict[str, None] = {}
+        _collect(name, "DEM file", found)
+        try:
+            with warnings.catch_warnings(), rasterio.Env(**_network_limits(name)):
+                warnings.simplefilter("ignore")  # GDAL's NotGeoreferencedWarning: handled below
+                ds = rasterio.open(name)
+        except (RasterioIOError, OSError, ValueError) as exc:
+            raise DEMError(f"cannot read DEM {name}: {str(exc).splitlines()[0]}") from None
+        try:
+            _listed(ds, name, found)
+        except BaseException:
+            ds.close()
+            raise
+    return ds, tuple(found)
+
+
+def source_files(path: str | Path) -> list[str]:
+    """Every local file GDAL reads for the DEM ``path``, absolute: the raster, its sidecars
+    (``.aux.xml``, world files, ``.ovr``, ``.msk``, ...), a VRT's sources followed recursively,
+    and for a ``/vsizip/`` (``/vsitar/``, ``/vsigzip/``) path the archive. A remote DEM
+    (``/vsicurl/``, ``/vsis3/``) or one in memory has none.
+
+    Raises:
+        DEMError: as :func:`open_dem` for a file that is missing, not a regular file, or unreadable.
+    """
+    ds, files = _open_checked(str(path))
+    ds.close()
+    return list(files)
+
+
 # ----------------------------------------------------------------------------- several tiles
 
 
-def union_bounds(paths: Sequence[str | Path], crs, dem_crs: str | None = None) -> tuple[float, float, float, float]:
+def union_bounds(
+    paths: Sequence[str | Path], crs, dem_crs: str | None = None, *, dem_band: int | None = None
+) -> tuple[float, float, float, float]:
     """Bounding box ``(west, south, east, north)`` in ``crs`` of the union of the tiles' footprints."""
     boxes = []
     for p in paths:
-        with open_dem(p, dem_crs) as src:
+        with open_dem(p, dem_crs, dem_band=dem_band) as src:
             boxes.append(src.bounds_in(crs))
     b = np.array(boxes)
     return float(b[:, 0].min()), float(b[:, 1].min()), float(b[:, 2].max()), float(b[:, 3].max())
 
 
-def centre_deg(paths: Sequence[str | Path], dem_crs: str | None = None) -> tuple[float, float]:
+def centre_deg(
+    paths: Sequence[str | Path], dem_crs: str | None = None, *, dem_band: int | None = None
+) -> tuple[float, float]:
     """Latitude and longitude of the centre of the tiles' union (to centre a frame on)."""
-    west, south, east, north = union_bounds(paths, "EPSG:4326", dem_crs)
+    west, south, east, north = union_bounds(paths, "EPSG:4326", dem_crs, dem_band=dem_band)
     return (south + north) / 2, (west + east) / 2
 
 
-def pixel_size_m(path: str | Path, local_crs, dem_crs: str | None = None) -> float:
-    """The tile's pixel size in metres at the origin of ``local_crs`` (the smaller of its two sides).
+def pixel_size_m(path: str | Path, local_crs, dem_crs: str | None = None, *, dem_band: int | None = None) -> float:
+    """The tile's pixel size in metres in ``local_crs`` (the smaller of its two sides, :func:`pixel_scale`)."""
+    with open_dem(path, dem_crs, dem_band=dem_band) as src:
+        with gdal_errors(f"cannot place DEM {src.name} on the mission's frame"):
+            to_local = Transformer.from_crs(src.crs, local_crs, always_xy=True)
+            from_local = Transformer.from_crs(local_crs, src.crs, always_xy=True)
+        return pixel_scale(src, to_local, from_local).size_m
 
-    It depends only on the tile's resolution and the frame, so tiles cut from one raster
-    give the same grid as the raster itself.
+
+@dataclass(frozen=True)
+class PixelScale:
+    """A tile's pixel measured in a local frame (:func:`pixel_scale`)."""
+
+    #: lengths in metres of the pixel's two edges: its column step (a, d) and its row step (b, e)
+    col_m: float
+    row_m: float
+    #: from the frame's origin to where the pixel was measured (0: the tile's rectangle holds the origin)
+    distance_m: float
+
+    @property
+    def size_m(self) -> float:
+        """The shorter side: the grid cell that resolves the tile."""
+        return min(self.col_m, self.row_m)
+
+
+def pixel_scale(src: DemSource, to_local: Transformer, from_local: Transformer) -> PixelScale:
+    """The tile's pixel in metres in the local frame of ``to_local`` (source CRS to frame) and
+    ``from_local`` (its inverse): the lengths of the pixel's two edge vectors there, whatever the
+    geotransform's rotation or shear, at the frame's origin (the mission's place) or, for a tile
+    that does not hold it, at the tile's point nearest it.
+
+    It depends only on the tile's resolution, its place and the frame, so tiles cut from one
+    raster give the same grid as the raster itself, and the planner and ``check`` (one frame) agree.
+
+    Raises:
+        DEMError: the pixel has no finite, positive size there.
     """
-    with open_dem(path, dem_crs) as src, gdal_errors(f"cannot place DEM {src.name} on the mission's frame"):
-        to_local = Transformer.from_crs(src.crs, local_crs, always_xy=True)
-        ox, oy = Transformer.from_crs(local_crs, src.crs, always_xy=True).transform(0.0, 0.0)
-        a, e = abs(src.ds.transform.a), abs(src.ds.transform.e)
-        xs, ys = to_local.transform([ox - a / 2, ox + a / 2, ox, ox], [oy, oy, oy - e / 2, oy + e / 2])
-    size = float(min(np.hypot(xs[1] - xs[0], ys[1] - ys[0]), np.hypot(xs[3] - xs[2], ys[3] - ys[2])))
-    if not (math.isfinite(size) and size > 0):
-        raise DEMError(f"DEM {path}: cannot work out its pixel size near the mission")
-    return size
+    t = src.ds.transform
+    with gdal_errors(f"cannot place DEM {src.name} on the mission's frame"):
+        ox, oy = from_local.transform(0.0, 0.0)
+        col, row = ~t * (ox, oy)
+        w, h = src.ds.width, src.ds.height
+        inside = 0.0 <= col <= w and 0.0 <= row <= h  # False for NaN too
+        if not inside:
+            col = min(max(col, 0.0), float(w)) if math.isfinite(col) else w / 2
+            row = min(max(row, 0.0), float(h)) if math.isfinite(row) else h / 2
+            ox, oy = t * (col, row)
+        # half an edge vector either side of the point, in the source CRS (for a north-up tile:
+        # the points the grid has always been sized from, so its cell does not change)
+        xs, ys = to_local.transform(
+            [ox - t.a / 2, ox + t.a / 2, ox - t.b / 2, ox + t.b / 2, ox],
+            [oy - t.d / 2, oy + t.d / 2, oy - t.e / 2, oy + t.e / 2, oy],
+        )
+    col_m = float(np.hypot(xs[1] - xs[0], ys[1] - ys[0]))
+    row_m = float(np.hypot(xs[3] - xs[2], ys[3] - ys[2]))
+    distance_m = 0.0 if inside else float(np.hypot(xs[4], ys[4]))
+    if not all(math.isfinite(v) and v > 0 for v in (col_m, row_m)) or not math.isfinite(distance_m):
+        raise DEMError(f"DEM {src.path}: cannot work out its pixel size near the mission")
+    return PixelScale(col_m, row_m, distance_m)
 
 
 # ----------------------------------------------------------------------------- demo DEM

@@ -170,6 +170,7 @@ def build_problem(
     margin_m: float = 1500.0,
     n_waypoints: int = 5,
     dem_crs: str | None = None,
+    dem_band: int | None = None,
     limits: VehicleLimits | None = None,
     end: str = "loiter",
     round_trip: bool = False,
@@ -208,7 +209,7 @@ def build_problem(
         raise InputError("start and goal are the same place")
     zones_m = zones_to_local(zones, frame)
 
-    coverage = dem_bounds_local(dem_paths, frame, dem_crs)
+    coverage = dem_bounds_local(dem_paths, frame, dem_crs, dem_band=dem_band)
     for name, (x, y), p in (("start", (sx, sy), start), ("goal", (gx, gy), goal)):
         if not coverage.contains(x, y):
             raise DEMError(f"{name} {p.lat_deg:.6f},{p.lon_deg:.6f} is outside the DEM")
@@ -246,7 +247,7 @@ def build_problem(
             max(area.ymax_m, around.ymax_m),
         )
     area = area.intersect(coverage)
-    terrain = load_terrain(dem_paths, frame, area, dem_crs=dem_crs)
+    terrain = load_terrain(dem_paths, frame, area, dem_crs=dem_crs, dem_band=dem_band)
 
     ends = []
     for name, (x, y), p in (("start", (sx, sy), start), ("goal", (gx, gy), goal)):

@@ -31,7 +31,7 @@ from .fileio import as_number, load_toml, read_text
 from .problem import GeoPoint
 from .zones import DangerZone, read_zones_geojson, zone_from_mapping
 
-_KEYS = {"name", "description", "dem", "dem_crs", "start", "goal", "zones", "zones_file", "planner"}
+_KEYS = {"name", "description", "dem", "dem_crs", "dem_band", "start", "goal", "zones", "zones_file", "planner"}
 
 
 @dataclass
@@ -132,8 +132,9 @@ def parse_scenario(text: str, path: str | Path, partial: bool = False) -> Scenar
     if not isinstance(planner, dict):
         raise ScenarioError(f"{p}: [planner] must be a table")
     settings = dict(planner)
-    if "dem_crs" in doc:
-        settings["dem_crs"] = doc["dem_crs"]
+    for key in ("dem_crs", "dem_band"):  # DEM keys at the top, like 'dem'; PlanSettings checks them
+        if key in doc:
+            settings[key] = doc[key]
     return Scenario(
         name=str(doc.get("name", p.stem)),
         dem_paths=[d if is_vsi(d) else base / d for d in dems],

@@ -193,11 +193,16 @@ def test_small_void_is_filled_with_a_warning(dems, tmp_path):
     assert 252 <= lo and hi <= 848
 
 
-def test_large_void_is_refused(dems, tmp_path):
+def test_large_void_is_a_wall(dems, tmp_path):
+    """A void too wide to fill (4.6 km) is unknown terrain the planner keeps out of (issue 20: one
+    rule for voids; it was refused before)."""
     holed = tmp_path / "holed.tif"
     with_void(dems / "daklak.tif", holed, slice(50, 200), slice(150, 300))
-    with pytest.raises(DEMError, match="no data for .* % of the mission area"):
-        build_problem([holed], GeoPoint(13.21, 108.005), GeoPoint(13.262, 108.105))
+    with pytest.warns(MavplanWarning, match="voids wider than 1500 m .* walls"):
+        p = build_problem([holed], GeoPoint(13.21, 108.005), GeoPoint(13.262, 108.105))
+    wall = ~p.terrain.known
+    assert wall.sum() > 20_000  # the void's 150 x 150 pixels of about 30 m
+    assert (p.terrain.heights_m[wall] > p.z_max_m).all()
 
 
 def test_unknown_terrain_outside_the_dem_is_a_wall(dems):

@@ -10,6 +10,7 @@ from ..errors import InputError
 from .app import main
 from .options import (
     clearance_option,
+    dem_band_option,
     dem_crs_option,
     dem_option,
     flight_line,
@@ -24,10 +25,11 @@ from .options import (
 @click.argument("mission", type=click.Path(path_type=Path))
 @dem_option("DEM tile(s) under the mission; repeat to mosaic.", required=True)
 @dem_crs_option
+@dem_band_option
 @click.option("--zones", type=click.Path(path_type=Path), help="GeoJSON danger zones the mission must avoid.")
 @clearance_option()
 @vehicle_options
-def check(mission, dems, dem_crs, zones, clearance_m, **vehicle) -> None:
+def check(mission, dems, dem_crs, dem_band, zones, clearance_m, **vehicle) -> None:
     """Check any MISSION (QGC WPL 110 or .plan): terrain clearance, zones, turns, climbs. Exit 1 if it fails."""
     from ..check import check_against_dem, rtl_advice, warning_lines
     from ..errors import CheckFailed
@@ -37,8 +39,9 @@ def check(mission, dems, dem_crs, zones, clearance_m, **vehicle) -> None:
     items = read_mission(mission)
     zone_list = zones_note(mission, zones)
     result, terrain = check_against_dem(
-        items, list(dems), zones=zone_list, limits=pop_limits(vehicle), clearance_m=clearance_m, dem_crs=dem_crs
-    )
+        items, list(dems), zones=zone_list, limits=pop_limits(vehicle), clearance_m=clearance_m, dem_crs=dem_crs,
+        dem_band=dem_band,
+    )  # fmt: skip
     click.echo(
         f"{'leg':>3} {'items':>7} {'length m':>9} {'gradient':>9} {'limit':>6} {'clearance m':>11}"
         f" {'lowest at (lat, lon)':>24} {'zone m':>7} {'turn needs/room m':>18}"
@@ -79,7 +82,8 @@ def check(mission, dems, dem_crs, zones, clearance_m, **vehicle) -> None:
 @click.option("--zones", type=click.Path(path_type=Path), help="GeoJSON danger zones to include (.plan fence, maps).")
 @dem_option("DEM, for absolute altitudes of terrain-relative items in GeoJSON and KML.")
 @dem_crs_option
-def convert(source, target, out_format, zones, dems, dem_crs) -> None:
+@dem_band_option
+def convert(source, target, out_format, zones, dems, dem_crs, dem_band) -> None:
     """Convert a mission between QGC WPL 110 and .plan, or draw it as GeoJSON or KML."""
     from ..fileio import check_writable
     from ..formats import format_of, read_mission, write_mission
@@ -92,7 +96,7 @@ def convert(source, target, out_format, zones, dems, dem_crs) -> None:
     if dems:
         from ..check import terrain_lookup
 
-        terrain_amsl = terrain_lookup(items, list(dems), dem_crs=dem_crs)
+        terrain_amsl = terrain_lookup(items, list(dems), dem_crs=dem_crs, dem_band=dem_band)
     write_mission(items, target, fmt, zones=read_zones_geojson(zones) if zones else [], terrain_amsl=terrain_amsl)
     click.echo(f"wrote {target} ({fmt}, {len(items)} items)")
 
@@ -101,6 +105,7 @@ def convert(source, target, out_format, zones, dems, dem_crs) -> None:
 @click.argument("mission", type=click.Path(path_type=Path))
 @dem_option("DEM tile(s).", required=True)
 @dem_crs_option
+@dem_band_option
 @click.option("--zones", type=click.Path(path_type=Path), help="GeoJSON danger zones.")
 @clearance_option("Clearance band, metres [default 50].")
 @click.option(
@@ -111,7 +116,7 @@ def convert(source, target, out_format, zones, dems, dem_crs) -> None:
 )
 @click.option("--svg", is_flag=True, default=False, help="Also write SVG (slower) beside each PNG.")
 @vehicle_options
-def plot(mission, dems, dem_crs, zones, clearance_m, out_dir, svg, **vehicle) -> None:
+def plot(mission, dems, dem_crs, dem_band, zones, clearance_m, out_dir, svg, **vehicle) -> None:
     """Draw a MISSION over its terrain as check judges it: plan view, elevation profile and 3D
     view (PNG; --svg also SVG), what fails in red. Exit 1 if it fails the check (after drawing)."""
     from ..check import check_against_dem
@@ -125,8 +130,9 @@ def plot(mission, dems, dem_crs, zones, clearance_m, out_dir, svg, **vehicle) ->
     items = read_mission(mission)
     zone_list = zones_note(mission, zones)
     result, terrain = check_against_dem(
-        items, list(dems), zones=zone_list, limits=pop_limits(vehicle), clearance_m=clearance_m, dem_crs=dem_crs
-    )
+        items, list(dems), zones=zone_list, limits=pop_limits(vehicle), clearance_m=clearance_m, dem_crs=dem_crs,
+        dem_band=dem_band,
+    )  # fmt: skip
     if not result.legs:
         raise InputError("the mission has no leg to draw")
     files = mission_figures(

@@ -47,15 +47,35 @@ class _WaypointCount(click.ParamType):
 WAYPOINTS = _WaypointCount()
 
 
+class _DemPath(click.ParamType):
+    """A DEM's path: a GDAL virtual path (``/vsizip//abs/a.zip/x.tif``, ``/vsicurl/https://...``)
+    exactly as given (a ``Path`` would collapse its ``//``), any other a ``Path``."""
+
+    name = "path"
+
+    def convert(self, value, param, ctx):
+        text = str(value)
+        return text if text.startswith("/vsi") else Path(text)
+
+
+DEM_PATH = _DemPath()
+
+
 def dem_option(help_text: str, required: bool = False):
     """``--dem`` (repeatable: tiles are mosaicked) as every command takes it."""
-    return click.option(
-        "--dem", "dems", multiple=True, required=required, type=click.Path(path_type=Path), help=help_text
-    )
+    return click.option("--dem", "dems", multiple=True, required=required, type=DEM_PATH, help=help_text)
 
 
 def dem_crs_option(f):
     return click.option("--dem-crs", help="CRS for DEM tiles that carry none, e.g. EPSG:4326.")(f)
+
+
+def dem_band_option(f):
+    return click.option(
+        "--dem-band",
+        type=click.IntRange(1),
+        help="DEM band to read, from 1 [default the band described as elevation or height, or the only one].",
+    )(f)
 
 
 format_option = click.option(

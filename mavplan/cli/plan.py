@@ -16,6 +16,7 @@ from .options import (
     END_CHOICE,
     FRAME_CHOICE,
     WAYPOINTS,
+    dem_band_option,
     dem_crs_option,
     dem_option,
     flight_line,
@@ -29,6 +30,7 @@ from .vehicle import send_mission
 @main.command(short_help="Plan a terrain-safe mission from START to GOAL.")
 @dem_option("DEM tile (GeoTIFF, SRTM .hgt, any raster with a CRS); repeat to mosaic tiles.")
 @dem_crs_option
+@dem_band_option
 @click.option(
     "--scenario",
     type=click.Path(path_type=Path),
@@ -137,6 +139,7 @@ from .vehicle import send_mission
 def plan(
     dems,
     dem_crs,
+    dem_band,
     scenario,
     start,
     goal,
@@ -176,7 +179,9 @@ def plan(
     if demo:
         click.echo(f"no --dem or --scenario: planning the built-in demo on {sc.name}", err=True)
     limits = pop_limits(options)
-    settings = PlanSettings.resolve(sc.settings, dict(options, dem_crs=dem_crs), paper=paper, no_seed=no_seed)
+    settings = PlanSettings.resolve(
+        sc.settings, dict(options, dem_crs=dem_crs, dem_band=dem_band), paper=paper, no_seed=no_seed
+    )
     bar = None if quiet else optimise_progress()
 
     def progress(*state) -> None:  # a signal whose KeyboardInterrupt a library swallowed still stops the run

@@ -10,6 +10,7 @@ from ..errors import InputError
 from .app import main
 from .options import (
     clearance_option,
+    dem_band_option,
     dem_crs_option,
     dem_option,
     format_option,
@@ -60,6 +61,7 @@ def send_mission(items, connect, *, fence=(), verify=True, quiet=False, **link_o
 @click.option("--no-verify", is_flag=True, default=False, help="Do not read the mission back to compare it.")
 @dem_option("DEM tile(s) to check the mission against before it is sent (required unless --no-check).")
 @dem_crs_option
+@dem_band_option
 @click.option(
     "--zones",
     type=click.Path(path_type=Path),
@@ -70,7 +72,8 @@ def send_mission(items, connect, *, fence=(), verify=True, quiet=False, **link_o
 @vehicle_options
 @click.option("--no-check", is_flag=True, default=False, help="Send the mission without checking it first.")
 @click.option("--force", is_flag=True, default=False, help="Send a mission that fails the check all the same.")
-def upload(mission, connect, no_verify, dems, dem_crs, zones, fence, clearance_m, no_check, force, **options) -> None:
+def upload(mission, connect, no_verify, dems, dem_crs, dem_band, zones, fence, clearance_m, no_check, force,
+           **options) -> None:  # fmt: skip
     """Check a MISSION (QGC WPL 110 or .plan) against the terrain, upload it to a vehicle and
     verify it by reading it back."""
     from ..check import check_before_upload, warning_lines
@@ -81,15 +84,15 @@ def upload(mission, connect, no_verify, dems, dem_crs, zones, fence, clearance_m
     limits = pop_limits(options)
     items = read_mission(mission)
     check_link_settings(connect, **{k: v for k, v in options.items() if k != "quiet"})
-    if no_check and (dems or force):
-        raise InputError("--no-check sends the mission unchecked: drop --dem and --force, or --no-check")
+    if no_check and (dems or force or dem_band):
+        raise InputError("--no-check sends the mission unchecked: drop --dem, --dem-band and --force, or --no-check")
     zone_list = zones_note(mission, zones)
     if fence and not zone_list:
         raise InputError("--fence needs --zones (the danger zones to upload), or a .plan with a geofence")
     try:
         result = check_before_upload(
             items, list(dems), zones=zone_list, limits=limits, clearance_m=clearance_m, dem_crs=dem_crs,
-            skip=no_check, force=force,
+            dem_band=dem_band, skip=no_check, force=force,
         )  # fmt: skip
     except CheckFailed as exc:
         for problem in exc.result.problems:
