@@ -10,33 +10,59 @@ can reach), so no terrain travels with a task. A job's result depends on the job
 so every scheduler writes the same missions.
 
 Each route's outcome is kept in ``DIR/.mavplan-batch/<id>.json`` as it arrives, with the
-content hash of its inputs (:func:`route_key`): a rerun skips every route whose hash is
-unchanged, a killed batch resumes where it stopped. A route's bad input or failure is
-recorded and never stops the others. ``summary.csv`` and ``summary.geojson`` are written
-last, from every route's record.
+content hash of its inputs (:func:`route_key`: the bytes of every file the DEM is made of,
+:mod:`~mavplan.provenance`), its mission file's own SHA-256 and a seal over the whole record.
+A rerun skips a route only when its key, its mission's bytes and the seal all match; a key
+that cannot be verified (a remote DEM whose server gives no ETag) has the kept mission
+re-checked against the DEM as it now reads before it is trusted. A killed batch resumes
+where it stopped. Records are read only as regular files of that folder, never through a
+link, and within a size bound.
+
+The batch touches only what it wrote: ``.mavplan-batch/.manifest.json`` lists its files, and
+a route whose mission file would replace one of the batch's inputs (the routes file, a zones
+file, a file of the DEM) or a file the manifest does not list is that route's error, the
+file left alone. Missions and records are written atomically and never through a link. A
+route's bad input or failure, or a mission that cannot be written (a full disk), is recorded
+and never stops the others. ``summary.csv`` and ``summary.geojson`` are written last, from
+every route's result; a record, summary or manifest that cannot be written is in
+:attr:`BatchReport.write_errors`.
 """
 
 from __future__ import annotations
 
 import csv
+import dataclasses
 import hashlib
 import io
 import json
 import math
 import os
 import re
+import stat
 import time
+import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 
-from .dem import is_vsi
-from .errors import InputError, MavplanError
+from .dem import VSI_NETWORK, is_vsi
+from .errors import InputError, MavplanError, MavplanWarning
 from .executors import Scheduler, map_jobs
-from .fileio import as_number, check_folder, load_json, parse_float, parse_int, read_text, shown, write_text_atomic
+from .fileio import (
+    MAX_FILE_BYTES,
+    as_number,
+    check_folder,
+    load_json,
+    parse_float,
+    parse_int,
+    read_text,
+    replace_file,
+    shown,
+)
 from .formats import EXTENSIONS, FORMATS, mission_text
 from .planner import PlanSettings
 from .problem import GeoPoint
+from .provenance import DigestCache, Identity, dem_identity, small_file_digest
 
 #: the columns (CSV) or properties (GeoJSON) every route has
 REQUIRED = ("id", "start_lat", "start_lon", "goal_lat", "goal_lon")
@@ -51,6 +77,17 @@ SUMMARY_FIELDS = (
     "turn", "climb", "length_km", "min_clearance_m", "seconds", "key",
 )  # fmt: skip
 RECORDS = ".mavplan-batch"
+#: in the records folder (hidden names: no route id starts with '.'): the files the batch wrote,
+#: and the digest cache of its DEM files (:class:`~mavplan.provenance.DigestCache`)
+MANIFEST, DIGESTS = ".manifest.json", ".digests.json"
+#: a record is a few kB; anything larger is not one
+MAX_RECORD_BYTES = 1 << 20
+#: the largest zones file read (as :func:`mavplan.zones.read_zones_geojson` reads it)
+MAX_ZONES_BYTES = 16 * 2**20
+#: what a record's status may be (an "error" is never trusted: it may be passing)
+STATUSES = ("ok", "no path", "unsafe", "bad input", "error")
+#: formats whose kept mission can be read back and re-checked against the DEM
+RECHECKABLE = ("wpl", "plan")
 #: optimiser runs a route may take while its best path is infeasible (a count, not the plan
 #: command's time limit: a batch's missions then do not depend on how busy its workers are)
 BATCH_MAX_RUNS = 3
@@ -89,6 +126,10 @@ class RouteJob:
     settings: PlanSettings
     fmt: str
     key: str
+    #: a kept mission's text to re-check against the DEM before planning (its inputs could not
+    #: be verified unchanged), and the result it was recorded with
+    kept: str | None = None
+    previous: RouteResult | None = None
 
 
 @dataclass
@@ -107,6 +148,8 @@ class RouteResult:
     #: start, waypoints and goal as [lon, lat, alt AMSL] (GeoJSON order)
     path: list = field(default_factory=list)
     text: str | None = None
+    #: the kept mission passed the check against the DEM as it now reads (not planned again)
+    rechecked: bool = False
 
     @property
     def written(self) -> bool:
@@ -135,10 +178,10 @@ def read_routes(path: str | Path) -> list[Route | BadRoute]:
     routes: list[Route | BadRoute] = []
     seen: set[str] = set()
     for where, row in rows:
-        rid = str(row.get("id", "") or "").strip()
+        rid = _id_of(row.get("id")) or ""
         try:
             # (a bad row's id counts too: ids name the files, and some file systems ignore case)
-            if rid.casefold() in seen:
+            if rid and rid.casefold() in seen:
                 raise InputError(f"{p.name}: {where}: route id {rid!r} is used twice (ignoring case)")
             seen.add(rid.casefold())
             if rid.casefold() in RESERVED_IDS:
@@ -149,10 +192,23 @@ def read_routes(path: str | Path) -> list[Route | BadRoute]:
     return routes
 
 
+def _id_of(value) -> str | None:
+    """A route's id as text: a string (stripped) or an integer, as a GeoJSON may type it; None
+    for any other kind (a boolean is not an id: ``true`` would name a file "True")."""
+    if isinstance(value, str):
+        return value.strip()
+    if isinstance(value, int) and not isinstance(value, bool) and abs(value) < 10**100:
+        return str(value)
+    return None
+
+
 def _csv_rows(text: str, name: str) -> list[tuple[str, dict]]:
     reader = csv.DictReader(io.StringIO(text, newline=""), strict=True)
     try:
         header = reader.fieldnames or []
+        twice = sorted({c for c in header if header.count(c) > 1})
+        if twice:  # (csv would keep the last and drop the others without a word)
+            raise InputError(f"{name}: the header names column(s) {', '.join(map(repr, twice[:5]))} more than once")
         missing = [c for c in REQUIRED if c not in header]
         if missing:
             raise InputError(f"{name}: the header lacks {', '.join(missing)} (needs {','.join(REQUIRED)})")
@@ -162,11 +218,12 @@ def _csv_rows(text: str, name: str) -> list[tuple[str, dict]]:
                              f" are {', '.join(SETTINGS)}")  # fmt: skip
         rows = []
         for row in reader:
+            cells = [v for k, v in row.items() if k is not None] + list(row.get(None) or [])
+            if not any(v.strip(" \t") for v in cells if isinstance(v, str)):
+                continue  # a blank line, or one of spaces, tabs and commas only
             if None in row or any(v is None for v in row.values()):
                 rows.append((f"line {reader.line_num}", {"id": row.get("id"), "_bad": "the wrong number of columns"}))
                 continue
-            if not any(v.strip() for v in row.values()):
-                continue  # a blank line
             rows.append((f"line {reader.line_num}", row))
     except csv.Error as exc:
         raise InputError(f"{name}: line {reader.line_num}: {exc}") from None
@@ -202,7 +259,9 @@ def _geojson_rows(text: str, name: str) -> list[tuple[str, dict]]:
 def _route(row: dict, base: Path, where: str) -> Route:
     if "_bad" in row:
         raise InputError(f"{where}: {row['_bad']}")
-    rid = str(row.get("id", "") or "").strip()
+    rid = _id_of(row.get("id"))
+    if rid is None:
+        raise InputError(f"{where}: id must be text or an integer (it names a file), got {shown(row.get('id'))}")
     if not _ID.match(rid):
         raise InputError(f"{where}: id {rid[:40]!r} must be 1-100 letters, digits, '.', '_' or '-' (it names a file)")
 
@@ -263,7 +322,7 @@ def _setting(key: str, raw, where: str):
         return text.lower() == "true"
     if key == "waypoints" and text.lower() == "auto":
         return "auto"
-    if isinstance(default, int) or key in ("waypoints", "evaluations"):
+    if isinstance(default, int) or key in ("waypoints", "evaluations", "dem_band", "max_runs"):
         value = parse_int(text)  # (its range is the planner's check)
         if value is None:
             raise InputError(f"{where}: {key} must be an integer, got {text[:40]!r}")
@@ -298,46 +357,80 @@ def dem_files(paths: Sequence[str | Path]) -> list[str]:
     return out
 
 
-def _identity(path: str) -> list:
-    """What identifies a file's content cheaply: its path, size and modification time (a URL: itself)."""
-    if is_vsi(path):
-        return [path]
-    try:
-        st = os.stat(path)
-        return [os.path.abspath(path), st.st_size, st.st_mtime_ns]
-    except OSError:
-        return [os.path.abspath(path), None]
+def route_key(route: Route, dem: Identity, settings: PlanSettings, fmt: str) -> tuple[str, bool]:
+    """The content hash of everything a route's mission depends on, and whether all of it
+    could be verified: the route, its zones file's bytes, the DEM's identity (``dem``, from
+    :func:`~mavplan.provenance.dem_identity`: the bytes of every file GDAL reads for it, or
+    a remote file's ETag or Last-Modified with its size), the settings, the format and
+    mavplan's version. Equal verified keys give equal missions.
 
-
-def route_key(route: Route, dem_paths: Sequence[str], settings: PlanSettings, fmt: str) -> str:
-    """The content hash of everything a route's mission depends on: the route, its zones
-    file's bytes, the DEM files (path, size, mtime), the settings, the format and mavplan's
-    version. Equal keys give equal missions (a DEM rewritten in place within the same
-    nanosecond and at the same size is the one change it cannot see)."""
+    Raises:
+        InputError: a local zones file that is missing, not a regular file (a FIFO, ``/dev/zero``) or too large.
+    """
     from . import __version__
 
-    zones_bytes = None
-    if route.zones and not is_vsi(route.zones):
-        try:
-            zones_bytes = hashlib.sha256(Path(route.zones).read_bytes()).hexdigest()
-        except OSError:
-            zones_bytes = "unreadable"
+    zones, verified = route.zones, dem.verified
+    if zones and not is_vsi(zones):
+        # a local zones file by its bytes (the routes file may move), read within a bound
+        zones = small_file_digest(zones, "zones file", MAX_ZONES_BYTES)
+    elif zones:
+        verified = False  # a URL says nothing of its content
     doc = {
         "route": {"id": route.id, "start": asdict(route.start), "goal": asdict(route.goal)},
-        # a local zones file by its bytes (the routes file may move), a URL by itself
-        "zones": zones_bytes if zones_bytes is not None else route.zones,
-        "dems": [_identity(p) for p in dem_paths],
+        "zones": zones,
+        "dems": dem.parts,
         "settings": asdict(settings),
         "format": fmt,
         "mavplan": __version__,
     }
-    return hashlib.sha256(json.dumps(doc, sort_keys=True, default=str).encode()).hexdigest()[:32]
+    return hashlib.sha256(json.dumps(doc, sort_keys=True, default=str).encode()).hexdigest()[:32], verified
+
+
+#: what a job sets for GDAL: remote files are read afresh, not from what this process read of
+#: them before (a long-lived worker would otherwise plan a changed /vsicurl/ DEM on its old bytes)
+_FRESH_READS = {"CPL_VSIL_CURL_NON_CACHED": ":".join(VSI_NETWORK)}
 
 
 def plan_route(job: RouteJob) -> RouteResult:
     """Plan one route: the job function of a batch, pure (its result depends on ``job`` only,
     but for ``seconds``) and safe to run on any worker. Never raises for the route's own
-    failure: it is the result's status and reason."""
+    failure: it is the result's status and reason.
+
+    A job with a kept mission (``job.kept``) first re-checks it against the DEM as it reads
+    now; only if it passes is its recorded result returned (``rechecked``), else it is planned.
+    """
+    import rasterio
+
+    with rasterio.Env(**_FRESH_READS):
+        if job.kept is not None and job.previous is not None:
+            kept = _recheck(job)
+            if kept is not None:
+                return kept
+        return _plan(job)
+
+
+def _recheck(job: RouteJob) -> RouteResult | None:
+    """The kept mission's recorded result if it passes the check against the DEM as it reads
+    now, with the route's zones and clearance; None: plan the route again."""
+    from .check import check_against_dem
+    from .formats.qgcplan import parse_plan
+    from .formats.wpl import parse_wpl
+    from .zones import read_zones_geojson
+
+    r, s, t0 = job.route, job.settings, time.perf_counter()
+    try:
+        items = parse_wpl(job.kept, r.id) if job.fmt == "wpl" else parse_plan(load_json(job.kept, r.id), r.id)
+        zones = read_zones_geojson(r.zones) if r.zones else []
+        check, _ = check_against_dem(items, list(job.dem_paths), zones=zones, clearance_m=s.clearance_m,
+                                     dem_crs=s.dem_crs, dem_band=s.dem_band)  # fmt: skip
+    except Exception:  # unreadable, or a DEM that cannot be read now: planning says why
+        return None
+    if not check.ok:
+        return None
+    return dataclasses.replace(job.previous, key=job.key, text=None, rechecked=True, seconds=time.perf_counter() - t0)
+
+
+def _plan(job: RouteJob) -> RouteResult:
     from .planner import plan_mission
     from .zones import read_zones_geojson
 
@@ -376,18 +469,26 @@ def plan_route(job: RouteJob) -> RouteResult:
 
 @dataclass
 class BatchReport:
-    """What a batch did: every route's result (file order), how many were planned now and
-    how many skipped as unchanged, and the files written."""
+    """What a batch did: every route's result (file order), how many were planned now, how
+    many skipped as unchanged and how many kept after a re-check, the summaries written, and
+    the files that could not be written (records, summaries, the manifest: one line each)."""
 
     results: list[RouteResult]
     planned: int
     skipped: int
     seconds: float
     outputs: list[Path]
+    rechecked: int = 0
+    write_errors: list[str] = field(default_factory=list)
+
+    @property
+    def summary_written(self) -> bool:
+        """summary.csv, the batch's result, is there (without it a run has no result)."""
+        return any(p.name == "summary.csv" for p in self.outputs)
 
     @property
     def all_written(self) -> bool:
-        return all(r.written for r in self.results)
+        return all(r.written for r in self.results) and not self.write_errors
 
     def counts(self) -> dict[str, int]:
         out: dict[str, int] = {}
@@ -413,7 +514,9 @@ def run_batch(
     ``settings``: planner settings for every route (a route's own columns win over them).
 
     Raises:
-        InputError: a routes file, DEM list, format or folder that is unusable as a whole.
+        InputError: a routes file, DEM list, format or folder that is unusable as a whole
+            (a records folder that is a file, summaries the batch did not write, a manifest
+            that cannot be written): nothing is written then.
     """
     t0 = time.perf_counter()
     if fmt not in FORMATS:
@@ -425,17 +528,36 @@ def run_batch(
     base = PlanSettings().updated(max_runs=BATCH_MAX_RUNS).updated(**(settings or {}))
     ext = next(e for e, f in EXTENSIONS.items() if f == fmt)
     routes = read_routes(routes_path)
-    records = out / RECORDS
-    records.mkdir(parents=True, exist_ok=True)
+    folder = _BatchFolder(out)
+    try:
+        return _run(folder, routes, Path(routes_path), dems, base, fmt, ext, scheduler, workers, progress, t0)
+    finally:
+        folder.close()
+
+
+def _run(folder: _BatchFolder, routes, routes_path: Path, dems, base, fmt, ext, scheduler, workers, progress, t0):
+    dem = dem_identity(dems, folder.cache)
+    folder.add_input(routes_path, "the routes file")
+    for f in dem.files:
+        folder.add_input(f, "a file of the DEM")
+    for route in routes:
+        if isinstance(route, Route) and route.zones and not is_vsi(route.zones):
+            folder.add_input(route.zones, f"the zones file of route {route.id}")
+    summaries = ("summary.csv", "summary.geojson")
+    for name in summaries:  # (the whole batch's outputs: refused as a whole)
+        if (why := folder.conflict(name)) is not None:
+            raise InputError(f"--out-dir: {why}")
 
     results: list[RouteResult | None] = [None] * len(routes)
     jobs: list[tuple[int, RouteJob]] = []
+    kept_sha: dict[str, str] = {}  # the mission hash of each route whose kept mission is re-checked
+    skipped = 0
     good_ids = {r.id.casefold() for r in routes if isinstance(r, Route)}
 
     def refused(i: int, rid: str, reason: str) -> None:
         results[i] = RouteResult(rid, "bad input", "", reason=reason)
         if _ID.match(rid) and rid.casefold() not in good_ids and rid.casefold() not in RESERVED_IDS:
-            _forget(out, records, rid, ext)  # what it held no longer stands for the route's inputs
+            folder.forget(f"{rid}{ext}", rid)  # what it held no longer stands for the route's inputs
 
     for i, route in enumerate(routes):
         if isinstance(route, BadRoute):
@@ -443,29 +565,43 @@ def run_batch(
             continue
         try:
             s = base.updated(**route.settings)
+            key, verified = route_key(route, dem, s, fmt)
         except InputError as exc:
             good_ids.discard(route.id.casefold())
             refused(i, route.id, str(exc))
             continue
-        key = route_key(route, dems, s, fmt)
-        done = _previous(records / f"{route.id}.json", key, out / f"{route.id}{ext}")
-        if done is not None:
-            results[i] = done
-        else:
+        name = f"{route.id}{ext}"
+        why = folder.conflict(name)
+        if why is not None:  # never replace or delete what the batch did not write
+            results[i] = RouteResult(route.id, "error", key, reason=why)
+            continue
+        previous, sha, text = folder.previous(route.id, key, name)
+        if previous is not None and verified:
+            results[i] = previous
+            skipped += 1
+        elif previous is not None and fmt in RECHECKABLE and text is not None:
+            kept_sha[route.id] = sha
+            jobs.append((i, RouteJob(route, tuple(dems), s, fmt, key, kept=text, previous=previous)))
+        else:  # (a "no path" record over a DEM that cannot be verified too: it may have a path now)
             jobs.append((i, RouteJob(route, tuple(dems), s, fmt, key)))
+    folder.claim([f"{job.route.id}{ext}" for _, job in jobs] + list(summaries))
 
     def arrived(j: int, result: RouteResult) -> None:
-        i = jobs[j][0]
+        i, job = jobs[j]
+        name, sha = f"{result.id}{ext}", None
         try:
-            if result.text is not None:
-                write_text_atomic(out / f"{result.id}{ext}", result.text)
+            if result.rechecked:
+                sha = kept_sha[result.id]
+            elif result.text is not None:
+                sha = folder.put(name, result.text.encode())
             else:
-                _forget(out, records, result.id, ext)
-        except (InputError, OSError) as exc:  # (a folder in the mission's place, a full disk)
+                folder.forget(name)
+        except InputError as exc:  # a full disk, a read-only file system, a folder in its place
+            folder.forget(name)  # (an old mission would no longer stand for the route's inputs)
             result = RouteResult(result.id, "error", result.key, reason=f"cannot write its mission: {exc}",
                                  seconds=result.seconds)  # fmt: skip
         results[i] = result
-        write_text_atomic(records / f"{result.id}.json", json.dumps(_record(result), sort_keys=True))
+        folder.put_record(result, sha)
 
     def lost(j: int, exc: BaseException) -> RouteResult:
         route = jobs[j][1].route
@@ -474,19 +610,289 @@ def run_batch(
     map_jobs(plan_route, [job for _, job in jobs], scheduler=scheduler, workers=workers, progress=progress,
              on_result=arrived, on_error=lost)  # fmt: skip
     final = [r for r in results if r is not None]
-    summary_csv, summary_geojson = out / "summary.csv", out / "summary.geojson"
-    write_text_atomic(summary_csv, summary_csv_text(final, ext))
-    write_text_atomic(summary_geojson, json.dumps(summary_geojson_doc(final, ext), indent=1) + "\n")
-    refused_now = sum(r.status == "bad input" and not r.key for r in final)
-    return BatchReport(final, len(jobs), len(routes) - len(jobs) - refused_now, time.perf_counter() - t0,
-                       [summary_csv, summary_geojson])  # fmt: skip
+    written = []
+    for name, text in (("summary.csv", summary_csv_text(final, ext)),
+                       ("summary.geojson", json.dumps(summary_geojson_doc(final, ext), indent=1) + "\n")):  # fmt: skip
+        try:
+            folder.put(name, text.encode())
+            written.append(folder.out / name)
+        except InputError as exc:
+            folder.errors.append(f"summary: {exc}")
+            folder.forget(name)  # not a summary of an earlier run in its place
+    folder.save()
+    rechecked = sum(r.rechecked for r in final)
+    return BatchReport(final, len(jobs) - rechecked, skipped, time.perf_counter() - t0, written, rechecked,
+                       list(folder.errors))  # fmt: skip
 
 
-def _forget(out: Path, records: Path, rid: str, ext: str) -> None:
-    """Remove a route's mission and record: it has none now."""
-    for path in (out / f"{rid}{ext}", records / f"{rid}.json"):
-        if path.is_file():
-            path.unlink()
+class _BatchFolder:
+    """The out-dir as a batch keeps it: the records folder (a real folder of its own: a link in
+    its place is replaced by one; its files are read only as regular files, never through a
+    link, within a size bound), the manifest of the files the batch wrote, the digest cache,
+    and the inputs no output may replace. Writes never follow a link
+    (:func:`~mavplan.fileio.replace_file`)."""
+
+    def __init__(self, out: Path) -> None:
+        """Read what the out-dir holds; nothing is created or changed before :meth:`claim`.
+
+        Raises:
+            InputError: a records folder that is not a folder.
+        """
+        self.out, self.records = out, out / RECORDS
+        self.fd: int | None = None
+        self.inputs: dict[tuple[int, int], str] = {}
+        self.errors: list[str] = []
+        self.link = False  # a link in the records folder's place, replaced at the claim
+        try:
+            st = os.lstat(self.records)
+        except FileNotFoundError:
+            st = None
+        except OSError as exc:
+            raise InputError(f"cannot look at the records folder {self.records}: {exc.strerror or exc}") from None
+        if st is not None and stat.S_ISLNK(st.st_mode):
+            self.link, st = True, None  # (what it points to is not the batch's: not read, never written)
+        if st is not None and not stat.S_ISDIR(st.st_mode):
+            raise InputError(f"{self.records} exists and is not a folder; the batch keeps its records there "
+                             "(move it away)")  # fmt: skip
+        if st is not None:
+            self._open()
+        self.manifest = self._manifest()
+        self.saved_manifest = dict(self.manifest)
+        self.cache = DigestCache.from_bytes(self.read(DIGESTS, 64 * MAX_RECORD_BYTES))
+
+    def _open(self) -> None:
+        try:
+            self.fd = os.open(self.records, os.O_RDONLY | os.O_DIRECTORY | os.O_NOFOLLOW | os.O_CLOEXEC)
+        except OSError as exc:
+            raise InputError(f"cannot open the records folder {self.records}: {exc.strerror or exc}") from None
+
+    def _make(self) -> None:
+        """The out-dir and its records folder, made now (a link in the folder's place goes, its target left alone)."""
+        if self.fd is not None:
+            return
+        try:
+            self.out.mkdir(parents=True, exist_ok=True)
+            if self.link:
+                os.unlink(self.records)
+                warnings.warn(f"{self.records} was a symbolic link; the batch keeps its records in a folder of its "
+                              "own there now (the link's target is left as it was)", MavplanWarning,
+                              stacklevel=4)  # fmt: skip
+                self.link = False
+            self.records.mkdir(exist_ok=True)
+        except OSError as exc:
+            raise InputError(f"cannot create the records folder {self.records}: {exc.strerror or exc}") from None
+        self._open()
+
+    def close(self) -> None:
+        if self.fd is not None:
+            os.close(self.fd)
+            self.fd = None
+
+    # ---- reading, never through a link
+
+    def read(self, name: str, max_bytes: int = MAX_RECORD_BYTES) -> bytes | None:
+        """A file of the records folder, or None: missing, a link, not a regular file (a FIFO,
+        a device), larger than ``max_bytes`` or unreadable."""
+        return None if self.fd is None else _read_regular(name, max_bytes, self.fd)
+
+    def mission_bytes(self, name: str) -> bytes | None:
+        return _read_regular(str(self.out / name), MAX_FILE_BYTES)
+
+    def _manifest(self) -> dict[str, str | None]:
+        data = self.read(MANIFEST, 64 * MAX_RECORD_BYTES)
+        try:
+            doc = json.loads(data) if data else {}
+        except (ValueError, RecursionError):
+            doc = {}  # (then no file counts as the batch's: none is replaced or deleted)
+        files = doc.get("files") if isinstance(doc, dict) else None
+        if not isinstance(files, dict):
+            return {}
+        return {n: h for n, h in files.items() if _safe_name(n) and (h is None or isinstance(h, str))}
+
+    # ---- what the batch may touch
+
+    def add_input(self, path: str | Path, role: str) -> None:
+        for follow in (False, True):
+            try:
+                st = os.stat(path, follow_symlinks=follow)
+            except (OSError, ValueError):
+                continue
+            self.inputs.setdefault((st.st_dev, st.st_ino), role)
+
+    def conflict(self, name: str) -> str | None:
+        """Why the batch may not replace or delete ``out/name``: it is one of the batch's inputs,
+        or it exists and the manifest does not list it; None: it may."""
+        path = self.out / name
+        found = []
+        for follow in (False, True):
+            try:
+                st = os.stat(path, follow_symlinks=follow)
+            except FileNotFoundError:
+                continue
+            except (OSError, ValueError) as exc:
+                return f"cannot look at {path}: {getattr(exc, 'strerror', None) or exc}; it is left alone"
+            found.append(st)
+        if not found:
+            return None
+        role = next((self.inputs[(st.st_dev, st.st_ino)] for st in found if (st.st_dev, st.st_ino) in self.inputs),
+                    None)  # fmt: skip
+        if role is not None:
+            return f"{path} is {role}, one of the batch's inputs; it is left alone (rename the route)"
+        if name not in self.manifest:
+            return (f"{path} exists and this batch did not write it (not in {RECORDS}/{MANIFEST}); it is left "
+                    "alone: move it away, or rename the route")  # fmt: skip
+        written = self.manifest[name]
+        if written is not None and stat.S_ISREG(found[0].st_mode):
+            now = _read_regular(str(path), MAX_FILE_BYTES)
+            if now is None or hashlib.sha256(now).hexdigest() != written:  # (edited by hand: the user's now)
+                return (f"{path} was changed since the batch wrote it; it is left alone: move it away to have the "
+                        "route planned again")  # fmt: skip
+        return None
+
+    def claim(self, names: list[str]) -> None:
+        """List ``names`` in the manifest before any of them is written (a batch killed
+        between the two then finds its own file, never a stranger's).
+
+        Raises:
+            InputError: the manifest cannot be written: nothing else is.
+        """
+        self._make()
+        new = [n for n in names if n not in self.manifest]
+        if not new:
+            return
+        self.manifest.update(dict.fromkeys(new))
+        self._write(MANIFEST, self._manifest_bytes(self.manifest), fatal=True)
+        self.saved_manifest = dict(self.manifest)
+
+    def forget(self, name: str, rid: str | None = None) -> None:
+        """Remove a route's mission (only if the batch wrote it) and its record: it has none now."""
+        if name in self.manifest and self.conflict(name) is None:
+            try:
+                os.unlink(self.out / name)  # (a link there is removed, never its target)
+            except FileNotFoundError:
+                pass
+            except OSError as exc:
+                self.errors.append(f"cannot remove {self.out / name}: {exc.strerror or exc}")
+        rid = rid if rid is not None else Path(name).stem
+        if self.fd is None:
+            return
+        try:
+            os.unlink(f"{rid}.json", dir_fd=self.fd)
+        except FileNotFoundError:
+            pass
+        except OSError as exc:
+            self.errors.append(f"cannot remove the record of route {rid}: {exc.strerror or exc}")
+
+    # ---- writing, never through a link
+
+    def put(self, name: str, data: bytes) -> str:
+        """Write ``out/name`` (listed by :meth:`claim`); returns its SHA-256.
+
+        Raises:
+            InputError: the write failed (nothing of it is left).
+        """
+        if (why := self.conflict(name)) is not None:  # (it may have appeared while the batch ran)
+            raise InputError(why)
+        replace_file(self.out / name, data)
+        digest = hashlib.sha256(data).hexdigest()
+        self.manifest[name] = digest
+        return digest
+
+    def put_record(self, result: RouteResult, mission_sha: str | None) -> None:
+        d = _record(result)
+        d["mission_sha256"] = mission_sha
+        d["seal"] = _seal(d)
+        try:  # an empty folder in a record's place (of the batch's own folder) goes; anything else is refused
+            os.rmdir(f"{result.id}.json", dir_fd=self.fd)
+        except OSError:
+            pass
+        if not self._write(f"{result.id}.json", json.dumps(d, sort_keys=True).encode()):
+            try:  # a stale record must not outlive a failed write
+                os.unlink(f"{result.id}.json", dir_fd=self.fd)
+            except OSError:
+                pass
+
+    def _write(self, name: str, data: bytes, fatal: bool = False) -> bool:
+        try:
+            replace_file(self.records / name, data)
+        except InputError as exc:
+            if fatal:
+                raise
+            self.errors.append(str(exc))
+            return False
+        return True
+
+    @staticmethod
+    def _manifest_bytes(files: dict) -> bytes:
+        return json.dumps({"files": files}, sort_keys=True, indent=0).encode()
+
+    def save(self) -> None:
+        """The manifest as the folder now is (the files the batch wrote that are there), and the digest cache."""
+        files = {n: h for n, h in self.manifest.items() if os.path.lexists(self.out / n)}
+        if files != self.saved_manifest:
+            self._write(MANIFEST, self._manifest_bytes(files))
+        if self.cache.changed:
+            self._write(DIGESTS, self.cache.to_bytes())
+
+    # ---- the earlier result
+
+    def previous(self, rid: str, key: str, mission: str) -> tuple[RouteResult | None, str | None, str | None]:
+        """The route's recorded result if it stands for ``key``: the record is a regular file
+        whose seal matches, its status one the batch writes (not "error": it may be passing),
+        and for "ok" the mission file the batch wrote is there with the recorded SHA-256.
+        Returns it, the mission's SHA-256 and its text; ``(None, None, None)``: plan it again."""
+        none = (None, None, None)
+        data = self.read(f"{rid}.json")
+        try:
+            d = json.loads(data) if data else None
+        except (ValueError, RecursionError):
+            return none
+        if not isinstance(d, dict) or d.pop("seal", None) != _seal(d):
+            return none  # edited, forged or damaged
+        sha = d.pop("mission_sha256", None)
+        d.pop("rechecked", None)
+        try:
+            r = RouteResult(**d)
+        except TypeError:
+            return none
+        if r.id != rid or r.key != key or r.status not in STATUSES or r.status == "error":
+            return none
+        if not r.written:
+            return r, None, None
+        kept = self.mission_bytes(mission) if mission in self.manifest else None
+        if not isinstance(sha, str) or kept is None or hashlib.sha256(kept).hexdigest() != sha:
+            return none  # the mission was replaced, removed, or never was the batch's
+        try:
+            return r, sha, kept.decode("utf-8")
+        except UnicodeDecodeError:
+            return none
+
+
+def _safe_name(name) -> bool:
+    """A name the manifest may hold: a plain file name of the out-dir (never a path)."""
+    return isinstance(name, str) and bool(name) and "/" not in name and "\x00" not in name and name not in (".", "..")
+
+
+def _read_regular(path: str, max_bytes: int, dir_fd: int | None = None) -> bytes | None:
+    """A regular file's bytes, opened without following a link and without blocking (a FIFO),
+    within ``max_bytes``; None for anything else."""
+    try:
+        fd = os.open(path, os.O_RDONLY | os.O_NOFOLLOW | os.O_NONBLOCK | os.O_CLOEXEC, dir_fd=dir_fd)
+    except (OSError, ValueError):
+        return None
+    try:
+        st = os.fstat(fd)
+        if not stat.S_ISREG(st.st_mode) or st.st_size > max_bytes:
+            return None
+        chunks, n = [], 0
+        while n <= max_bytes and (chunk := os.read(fd, min(1 << 20, max_bytes + 1 - n))):
+            chunks.append(chunk)
+            n += len(chunk)
+    except OSError:
+        return None
+    finally:
+        os.close(fd)
+    return b"".join(chunks) if n <= max_bytes else None
 
 
 def _record(r: RouteResult) -> dict:
@@ -495,16 +901,11 @@ def _record(r: RouteResult) -> dict:
     return d
 
 
-def _previous(record: Path, key: str, mission: Path) -> RouteResult | None:
-    """The route's earlier result, if its inputs are unchanged (and its mission is still there)."""
-    try:
-        d = json.loads(record.read_text())
-        r = RouteResult(**d)
-    except (OSError, ValueError, TypeError):
-        return None
-    if r.key != key or r.status == "error" or (r.written and not mission.is_file()):
-        return None  # (an error may be passing: a URL that timed out, a worker lost)
-    return r
+def _seal(d: dict) -> str:
+    """A record's seal: the hash of all else it holds. A record edited by hand or by another
+    tool (a status turned "ok", a mission hash changed) no longer matches it."""
+    body = {k: v for k, v in d.items() if k != "seal"}
+    return hashlib.sha256(b"mavplan batch record 2\n" + json.dumps(body, sort_keys=True).encode()).hexdigest()
 
 
 def _fmt(v) -> str:

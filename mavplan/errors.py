@@ -38,6 +38,13 @@ class InfeasiblePlanError(MavplanError):
     exit_code = 1
 
 
+class IncompleteOutput(MavplanError):
+    """Some of a batch's files could not be written (a full disk, a read-only folder); each
+    file that was written is whole."""
+
+    exit_code = 1
+
+
 class CheckFailed(MavplanError):
     """A mission fails ``check`` where it must pass (an upload): ``result`` holds what fails."""
 

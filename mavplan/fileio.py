@@ -390,3 +390,41 @@ def write_text_atomic(path: str | Path, text: str) -> None:
     with OutputSet() as out:
         out.add_text(path, text)
         out.commit()
+
+
+def replace_file(path: str | Path, data: bytes) -> None:
+    """Write ``data`` to ``path`` atomically, never through a symbolic link: a link in its place
+    is itself replaced, its target left alone (:func:`write_text_atomic` follows links on
+    purpose, for the outputs a user names; this is for the files a program keeps in its own
+    folder). A folder or a read-only file in the way is refused; so is a failed write (a full
+    disk, a read-only file system), with nothing left behind.
+
+    Raises:
+        InputError: one line naming ``path``.
+    """
+    p = Path(path)
+    try:
+        st = os.lstat(p)
+    except FileNotFoundError:
+        st = None
+    except OSError as exc:
+        raise InputError(f"cannot write {p}: {_reason(exc)}") from None
+    if st is not None and stat.S_ISDIR(st.st_mode):
+        raise InputError(f"cannot write {p}: it is a folder")
+    if st is not None and stat.S_ISREG(st.st_mode) and not st.st_mode & 0o222:
+        raise InputError(f"cannot write {p}: it is read-only (mavplan does not replace read-only files)")
+    if st is not None and stat.S_ISREG(st.st_mode):
+        mode = st.st_mode & 0o777
+    else:  # new, or a link or special file in the way: a plain file's mode
+        umask = os.umask(0)
+        os.umask(umask)
+        mode = 0o666 & ~umask
+    try:
+        staged = _Staged(p, mode)
+        try:
+            staged.write(lambda f: f.write(data))
+            staged.commit()
+        finally:
+            staged.discard()  # (nothing to do once committed)
+    except OSError as exc:
+        raise InputError(f"cannot write {p}: {_reason(exc)}") from None

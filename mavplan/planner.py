@@ -53,6 +53,13 @@ DEFAULT_WAYPOINTS = 5
 #: (it can rarely better that seed: on the shipped scenarios and routes it never did, neither in
 #: the default 150 iterations nor in 20,000 evaluations; each stalled iteration costs 0.01-0.05 s)
 PATIENCE = 5
+#: the highest DEM band number a setting may name (GDAL's own limit is far above any DEM's)
+MAX_BANDS = 65535
+#: the largest clearance above terrain, metres: far above what a fixed-wing keeps over terrain
+#: (5 km is already more than a short route can climb); a larger one is a typo, refused
+MAX_CLEARANCE_M = 5000.0
+#: the largest search margin around the route, metres (the area is cut to the DEM anyway)
+MAX_MARGIN_M = 100_000.0
 
 
 #: what the paper's model sets (:meth:`PlanSettings.paper`)
@@ -107,6 +114,8 @@ class PlanSettings:
     frame: str = "amsl"
     end: str = "loiter"
     dem_crs: str | None = None
+    #: the DEM band to read (1-based); None: the one that says elevation, or the only one
+    dem_band: int | None = None
 
     @classmethod
     def paper(cls, **changes) -> PlanSettings:
@@ -164,6 +173,12 @@ class PlanSettings:
             raise InputError(
                 f"{_called('dem_crs')} must be a CRS string such as 'EPSG:4326', got {shown(self.dem_crs)}"
             )
+        if self.dem_band is not None and (
+            isinstance(self.dem_band, bool) or not isinstance(self.dem_band, int) or not 1 <= self.dem_band <= MAX_BANDS
+        ):
+            raise InputError(
+                f"{_called('dem_band')} must be a band number from 1 to {MAX_BANDS}, got {shown(self.dem_band)}"
+            )
         if self.waypoints != "auto" and (
             isinstance(self.waypoints, bool) or not isinstance(self.waypoints, int) or not 1 <= self.waypoints <= 100
         ):
@@ -191,6 +206,10 @@ class PlanSettings:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v) or v < 0:
                 raise InputError(f"{_called(name)} must be a non-negative number, got {shown(v)}")
+        for name, most, what in (("clearance_m", MAX_CLEARANCE_M, "m above the terrain"),
+                                 ("margin_m", MAX_MARGIN_M, "m around the route")):  # fmt: skip
+            if getattr(self, name) > most:
+                raise InputError(f"{_called(name)} must be from 0 to {most:g} {what}, got {shown(getattr(self, name))}")
 
 
 @dataclass
@@ -322,6 +341,7 @@ def read_problem(
         margin_m=s.margin_m,
         n_waypoints=s.waypoint_count or DEFAULT_WAYPOINTS,
         dem_crs=s.dem_crs,
+        dem_band=s.dem_band,
         limits=limits or VehicleLimits(),
         end="loiter" if s.end == "return" else s.end,  # the way out ends in the loiter it turns back on
         round_trip=s.end == "return",

@@ -8,14 +8,15 @@ from pathlib import Path
 
 import click
 
-from ..errors import InfeasiblePlanError
+from ..errors import IncompleteOutput, InfeasiblePlanError, InputError
 from .app import main
-from .options import ALGORITHM_CHOICE, END_CHOICE, FRAME_CHOICE, WAYPOINTS, choice, dem_option
+from .options import ALGORITHM_CHOICE, END_CHOICE, FRAME_CHOICE, WAYPOINTS, choice, dem_band_option, dem_option
 
 
 @main.command(short_help="Plan many routes (a CSV or GeoJSON) into one folder.")
 @click.argument("routes", type=click.Path(path_type=Path))
 @dem_option("DEM tile, folder of tiles, or /vsicurl/ or /vsis3/ URL (repeatable; mosaicked).", required=True)
+@dem_band_option
 @click.option("--out-dir", required=True, type=click.Path(path_type=Path), help="Folder for the missions and summary.")
 @click.option(
     "--format",
@@ -34,11 +35,18 @@ from .options import ALGORITHM_CHOICE, END_CHOICE, FRAME_CHOICE, WAYPOINTS, choi
 @click.option(
     "--scheduler",
     help="Where the routes go: local:N (a Dask LocalCluster of N workers) or tcp://HOST:8786 (a running Dask"
-    " scheduler) [default the local process pool].",
+    " scheduler; tls:// with Dask's TLS settings) [default the local process pool].",
+)
+@click.option(
+    "--scheduler-timeout",
+    "scheduler_timeout_s",
+    default=10.0,
+    type=float,
+    help="Seconds a Dask scheduler at tcp:// or tls:// has to answer, at most 600 [default 10].",
 )
 @click.option("--quiet", is_flag=True, default=False, help="No progress bar on stderr.")
-def batch(routes, dems, out_dir, out_format, clearance_m, algorithm, waypoints, seed, frame, end, jobs, scheduler,
-          quiet) -> None:  # fmt: skip
+def batch(routes, dems, dem_band, out_dir, out_format, clearance_m, algorithm, waypoints, seed, frame, end, jobs,
+          scheduler, scheduler_timeout_s, quiet) -> None:  # fmt: skip
     """Plan every route of ROUTES (CSV with id,start_lat,start_lon,goal_lat,goal_lon and optional
     start_alt, goal_alt, zones and planner-setting columns; or a GeoJSON FeatureCollection of
     LineStrings) and write OUT_DIR/<id>.<ext>, summary.csv and summary.geojson. A rerun skips
@@ -46,9 +54,9 @@ def batch(routes, dems, out_dir, out_format, clearance_m, algorithm, waypoints, 
     from ..batch import run_batch
     from ..executors import parse_scheduler
 
-    where = parse_scheduler(scheduler)
+    where = parse_scheduler(scheduler, scheduler_timeout_s)
     settings = dict(clearance_m=clearance_m, algorithm=algorithm, waypoints=waypoints, seed=seed, frame=frame,
-                    end=end)  # fmt: skip
+                    end=end, dem_band=dem_band)  # fmt: skip
     t0 = time.perf_counter()
     show = not quiet and sys.stderr.isatty()
 
@@ -64,15 +72,22 @@ def batch(routes, dems, out_dir, out_format, clearance_m, algorithm, waypoints, 
     counts = ", ".join(f"{n} {status}" for status, n in ordered)
     total = len(report.results)
     rate = report.planned / report.seconds if report.seconds > 0 else 0.0
+    rechecked = f", {report.rechecked} re-checked" if report.rechecked else ""
     click.echo(
-        f"{total} routes ({counts}): {report.planned} planned, {report.skipped} unchanged, in "
+        f"{total} routes ({counts}): {report.planned} planned, {report.skipped} unchanged{rechecked}, in "
         f"{report.seconds:.1f} s ({rate:.2f} routes/s) on {where.describe()}; wrote "
-        f"{', '.join(str(p) for p in report.outputs)}"
+        f"{', '.join(str(p) for p in report.outputs) or 'no summary'}"
     )
     failed = [r for r in report.results if not r.written]
+    see = f"; see {report.outputs[0]}" if report.outputs else ""
+    if report.write_errors:  # a record or summary not written: never exit 0; 2 without a summary (no result)
+        errors = report.write_errors
+        also = f"; {len(failed)} of {total} routes have no mission" if failed else ""
+        message = f"{len(errors)} of the batch's files could not be written (first: {errors[0][:200]}){also}{see}"
+        raise (IncompleteOutput if report.summary_written else InputError)(message)
     if failed:
         first = failed[0]
         raise InfeasiblePlanError(
             f"{len(failed)} of {total} routes have no mission (first: {first.id}, {first.status}: "
-            f"{first.reason.removeprefix('no path: ')[:200]}); see {report.outputs[0]}"
+            f"{first.reason.removeprefix('no path: ')[:200]}){see}"
         )
