@@ -10,7 +10,16 @@ import click
 
 from ..errors import IncompleteOutput, InfeasiblePlanError, InputError
 from .app import main
-from .options import ALGORITHM_CHOICE, END_CHOICE, FRAME_CHOICE, WAYPOINTS, choice, dem_band_option, dem_option
+from .options import (
+    ALGORITHM_CHOICE,
+    END_CHOICE,
+    FRAME_CHOICE,
+    WAYPOINTS,
+    choice,
+    dem_band_option,
+    dem_option,
+    scheduler_options,
+)
 
 
 @main.command(short_help="Plan many routes (a CSV or GeoJSON) into one folder.")
@@ -32,18 +41,7 @@ from .options import ALGORITHM_CHOICE, END_CHOICE, FRAME_CHOICE, WAYPOINTS, choi
 @click.option("--frame", type=FRAME_CHOICE, help="Altitude frame [default amsl].")
 @click.option("--end", type=END_CHOICE, help="What the mission does at the goal [default loiter].")
 @click.option("--jobs", type=click.IntRange(1), help="Worker processes of the local pool [default every core].")
-@click.option(
-    "--scheduler",
-    help="Where the routes go: local:N (a Dask LocalCluster of N workers) or tcp://HOST:8786 (a running Dask"
-    " scheduler; tls:// with Dask's TLS settings) [default the local process pool].",
-)
-@click.option(
-    "--scheduler-timeout",
-    "scheduler_timeout_s",
-    default=10.0,
-    type=float,
-    help="Seconds a Dask scheduler at tcp:// or tls:// has to answer, at most 600 [default 10].",
-)
+@scheduler_options("routes")
 @click.option("--quiet", is_flag=True, default=False, help="No progress bar on stderr.")
 def batch(routes, dems, dem_band, out_dir, out_format, clearance_m, algorithm, waypoints, seed, frame, end, jobs,
           scheduler, scheduler_timeout_s, quiet) -> None:  # fmt: skip

@@ -10,6 +10,7 @@ import click
 
 from ..errors import InputError
 from .app import main
+from .options import scheduler_options
 
 
 @main.command(short_help="Reproduce the paper's Table 2 and Figure 5.")
@@ -35,18 +36,7 @@ from .app import main
 )
 @click.option("--swarm-size", default=60, type=click.IntRange(1), help="Particles, or GA/DE population [default 60].")
 @click.option("--jobs", type=click.IntRange(1), help="Worker processes of the local pool [default every core].")
-@click.option(
-    "--scheduler",
-    help="Where the runs go: local:N (a Dask LocalCluster of N workers) or tcp://HOST:8786 (a running Dask"
-    " scheduler; tls:// with Dask's TLS settings) [default the local process pool].",
-)
-@click.option(
-    "--scheduler-timeout",
-    "scheduler_timeout_s",
-    default=10.0,
-    type=float,
-    help="Seconds a Dask scheduler at tcp:// or tls:// has to answer, at most 600 [default 10].",
-)
+@scheduler_options("runs")
 @click.option(
     "--out",
     "out_dir",

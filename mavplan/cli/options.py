@@ -70,6 +70,26 @@ def dem_crs_option(f):
     return click.option("--dem-crs", help="CRS for DEM tiles that carry none, e.g. EPSG:4326.")(f)
 
 
+def scheduler_options(what: str):
+    """``--scheduler`` and ``--scheduler-timeout``, as ``batch`` and ``experiment`` take them (``what`` they run)."""
+
+    def apply(f):
+        f = click.option(
+            "--scheduler-timeout",
+            "scheduler_timeout_s",
+            default=10.0,
+            type=float,
+            help="Seconds a Dask scheduler at tcp:// or tls:// has to answer, at most 600 [default 10].",
+        )(f)
+        return click.option(
+            "--scheduler",
+            help=f"Where the {what} go: local:N (a Dask LocalCluster of N workers) or tcp://HOST:8786 (a running"
+            " Dask scheduler; tls:// with Dask's TLS settings) [default the local process pool].",
+        )(f)
+
+    return apply
+
+
 def dem_band_option(f):
     return click.option(
         "--dem-band",
