@@ -607,8 +607,12 @@ def _run(folder: _BatchFolder, routes, routes_path: Path, dems, base, fmt, ext, 
         route = jobs[j][1].route
         return RouteResult(route.id, "error", jobs[j][1].key, reason=f"its worker was lost ({type(exc).__name__})")
 
-    map_jobs(plan_route, [job for _, job in jobs], scheduler=scheduler, workers=workers, progress=progress,
-             on_result=arrived, on_error=lost)  # fmt: skip
+    try:
+        map_jobs(plan_route, [job for _, job in jobs], scheduler=scheduler, workers=workers, progress=progress,
+                 on_result=arrived, on_error=lost)  # fmt: skip
+    except BaseException:  # (Ctrl-C: the missions written so far are listed with their digests)
+        folder.save()
+        raise
     final = [r for r in results if r is not None]
     written = []
     for name, text in (("summary.csv", summary_csv_text(final, ext)),
@@ -742,7 +746,16 @@ class _BatchFolder:
             return (f"{path} exists and this batch did not write it (not in {RECORDS}/{MANIFEST}); it is left "
                     "alone: move it away, or rename the route")  # fmt: skip
         written = self.manifest[name]
-        if written is not None and stat.S_ISREG(found[0].st_mode):
+        if written is None:  # claimed by a batch that stopped before it listed the file's digest
+            record = self.read(f"{Path(name).stem}.json")
+            try:
+                written = json.loads(record).get("mission_sha256") if record else None
+            except (ValueError, RecursionError, AttributeError):
+                written = None
+            if not isinstance(written, str):
+                return (f"{path} exists and the batch has no digest of it (a batch stopped before writing it?); it "
+                        "is left alone: move it away")  # fmt: skip
+        if stat.S_ISREG(found[0].st_mode):
             now = _read_regular(str(path), MAX_FILE_BYTES)
             if now is None or hashlib.sha256(now).hexdigest() != written:  # (edited by hand: the user's now)
                 return (f"{path} was changed since the batch wrote it; it is left alone: move it away to have the "

@@ -324,8 +324,11 @@ ELEVATION_WORDS = frozenset(
 NOT_ELEVATION_WORDS = frozenset(
     "error errors uncertainty accuracy quality mask flag flags std stddev sigma rmse variance count counts number "
     "num source id weight weights confidence coverage qa alpha canopy slope aspect hillshade shade difference diff "
-    "change delta geoid undulation ellipsoid ellipsoidal".split()
+    "change delta geoid undulation ellipsoid ellipsoidal ndsm ndem agl building buildings tree trees vegetation "
+    "chm drainage normalized normalised relative depth".split()
 )
+#: a height above something other than the sea (above ground, terrain, the nearest drainage) is no terrain
+_ABOVE_NOT_SEA = re.compile(r"\babove\s+(?:the\s+)?(?:ground|terrain|surface|nearest|local|bare)\b")
 #: band metadata items whose value may name what a band holds (netCDF/HDF attributes, GDAL's items)
 _BAND_TEXT_TAGS = frozenset(("description", "long_name", "standard_name", "netcdf_varname", "name", "band_name",
                              "layer_name", "variable", "unittype"))  # fmt: skip
@@ -344,7 +347,9 @@ def says_elevation(text: str) -> bool:
     """True when a band's text names elevation or height (``"elevation"``, ``"DEM"``,
     ``"height_above_mean_sea_level"``) and nothing that is only about it (``"height error"``)."""
     spaced = re.sub(r"([a-z])([A-Z])", r"\1 \2", text)  # camelCase: HeightAboveSeaLevel
-    words = set(re.split(r"[^a-z]+", spaced.lower()))
+    words = set(re.split(r"[^a-z]+", spaced.lower())) | set(re.split(r"[^a-z]+", text.lower()))  # (nDSM whole too)
+    if _ABOVE_NOT_SEA.search(" ".join(w for w in re.split(r"[^a-z]+", spaced.lower()) if w)):
+        return False
     return bool(words & ELEVATION_WORDS) and not words & NOT_ELEVATION_WORDS
 
 
@@ -569,6 +574,9 @@ def _collect(path: str, role: str, found: dict[str, None], chain: tuple[str, ...
     if is_vsi(path):
         archive = _vsi_local(path, role)
         if archive is not None:
+            if path.rstrip("/}").lower().endswith(".vrt"):  # (GDAL may open its sources while opening it: unseen)
+                raise DEMError(f"{role} {shown(path, 120)} is a VRT inside an archive, whose sources mavplan cannot "
+                               "check before GDAL opens them: unpack the archive")  # fmt: skip
             found.setdefault(archive)
         return
     full = os.path.abspath(path)

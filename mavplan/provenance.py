@@ -22,6 +22,7 @@ import http.client
 import json
 import math
 import os
+import re
 import stat
 import time
 import urllib.error
@@ -30,7 +31,7 @@ from dataclasses import dataclass, field
 
 from .dem import NETWORK_DEFAULTS, is_remote, source_files
 from .errors import InputError
-from .fileio import regular_file
+from .fileio import MAX_FILE_BYTES, regular_file
 
 #: seconds a file's last change must lie in the past before its digest is cached
 RACY_S = 2.0
@@ -193,7 +194,8 @@ def dem_identity(paths: list[str], cache: DigestCache | None = None) -> Identity
         if not files:  # the network, or memory: what a server says of the file, if it says enough
             server = remote_identity(p)
             ident.parts.append([p, server])
-            ident.verified &= server is not None
+            # a remote VRT's server speaks for the VRT alone, not for the tiles it names
+            ident.verified &= server is not None and not _is_vrt(p)
             continue
         entry: list = [p]
         for f in files:
@@ -201,5 +203,23 @@ def dem_identity(paths: list[str], cache: DigestCache | None = None) -> Identity
             entry.append([f, digest])
             ident.files.append(f)
             ident.verified &= digest is not None
+            ident.verified &= not (_is_vrt(f) and _names_remote(f))  # (its remote tiles are not keyed)
         ident.parts.append(entry)
     return ident
+
+
+#: what names a file on the network inside a VRT's XML
+_REMOTE_MARKS = re.compile(rb"/vsi(?:curl|s3|gs|az|adls|oss|swift|webhdfs|http)|https?://|ftp://", re.IGNORECASE)
+
+
+def _is_vrt(path: str) -> bool:
+    return path.lower().split("?")[0].endswith(".vrt")
+
+
+def _names_remote(vrt: str) -> bool:
+    """True when a local VRT names a remote source (its bytes are not among the files keyed)."""
+    try:
+        with open(vrt, "rb") as f:
+            return bool(_REMOTE_MARKS.search(f.read(MAX_FILE_BYTES)))
+    except OSError:
+        return True

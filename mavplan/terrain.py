@@ -461,8 +461,8 @@ def load_terrain(
             void_wall |= t.code == 4
             filled |= (t.code == 3) & ~full
             np.fmax(level_h, t.heights_m, out=level_h)  # fmax ignores NaN: peers give the higher value
-            if level_full is not None:
-                level_full |= data & ~t.missing & np.isfinite(t.heights_m)
+            if level_full is not None:  # (a filled void is no finer knowledge: a coarser tile's heights count there)
+                level_full |= (t.code == 2) & ~t.missing & np.isfinite(t.heights_m)
             top_fill = max(filter(None, (top_fill, t.top_fill)), default=None)
             top_wall = max(filter(None, (top_wall, t.top_wall)), default=None)
         if k > 0:

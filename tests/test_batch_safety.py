@@ -707,3 +707,42 @@ def test_integer_settings_in_a_routes_csv_are_typed_as_integers(tmp_path):
     a, b = read_routes(f)
     assert isinstance(a, Route) and a.settings == {"dem_band": 2, "max_runs": 4}
     assert not isinstance(b, Route) and "dem_band must be an integer" in b.reason
+
+
+def test_a_vrt_whose_tiles_are_remote_is_never_a_verified_key(tmp_path, monkeypatch):
+    """A remote VRT's ETag speaks for the VRT only, and a local VRT's /vsicurl/ tiles are not among the
+    files hashed: a tile updated on its server left the key unchanged and the route was skipped "ok".
+    Such keys are unverified, so the kept mission is re-checked."""
+    from mavplan import provenance
+
+    monkeypatch.setattr(provenance, "remote_identity", lambda path, timeout_s=None: ['"etag"', None, 100])
+    assert provenance.dem_identity(["/vsicurl/http://127.0.0.1:9/m.tif"]).verified
+    assert not provenance.dem_identity(["/vsicurl/http://127.0.0.1:9/mosaic.vrt"]).verified
+    vrt = tmp_path / "m.vrt"
+    vrt.write_text('<VRTDataset><VRTRasterBand><SimpleSource><SourceFilename relativeToVRT="0">'
+                   "/vsicurl/https://example.invalid/t.tif</SourceFilename></SimpleSource></VRTRasterBand>"
+                   "</VRTDataset>")  # fmt: skip
+    assert provenance._names_remote(str(vrt))
+    vrt.write_text(vrt.read_text().replace("/vsicurl/https://example.invalid/t.tif", "t.tif"))
+    assert not provenance._names_remote(str(vrt))
+
+
+def test_a_name_claimed_by_a_stopped_batch_does_not_make_a_users_file_the_batchs(tmp_path):
+    """A batch lists its files before writing them (with no digest yet); one killed there left the
+    names listed, and a user's file put at such a name later was replaced or deleted as the batch's."""
+    from mavplan.batch import MANIFEST
+
+    dem = write_dem(tmp_path / "dem.tif")
+    routes, out, _ = first_run(tmp_path, dem)
+    manifest = out / RECORDS / MANIFEST
+    doc = json.loads(manifest.read_text())
+    doc["files"]["r2.waypoints"] = None  # as the killed batch left it
+    manifest.write_text(json.dumps(doc))
+    mine = out / "r2.waypoints"
+    mine.write_text("QGC WPL 110\nthe user's own\n")
+    routes = write_routes(tmp_path, ROUTE, ROUTE.replace("r1,", "r2,", 1))
+    report = batch(routes, [dem], out)
+    r2 = next(r for r in report.results if r.id == "r2")
+    assert r2.status == "error" and "no digest" in r2.reason
+    assert mine.read_text() == "QGC WPL 110\nthe user's own\n"
+    assert next(r for r in report.results if r.id == "r1").status == "ok"

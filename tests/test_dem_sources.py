@@ -194,7 +194,8 @@ def test_scale_offset_units_and_nodata_are_the_chosen_band_s(tmp_path, daklak):
     ("text", "elevation"),
     [("elevation", True), ("Height above mean sea level", True), ("HeightAboveSeaLevel", True), ("DTM", True),
      ("surface_altitude", True), ("quality mask", False), ("elevation error", False), ("geoid height", False),
-     ("", False), ("band 1", False)],
+     ("", False), ("band 1", False), ("nDSM", False), ("building height", False), ("tree height", False),
+     ("height above nearest drainage", False), ("Height above ground", False), ("normalized DSM", False)],
 )  # fmt: skip
 def test_says_elevation(text, elevation):
     assert says_elevation(text) is elevation
@@ -576,3 +577,20 @@ def test_a_server_that_stops_answering_mid_read_ends_it_within_the_stated_bound(
         with pytest.raises(DEMError, match="cannot read DEM"):
             src.read_metres(Window(0, 0, 427, 259))
     assert time.monotonic() - t0 <= READ_ATTEMPTS * remote_request_bound_s() + 1.0
+
+
+def test_a_vrt_inside_an_archive_is_refused_before_gdal_opens_it(tmp_path):
+    """A warped VRT inside a zip whose source is a FIFO hung the open (GDAL opens that source while
+    opening the VRT, and our parse cannot see inside the archive): such VRTs are refused in one line."""
+    import zipfile
+
+    from mavplan.dem import open_dem
+
+    fifo = tmp_path / "fifo"
+    os.mkfifo(fifo)
+    vrt = (f'<VRTDataset rasterXSize="10" rasterYSize="10"><VRTRasterBand dataType="Int16" band="1"><SimpleSource>'
+           f"<SourceFilename>{fifo}</SourceFilename></SimpleSource></VRTRasterBand></VRTDataset>")  # fmt: skip
+    with zipfile.ZipFile(tmp_path / "a.zip", "w") as z:
+        z.writestr("a.vrt", vrt)
+    with pytest.raises(DEMError, match="VRT inside an archive"):
+        open_dem(f"/vsizip/{tmp_path}/a.zip/a.vrt")

@@ -381,3 +381,29 @@ def test_the_finest_tile_is_the_terrain_whatever_the_order(dems, tmp_path):
     rows, cols = alone.terrain.shape
     assert np.array_equal(a.terrain.heights_m[dr : dr + rows, dc : dc + cols][inner], alone.terrain.heights_m[inner])
     assert a.terrain.known.all() and not alone.terrain.known.all()
+
+
+def test_a_coarser_tile_fills_a_finer_tiles_void_with_its_own_heights(tmp_path):
+    """A filled void is no finer knowledge than a coarser tile's data: a 2000 m summit that a 3"
+    tile holds inside a 1" tile's 600 m void was dropped for the void's 1000 m rim fill."""
+    import rasterio
+    from rasterio.transform import from_origin
+
+    from mavplan.geodesy import LocalFrame
+    from mavplan.terrain import Bounds, load_terrain
+
+    res = 1 / 3600
+    fine = np.full((400, 400), 1000, np.float32)
+    fine[190:210, 190:210] = -32768
+    coarse = np.full((140, 140), 1000, np.float32)
+    coarse[63:70, 63:70] = 2000  # inside the void
+    for name, data, px, nodata in (("fine.tif", fine, res, -32768), ("coarse.tif", coarse, 3 * res, None)):
+        with rasterio.open(tmp_path / name, "w", driver="GTiff", width=data.shape[1], height=data.shape[0], count=1,
+                           dtype="float32", crs="EPSG:4326", transform=from_origin(10, 47, px, px),
+                           nodata=nodata) as d:  # fmt: skip
+            d.write(data, 1)
+    frame = LocalFrame(47 - 200 * res, 10 + 200 * res)
+    with pytest.warns(MavplanWarning, match="filled"):
+        g = load_terrain([tmp_path / "fine.tif", tmp_path / "coarse.tif"], frame, Bounds(-2000, -2000, 2000, 2000))
+    assert g.max_height_within(0.0, 0.0, 300.0) >= 2000.0
+    assert g.max_height_within(1500.0, 1500.0, 100.0) == 1000.0  # (the fine tile's own data elsewhere)
