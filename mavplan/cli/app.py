@@ -18,12 +18,11 @@ from .. import __version__
 from ..errors import MavplanError, MavplanWarning
 from .signals import (
     EXIT_INTERRUPTED,
-    MESSAGE,
-    claim_message,
     enter_command,
     finishing,
     install_for_process,
     interrupted,
+    say_interrupted,
 )
 from .signals import SIGNALLED as _SIGNALLED  # noqa: F401 (tests and plan.py's guard look at it here)
 from .signals import leave_command as _restore_signals
@@ -109,8 +108,7 @@ def _one_line(text: str) -> str:
 
 
 def _say_interrupted() -> None:
-    if claim_message():  # once, even if the signal watchdog (.signals) is ending the process too
-        click.echo(MESSAGE, err=True)
+    say_interrupted()  # (once, even if the signal watchdog (.signals) is ending the process too)
 
 
 def _flush_warnings(caught: list) -> None:

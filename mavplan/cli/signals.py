@@ -37,7 +37,7 @@ MESSAGE = "mavplan: interrupted"
 #: (measured: 0.6 s for an experiment's pool, 1.05 s for a plan, whose handler waits for the numba
 #: batch under way; the rest is margin on the promised 2 s), and how long at most while a Dask
 #: LocalCluster closes in order (:func:`mavplan.executors.unwinding`)
-GRACE_S, CLOSING_GRACE_S = 1.2, 10.0
+GRACE_S, CLOSING_GRACE_S = 1.4, 10.0
 _HANDLED = (signal.SIGINT, signal.SIGTERM)
 
 #: signals received: a KeyboardInterrupt raised inside a C library's callback can be swallowed
@@ -62,6 +62,26 @@ _exit_lock = threading.RLock()  # re-entrant: a signal handler may run inside ha
 def interrupted() -> bool:
     """True once Ctrl-C or SIGTERM has arrived (even if its KeyboardInterrupt was lost)."""
     return bool(SIGNALLED)
+
+
+def say_interrupted() -> None:
+    """Print "mavplan: interrupted" once, whole: claimed and written under the exit lock, so that the
+    watchdog's exit cannot fall between the claim and the write (a run once ended 130 with no line)."""
+    with _exit_lock:
+        if not claim_message():
+            return
+        if not process_wide():  # an in-process caller (CliRunner) reads sys.stderr; it has no watchdog
+            sys.stderr.write(MESSAGE + "\n")
+            sys.stderr.flush()
+            return
+        try:
+            sys.stderr.flush()  # (what was said before comes first)
+        except Exception:
+            pass
+        try:
+            os.write(2, MESSAGE.encode() + b"\n")
+        except OSError:
+            pass
 
 
 def claim_message() -> bool:
