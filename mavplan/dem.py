@@ -524,7 +524,7 @@ def _vsi_local(path: str, role: str) -> str | None:
     return full
 
 
-def _is_vrt(path: str) -> bool:
+def is_vrt(path: str) -> bool:
     """True when GDAL would take ``path`` (a regular file) as a VRT: its header holds ``<VRTDataset``."""
     fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK)  # a file turned FIFO since its stat cannot block this
     try:
@@ -585,7 +585,7 @@ def _collect(path: str, role: str, found: dict[str, None], chain: tuple[str, ...
     for side in _sidecars(full):
         regular_file(side, f"sidecar of {Path(full).name}", DEMError)
         found.setdefault(side)
-    if not _is_vrt(full):
+    if not is_vrt(full):
         return
     if len(chain) >= MAX_VRT_DEPTH:
         raise DEMError(f"VRT {chain[0]} nests VRTs more than {MAX_VRT_DEPTH} deep")

@@ -29,7 +29,7 @@ import urllib.error
 import urllib.request
 from dataclasses import dataclass, field
 
-from .dem import NETWORK_DEFAULTS, is_remote, source_files
+from .dem import NETWORK_DEFAULTS, is_remote, is_vrt, source_files
 from .errors import InputError
 from .fileio import MAX_FILE_BYTES, regular_file
 
@@ -195,7 +195,7 @@ def dem_identity(paths: list[str], cache: DigestCache | None = None) -> Identity
             server = remote_identity(p)
             ident.parts.append([p, server])
             # a remote VRT's server speaks for the VRT alone, not for the tiles it names
-            ident.verified &= server is not None and not _is_vrt(p)
+            ident.verified &= server is not None and not _remote_vrt(p)
             continue
         entry: list = [p]
         for f in files:
@@ -203,7 +203,7 @@ def dem_identity(paths: list[str], cache: DigestCache | None = None) -> Identity
             entry.append([f, digest])
             ident.files.append(f)
             ident.verified &= digest is not None
-            ident.verified &= not (_is_vrt(f) and _names_remote(f))  # (its remote tiles are not keyed)
+            ident.verified &= not (is_vrt(f) and _names_remote(f))  # (its remote tiles are not keyed)
         ident.parts.append(entry)
     return ident
 
@@ -212,7 +212,8 @@ def dem_identity(paths: list[str], cache: DigestCache | None = None) -> Identity
 _REMOTE_MARKS = re.compile(rb"/vsi(?:curl|s3|gs|az|adls|oss|swift|webhdfs|http)|https?://|ftp://", re.IGNORECASE)
 
 
-def _is_vrt(path: str) -> bool:
+def _remote_vrt(path: str) -> bool:
+    """A remote DEM GDAL will take as a VRT, by its name (its bytes are not read here)."""
     return path.lower().split("?")[0].endswith(".vrt")
 
 

@@ -25,6 +25,15 @@ def dems() -> Path:
     return DEMS
 
 
+@pytest.fixture(scope="module")
+def daklak(dems):
+    """The Daklak DEM's raw heights and its rasterio profile (for variants written at test time)."""
+    import rasterio
+
+    with rasterio.open(dems / "daklak.tif") as src:
+        return src.read(1), dict(src.profile)
+
+
 def write_without_crs(src_path: Path, dst_path: Path) -> Path:
     """A copy of a DEM's heights and transform with no CRS (GDAL's warning about it silenced)."""
     import warnings

@@ -24,12 +24,6 @@ START, GOAL = GeoPoint(13.21, 108.005), GeoPoint(13.262, 108.105)
 SETTINGS = PlanSettings(swarm_size=30, iterations=40, waypoints=3)
 
 
-@pytest.fixture(scope="module")
-def daklak(dems):
-    with rasterio.open(dems / "daklak.tif") as src:
-        return src.read(1), dict(src.profile)
-
-
 def variant(tmp_path, daklak, name, stored, *, dtype=None, scale=None, offset=None, units=None, **profile):
     heights, base = daklak
     p = {**base, **profile, "dtype": dtype or str(stored.dtype)}

@@ -42,12 +42,6 @@ START, GOAL = GeoPoint(13.21, 108.005), GeoPoint(13.262, 108.105)
 QUICK = PlanSettings(swarm_size=20, iterations=20, waypoints=3)
 
 
-@pytest.fixture(scope="module")
-def daklak(dems):
-    with rasterio.open(dems / "daklak.tif") as src:
-        return src.read(1), dict(src.profile)
-
-
 def two_bands(path: Path, daklak, descriptions=("quality mask", "elevation"), dtype="int16") -> Path:
     """Band 1 a quality mask (0..3), band 2 the real Daklak heights, with ``descriptions``."""
     heights, profile = daklak
