@@ -227,3 +227,24 @@ def test_the_watchdog_stands_down_once_the_main_thread_is_leaving(monkeypatch):
     t.start()
     t.join()
     assert exits == [signals.EXIT_INTERRUPTED]  # after: it stands down
+
+
+def test_what_fails_after_a_signal_is_its_echo_not_an_internal_error(monkeypatch, tmp_path):
+    """A first run in a fresh environment, signalled while numba was being imported, ended with exit 3
+    ("ImportError: numba._devicearray failed to import"): the signal's KeyboardInterrupt had cut the
+    import short. Any error once a signal has arrived is the signal's echo: exit 130, one line."""
+    from click.testing import CliRunner
+
+    import mavplan.formats
+    from mavplan.cli import main
+    from mavplan.cli.app import _SIGNALLED
+
+    def cut_short(path):
+        _SIGNALLED.append(signal.SIGINT)  # the signal arrived, its KeyboardInterrupt lost in an import
+        raise ImportError("numba._devicearray failed to import")
+
+    monkeypatch.setattr(mavplan.formats, "read_mission", cut_short)
+    mission = tmp_path / "m.waypoints"
+    mission.write_text("QGC WPL 110\n")
+    r = CliRunner().invoke(main, ["check", str(mission), "--dem", "x.tif"])
+    assert r.exit_code == 130 and r.stderr == "mavplan: interrupted\n", r.output

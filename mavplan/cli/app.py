@@ -82,6 +82,9 @@ class _Group(click.Group):
             except (click.exceptions.Exit, click.exceptions.Abort, click.ClickException):
                 raise
             except Exception as exc:  # a bug: say so in one line, never a bare traceback
+                if interrupted():  # (a signal cut into an import or a C call: what fails after it is its echo)
+                    _say_interrupted()
+                    ctx.exit(EXIT_INTERRUPTED)
                 _flush_warnings(caught)
                 if ctx.params.get("debug") or os.environ.get("MAVPLAN_DEBUG"):
                     traceback.print_exc()
