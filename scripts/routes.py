@@ -1,6 +1,6 @@
 """Reliability on hard routes: plan every scenario for seeds 0-9, write, check and test each mission.
 
-    python scripts/routes.py [--seeds 10] [--jobs 2] [--only NAME ...]
+    python scripts/routes.py [--seeds 10] [--jobs 2] [--only NAME ...] [--save DIR]
 
 For every scenario in ``missions/*.toml`` and ``missions/routes/*.toml``, and for each
 configuration (the defaults, and ``--evaluations 30000 --waypoints 8``), plans with seeds
@@ -13,6 +13,9 @@ writes the QGC WPL file, reads it back and
   (``tests/raw_pixels.py``): points every 5 m along the straight legs between the items'
   positions (after the climb-out) and around the loiter circles, each compared with the DEM
   pixel under it, and their geodesic distance to every zone's centre.
+
+With ``--save DIR`` every written mission is also kept as ``DIR/ROUTE.CONFIG.SEED.waypoints``,
+so two versions of the code can be compared byte for byte (``diff -r``).
 
 A route whose description says "no path" must exit with :class:`~mavplan.seed.NoPathError`
 and its reason, within 5 s. Prints one line per route and configuration.
@@ -38,7 +41,7 @@ CONFIGS = {"defaults": {}, "30000 evals, 8 wp": {"evaluations": 30000, "waypoint
 
 def one(job):
     """Plan, write, read back, check and test one (route, configuration, seed)."""
-    path, config, seed = job
+    path, config, seed, save = job
     from mavplan.check import check_against_dem
     from mavplan.formats import read_wpl, write_mission
     from mavplan.planner import PlanSettings, plan_mission
@@ -60,6 +63,9 @@ def one(job):
             f = Path(tmp) / "m.waypoints"
             write_mission(plan.items, f)
             items = read_wpl(f)
+            if save:
+                tag = config.replace(" ", "_").replace(",", "")
+                (Path(save) / f"{path.stem}.{tag}.{seed}.waypoints").write_bytes(f.read_bytes())
         check, _ = check_against_dem(items, sc.dem_paths, zones=sc.zones, clearance_m=settings.clearance_m)
         row["check"] = check.ok
         row["lowest_m"], row["zone_margin_m"] = raw_pixel_margins(items, sc.dem_paths[0], sc.zones)
@@ -72,9 +78,12 @@ def main() -> None:
     ap.add_argument("--seeds", type=int, default=10)
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--only", nargs="*", help="route names (file stems)")
+    ap.add_argument("--save", metavar="DIR", help="keep every written mission in DIR, to compare versions")
     args = ap.parse_args()
     routes = [p for p in ROUTES if not args.only or p.stem in args.only]
-    jobs = [(p, c, s) for p in routes for c in CONFIGS for s in range(args.seeds)]
+    if args.save:
+        Path(args.save).mkdir(parents=True, exist_ok=True)
+    jobs = [(p, c, s, args.save) for p in routes for c in CONFIGS for s in range(args.seeds)]
     with multiprocessing.get_context("fork").Pool(args.jobs) as pool:
         rows = pool.map(one, jobs, chunksize=1)
     print(
