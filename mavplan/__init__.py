@@ -8,8 +8,11 @@ The library reads top-down in this order:
 * :mod:`mavplan.cost`: the objective (the paper's eqs. 3-11);
 * :mod:`mavplan.optimisers`: the planners (mutation-PSO of eqs. 12-14, ...);
 * :mod:`mavplan.mission`: mission items and their one validation;
-* :mod:`mavplan.flight` and :mod:`mavplan.check`: what ArduPlane flies for a mission, and an
-  independent safety check of it;
+* :mod:`mavplan.flight`, :mod:`mavplan.flown` and :mod:`mavplan.flightpath`: what ArduPlane
+  flies for a mission, the flown path's one value (built from a planned path or a resolved
+  mission) and its one compiled geometry;
+* :mod:`mavplan.check`: the safety check of any mission, on that geometry (the cost's
+  penalties use the same one, so the plan and the check cannot disagree);
 * :mod:`mavplan.formats` and :mod:`mavplan.link`: mission files and the MAVLink link;
 * :mod:`mavplan.planner`: :func:`plan_mission`, which ties them together;
 * :mod:`mavplan.scenario` and :mod:`mavplan.cli`: scenario files and the command line.

@@ -7,9 +7,9 @@ model makes the mission fail) and follows what a fixed-wing aircraft flies:
 
 * the climb-out from home along the first leg at the TECS climb gradient, which must not
   meet rising terrain;
-* each leg, and the fillet arc of the minimum turn radius at each waypoint: sampled every
-  quarter cell against the *highest* of the four cells around each sample (conservative
-  between cells), with the required clearance;
+* each leg, walked exactly square by square against the *highest* of the four cells around
+  each square (conservative between cells), and the fillet arc of the minimum turn radius at
+  each waypoint as chords a quarter cell long, with the required clearance;
 * each turn: the room it needs (``max(R tan(theta/2), WP_RADIUS min(theta/90, 1))``) must
   fit in both adjacent legs together with the neighbouring turns and the climb-out;
 * each leg's climb or sink gradient against the TECS limits;
@@ -20,7 +20,10 @@ model makes the mission fail) and follows what a fixed-wing aircraft flies:
   cannot judge a landing), and may not sink faster than the sink gradient;
 * the length of each leg inside danger zones, which must be zero.
 
-The planner's collision term walks Bresenham cells; this check shares none of that code.
+The flown path is built by :func:`mavplan.flown.of_mission` and judged by
+:func:`mavplan.flightpath.evaluate_flight`, the geometry the planner's cost judges its paths
+by (only ``--paper``'s Bresenham collision term is separate): the plan and the check share one
+model and one set of thresholds, so a feasible plan is a mission that passes.
 """
 
 from __future__ import annotations
@@ -35,6 +38,8 @@ import numpy as np
 from . import flightpath as fp
 from .fileio import shown
 from .flight import FlownPoint, resolve_mission
+from .flightpath import FlownPath
+from .flown import ground_of, judge, of_mission
 from .mission import Command, Frame, MissionItem
 from .terrain import TerrainGrid
 from .vehicle import VehicleLimits
@@ -67,17 +72,18 @@ class Leg:
     #: some of what the aircraft flies on this leg lies where the DEM has no data
     off_dem: bool = False
 
+    # the rules' thresholds are the geometry's, the cost's kernel's too (one set, in flightpath)
     @property
     def turn_ok(self) -> bool:
-        return self.turn_needed_m <= self.turn_room_m + 1e-6
+        return fp.turn_ok(self.turn_needed_m, self.turn_room_m)
 
     @property
     def gradient_ok(self) -> bool:
-        return abs(self.gradient) <= self.gradient_limit + 1e-9
+        return fp.gradient_ok(self.gradient, self.gradient_limit)
 
     @property
     def clearance_ok(self) -> bool:
-        return self.shortfall_m <= 1e-6
+        return fp.clearance_ok(self.shortfall_m)
 
     @property
     def flags(self) -> list[str]:
@@ -105,11 +111,8 @@ class MissionCheck:
     #: for a mission with above-terrain (frame 10/11) items: the check of the same mission flown
     #: with those altitudes above home, as ArduPlane does without terrain data
     fallback: MissionCheck | None = None
-    #: what was judged, for the figures: home (x, y, ground) and the flown points ``(F, 4)``
-    #: (x, y, z_in, z_out) with their loiter radii
-    home_m: np.ndarray | None = None
-    flown_m: np.ndarray | None = None
-    radii_m: list[float] = field(default_factory=list)
+    #: what was judged (:mod:`mavplan.flown`), for the figures to draw (None: no leg to fly)
+    flight: FlownPath | None = None
     #: above-home (frame 3/6) items below home: the lowest such altitude (m, negative) and its item
     below_home: tuple[float, int] | None = None
 
@@ -184,49 +187,22 @@ def check_mission(
 
     if isinstance(clearance_m, bool) or not isinstance(clearance_m, (int, float)) or not 0 <= clearance_m <= 10_000:
         raise InputError(f"the clearance must be a number from 0 to 10000 m, got {shown(clearance_m)}")
-    frame = terrain.frame
     resolved = resolve_mission(items, terrain.amsl_at, limits)
-    points = resolved.points
     result = MissionCheck([], float(clearance_m), limits, list(resolved.problems), list(resolved.notes))
-    xy = [frame.to_local(p.lat_deg, p.lon_deg) for p in points]
-    home_m = np.array([float(xy[0][0]), float(xy[0][1]), points[0].alt_m])
-
-    # The flown polyline from the takeoff point at home. A point that repeats the previous
-    # position is merged into it: a loiter there (or the RTL's circle at home) changes the
-    # altitude on its circle, so the aircraft arrives at the first altitude (z_in) and leaves
-    # at the last (z_out); a plain waypoint there is reached at once and changes nothing.
-    flown: list[np.ndarray] = []  # [x, y, z_in, z_out]
-    at: list[FlownPoint] = []  # the point each flown entry stands for (the last one merged)
-    kinds, radii = [], []
-    for (x, y), p in zip(xy[1:], points[1:]):
-        x, y = float(x), float(y)
-        if not flown and p.kind != "takeoff":  # no NAV_TAKEOFF: the first leg is climbed as a climb-out
-            flown.append(np.array([home_m[0], home_m[1], p.alt_m, p.alt_m]))
-            at.append(points[0])
-            kinds.append("start")
-            radii.append(0.0)
-            result.notes.append("no NAV_TAKEOFF: the climb from home to the first altitude is checked as a climb-out")
-        if flown and np.allclose(flown[-1][:2], (x, y), atol=0.01) and p.kind != "landing":
-            if p.radius_m > 0:
-                flown[-1][3] = p.alt_m
-            at[-1] = p
-            if kinds[-1] not in ("takeoff", "start") and p.kind != "wp":
-                kinds[-1] = p.kind
-            radii[-1] = max(radii[-1], p.radius_m)
-            continue
-        flown.append(np.array([x, y, p.alt_m, p.alt_m]))
-        at.append(p)
-        kinds.append(p.kind)
-        radii.append(p.radius_m)
-    if len(flown) < 2:
+    mission = of_mission(resolved.points, terrain.frame)
+    if mission.no_takeoff:
+        result.notes.append("no NAV_TAKEOFF: the climb from home to the first altitude is checked as a climb-out")
+    if mission.path is None:
         result.problems.append("the mission has no leg to fly")
         return result
-    seqs = [p.seq for p in at]
-    lims = [p.limits for p in at]
-    table, climb_out = judge_flight(terrain, flown, at, kinds, radii, home_m, zones_m, clearance_m)
+    flight, kinds = mission.path, mission.kinds
+    seqs = [p.seq for p in mission.at]
+    lims = [p.limits for p in mission.at]
+    table, climb_out = judge(flight, ground_of(terrain), clearance_m, zones_m)
     result.climb_out_clearance_m = climb_out
-    result.home_m, result.flown_m, result.radii_m = home_m, np.array(flown, float), [max(r, 0.0) for r in radii]
-    if kinds[0] in ("takeoff", "start") and climb_out < 0:
+    result.flight = flight
+    flown = flight.pts
+    if kinds[0] in ("takeoff", "start") and not fp.climb_out_ok(climb_out):
         result.problems.append(
             f"the climb-out from home meets terrain {-climb_out:.0f} m above the "
             f"{100 * lims[0].climb_gradient:.0f} % climb"
@@ -298,46 +274,6 @@ def check_mission(
         ]
         result.fallback = check_mission(as_home, terrain, zones_m, limits, clearance_m)
     return result
-
-
-_KINDS = {
-    "start": fp.START,
-    "takeoff": fp.TAKEOFF,
-    "wp": fp.WAYPOINT,
-    "loiter": fp.LOITER,
-    "continue": fp.CONTINUE,
-    "rtl": fp.RTL,
-    "landing": fp.LANDING,
-}
-
-
-def judge_flight(terrain: TerrainGrid, flown, at, kinds, radii, home_m, zones_m, clearance_m: float):
-    """:func:`mavplan.flightpath.evaluate_flight` of a flown polyline: its per-leg table and the climb-out."""
-    n = len(flown)
-    lims = [p.limits for p in at]
-    # a turn is flown partly before a speed change listed at the next waypoint takes hold
-    turn_r = np.array([max(lims[j].turn_radius_m, lims[min(j + 1, n - 1)].turn_radius_m) for j in range(n)])
-    table = np.zeros((max(n - 1, 0), fp.N_FIELDS))
-    m, k = terrain.dual
-    climb_out = fp.evaluate_flight(
-        np.ascontiguousarray(np.array(flown, float)),
-        np.array(radii, float),
-        turn_r,
-        np.array([p.accept_m for p in at], float),
-        np.array([p.accept_given for p in at], bool),
-        np.array([_KINDS[kd] for kd in kinds], np.int64),
-        np.array([lim.climb_gradient for lim in lims], float),
-        np.array([lim.sink_gradient for lim in lims], float),
-        np.asarray(home_m, float),
-        m,
-        k,
-        terrain.heights_m,
-        terrain.grid,
-        float(clearance_m),
-        np.ascontiguousarray(zones_m, float).reshape(-1, 3),
-        table,
-    )
-    return table, float(climb_out)
 
 
 def terrain_around(

@@ -39,7 +39,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import kernel
+from . import flown
 from .kernel import flight_terms, swarm_terms
 from .problem import Problem
 
@@ -115,7 +115,8 @@ class PathCost:
         # float32 holds DEM heights exactly (they are int16 or float32 in the files) and halves the
         # memory the walk reads
         self._surface = np.ascontiguousarray(t.heights_m, dtype=np.float32)
-        self._cfg = flight_config(problem)
+        self._cfg = flown.flight_config(problem)
+        self._ground: flown.Ground | None = None
         self.evaluations = 0
 
     def __call__(self, u: np.ndarray) -> np.ndarray:
@@ -131,68 +132,25 @@ class PathCost:
         shared = (self._zones, self._direct_m, self._zone_sum_m, float(p.z_min_m), float(p.z_max_m), self.penalty)
         clearance_m = float(p.clearance_m)
         if self.corridor:
-            m, k = t.dual
-            heights = np.ascontiguousarray(t.heights_m, dtype=np.float64)
-            out = flight_terms(
-                paths_m, m, k, heights, t.grid, clearance_m, *shared, self._cfg, self.flyable, self._spare
-            )
+            out = flight_terms(paths_m, self.ground, clearance_m, *shared, self._cfg, self.flyable, self._spare)
         else:
             out = swarm_terms(
                 paths_m, self._surface, float(t.x0_m), float(t.y0_m), float(t.cell_m), clearance_m, *shared
             )
         return CostTerms(*(out[:, k] for k in range(6)))
 
+    @property
+    def ground(self) -> flown.Ground:
+        """The terrain as the flown-path geometry reads it (made at the first use: the paper's model has none)."""
+        if self._ground is None:
+            self._ground = flown.ground_of(self.problem.terrain)
+        return self._ground
+
     def flight_table(self, path_m: np.ndarray) -> np.ndarray:
         """The per-leg table (:data:`mavplan.flightpath.LEG_FIELDS`) of one path ``(M, 3)`` as flown,
         with this cost's clearance (and spare): what :func:`~mavplan.seed.repair` lifts by."""
-        from . import flightpath as fp
-
-        cfg = self._cfg
-        f_max = len(path_m) + 1
-        pts, radius, kind = np.zeros((f_max, 4)), np.zeros(f_max), np.zeros(f_max, np.int64)
-        f = kernel.layout(np.ascontiguousarray(path_m, float), cfg, pts, radius, kind)
-        t = self.problem.terrain
-        m, k = t.dual
         zones = self._zones.copy()
         zones[:, 2] += 2.0 * self._spare[1]
-        table = np.zeros((f - 1, fp.N_FIELDS))
-        fp.evaluate_flight(
-            pts[:f],
-            radius[:f],
-            np.full(f, cfg[kernel.TURN_R]),
-            np.full(f, cfg[kernel.WP_RADIUS]),
-            np.zeros(f, bool),
-            kind[:f],
-            np.full(f, cfg[kernel.CLIMB_G]),
-            np.full(f, cfg[kernel.SINK_G]),
-            cfg[[kernel.HOME_X, kernel.HOME_Y, kernel.HOME_Z]].copy(),
-            m,
-            k,
-            np.ascontiguousarray(t.heights_m, float),
-            t.grid,
-            float(self.problem.clearance_m + self._spare[0]),
-            zones,
-            table,
-        )
+        flight = flown.of_planned(path_m, self._cfg)
+        table, _ = flown.judge(flight, self.ground, float(self.problem.clearance_m + self._spare[0]), zones)
         return table
-
-
-def flight_config(problem: Problem) -> np.ndarray:
-    """What :func:`mavplan.kernel.flight_terms` needs to lay a planned path out as the mission flown."""
-    lim = problem.limits
-    cfg = np.zeros(len(kernel.CFG))
-    cfg[kernel.HOME_X], cfg[kernel.HOME_Y] = problem.start_m[0], problem.start_m[1]
-    cfg[kernel.HOME_Z] = problem.home_alt_m
-    cfg[kernel.TAKEOFF_Z] = problem.takeoff_alt_m
-    cfg[kernel.START_LOITER_R] = cfg[kernel.GOAL_LOITER_R] = lim.loiter_radius_m
-    cfg[kernel.GOAL_LOITER_Z] = problem.goal_loiter_alt_m
-    cfg[kernel.END] = {"loiter": kernel.END_LOITER, "rtl": kernel.END_RTL, "land": kernel.END_LAND}[problem.end]
-    cfg[kernel.RTL_Z] = problem.home_alt_m + lim.rtl_altitude_m
-    cfg[kernel.RTL_CURRENT] = float(lim.rtl_at_current_altitude)
-    cfg[kernel.RTL_R] = lim.rtl_radius_m or lim.loiter_radius_m
-    cfg[kernel.LAND_Z] = float(problem.terrain.height_at(problem.goal_m[0], problem.goal_m[1]))
-    cfg[kernel.TURN_R] = lim.turn_radius_m
-    cfg[kernel.WP_RADIUS] = lim.wp_radius_m
-    cfg[kernel.CLIMB_G] = lim.climb_gradient
-    cfg[kernel.SINK_G] = lim.sink_gradient
-    return cfg

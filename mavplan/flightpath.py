@@ -19,7 +19,7 @@ loiter, RTL, landing). :func:`evaluate_flight` follows it as ArduPlane flies it:
   not judged over its last metres.
 
 The ground under a point is the **highest of the four cells whose centres surround it**
-(:func:`dual_surface`). A leg or chord is judged *exactly* against it: every square between
+(:func:`mavplan.terrain.dual_surface`). A leg or chord is judged *exactly* against it: every square between
 four cell centres that it crosses is visited (a supercover walk), at the lowest altitude the
 leg has in that square; a cut corner against every square the triangle touches. Arcs and
 circles are chords a quarter of a cell long (sagitta under 0.15 m for a 49 m radius and
@@ -30,6 +30,8 @@ Per leg it reports what ``check`` prints and the cost needs (:data:`LEG_FIELDS`)
 """
 
 from __future__ import annotations
+
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
@@ -80,16 +82,82 @@ N_FIELDS = len(LEG_FIELDS)
 ) = range(N_FIELDS)
 
 
-def dual_surface(heights: np.ndarray, known: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
-    """The ground between cell centres: square ``(i, j)`` spans rows ``[i-1, i)`` and columns
-    ``[j-1, j)`` in cell-centre index units and holds the highest of its four cells (edges
-    repeated outward); ``known`` squares have all four cells from the DEM."""
-    h = np.pad(np.asarray(heights, np.float64), 1, mode="edge")
-    m = np.maximum(np.maximum(h[:-1, :-1], h[1:, :-1]), np.maximum(h[:-1, 1:], h[1:, 1:]))
-    k = np.ones(heights.shape, bool) if known is None else np.asarray(known, bool)
-    kp = np.pad(k, 1, mode="edge")
-    kk = kp[:-1, :-1] & kp[1:, :-1] & kp[:-1, 1:] & kp[1:, 1:]
-    return np.ascontiguousarray(m, np.float32), np.ascontiguousarray(kk)
+class FlownPath(NamedTuple):
+    """The flown path, as :func:`evaluate_flight` judges it: ``F`` points, one leg between each two.
+
+    Built in one of two places: :func:`mavplan.flown.of_planned` (a planned path laid out as
+    the mission it becomes; the cost and the seed) and :func:`mavplan.flown.of_mission` (a
+    resolved mission from any tool; ``check``, the writers and the figures). numba takes it as
+    a tuple of arrays.
+    """
+
+    #: (F, 4): x, y, z_in, z_out (the altitude the aircraft arrives at and leaves at, e.g. after a loiter climb)
+    pts: np.ndarray
+    #: (F,): the loiter radius at each point (0: none)
+    radius: np.ndarray
+    #: (F,): the turn radius of the turn at each point
+    turn_r: np.ndarray
+    #: (F,): where the turn at each point starts ...
+    accept: np.ndarray
+    #: (F,): ... and whether that is the item's own acceptance radius (used in full)
+    given: np.ndarray
+    #: (F,): :data:`START` ... :data:`LANDING`
+    kind: np.ndarray
+    #: (F,): the climb and sink gradients of the leg into each point (the first: the climb-out's)
+    climb_g: np.ndarray
+    sink_g: np.ndarray
+    #: (3,): home: x, y and the ground's altitude there
+    home: np.ndarray
+
+
+class Ground(NamedTuple):
+    """The terrain as :func:`evaluate_flight` reads it (:func:`mavplan.flown.ground_of` builds it)."""
+
+    #: the dual surface (the highest of the four cells around each square) and where it is known
+    dual: np.ndarray
+    known: np.ndarray
+    #: the heights at cell centres (float64), for the bilinear ground under the climb-out
+    heights: np.ndarray
+    #: (x0, y0, cell) of the grid
+    grid: np.ndarray
+
+
+# The one set of thresholds of the rules, for the cost's kernel and ``check`` alike: what
+# floating point leaves over from an exact fit is not a violation. A margin asks more (the
+# planner's objective); 0 judges as ``check`` does.
+CLEARANCE_TOL_M = 1e-6
+TURN_TOL_M = 1e-6
+GRADIENT_TOL = 1e-9
+
+
+@njit(cache=True, nogil=True)
+def clearance_ok(shortfall_m: float) -> bool:
+    """The leg never falls short of the clearance it needs (:data:`SHORTFALL`)."""
+    return shortfall_m <= CLEARANCE_TOL_M
+
+
+@njit(cache=True, nogil=True)
+def turn_ok(needed_m: float, room_m: float, margin_m: float = 0.0) -> bool:
+    """The turn at a leg's end fits in the room the leg leaves it, ``margin_m`` to spare."""
+    return needed_m + margin_m <= room_m + TURN_TOL_M
+
+
+@njit(cache=True, nogil=True)
+def gradient_ok(gradient: float, limit: float, share: float = 0.0) -> bool:
+    """The leg climbs or sinks no more steeply than its limit, less ``share`` of it."""
+    return abs(gradient) <= limit * (1.0 - share) + GRADIENT_TOL
+
+
+@njit(cache=True, nogil=True)
+def climb_out_ok(lowest_m: float, margin_m: float = 0.0) -> bool:
+    """The climb-out stays above the terrain (:func:`climb_out_clearance`), ``margin_m`` to spare."""
+    return lowest_m >= margin_m
+
+
+@njit(cache=True, nogil=True)
+def takeoff_run_m(top_z: float, home_z: float, climb_g: float) -> float:
+    """How far NAV_TAKEOFF flies from home on the ground to ``top_z`` at the climb gradient."""
+    return max(top_z - home_z, 0.0) / climb_g
 
 
 @njit(cache=True, nogil=True)
@@ -439,18 +507,37 @@ def back_to_home_loiter(leg, m, k, grid, zones, home, pts, run, loiter_r, turn_r
 
 
 @njit(cache=True, nogil=True)
-def evaluate_flight(
-    pts, radius, turn_r, accept, given, kind, climb_g, sink_g, home, m, k, h, grid, clearance, zones, legs
-):
-    """Judge a flown path; fills ``legs`` (one row per leg, :data:`LEG_FIELDS`) and returns the
-    climb-out's lowest height above the terrain (``1e300`` where there is none to judge).
+def climb_out_of(flown, ground):
+    """The lowest height above the terrain of a flown path's climb-out (:func:`climb_out_clearance`):
+    from home on the ground along the first leg's course, to the first point's altitude."""
+    pts, home = flown.pts, flown.home
+    run = takeoff_run_m(pts[0, 2], home[2], flown.climb_g[0])
+    return climb_out_clearance(ground.heights, ground.grid, home[0], home[1], home[2], pts[0, 0], pts[0, 1],
+                               pts[1, 0], pts[1, 1], pts[0, 2], run, flown.radius[0] > 0.0)  # fmt: skip
 
-    ``pts`` (F, 4): x, y, z_in, z_out; ``radius``: loiter radius at each point (0: none);
-    ``turn_r``: the turn radius of the turn at each point; ``accept``/``given``: where its
-    turn starts and whether that is an item's own acceptance radius (used in full);
-    ``kind``: :data:`START` ... :data:`LANDING`; ``climb_g``/``sink_g``: the gradients of the
-    leg into each point; ``home``: x, y, ground altitude.
+
+@njit(cache=True, nogil=True)
+def way_back_of(leg, flown, ground, zones, clearance, loiter_r):
+    """The way back from a flown path's climb-out to a loiter of ``loiter_r`` over home
+    (:func:`back_to_home_loiter`, never tighter than the turn radius); returns the length short."""
+    pts, home, turn_r = flown.pts, flown.home, flown.turn_r[0]
+    run = takeoff_run_m(pts[0, 2], home[2], flown.climb_g[0])
+    return back_to_home_loiter(leg, ground.dual, ground.known, ground.grid, zones, home, pts, run,
+                               max(loiter_r, turn_r), turn_r, clearance)  # fmt: skip
+
+
+@njit(cache=True, nogil=True)
+def evaluate_flight(flight, ground, clearance, zones, legs):
+    """Judge a flown path (:class:`FlownPath`) over the ground (:class:`Ground`); fills ``legs``
+    (one row per leg, :data:`LEG_FIELDS`) and returns the climb-out's lowest height above the
+    terrain (``1e300`` where there is none to judge).
+
+    ``clearance``: the height above the ground every point needs; ``zones`` ``(Z, 3)``:
+    x, y, diameter of the danger zones.
     """
+    pts, radius, turn_r, kind = flight.pts, flight.radius, flight.turn_r, flight.kind
+    accept, given, climb_g, sink_g, home = flight.accept, flight.given, flight.climb_g, flight.sink_g, flight.home
+    m, k, grid = ground.dual, ground.known, ground.grid
     f = pts.shape[0]
     nl = f - 1
     for j in range(nl):
@@ -459,11 +546,8 @@ def evaluate_flight(
     takeoff_run = 0.0
     climb_out = 1e300
     if nl >= 1 and (kind[0] == TAKEOFF or kind[0] == START):
-        takeoff_run = max(pts[0, 2] - home[2], 0.0) / climb_g[0]
-        climb_out = climb_out_clearance(
-            h, grid, home[0], home[1], home[2], pts[0, 0], pts[0, 1], pts[1, 0], pts[1, 1], pts[0, 2], takeoff_run,
-            radius[0] > 0.0,
-        )  # fmt: skip
+        takeoff_run = takeoff_run_m(pts[0, 2], home[2], climb_g[0])
+        climb_out = climb_out_of(flight, ground)
     # the first leg begins where the climb-out ends, unless a loiter over home climbs on first:
     # then it leaves the loiter and is flown whole
     lead = takeoff_run if radius[0] <= 0.0 else 0.0
@@ -520,8 +604,7 @@ def evaluate_flight(
             under = _fillet(leg, m, k, grid, zones, ax, ay, az, wx, wy, wz, bx, by, bz, turn_r[j], clearance)
         leg[UNDER] += under
     if radius[0] > 0.0 and nl >= 1 and (kind[0] == TAKEOFF or kind[0] == START):
-        legs[0, UNDER] += back_to_home_loiter(legs[0], m, k, grid, zones, home, pts, takeoff_run,
-                                               max(radius[0], turn_r[0]), turn_r[0], clearance)  # fmt: skip
+        legs[0, UNDER] += way_back_of(legs[0], flight, ground, zones, clearance, radius[0])
     for j in range(f):  # the loiter circles, never tighter than the turn radius
         if radii[j] <= 0.0 or nl == 0:
             continue
@@ -533,3 +616,17 @@ def evaluate_flight(
             continue
         leg[UNDER] += _arc(leg, m, k, grid, zones, cx, cy, r, 0.0, 2.0 * np.pi, cz, cz, clearance)
     return climb_out
+
+
+def dual_surface(heights: np.ndarray, known: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+    """The ground between cell centres: square ``(i, j)`` spans rows ``[i-1, i)`` and columns
+    ``[j-1, j)`` in cell-centre index units and holds the highest of its four cells (edges
+    repeated outward); ``known`` squares have all four cells from the DEM."""
+    h = np.pad(np.asarray(heights, np.float64), 1, mode="edge")
+    m = np.maximum(np.maximum(h[:-1, :-1], h[1:, :-1]), np.maximum(h[:-1, 1:], h[1:, 1:]))
+    k = np.ones(heights.shape, bool) if known is None else np.asarray(known, bool)
+    kp = np.pad(k, 1, mode="edge")
+    kk = kp[:-1, :-1] & kp[1:, :-1] & kp[:-1, 1:] & kp[1:, 1:]
+    return np.ascontiguousarray(m, np.float32), np.ascontiguousarray(kk)
+
+

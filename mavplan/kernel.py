@@ -9,8 +9,9 @@ version.
 Two models of collision (:mod:`mavplan.cost` has the definitions):
 
 * :func:`flight_terms`, the default: each particle's path is laid out as the mission
-  ArduPlane flies (climb-out, legs, turns, the loiter or return at the end) and judged by
-  :func:`mavplan.flightpath.evaluate_flight`, the very function ``check`` uses;
+  ArduPlane flies (:func:`mavplan.flown.lay_out`: climb-out, legs, turns, the loiter or return
+  at the end) and judged by :func:`mavplan.flightpath.evaluate_flight`, the very function
+  ``check`` uses;
 * :func:`swarm_terms`, the paper's: each leg walked cell by cell with an exact fixed-point
   Bresenham loop; ``tests/reference_cost.py`` is the numpy reference it must equal.
 """
@@ -21,6 +22,7 @@ import numpy as np
 from numba import njit
 
 from . import flightpath as fp
+from . import flown
 from .flightpath import zone_fraction as _zone_fraction
 
 
@@ -152,88 +154,10 @@ def bare_walk(paths, surface, x0, y0, cell, clearance):
     return total, hits
 
 
-#: what :func:`flight_terms` needs of the problem, by index (see ``PathCost``)
-CFG = (
-    "home_x",
-    "home_y",
-    "home_z",
-    "takeoff_z",
-    "start_loiter_r",
-    "goal_loiter_z",
-    "goal_loiter_r",
-    "end",
-    "rtl_z",
-    "rtl_r",
-    "land_z",
-    "turn_r",
-    "wp_radius",
-    "climb_g",
-    "sink_g",
-    "rtl_current",
-)
-(
-    HOME_X,
-    HOME_Y,
-    HOME_Z,
-    TAKEOFF_Z,
-    START_LOITER_R,
-    GOAL_LOITER_Z,
-    GOAL_LOITER_R,
-    END,
-    RTL_Z,
-    RTL_R,
-    LAND_Z,
-    TURN_R,
-    WP_RADIUS,
-    CLIMB_G,
-    SINK_G,
-    RTL_CURRENT,
-) = range(len(CFG))
-END_LOITER, END_RTL, END_LAND = 0, 1, 2
-
-
 @njit(cache=True, nogil=True)
-def layout(path, cfg, pts, radius, kind):
-    """The flown points of a planned path (start, waypoints, goal): the mission ``build_mission`` writes.
-
-    The start is the takeoff over home (climbing on in a loiter to the path's first
-    altitude if that is higher); the goal ends in its loiter, or the RTL or the landing follows.
-    """
-    mm = path.shape[0]
-    for j in range(mm):
-        pts[j, 0], pts[j, 1] = path[j, 0], path[j, 1]
-        pts[j, 2] = pts[j, 3] = path[j, 2]
-        radius[j] = 0.0
-        kind[j] = fp.WAYPOINT
-    kind[0] = fp.TAKEOFF
-    pts[0, 2] = cfg[TAKEOFF_Z]
-    if path[0, 2] > cfg[TAKEOFF_Z] + 1e-6:  # a loiter climb over home before the first leg
-        radius[0] = cfg[START_LOITER_R]
-    end = int(cfg[END])
-    g = mm - 1
-    if end == END_LOITER:
-        kind[g] = fp.LOITER
-        radius[g] = cfg[GOAL_LOITER_R]
-        pts[g, 3] = cfg[GOAL_LOITER_Z]
-    elif end == END_RTL:
-        z = path[g, 2] if cfg[RTL_CURRENT] > 0 else cfg[RTL_Z]
-        pts[mm, 0], pts[mm, 1], pts[mm, 2], pts[mm, 3] = cfg[HOME_X], cfg[HOME_Y], z, z
-        radius[mm] = cfg[RTL_R]
-        kind[mm] = fp.RTL
-    else:
-        z = cfg[LAND_Z]
-        pts[mm, 0], pts[mm, 1], pts[mm, 2], pts[mm, 3] = path[g, 0], path[g, 1], z, z
-        radius[mm] = 0.0
-        kind[mm] = fp.LANDING
-    return mm + (0 if end == END_LOITER else 1)
-
-
-@njit(cache=True, nogil=True)
-def flight_terms(
-    paths, m, k, h, grid, clearance, zones, direct_m, zone_sum_m, z_min, z_max, penalty, cfg, flyable, spare
-):
-    """The cost terms ``(N, 6)`` of paths ``(N, M, 3)`` judged as flown (:func:`layout`, then
-    :func:`mavplan.flightpath.evaluate_flight`): eq. 3's length and altitude over the path, then
+def flight_terms(paths, ground, clearance, zones, direct_m, zone_sum_m, z_min, z_max, penalty, cfg, flyable, spare):
+    """The cost terms ``(N, 6)`` of paths ``(N, M, 3)`` judged as flown (:func:`mavplan.flown.lay_out`,
+    then :func:`mavplan.flightpath.evaluate_flight`): eq. 3's length and altitude over the path, then
     collision, danger, turn and climb, each ``penalty`` plus a normalised violation when violated.
 
     ``spare`` (clearance m, zone m, turn m, gradient share) asks that much more of each limit
@@ -242,26 +166,16 @@ def flight_terms(
     clearance = clearance + spare[0]
     zones = zones.copy()
     zones[:, 2] += 2.0 * spare[1]
-    f_max = mm + 1
-    pts = np.zeros((f_max, 4))
-    radius = np.zeros(f_max)
-    kind = np.zeros(f_max, np.int64)
-    turn_r = np.full(f_max, cfg[TURN_R])
-    accept = np.full(f_max, cfg[WP_RADIUS])
-    given = np.zeros(f_max, np.bool_)
-    climb_g = np.full(f_max, cfg[CLIMB_G])
-    sink_g = np.full(f_max, cfg[SINK_G])
-    home = np.array([cfg[HOME_X], cfg[HOME_Y], cfg[HOME_Z]])
-    legs = np.zeros((f_max - 1, fp.N_FIELDS))
+    room = flown.new_flight(cfg, mm + 1)
+    legs = np.zeros((mm, fp.N_FIELDS))
     out = np.zeros((n, 6))
     for i in range(n):
         path = paths[i]
-        f = layout(path, cfg, pts, radius, kind)
+        flight = flown.lay_out(path, cfg, room)
+        pts = flight.pts
+        f = pts.shape[0]
         table = legs[: f - 1]
-        climb_out = fp.evaluate_flight(
-            pts[:f], radius[:f], turn_r[:f], accept[:f], given[:f], kind[:f], climb_g[:f], sink_g[:f], home,
-            m, k, h, grid, clearance, zones, table,
-        )  # fmt: skip
+        climb_out = fp.evaluate_flight(flight, ground, clearance, zones, table)
         traj = 0.0
         alt = 0.0
         for j in range(mm - 1):
@@ -274,23 +188,23 @@ def flight_terms(
             alt += leg * (path[j, 2] + path[j + 1, 2]) / 2.0
         safe = traj if traj > 0.0 else 1.0
         under, inside, need_sum, overlap, dz_sum, excess = 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
-        bad = climb_out < spare[0]
+        bad = not fp.climb_out_ok(climb_out, spare[0])
         for j in range(f - 1):
             row = table[j]
             under += row[fp.UNDER]
             inside += row[fp.ZONE]
-            bad = bad or row[fp.SHORTFALL] > 1e-6 or row[fp.OFF_DEM] > 0.0
+            bad = bad or not fp.clearance_ok(row[fp.SHORTFALL]) or row[fp.OFF_DEM] > 0.0
             need = row[fp.RUN] - row[fp.TURN_ROOM] + row[fp.TURN_NEEDED] + spare[2]
             need_sum += need
-            if row[fp.TURN_NEEDED] + spare[2] > row[fp.TURN_ROOM] + 1e-6:
+            if not fp.turn_ok(row[fp.TURN_NEEDED], row[fp.TURN_ROOM], spare[2]):
                 overlap += min(row[fp.TURN_NEEDED] + spare[2] - row[fp.TURN_ROOM], need)
             dz = abs(pts[j + 1, 2] - pts[j, 3])
             dz_sum += dz
             g = abs(row[fp.GRADIENT])
-            limit = row[fp.GRADIENT_LIMIT] * (1.0 - spare[3])
-            if g > limit + 1e-9:
-                flown = dz / g if g < 1e299 else 0.0
-                excess += dz - limit * flown
+            if not fp.gradient_ok(g, row[fp.GRADIENT_LIMIT], spare[3]):
+                limit = row[fp.GRADIENT_LIMIT] * (1.0 - spare[3])
+                flown_m = dz / g if g < 1e299 else 0.0
+                excess += dz - limit * flown_m
         out[i, 0] = max(0.0, 1.0 - direct_m / safe)
         out[i, 1] = (alt / safe - z_min) / (z_max - z_min)
         if bad:

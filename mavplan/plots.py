@@ -144,7 +144,9 @@ class Drawing:
 
     @classmethod
     def of(cls, check, zones_m: np.ndarray, zone_names: Sequence[str] = ()) -> Drawing:
-        f = check.flown_m
+        from .flown import climb_out_line
+
+        f = check.flight.pts
         v = np.column_stack([f[:, 0] / 1000, f[:, 1] / 1000, f[:, 2], f[:, 3]])
         legs = check.legs
         seqs = [legs[0].start_seq, *(leg.end_seq for leg in legs)]
@@ -155,20 +157,15 @@ class Drawing:
                 t = np.hypot(x - leg.a_m[0], y - leg.a_m[1]) / max(np.hypot(*(leg.b_m[:2] - leg.a_m[:2])), 1e-9)
                 z = float(leg.a_m[2] + min(t, 1.0) * (leg.b_m[2] - leg.a_m[2]))
                 lows.append((x / 1000, y / 1000, z, f"leg {leg.index}: {leg.short_clearance_m:.0f} m"))
-        climb = None
         bad_climb = any(p.startswith("the climb-out") for p in check.problems)
-        if check.home_m is not None and len(f) > 1:
-            hx, hy, hz = check.home_m
-            run = max(f[0, 2] - hz, 0.0) / check.limits.climb_gradient
-            d = np.array([f[1, 0] - f[0, 0], f[1, 1] - f[0, 1]])
-            if run > 0 and np.hypot(*d) > 0:  # (before a loiter over home it runs past the first waypoint)
-                reach = run if check.radii_m and check.radii_m[0] > 0 else min(run, np.hypot(*d))
-                e = np.array([hx, hy]) + d / np.hypot(*d) * reach
-                climb = np.array([[hx / 1000, hy / 1000, hz], [e[0] / 1000, e[1] / 1000, f[0, 2]]])
+        climb = climb_out_line(check.flight)  # the climb-out the check judged
+        if climb is not None:
+            climb[:, :2] /= 1000
+        radii = np.maximum(check.flight.radius, 0.0)
         names = list(zone_names) + [""] * len(zones_m)
         zones = [(x / 1000, y / 1000, d / 2000, names[k] or f"zone {k + 1}") for k, (x, y, d) in enumerate(zones_m)]
         return cls(
-            v, seqs, [r / 1000 for r in check.radii_m], [bool(leg.flags) for leg in legs], lows, climb, bad_climb,
+            v, seqs, [r / 1000 for r in radii], [bool(leg.flags) for leg in legs], lows, climb, bad_climb,
             zones, list(check.problems),
         )  # fmt: skip
 

@@ -106,7 +106,9 @@ class Problem:
     @property
     def takeoff_run_m(self) -> float:
         """Horizontal run of the climb-out from home to the takeoff altitude at the climb gradient."""
-        return max(self.takeoff_alt_m - self.home_alt_m, 0.0) / self.limits.climb_gradient
+        from .flightpath import takeoff_run_m
+
+        return takeoff_run_m(self.takeoff_alt_m, self.home_alt_m, self.limits.climb_gradient)
 
     @property
     def dim(self) -> int:

@@ -34,6 +34,7 @@ import numpy as np
 from numba import njit
 
 from .errors import InfeasiblePlanError
+from .flightpath import takeoff_run_m
 from .geodesy import ceil_cm
 from .problem import Problem
 
@@ -387,27 +388,29 @@ def _departure(problem: Problem, towards, way_back: float | None = None) -> np.n
     Raises:
         NoPathError: no course out of home climbs clear of the terrain and the zones.
     """
-    from .flightpath import climb_out_clearance, zone_fraction
+    from . import flightpath as fp
+    from .flown import flight_config, ground_of, of_planned
 
     t = problem.terrain
     hx, hy = problem.start_m[:2]
     top_z = problem.takeoff_alt_m if way_back is None else way_back
-    run = max(top_z - problem.home_alt_m, 0.0) / problem.limits.climb_gradient
-    heights, grid = np.ascontiguousarray(t.heights_m, float), t.grid
+    run = fp.takeoff_run_m(top_z, problem.home_alt_m, problem.limits.climb_gradient)
+    cfg, ground = flight_config(problem, takeoff_z=top_z), ground_of(t)
 
     reach = run + max(problem.limits.turn_radius_m, problem.limits.wp_radius_m) + 2 * t.cell_m
 
     def clear(course: float, zones: bool = True) -> bool:
         tx, ty = hx + math.cos(course) * (run + 1.0), hy + math.sin(course) * (run + 1.0)
-        low = climb_out_clearance(heights, grid, hx, hy, problem.home_alt_m, hx, hy, tx, ty, top_z, run)
+        # the climb-out of a mission whose first leg is on this course, as the check flies it
+        low = fp.climb_out_of(of_planned(np.array([[hx, hy, top_z], [tx, ty, top_z]]), cfg), ground)
         if way_back is not None and not _way_back_clear(problem, (tx, ty), top_z):
             return False
         # another course must not fly into a zone on its way out to the departure point (the
         # route's own course is the search's, which keeps clear of the zones already)
         ex, ey = hx + math.cos(course) * reach, hy + math.sin(course) * reach
-        if zones and any(zone_fraction(hx, hy, ex, ey, zx, zy, d / 2) > 0.0 for zx, zy, d in problem.zones_m):
+        if zones and any(fp.zone_fraction(hx, hy, ex, ey, zx, zy, d / 2) > 0.0 for zx, zy, d in problem.zones_m):
             return False
-        return low >= 0.0 and t.known_within(tx, ty, 0.0)
+        return fp.climb_out_ok(low) and t.known_within(tx, ty, 0.0)
 
     route_course = math.atan2(towards[1] - hy, towards[0] - hx)
     if way_back is None and (run <= t.cell_m or clear(route_course, zones=False)):
@@ -458,7 +461,7 @@ def _lay_out(problem: Problem, route: np.ndarray, grow: float, max_waypoints: in
     # the climb-out from home: over its run the aircraft is climbing to the takeoff altitude,
     # so the route's own climbing and sinking start after it
     takeoff_z = float(problem.takeoff_alt_m)
-    run = max(takeoff_z - problem.home_alt_m, 0.0) / lim.climb_gradient
+    run = takeoff_run_m(takeoff_z, problem.home_alt_m, lim.climb_gradient)
     z_goal = float(problem.goal_loiter_alt_m)
     # a little inside the gradients, so that altitudes written to the centimetre stay within them
     climb, sink = lim.climb_gradient * SEED_RATE, lim.sink_gradient * SEED_RATE
@@ -485,7 +488,7 @@ def _lay_out(problem: Problem, route: np.ndarray, grow: float, max_waypoints: in
         notes.append(f"the start climbs {top - takeoff_z:.0f} m in a loiter over home before the first leg")
         _loiter_room(problem, problem.start_m[:2], takeoff_z, "start", top - takeoff_z, s, need)
         if not _way_back_clear(problem, route[1], takeoff_z):
-            run_m = (takeoff_z - problem.home_alt_m) / lim.climb_gradient
+            run_m = takeoff_run_m(takeoff_z, problem.home_alt_m, lim.climb_gradient)
             raise _NoWayBack(
                 f"no path: at the start the route must climb {top - takeoff_z:.0f} m more than its "
                 f"{s[-1] / 1000:.1f} km allow, and no course out of home reaches a loiter over home: the "
@@ -598,7 +601,8 @@ def _longer_climb_out(problem: Problem, route, pts, need, s, corner_idx, climb, 
     profile can take over; it must stay above the terrain, as ``check`` flies it. Returns
     ``(takeoff_z, run, need, profile)`` or None.
     """
-    from .flightpath import climb_out_clearance
+    from .flightpath import climb_out_of, climb_out_ok
+    from .flown import flight_config, ground_of, of_planned
 
     lim, t = problem.limits, problem.terrain
     hx, hy = problem.start_m[:2]
@@ -606,7 +610,7 @@ def _longer_climb_out(problem: Problem, route, pts, need, s, corner_idx, climb, 
     first_m = float(s[corner_idx[1]]) - (max(lim.wp_radius_m, lim.turn_radius_m) + t.cell_m if len(route) > 2 else 0.0)
     z = takeoff_z
     for _ in range(30):  # each round raises the altitude to what the profile then needs
-        run = (z - problem.home_alt_m) / lim.climb_gradient
+        run = takeoff_run_m(z, problem.home_alt_m, lim.climb_gradient)
         if run > first_m:
             return None
         co = need.copy()
@@ -615,9 +619,8 @@ def _longer_climb_out(problem: Problem, route, pts, need, s, corner_idx, climb, 
         p = profile(co, ds, climb, sink, z, z_goal)
         p[0] = max(p[0], _need_at(problem, route, pts, s, run))  # clear where the climb-out ends
         if p[0] <= z + 0.01:
-            low = climb_out_clearance(np.ascontiguousarray(t.heights_m, float), t.grid, hx, hy, problem.home_alt_m,
-                                      hx, hy, route[1][0], route[1][1], z, run)  # fmt: skip
-            return (z, run, co, p) if low >= 0.0 else None
+            first = of_planned(np.array([[hx, hy, z], [route[1][0], route[1][1], z]]), flight_config(problem, z))
+            return (z, run, co, p) if climb_out_ok(climb_out_of(first, ground_of(t))) else None
         z = ceil_cm(float(p[0]))
     return None
 
@@ -625,19 +628,18 @@ def _longer_climb_out(problem: Problem, route, pts, need, s, corner_idx, climb, 
 def _way_back_clear(problem: Problem, towards, z: float) -> bool:
     """Whether the climb-out to ``z`` (towards ``towards``) can turn and fly back clear to a loiter
     over home, judged by :func:`mavplan.flightpath.back_to_home_loiter`, ``check``'s own rule."""
-    from .flightpath import N_FIELDS, OFF_DEM, SHORTFALL, ZONE, back_to_home_loiter, reset_leg
+    from . import flightpath as fp
+    from .flown import flight_config, ground_of, of_planned
 
-    t, lim = problem.terrain, problem.limits
-    m, k = t.dual
-    leg = np.zeros(N_FIELDS)
-    reset_leg(leg)
-    home = np.array([*problem.start_m[:2], problem.home_alt_m], float)
-    pts = np.array([[*problem.start_m[:2], z, z], [towards[0], towards[1], z, z]], float)
-    run = max(z - problem.home_alt_m, 0.0) / lim.climb_gradient
-    back_to_home_loiter(leg, m, k, t.grid, np.ascontiguousarray(problem.zones_m, float).reshape(-1, 3), home, pts,
-                        run, max(lim.loiter_radius_m, lim.turn_radius_m), lim.turn_radius_m,
-                        problem.clearance_m)  # fmt: skip
-    return not (leg[SHORTFALL] > 1e-6 or leg[ZONE] > 0.0 or leg[OFF_DEM] > 0.0)
+    leg = np.zeros(fp.N_FIELDS)
+    fp.reset_leg(leg)
+    # the climb-out of a mission whose first leg heads for ``towards``, and its way back to the loiter
+    first = of_planned(np.array([[*problem.start_m[:2], z], [towards[0], towards[1], z]]), flight_config(problem, z))
+    zones = np.ascontiguousarray(problem.zones_m, float).reshape(-1, 3)
+    fp.way_back_of(
+        leg, first, ground_of(problem.terrain), zones, float(problem.clearance_m), problem.limits.loiter_radius_m
+    )
+    return bool(fp.clearance_ok(leg[fp.SHORTFALL]) and leg[fp.ZONE] <= 0.0 and leg[fp.OFF_DEM] <= 0.0)
 
 
 def _enclosure(problem: Problem, closed, by, grow, parent, ends) -> str:
@@ -674,7 +676,7 @@ def repair(problem: Problem, path: np.ndarray, cost, rounds: int = 40) -> tuple[
     interior waypoints at both ends of each short leg by the shortfall (plus 0.5 m), within
     the altitude band; the start and goal stay.
     """
-    from .flightpath import SHORTFALL
+    from .flightpath import SHORTFALL, clearance_ok
 
     path = np.array(path, float)
     for _ in range(rounds):
@@ -682,7 +684,7 @@ def repair(problem: Problem, path: np.ndarray, cost, rounds: int = 40) -> tuple[
             return path, True
         lifted = False
         for j, row in enumerate(cost.flight_table(path)[: len(path) - 1]):
-            if row[SHORTFALL] > 1e-6:
+            if not clearance_ok(row[SHORTFALL]):
                 for w in (j, j + 1):
                     if 0 < w < len(path) - 1 and path[w, 2] < problem.z_max_m:
                         path[w, 2] = min(path[w, 2] + row[SHORTFALL] + 0.5, problem.z_max_m)

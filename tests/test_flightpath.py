@@ -144,7 +144,12 @@ def agree(problem, cost, paths, frame) -> np.ndarray:
 def test_zero_penalty_passes_check_and_a_refused_mission_has_a_penalty(name, seed, spread, frame, dems):
     """Random swarms around the seed path (some feasible, some not): the cost's feasibility and
     ``check``'s verdict on the mission written from the same path agree, with no tolerance.
-    Paths are taken as their mission carries them (1e-7 degree, centimetres up)."""
+    Paths are taken as their mission carries them (1e-7 degree, centimetres up).
+
+    Both sides judge with the one ``evaluate_flight``; what this guards is the two builders of
+    its input: ``flown.of_planned`` (the cost's layout of a planned path) against
+    ``build_mission`` + ``resolve_mission`` + ``flown.of_mission`` (the check's reading of the
+    written mission), and the one set of thresholds they are judged by."""
     problem, x0, cost = problem_and_seed(name)
     agree(problem, cost, swarm(problem, x0, seed, spread), frame)
 
@@ -156,3 +161,36 @@ def test_the_swarms_hold_both_verdicts(name, dems):
     problem, x0, cost = problem_and_seed(name)
     feasible = np.concatenate([agree(problem, cost, swarm(problem, x0, seed, 0.002), "amsl") for seed in range(3)])
     assert 6 <= feasible.sum() <= len(feasible) - 6, feasible
+
+
+@pytest.mark.parametrize("speed_mps", [0.0, 30.0])
+def test_the_figures_draw_the_climb_out_the_check_judged(speed_mps):
+    """The figures' climb-out is the check's: from home on the ground along the first leg, as
+    far as NAV_TAKEOFF climbs at the gradient in force. A DO_CHANGE_SPEED to 30 m/s before the
+    takeoff flattens it to 5 / sqrt(30^2 - 5^2) = 16.9 %: 150 m of climb then runs 887 m, not
+    the 644 m at cruise (the figures used to draw the cruise gradient whatever was flown)."""
+    from mavplan.geodesy import LocalFrame
+    from mavplan.mission import Command, Frame, MissionItem
+    from mavplan.plots import Drawing
+    from mavplan.terrain import TerrainGrid
+    from mavplan.vehicle import VehicleLimits
+
+    from .conftest import HOME
+
+    frame = LocalFrame(*HOME)
+    h = np.full((80, 80), 200.0)
+    t = TerrainGrid(h, -40 * 30.0, 40 * 30.0, 30.0, frame, np.ones_like(h, bool))
+    wp = frame.to_geo(1100.0, 0.0)
+    items = [MissionItem(0, Frame.GLOBAL, Command.NAV_WAYPOINT, lat_deg=HOME[0], lon_deg=HOME[1], alt_m=200.0)]
+    if speed_mps:
+        items.append(MissionItem(1, Frame.GLOBAL_RELATIVE_ALT, Command.DO_CHANGE_SPEED, param1=0, param2=speed_mps))
+    for cmd in (Command.NAV_TAKEOFF, Command.NAV_WAYPOINT, Command.NAV_LOITER_UNLIM):
+        la, lo = HOME if cmd == Command.NAV_TAKEOFF else (float(wp[0]), float(wp[1]))
+        items.append(MissionItem(len(items), Frame.GLOBAL_RELATIVE_ALT, cmd, lat_deg=la, lon_deg=lo, alt_m=150.0))
+    result = check_mission(items, t, np.zeros((0, 3)), VehicleLimits(), 50.0)
+    assert result.ok, result.problems
+    v = speed_mps or 22.0
+    run_m = 150.0 / (5.0 / np.sqrt(v * v - 25.0))  # TECS_CLMB_MAX 5 m/s at airspeed v: rise over run
+    c = Drawing.of(result, np.zeros((0, 3))).climb_out  # (km, km, m)
+    assert c[0].tolist() == pytest.approx([0.0, 0.0, 200.0], abs=1e-6)  # home, on the ground
+    assert c[1].tolist() == pytest.approx([run_m / 1000, 0.0, 350.0], abs=1e-3)

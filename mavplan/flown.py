@@ -1,0 +1,264 @@
+"""The flown path's one value, and the only two places it is built.
+
+:class:`~mavplan.flightpath.FlownPath` is what :func:`mavplan.flightpath.evaluate_flight`
+judges: the climb-out from home, the legs, the turns and the loiters with their altitudes.
+It is built
+
+* from a **planned path** (start, waypoints, goal) by :func:`of_planned`, laid out as the
+  mission :func:`mavplan.mission.build_mission` writes (the takeoff over home, a loiter climb
+  there if the path starts higher, the goal's loiter, RTL or landing). The cost's kernel runs
+  the same compiled :func:`lay_out` for every particle, and the seed probes its climb-outs
+  with it;
+* from a **resolved mission** (any tool's, :func:`mavplan.flight.resolve_mission`) by
+  :func:`of_mission`, which ``check``, the writers and the figures read.
+
+:func:`ground_of` gives the terrain as the geometry reads it, :func:`judge` one flown path's
+per-leg table, and :func:`climb_out_line` the climb-out the figures draw.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+from . import flightpath as fp
+from .flightpath import FlownPath, Ground
+
+#: what :func:`lay_out` needs of the problem, by index (:func:`flight_config` fills it)
+CFG = (
+    "home_x",
+    "home_y",
+    "home_z",
+    "takeoff_z",
+    "start_loiter_r",
+    "goal_loiter_z",
+    "goal_loiter_r",
+    "end",
+    "rtl_z",
+    "rtl_r",
+    "land_z",
+    "turn_r",
+    "wp_radius",
+    "climb_g",
+    "sink_g",
+    "rtl_current",
+)
+(
+    HOME_X,
+    HOME_Y,
+    HOME_Z,
+    TAKEOFF_Z,
+    START_LOITER_R,
+    GOAL_LOITER_Z,
+    GOAL_LOITER_R,
+    END,
+    RTL_Z,
+    RTL_R,
+    LAND_Z,
+    TURN_R,
+    WP_RADIUS,
+    CLIMB_G,
+    SINK_G,
+    RTL_CURRENT,
+) = range(len(CFG))
+END_LOITER, END_RTL, END_LAND = 0, 1, 2
+
+#: the kinds of a resolved mission's points, as the geometry numbers them
+KINDS = {
+    "start": fp.START,
+    "takeoff": fp.TAKEOFF,
+    "wp": fp.WAYPOINT,
+    "loiter": fp.LOITER,
+    "continue": fp.CONTINUE,
+    "rtl": fp.RTL,
+    "landing": fp.LANDING,
+}
+
+
+def flight_config(problem, takeoff_z: float | None = None) -> np.ndarray:
+    """What :func:`lay_out` needs to lay a planned path out as the mission flown (``takeoff_z``:
+    another NAV_TAKEOFF altitude than the problem's, for the seed's probes)."""
+    lim = problem.limits
+    cfg = np.zeros(len(CFG))
+    cfg[HOME_X], cfg[HOME_Y] = problem.start_m[0], problem.start_m[1]
+    cfg[HOME_Z] = problem.home_alt_m
+    cfg[TAKEOFF_Z] = problem.takeoff_alt_m if takeoff_z is None else takeoff_z
+    cfg[START_LOITER_R] = cfg[GOAL_LOITER_R] = lim.loiter_radius_m
+    cfg[GOAL_LOITER_Z] = problem.goal_loiter_alt_m
+    cfg[END] = {"loiter": END_LOITER, "rtl": END_RTL, "land": END_LAND}[problem.end]
+    cfg[RTL_Z] = problem.home_alt_m + lim.rtl_altitude_m
+    cfg[RTL_CURRENT] = float(lim.rtl_at_current_altitude)
+    cfg[RTL_R] = lim.rtl_radius_m or lim.loiter_radius_m
+    cfg[LAND_Z] = float(problem.terrain.height_at(problem.goal_m[0], problem.goal_m[1]))
+    cfg[TURN_R] = lim.turn_radius_m
+    cfg[WP_RADIUS] = lim.wp_radius_m
+    cfg[CLIMB_G] = lim.climb_gradient
+    cfg[SINK_G] = lim.sink_gradient
+    return cfg
+
+
+@njit(cache=True, nogil=True)
+def new_flight(cfg, f_max):
+    """Room for the flown path of a planned path of up to ``f_max - 1`` points, with what every
+    point of it shares (the aircraft's turn radius, WP_RADIUS, gradients, home) filled in."""
+    return FlownPath(
+        np.zeros((f_max, 4)),
+        np.zeros(f_max),
+        np.full(f_max, cfg[TURN_R]),
+        np.full(f_max, cfg[WP_RADIUS]),
+        np.zeros(f_max, np.bool_),
+        np.zeros(f_max, np.int64),
+        np.full(f_max, cfg[CLIMB_G]),
+        np.full(f_max, cfg[SINK_G]),
+        np.array([cfg[HOME_X], cfg[HOME_Y], cfg[HOME_Z]]),
+    )
+
+
+@njit(cache=True, nogil=True)
+def lay_out(path, cfg, room):
+    """The flown path of a planned path (start, waypoints, goal) in ``room`` (:func:`new_flight`):
+    the mission ``build_mission`` writes. No allocation: the cost's kernel calls it per particle.
+
+    The start is the takeoff over home (climbing on in a loiter to the path's first
+    altitude if that is higher); the goal ends in its loiter, or the RTL or the landing follows.
+    """
+    pts, radius, kind = room.pts, room.radius, room.kind
+    mm = path.shape[0]
+    for j in range(mm):
+        pts[j, 0], pts[j, 1] = path[j, 0], path[j, 1]
+        pts[j, 2] = pts[j, 3] = path[j, 2]
+        radius[j] = 0.0
+        kind[j] = fp.WAYPOINT
+    kind[0] = fp.TAKEOFF
+    pts[0, 2] = cfg[TAKEOFF_Z]
+    if path[0, 2] > cfg[TAKEOFF_Z] + 1e-6:  # a loiter climb over home before the first leg
+        radius[0] = cfg[START_LOITER_R]
+    end = int(cfg[END])
+    g = mm - 1
+    if end == END_LOITER:
+        kind[g] = fp.LOITER
+        radius[g] = cfg[GOAL_LOITER_R]
+        pts[g, 3] = cfg[GOAL_LOITER_Z]
+    elif end == END_RTL:
+        z = path[g, 2] if cfg[RTL_CURRENT] > 0 else cfg[RTL_Z]
+        pts[mm, 0], pts[mm, 1], pts[mm, 2], pts[mm, 3] = cfg[HOME_X], cfg[HOME_Y], z, z
+        radius[mm] = cfg[RTL_R]
+        kind[mm] = fp.RTL
+    else:
+        z = cfg[LAND_Z]
+        pts[mm, 0], pts[mm, 1], pts[mm, 2], pts[mm, 3] = path[g, 0], path[g, 1], z, z
+        radius[mm] = 0.0
+        kind[mm] = fp.LANDING
+    f = mm + (0 if end == END_LOITER else 1)
+    return FlownPath(
+        pts[:f], radius[:f], room.turn_r[:f], room.accept[:f], room.given[:f], kind[:f], room.climb_g[:f],
+        room.sink_g[:f], room.home,
+    )  # fmt: skip
+
+
+def of_planned(path_m: np.ndarray, cfg: np.ndarray) -> FlownPath:
+    """The flown path of one planned path ``(M, 3)`` (``cfg``: :func:`flight_config`)."""
+    path_m = np.ascontiguousarray(path_m, dtype=np.float64)
+    return lay_out(path_m, cfg, new_flight(cfg, len(path_m) + 1))
+
+
+@dataclass(frozen=True)
+class MissionFlight:
+    """A resolved mission's flown path, and the mission point each of its points stands for."""
+
+    #: None when the mission has no leg to fly
+    path: FlownPath | None
+    #: the point each flown point stands for (the last one merged into it), and its kind's name
+    at: list
+    kinds: list[str]
+    #: the mission has no NAV_TAKEOFF: its first leg is flown (and judged) as the climb-out
+    no_takeoff: bool
+
+
+def of_mission(points: Sequence, frame) -> MissionFlight:
+    """The flown path of a resolved mission (``points``: :attr:`mavplan.flight.FlownMission.points`,
+    home first), in the local ``frame``.
+
+    It starts at the takeoff over home. A point that repeats the previous position is merged
+    into it: a loiter there (or the RTL's circle at home) changes the altitude on its circle,
+    so the aircraft arrives at the first altitude (``z_in``) and leaves at the last
+    (``z_out``); a plain waypoint there is reached at once and changes nothing.
+    """
+    xy = [frame.to_local(p.lat_deg, p.lon_deg) for p in points]
+    home_m = np.array([float(xy[0][0]), float(xy[0][1]), points[0].alt_m])
+    flown: list[np.ndarray] = []  # [x, y, z_in, z_out]
+    at: list = []
+    kinds, radii = [], []
+    no_takeoff = False
+    for (x, y), p in zip(xy[1:], points[1:]):
+        x, y = float(x), float(y)
+        if not flown and p.kind != "takeoff":  # no NAV_TAKEOFF: the first leg is climbed as a climb-out
+            flown.append(np.array([home_m[0], home_m[1], p.alt_m, p.alt_m]))
+            at.append(points[0])
+            kinds.append("start")
+            radii.append(0.0)
+            no_takeoff = True
+        if flown and np.allclose(flown[-1][:2], (x, y), atol=0.01) and p.kind != "landing":
+            if p.radius_m > 0:
+                flown[-1][3] = p.alt_m
+            at[-1] = p
+            if kinds[-1] not in ("takeoff", "start") and p.kind != "wp":
+                kinds[-1] = p.kind
+            radii[-1] = max(radii[-1], p.radius_m)
+            continue
+        flown.append(np.array([x, y, p.alt_m, p.alt_m]))
+        at.append(p)
+        kinds.append(p.kind)
+        radii.append(p.radius_m)
+    n = len(flown)
+    if n < 2:
+        return MissionFlight(None, at, kinds, no_takeoff)
+    lims = [p.limits for p in at]
+    # a turn is flown partly before a speed change listed at the next waypoint takes hold
+    turn_r = np.array([max(lims[j].turn_radius_m, lims[min(j + 1, n - 1)].turn_radius_m) for j in range(n)])
+    path = FlownPath(
+        np.ascontiguousarray(np.array(flown, float)),
+        np.array(radii, float),
+        turn_r,
+        np.array([p.accept_m for p in at], float),
+        np.array([p.accept_given for p in at], bool),
+        np.array([KINDS[kd] for kd in kinds], np.int64),
+        np.array([lim.climb_gradient for lim in lims], float),
+        np.array([lim.sink_gradient for lim in lims], float),
+        home_m,
+    )
+    return MissionFlight(path, at, kinds, no_takeoff)
+
+
+def ground_of(terrain) -> Ground:
+    """The terrain (a :class:`~mavplan.terrain.TerrainGrid`) as the geometry reads it."""
+    dual, known = terrain.dual
+    return Ground(dual, known, np.ascontiguousarray(terrain.heights_m, dtype=np.float64), terrain.grid)
+
+
+def judge(flown: FlownPath, ground: Ground, clearance_m: float, zones_m: np.ndarray) -> tuple[np.ndarray, float]:
+    """:func:`mavplan.flightpath.evaluate_flight` of one flown path: its per-leg table
+    (:data:`~mavplan.flightpath.LEG_FIELDS`) and the climb-out's lowest height above the terrain."""
+    table = np.zeros((max(len(flown.pts) - 1, 0), fp.N_FIELDS))
+    zones = np.ascontiguousarray(zones_m, dtype=np.float64).reshape(-1, 3)
+    climb_out = fp.evaluate_flight(flown, ground, float(clearance_m), zones, table)
+    return table, float(climb_out)
+
+
+def climb_out_line(flown: FlownPath) -> np.ndarray | None:
+    """The climb-out as :func:`mavplan.flightpath.climb_out_clearance` judges it, ``(2, 3)``: from
+    home on the ground to where NAV_TAKEOFF levels off (None: there is none)."""
+    pts, home = flown.pts, flown.home
+    if len(pts) < 2 or flown.kind[0] not in (fp.TAKEOFF, fp.START):
+        return None
+    run = fp.takeoff_run_m(pts[0, 2], home[2], flown.climb_g[0])
+    d = float(np.hypot(pts[1, 0] - pts[0, 0], pts[1, 1] - pts[0, 1]))
+    if run <= 0.0 or d <= 0.0:
+        return None
+    # before a loiter over home NAV_TAKEOFF climbs on past the first waypoint's position
+    f = run / d if flown.radius[0] > 0.0 else min(run / d, 1.0)
+    end = pts[0, :2] + (pts[1, :2] - pts[0, :2]) * f
+    return np.array([[home[0], home[1], home[2]], [end[0], end[1], pts[0, 2]]])
