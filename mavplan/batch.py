@@ -45,7 +45,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 
-from .dem import VSI_NETWORK, is_vsi
+from .dem import VSI_NETWORK, dem_files, is_vsi
 from .errors import InputError, MavplanError, MavplanWarning
 from .executors import Scheduler, map_jobs
 from .fileio import (
@@ -93,7 +93,6 @@ RECHECKABLE = ("wpl", "plan")
 BATCH_MAX_RUNS = 3
 #: ids whose mission file would be the summary's
 RESERVED_IDS = ("summary",)
-DEM_SUFFIXES = (".tif", ".tiff", ".vrt", ".hgt", ".dem", ".asc", ".img", ".dt0", ".dt1", ".dt2")
 
 
 @dataclass
@@ -333,28 +332,6 @@ def _setting(key: str, raw, where: str):
 
 
 # ----------------------------------------------------------------------------- one route
-
-
-def dem_files(paths: Sequence[str | Path]) -> list[str]:
-    """``--dem`` as files: a folder stands for the rasters in it (sorted); URLs pass as they are.
-
-    Raises:
-        InputError: a path that is not there, or a folder with no raster in it.
-    """
-    out: list[str] = []
-    for p in paths:
-        s = str(p)
-        if not is_vsi(s) and Path(s).is_dir():
-            found = sorted(os.path.abspath(f) for f in Path(s).iterdir() if f.suffix.lower() in DEM_SUFFIXES
-                           and f.is_file())  # fmt: skip
-            if not found:
-                raise InputError(f"--dem {s}: the folder holds no raster ({', '.join(DEM_SUFFIXES)})")
-            out += found
-        elif not is_vsi(s) and not Path(s).is_file():
-            raise InputError(f"--dem {s}: no such file or folder")
-        else:
-            out.append(s if is_vsi(s) else os.path.abspath(s))
-    return out
 
 
 def route_key(route: Route, dem: Identity, settings: PlanSettings, fmt: str) -> tuple[str, bool]:

@@ -32,6 +32,7 @@ import dataclasses
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -43,6 +44,9 @@ from .flown import ground_of, judge, of_mission
 from .mission import Command, Frame, MissionItem
 from .terrain import TerrainGrid
 from .vehicle import VehicleLimits
+
+if TYPE_CHECKING:
+    from .dem import DemMosaic
 
 
 @dataclass
@@ -278,7 +282,7 @@ def check_mission(
 
 def terrain_around(
     points: Sequence[FlownPoint],
-    dem_paths: Sequence,
+    dem: DemMosaic | Sequence,
     reach_m: float,
     dem_crs: str | None = None,
     *,
@@ -286,12 +290,18 @@ def terrain_around(
 ) -> TerrainGrid:
     """The DEM on a local grid around the given flown points, ``reach_m`` beyond them.
 
+    ``dem`` is an open :class:`~mavplan.dem.DemMosaic`, or the tiles' paths, then opened once
+    here (with ``dem_crs`` and ``dem_band``) for both their coverage and their heights.
+
     Raises:
         DEMError: the DEM cannot be read or does not cover one of the points.
     """
+    from .dem import mosaic_of
     from .errors import DEMError
     from .geodesy import mission_frame
-    from .terrain import Bounds, dem_bounds_local, load_terrain
+    from .terrain import Bounds
+    from .terrain_io import coverage as dem_coverage
+    from .terrain_io import load_terrain
 
     lat = np.array([p.lat_deg for p in points])
     lon = np.array([p.lon_deg for p in points])
@@ -299,12 +309,13 @@ def terrain_around(
     last = next((p for p in reversed(points) if p.kind != "rtl"), points[0])
     frame = mission_frame(points[0].lat_deg, points[0].lon_deg, last.lat_deg, last.lon_deg)
     x, y = frame.to_local(lat, lon)
-    coverage = dem_bounds_local(dem_paths, frame, dem_crs, dem_band=dem_band)
-    for p, xi, yi in zip(points, x, y):
-        if not coverage.contains(float(xi), float(yi)):
-            raise DEMError(f"item {p.seq} at {p.lat_deg:.6f},{p.lon_deg:.6f} is outside the DEM")
-    area = Bounds(float(x.min()), float(y.min()), float(x.max()), float(y.max())).expand(reach_m).intersect(coverage)
-    return load_terrain(dem_paths, frame, area, dem_crs=dem_crs, dem_band=dem_band)
+    with mosaic_of(dem, dem_crs, dem_band=dem_band) as mosaic:
+        coverage = dem_coverage(mosaic, frame)
+        for p, xi, yi in zip(points, x, y):
+            if not coverage.contains(float(xi), float(yi)):
+                raise DEMError(f"item {p.seq} at {p.lat_deg:.6f},{p.lon_deg:.6f} is outside the DEM")
+        area = Bounds(float(x.min()), float(y.min()), float(x.max()), float(y.max())).expand(reach_m)
+        return load_terrain(mosaic, frame, area.intersect(coverage))
 
 
 def _positions(items: Sequence[MissionItem], limits: VehicleLimits) -> list[FlownPoint]:
@@ -323,7 +334,7 @@ def _positions(items: Sequence[MissionItem], limits: VehicleLimits) -> list[Flow
 
 def check_against_dem(
     items: Sequence[MissionItem],
-    dem_paths: Sequence,
+    dem: DemMosaic | Sequence,
     *,
     zones: Sequence = (),
     limits: VehicleLimits | None = None,
@@ -333,6 +344,9 @@ def check_against_dem(
     dem_band: int | None = None,
 ) -> tuple[MissionCheck, TerrainGrid]:
     """Read the DEM around a mission (any tool's) and :func:`check_mission` it.
+
+    ``dem``: an open :class:`~mavplan.dem.DemMosaic`, or the tiles' paths, opened once
+    (:func:`terrain_around`).
 
     Raises:
         DEMError: the DEM cannot be read or does not cover a point the aircraft flies to.
@@ -344,7 +358,7 @@ def check_against_dem(
     points = _positions(items, limits)  # refuses bad numbers and frames before any reading
     reach = margin_m + max(p.limits.turn_radius_m for p in points) + max(p.radius_m for p in points)
     reach = max(reach, margin_m + limits.loiter_radius_m)
-    terrain = terrain_around([p for p in points if p.kind != "takeoff"], dem_paths, reach, dem_crs, dem_band=dem_band)
+    terrain = terrain_around([p for p in points if p.kind != "takeoff"], dem, reach, dem_crs, dem_band=dem_band)
     return check_mission(items, terrain, zones_to_local(zones, terrain.frame), limits, clearance_m), terrain
 
 
@@ -435,7 +449,7 @@ def fallback_line(result: MissionCheck) -> str | None:
 
 def check_before_upload(
     items: Sequence[MissionItem],
-    dem_paths: Sequence,
+    dem: DemMosaic | Sequence,
     *,
     zones: Sequence = (),
     limits: VehicleLimits | None = None,
@@ -449,7 +463,7 @@ def check_before_upload(
     (and the zones and the aircraft's limits) first, and one that fails is not sent.
 
     ``skip`` sends it unchecked (returns None); ``force`` sends a failing one all the same
-    (the check is returned, failing, for the caller to show).
+    (the check is returned, failing, for the caller to show). ``dem`` as :func:`check_against_dem`.
 
     Raises:
         InputError: no DEM to check against, and ``skip`` not given.
@@ -459,13 +473,13 @@ def check_before_upload(
 
     if skip:
         return None
-    if not dem_paths:
+    if not dem:
         raise InputError(
             "upload checks the mission against the terrain first: give --dem (and --zones and --params "
             "for the zones and the aircraft), or --no-check to send it unchecked"
         )
     result, _ = check_against_dem(
-        items, dem_paths, zones=zones, limits=limits, clearance_m=clearance_m, dem_crs=dem_crs, dem_band=dem_band
+        items, dem, zones=zones, limits=limits, clearance_m=clearance_m, dem_crs=dem_crs, dem_band=dem_band
     )
     if not result.ok and not force:
         n = len(result.problems)
@@ -478,8 +492,9 @@ def check_before_upload(
 
 
 def terrain_lookup(
-    items: Sequence[MissionItem], dem_paths: Sequence, margin_m: float = 500.0, dem_crs=None, *, dem_band=None
+    items: Sequence[MissionItem], dem: DemMosaic | Sequence, margin_m: float = 500.0, dem_crs=None, *, dem_band=None
 ):
-    """``f(lat, lon) -> terrain AMSL`` from the DEM around a mission's flown positions."""
+    """``f(lat, lon) -> terrain AMSL`` from the DEM around a mission's flown positions (``dem`` as
+    :func:`terrain_around`)."""
     points = _positions(items, VehicleLimits())
-    return terrain_around(points, dem_paths, margin_m, dem_crs, dem_band=dem_band).amsl_at
+    return terrain_around(points, dem, margin_m, dem_crs, dem_band=dem_band).amsl_at

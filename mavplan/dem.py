@@ -1,9 +1,11 @@
-"""DEM sources: one raster tile opened, and its heights as the file means them, in metres.
+"""DEM sources: the raster tiles opened, and their heights as the files mean them, in metres.
 
-:func:`open_dem` opens any raster GDAL reads (GeoTIFF, SRTM ``.hgt``, in-memory
-``/vsimem/`` and remote ``/vsicurl/`` paths) and returns a :class:`DemSource`: its horizontal
-CRS (``--dem-crs`` only for a tile that has none), its footprint, its pixel size, and
-:meth:`DemSource.read_metres`, which gives heights in metres:
+A plan or a check opens its tiles once, as a :class:`DemMosaic` (each tile's footprint and
+pixel in any CRS on request), and reads them from it; :func:`dem_files` turns ``--dem``
+(files, folders, URLs) into the tiles' paths. :func:`open_dem` opens any raster GDAL reads
+(GeoTIFF, SRTM ``.hgt``, in-memory ``/vsimem/`` and remote ``/vsicurl/`` paths) and returns a
+:class:`DemSource`: its horizontal CRS (``--dem-crs`` only for a tile that has none), its
+footprint, its pixel size, and :meth:`DemSource.read_metres`, which gives heights in metres:
 
 * the band's scale and offset are applied, as GDAL's own tools do
   (``height = stored * scale + offset``);
@@ -32,7 +34,7 @@ import warnings
 import xml.etree.ElementTree as ET
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -47,7 +49,7 @@ from rasterio.errors import CRSError, RasterioError, RasterioIOError
 from rasterio.warp import transform_bounds
 from rasterio.windows import Window
 
-from .errors import DEMError, MavplanWarning
+from .errors import DEMError, InputError, MavplanWarning
 from .fileio import MAX_FILE_BYTES, regular_file, shown
 
 #: Heights a real terrain can have, metres (Dead Sea shore to above Everest).
@@ -652,36 +654,7 @@ def source_files(path: str | Path) -> list[str]:
     return list(files)
 
 
-# ----------------------------------------------------------------------------- several tiles
-
-
-def union_bounds(
-    paths: Sequence[str | Path], crs, dem_crs: str | None = None, *, dem_band: int | None = None
-) -> tuple[float, float, float, float]:
-    """Bounding box ``(west, south, east, north)`` in ``crs`` of the union of the tiles' footprints."""
-    boxes = []
-    for p in paths:
-        with open_dem(p, dem_crs, dem_band=dem_band) as src:
-            boxes.append(src.bounds_in(crs))
-    b = np.array(boxes)
-    return float(b[:, 0].min()), float(b[:, 1].min()), float(b[:, 2].max()), float(b[:, 3].max())
-
-
-def centre_deg(
-    paths: Sequence[str | Path], dem_crs: str | None = None, *, dem_band: int | None = None
-) -> tuple[float, float]:
-    """Latitude and longitude of the centre of the tiles' union (to centre a frame on)."""
-    west, south, east, north = union_bounds(paths, "EPSG:4326", dem_crs, dem_band=dem_band)
-    return (south + north) / 2, (west + east) / 2
-
-
-def pixel_size_m(path: str | Path, local_crs, dem_crs: str | None = None, *, dem_band: int | None = None) -> float:
-    """The tile's pixel size in metres in ``local_crs`` (the smaller of its two sides, :func:`pixel_scale`)."""
-    with open_dem(path, dem_crs, dem_band=dem_band) as src:
-        with gdal_errors(f"cannot place DEM {src.name} on the mission's frame"):
-            to_local = Transformer.from_crs(src.crs, local_crs, always_xy=True)
-            from_local = Transformer.from_crs(local_crs, src.crs, always_xy=True)
-        return pixel_scale(src, to_local, from_local).size_m
+# ----------------------------------------------------------------------------- a pixel in a local frame
 
 
 @dataclass(frozen=True)
@@ -734,6 +707,117 @@ def pixel_scale(src: DemSource, to_local: Transformer, from_local: Transformer) 
     if not all(math.isfinite(v) and v > 0 for v in (col_m, row_m)) or not math.isfinite(distance_m):
         raise DEMError(f"DEM {src.path}: cannot work out its pixel size near the mission")
     return PixelScale(col_m, row_m, distance_m)
+
+
+# ----------------------------------------------------------------------------- the tiles of one plan
+
+#: what a folder given as ``--dem`` stands for: the rasters in it with these extensions
+DEM_SUFFIXES = (".tif", ".tiff", ".vrt", ".hgt", ".dem", ".asc", ".img", ".dt0", ".dt1", ".dt2")
+
+
+def dem_files(paths: Sequence[str | Path]) -> list[str]:
+    """``--dem`` as files: a folder stands for the rasters in it (sorted); URLs pass as they are.
+
+    Raises:
+        InputError: a path that is not there, or a folder with no raster in it.
+    """
+    out: list[str] = []
+    for p in paths:
+        s = str(p)
+        if not is_vsi(s) and Path(s).is_dir():
+            found = sorted(os.path.abspath(f) for f in Path(s).iterdir() if f.suffix.lower() in DEM_SUFFIXES
+                           and f.is_file())  # fmt: skip
+            if not found:
+                raise InputError(f"--dem {s}: the folder holds no raster ({', '.join(DEM_SUFFIXES)})")
+            out += found
+        elif not is_vsi(s) and not Path(s).is_file():
+            raise InputError(f"--dem {s}: no such file or folder")
+        else:
+            out.append(s if is_vsi(s) else os.path.abspath(s))
+    return out
+
+
+@dataclass
+class DemMosaic:
+    """The DEM tiles of one plan or one check, each opened once (:func:`open_dem`: its safety
+    checks run then, before GDAL opens it) and read from until the mosaic is closed; use it as
+    a context manager.
+
+    It holds open datasets, so it is never pickled: a worker process is sent the paths and opens
+    its own mosaic.
+    """
+
+    sources: tuple[DemSource, ...]
+    _bounds: dict = field(default_factory=dict, init=False, repr=False)
+    _transformers: dict = field(default_factory=dict, init=False, repr=False)
+
+    @classmethod
+    def open(cls, paths: Sequence[str | Path], dem_crs: str | None = None, *, dem_band: int | None = None) -> DemMosaic:
+        """Open every tile of ``paths`` (``dem_crs`` for a tile without a CRS, ``dem_band`` the
+        band to read; :func:`open_dem`). A tile that fails closes those opened before it.
+
+        Raises:
+            DEMError: no path, or a tile that :func:`open_dem` refuses.
+        """
+        if not paths:
+            raise DEMError("no DEM given")
+        sources: list[DemSource] = []
+        try:
+            for p in paths:
+                sources.append(open_dem(p, dem_crs, dem_band=dem_band))
+        except BaseException:
+            for src in sources:
+                src.ds.close()
+            raise
+        return cls(tuple(sources))
+
+    def close(self) -> None:
+        for src in self.sources:
+            src.ds.close()
+
+    def __enter__(self) -> DemMosaic:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def __reduce__(self):
+        raise TypeError("a DemMosaic holds open datasets: send a worker the DEM's paths and let it open its own")
+
+    def bounds_in(self, crs) -> list[tuple[float, float, float, float]]:
+        """Each tile's footprint ``(west, south, east, north)`` in ``crs`` (:meth:`DemSource.bounds_in`),
+        worked out once per CRS."""
+        if crs not in self._bounds:
+            self._bounds[crs] = [src.bounds_in(crs) for src in self.sources]
+        return self._bounds[crs]
+
+    def transformers(self, src: DemSource, crs) -> tuple[Transformer, Transformer]:
+        """``src``'s CRS to ``crs`` and back, built once per pair of CRSs (pyproj takes about 20 ms a pair)."""
+        key = (src.crs.to_wkt(), crs)
+        if key not in self._transformers:
+            with gdal_errors(f"cannot place DEM {src.name} on the mission's frame"):
+                self._transformers[key] = (
+                    Transformer.from_crs(src.crs, crs, always_xy=True),
+                    Transformer.from_crs(crs, src.crs, always_xy=True),
+                )
+        return self._transformers[key]
+
+    def pixel_scales(self, crs) -> list[PixelScale]:
+        """Each tile's pixel measured in the local frame ``crs`` at its origin (:func:`pixel_scale`)."""
+        return [pixel_scale(src, *self.transformers(src, crs)) for src in self.sources]
+
+
+@contextmanager
+def mosaic_of(
+    dem: DemMosaic | Sequence[str | Path], dem_crs: str | None = None, *, dem_band: int | None = None
+) -> Iterator[DemMosaic]:
+    """``dem`` itself when it is an open mosaic (its opener closes it), else its paths opened as one
+    (:meth:`DemMosaic.open`) for the ``with`` block."""
+    if isinstance(dem, DemMosaic):
+        yield dem
+        return
+    with DemMosaic.open(dem, dem_crs, dem_band=dem_band) as mosaic:
+        yield mosaic
 
 
 # ----------------------------------------------------------------------------- demo DEM

@@ -616,17 +616,3 @@ def evaluate_flight(flight, ground, clearance, zones, legs):
             continue
         leg[UNDER] += _arc(leg, m, k, grid, zones, cx, cy, r, 0.0, 2.0 * np.pi, cz, cz, clearance)
     return climb_out
-
-
-def dual_surface(heights: np.ndarray, known: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
-    """The ground between cell centres: square ``(i, j)`` spans rows ``[i-1, i)`` and columns
-    ``[j-1, j)`` in cell-centre index units and holds the highest of its four cells (edges
-    repeated outward); ``known`` squares have all four cells from the DEM."""
-    h = np.pad(np.asarray(heights, np.float64), 1, mode="edge")
-    m = np.maximum(np.maximum(h[:-1, :-1], h[1:, :-1]), np.maximum(h[:-1, 1:], h[1:, 1:]))
-    k = np.ones(heights.shape, bool) if known is None else np.asarray(known, bool)
-    kp = np.pad(k, 1, mode="edge")
-    kk = kp[:-1, :-1] & kp[1:, :-1] & kp[:-1, 1:] & kp[1:, 1:]
-    return np.ascontiguousarray(m, np.float32), np.ascontiguousarray(kk)
-
-

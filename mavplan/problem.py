@@ -16,10 +16,13 @@ from pathlib import Path
 
 import numpy as np
 
+from .dem import DemMosaic, mosaic_of
 from .errors import DEMError, InputError, MavplanWarning, ZoneError
 from .fileio import as_number, parse_float, shown
 from .geodesy import DEG_DECIMALS, LocalFrame, ceil_cm, mission_frame
-from .terrain import Bounds, TerrainGrid, dem_bounds_local, load_terrain
+from .terrain import Bounds, TerrainGrid
+from .terrain_io import coverage as dem_coverage
+from .terrain_io import load_terrain
 from .vehicle import VehicleLimits
 from .zones import DangerZone, zones_to_local
 
@@ -163,7 +166,7 @@ class Problem:
 
 
 def build_problem(
-    dem_paths: Sequence[str | Path],
+    dem: DemMosaic | Sequence[str | Path],
     start: GeoPoint,
     goal: GeoPoint,
     zones: Sequence[DangerZone] = (),
@@ -178,6 +181,9 @@ def build_problem(
     round_trip: bool = False,
 ) -> Problem:
     """Read the terrain around start, goal and zones and set up the search space.
+
+    ``dem`` is an open :class:`~mavplan.dem.DemMosaic`, or the tiles' paths, then opened once
+    here (with ``dem_crs`` and ``dem_band``) and closed before it returns.
 
     The local frame is centred midway between start and goal, or at the start for a
     ``round_trip`` (a mission that ends back at home): the frame ``check`` builds for the
@@ -211,45 +217,40 @@ def build_problem(
         raise InputError("start and goal are the same place")
     zones_m = zones_to_local(zones, frame)
 
-    coverage = dem_bounds_local(dem_paths, frame, dem_crs, dem_band=dem_band)
-    for name, (x, y), p in (("start", (sx, sy), start), ("goal", (gx, gy), goal)):
-        if not coverage.contains(x, y):
-            raise DEMError(f"{name} {p.lat_deg:.6f},{p.lon_deg:.6f} is outside the DEM")
-        for i, (zx, zy, d) in enumerate(zones_m):
-            if math.hypot(x - zx, y - zy) < d / 2:
-                label = zones[i].name or f"#{i + 1}"
-                raise ZoneError(f"{name} {p.lat_deg:.6f},{p.lon_deg:.6f} is inside danger zone {label}")
+    # the tiles are opened once, here, for both their coverage and their heights
+    with mosaic_of(dem, dem_crs, dem_band=dem_band) as mosaic:
+        coverage = dem_coverage(mosaic, frame)
+        for name, (x, y), p in (("start", (sx, sy), start), ("goal", (gx, gy), goal)):
+            if not coverage.contains(x, y):
+                raise DEMError(f"{name} {p.lat_deg:.6f},{p.lon_deg:.6f} is outside the DEM")
+            for i, (zx, zy, d) in enumerate(zones_m):
+                if math.hypot(x - zx, y - zy) < d / 2:
+                    label = zones[i].name or f"#{i + 1}"
+                    raise ZoneError(f"{name} {p.lat_deg:.6f},{p.lon_deg:.6f} is inside danger zone {label}")
 
-    for i, (zx, zy, d) in enumerate(zones_m):
-        # off the DEM a zone cannot touch the mission (which stays on the DEM): often lat and lon swapped
-        gap = math.hypot(
-            max(coverage.xmin_m - zx, 0, zx - coverage.xmax_m), max(coverage.ymin_m - zy, 0, zy - coverage.ymax_m)
-        )
-        if gap > d / 2:
-            label = zones[i].name or f"#{i + 1}"
-            warnings.warn(
-                f"danger zone {label} at {zones[i].lat_deg:.6f},{zones[i].lon_deg:.6f} lies off the DEM, "
-                f"{gap / 1000:.0f} km beyond its edge: it cannot touch this mission (are its lat and lon swapped?)",
-                MavplanWarning,
-                stacklevel=2,
+        for i, (zx, zy, d) in enumerate(zones_m):
+            # off the DEM a zone cannot touch the mission (which stays on the DEM): often lat and lon swapped
+            gap = math.hypot(
+                max(coverage.xmin_m - zx, 0, zx - coverage.xmax_m), max(coverage.ymin_m - zy, 0, zy - coverage.ymax_m)
             )
-    xs = [sx, gx, *(zones_m[:, 0] - zones_m[:, 2] / 2), *(zones_m[:, 0] + zones_m[:, 2] / 2)]
-    ys = [sy, gy, *(zones_m[:, 1] - zones_m[:, 2] / 2), *(zones_m[:, 1] + zones_m[:, 2] / 2)]
-    # whatever the margin, the grid holds the ground around start and goal that the climb-out
-    # and the loiter need (and that is checked below)
-    lim = limits or VehicleLimits()
-    room = ENDPOINT_FOOTPRINT_M + max(lim.loiter_radius_m, lim.turn_radius_m) + 100.0
-    area = Bounds(min(xs), min(ys), max(xs), max(ys)).expand(margin_m)
-    for x, y in ((sx, sy), (gx, gy)):
-        around = Bounds(x, y, x, y).expand(room)
-        area = Bounds(
-            min(area.xmin_m, around.xmin_m),
-            min(area.ymin_m, around.ymin_m),
-            max(area.xmax_m, around.xmax_m),
-            max(area.ymax_m, around.ymax_m),
-        )
-    area = area.intersect(coverage)
-    terrain = load_terrain(dem_paths, frame, area, dem_crs=dem_crs, dem_band=dem_band)
+            if gap > d / 2:
+                label = zones[i].name or f"#{i + 1}"
+                warnings.warn(
+                    f"danger zone {label} at {zones[i].lat_deg:.6f},{zones[i].lon_deg:.6f} lies off the DEM, "
+                    f"{gap / 1000:.0f} km beyond its edge: it cannot touch this mission (are its lat and lon swapped?)",
+                    MavplanWarning,
+                    stacklevel=2,
+                )
+        xs = [sx, gx, *(zones_m[:, 0] - zones_m[:, 2] / 2), *(zones_m[:, 0] + zones_m[:, 2] / 2)]
+        ys = [sy, gy, *(zones_m[:, 1] - zones_m[:, 2] / 2), *(zones_m[:, 1] + zones_m[:, 2] / 2)]
+        # whatever the margin, the grid holds the ground around start and goal that the climb-out
+        # and the loiter need (and that is checked below)
+        lim = limits or VehicleLimits()
+        room = ENDPOINT_FOOTPRINT_M + max(lim.loiter_radius_m, lim.turn_radius_m) + 100.0
+        area = Bounds(min(xs), min(ys), max(xs), max(ys)).expand(margin_m)
+        area = area.union(*(Bounds(x, y, x, y).expand(room) for x, y in ((sx, sy), (gx, gy))))
+        area = area.intersect(coverage)
+        terrain = load_terrain(mosaic, frame, area)
 
     ends = []
     for name, (x, y), p in (("start", (sx, sy), start), ("goal", (gx, gy), goal)):

@@ -13,6 +13,7 @@ from mavplan.check import check_mission
 from mavplan.cost import PathCost
 from mavplan.planner import PlanSettings, mission_for, read_problem, seeded_start
 from mavplan.scenario import load_scenario
+from mavplan.terrain import dual_surface
 
 from .conftest import MISSIONS
 
@@ -31,7 +32,7 @@ def highest_of_four(heights, cell_m, x, y):
 
 
 def walk(heights, cell_m, a, b, clearance):
-    m, k = fp.dual_surface(heights, None)
+    m, k = dual_surface(heights, None)
     leg = np.zeros(fp.N_FIELDS)
     leg[fp.MIN_CLEARANCE] = np.inf
     leg[fp.SHORTFALL] = -np.inf

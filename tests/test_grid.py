@@ -20,13 +20,14 @@ from rasterio.transform import from_origin
 from rasterio.warp import Resampling, reproject
 
 from mavplan.cli import main
-from mavplan.dem import open_dem, pixel_scale
+from mavplan.dem import DemMosaic, open_dem, pixel_scale
 from mavplan.errors import DEMError, MavplanWarning
 from mavplan.formats import read_wpl
 from mavplan.geodesy import LocalFrame
 from mavplan.planner import PlanSettings, plan_mission
 from mavplan.problem import GeoPoint, build_problem
-from mavplan.terrain import MAX_FILL_M, Bounds, dem_bounds_local, load_terrain
+from mavplan.terrain import Bounds
+from mavplan.terrain_io import MAX_FILL_M, coverage, load_terrain
 
 from .conftest import DEMS
 from .raw_pixels import dense_points, raw_pixel_margins
@@ -134,7 +135,8 @@ def whole(path):
     frame = LocalFrame(*CENTRE)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", MavplanWarning)  # a turned raster's corners: off the DEM
-        return load_terrain([path], frame, dem_bounds_local([path], frame))
+        with DemMosaic.open([path]) as dem:
+            return load_terrain(dem, frame, coverage(dem, frame))
 
 
 # ----------------------------------------------------------------------------- any affine geotransform
@@ -171,7 +173,8 @@ def test_the_shipped_dem_grid_holds_every_raw_pixel(dems):
     447,502 overlaps, up to 10 m); the grid now holds every one."""
     path = dems / "daklak.tif"
     frame = LocalFrame(*CENTRE)
-    grid = load_terrain([path], frame, dem_bounds_local([path], frame))
+    with DemMosaic.open([path]) as dem:
+        grid = load_terrain(dem, frame, coverage(dem, frame))
     assert assert_every_pixel_counts(grid, path)[0] > 400_000
 
 
@@ -220,8 +223,9 @@ def test_a_rotated_and_holed_grid_does_not_depend_on_its_extent(tmp_path):
     frame = LocalFrame(*CENTRE)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", MavplanWarning)
-        a = load_terrain([path], frame, Bounds(-2500.0, -2500.0, 2500.0, 2500.0))
-        b = load_terrain([path], frame, Bounds(-1234.5, -987.0, 1321.0, 1500.0))
+        with DemMosaic.open([path]) as dem:
+            a = load_terrain(dem, frame, Bounds(-2500.0, -2500.0, 2500.0, 2500.0))
+            b = load_terrain(dem, frame, Bounds(-1234.5, -987.0, 1321.0, 1500.0))
     dc, dr = round((b.x0_m - a.x0_m) / a.cell_m), round((a.y0_m - b.y0_m) / a.cell_m)
     rows, cols = b.shape
     assert a.cell_m == b.cell_m and dc > 0 and dr > 0
@@ -252,10 +256,11 @@ def test_a_grid_beyond_the_memory_bound_is_refused_in_one_line(tmp_path):
 def test_a_read_beyond_the_memory_bound_is_refused(dems):
     frame = LocalFrame(*CENTRE)
     area = Bounds(-3000.0, -3000.0, 3000.0, 3000.0)
-    with pytest.raises(DEMError, match=r"daklak.tif: the part under the mission area is \d+ x \d+ pixels"):
-        load_terrain([dems / "daklak.tif"], frame, area, cell_m=300.0, max_bytes=1e6)
-    with pytest.raises(DEMError, match=r"cells of 30.1 m .* more than its 0.001 GB bound"):
-        load_terrain([dems / "daklak.tif"], frame, area, max_bytes=1e6)
+    with DemMosaic.open([dems / "daklak.tif"]) as dem:
+        with pytest.raises(DEMError, match=r"daklak.tif: the part under the mission area is \d+ x \d+ pixels"):
+            load_terrain(dem, frame, area, cell_m=300.0, max_bytes=1e6)
+        with pytest.raises(DEMError, match=r"cells of 30.1 m .* more than its 0.001 GB bound"):
+            load_terrain(dem, frame, area, max_bytes=1e6)
 
 
 # ----------------------------------------------------------------------------- one rule for voids
@@ -389,8 +394,10 @@ def test_a_coarser_tile_fills_a_finer_tiles_void_with_its_own_heights(tmp_path):
     import rasterio
     from rasterio.transform import from_origin
 
+    from mavplan.dem import DemMosaic
     from mavplan.geodesy import LocalFrame
-    from mavplan.terrain import Bounds, load_terrain
+    from mavplan.terrain import Bounds
+    from mavplan.terrain_io import load_terrain
 
     res = 1 / 3600
     fine = np.full((400, 400), 1000, np.float32)
@@ -403,7 +410,8 @@ def test_a_coarser_tile_fills_a_finer_tiles_void_with_its_own_heights(tmp_path):
                            nodata=nodata) as d:  # fmt: skip
             d.write(data, 1)
     frame = LocalFrame(47 - 200 * res, 10 + 200 * res)
-    with pytest.warns(MavplanWarning, match="filled"):
-        g = load_terrain([tmp_path / "fine.tif", tmp_path / "coarse.tif"], frame, Bounds(-2000, -2000, 2000, 2000))
+    with DemMosaic.open([tmp_path / "fine.tif", tmp_path / "coarse.tif"]) as dem:
+        with pytest.warns(MavplanWarning, match="filled"):
+            g = load_terrain(dem, frame, Bounds(-2000, -2000, 2000, 2000))
     assert g.max_height_within(0.0, 0.0, 300.0) >= 2000.0
     assert g.max_height_within(1500.0, 1500.0, 100.0) == 1000.0  # (the fine tile's own data elsewhere)

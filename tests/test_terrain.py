@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 import rasterio
@@ -11,12 +13,12 @@ from rasterio.transform import from_origin
 from rasterio.warp import Resampling, calculate_default_transform, reproject
 from rasterio.windows import Window
 
-from mavplan.dem import centre_deg as dem_centre_deg
+from mavplan.dem import DemMosaic
 from mavplan.errors import DEMError, MavplanWarning
 from mavplan.geodesy import LocalFrame
 from mavplan.planner import PlanSettings, plan_mission
 from mavplan.problem import GeoPoint, build_problem
-from mavplan.terrain import dem_bounds_local, load_terrain
+from mavplan.terrain_io import coverage, load_terrain
 
 from .conftest import write_without_crs  # noqa: E402
 
@@ -25,10 +27,18 @@ SHIPPED = ["daklak.tif", "ngoanmuc.tif", "danang.tif"]
 QUICK = PlanSettings(swarm_size=20, iterations=30, waypoints=3)
 
 
+def centre_deg(dem: DemMosaic) -> tuple[float, float]:
+    """Latitude and longitude of the centre of the tiles' union (to centre a frame on)."""
+    boxes = dem.bounds_in("EPSG:4326")
+    west, south = min(b[0] for b in boxes), min(b[1] for b in boxes)
+    east, north = max(b[2] for b in boxes), max(b[3] for b in boxes)
+    return (south + north) / 2, (west + east) / 2
+
+
 def whole_grid(path):
-    lat0, lon0 = dem_centre_deg([path])
-    frame = LocalFrame(lat0, lon0)
-    return load_terrain([path], frame, dem_bounds_local([path], frame))
+    with DemMosaic.open([path]) as dem:
+        frame = LocalFrame(*centre_deg(dem))
+        return load_terrain(dem, frame, coverage(dem, frame))
 
 
 @pytest.mark.parametrize("name", SHIPPED)
@@ -108,6 +118,61 @@ def test_mosaic_of_two_tiles_gives_the_same_plan_as_the_whole_file(dems, tmp_pat
     # a single tile does not cover the goal
     with pytest.raises(DEMError, match="goal .* outside the DEM"):
         build_problem(tiles[:1], start, goal)
+
+
+def opens_of(monkeypatch):
+    """Count GDAL opens per file name (every DEM open goes through ``rasterio.open``), and keep
+    the datasets opened, to see that each is closed."""
+    import collections
+
+    counts, opened = collections.Counter(), []
+    real = rasterio.open
+
+    def counting(path, *args, **kwargs):
+        ds = real(path, *args, **kwargs)
+        counts[Path(str(path)).name] += 1
+        opened.append(ds)
+        return ds
+
+    monkeypatch.setattr(rasterio, "open", counting)
+    return counts, opened
+
+
+def test_each_tile_is_opened_once_for_a_plan_and_once_for_a_check(dems, tmp_path, monkeypatch):
+    """A plan opened every tile 3 times (its bounds, its pixel, its read), a check too; now the
+    tiles are one DemMosaic, opened once and closed when the plan or check is done."""
+    from mavplan.check import check_against_dem
+
+    tiles = cut_tiles(dems / "daklak.tif", tmp_path)
+    counts, opened = opens_of(monkeypatch)
+    plan = plan_mission(tiles, GeoPoint(13.21, 108.005), GeoPoint(13.262, 108.105), settings=QUICK)
+    assert dict(counts) == {"west.tif": 1, "east.tif": 1}
+    assert all(ds.closed for ds in opened)
+    counts.clear()
+    result, _ = check_against_dem(plan.items, tiles)
+    assert result.ok and dict(counts) == {"west.tif": 1, "east.tif": 1}
+    assert all(ds.closed for ds in opened)
+
+
+def test_a_mosaic_closes_its_tiles_and_is_never_pickled(dems, tmp_path, monkeypatch):
+    import pickle
+
+    from mavplan.batch import plan_route
+
+    counts, opened = opens_of(monkeypatch)
+    with DemMosaic.open([dems / "daklak.tif"]) as dem:
+        assert not dem.sources[0].ds.closed
+        with pytest.raises(TypeError, match="send a worker the DEM's paths"):
+            pickle.dumps(dem)
+    assert dem.sources[0].ds.closed
+    # a tile that fails to open closes those opened before it
+    with pytest.raises(DEMError, match="missing.tif"):
+        DemMosaic.open([dems / "daklak.tif", tmp_path / "missing.tif"])
+    assert counts["daklak.tif"] == 2 and all(ds.closed for ds in opened)
+    with pytest.raises(DEMError, match="no DEM given"):
+        DemMosaic.open([])
+    # workers are sent paths and open their own mosaic: the job function pickles by name
+    assert pickle.loads(pickle.dumps(plan_route)) is plan_route
 
 
 def test_projected_crs_tile_plans_like_the_geographic_one(dems, tmp_path):
@@ -243,7 +308,7 @@ def test_max_3x3_equals_scipy():
 
 
 def test_void_at_a_window_cut_is_a_hole_but_at_the_tile_border_is_outside():
-    from mavplan.terrain import _inside_mask
+    from mavplan.terrain_io import _inside_mask
 
     nodata = np.zeros((6, 6), bool)
     nodata[2:4, 0:2] = True  # touches the left side
@@ -260,11 +325,10 @@ def test_a_cell_has_one_height_whatever_the_grid_extent(dems, name):
     that differed by up to 24 m)."""
     from mavplan.terrain import Bounds
 
-    path = dems / name
-    lat0, lon0 = dem_centre_deg([path])
-    frame = LocalFrame(lat0, lon0)
-    a = load_terrain([path], frame, Bounds(-6000.0, -5000.0, 6000.0, 5000.0))
-    b = load_terrain([path], frame, Bounds(-1234.5, -2987.0, 4321.0, 2500.0))
+    with DemMosaic.open([dems / name]) as dem:
+        frame = LocalFrame(*centre_deg(dem))
+        a = load_terrain(dem, frame, Bounds(-6000.0, -5000.0, 6000.0, 5000.0))
+        b = load_terrain(dem, frame, Bounds(-1234.5, -2987.0, 4321.0, 2500.0))
     assert a.cell_m == b.cell_m
     # b's first cell in a's indices
     dc, dr = round((b.x0_m - a.x0_m) / a.cell_m), round((a.y0_m - b.y0_m) / a.cell_m)
