@@ -5,16 +5,18 @@ pool (every core), :func:`summarise` reduces the runs to the paper's statistics,
 :func:`write_results` writes ``table2.md``, ``table2.csv``, ``runs.csv`` and one
 convergence figure per terrain.
 
-Every run goes through the planner's own wiring (:func:`mavplan.planner.objective_for`,
-:func:`mavplan.solve.solve`): the same objective, vehicle limits and flyability as ``plan``.
+Every run is the planner's own (:func:`mavplan.solve.prepare` and :func:`mavplan.solve.run_once`):
+the same objective, seed, flyability and judge as ``plan``, with ArduPlane's default aircraft.
 The paper's algorithms run unseeded, as the paper ran them, on
 :data:`~mavplan.planner.DEFAULT_WAYPOINTS` waypoints; an algorithm named ``NAME+seed``
 (``mpso+seed``) starts from the grid search's path with the route's own waypoint count, as
 ``plan`` does by default.
 
-A run is *feasible* when its best path is (:attr:`mavplan.cost.CostTerms.feasible`: no
-collision, zone, turn or climb penalty). The paper's rule, cost <= 3.5, can miss a
-collision when the other terms are small (P + a short under-terrain fraction can stay below 3.5).
+A run is *feasible* when its best path, as a mission would carry it (quantised to the file's
+1e-7 degree and centimetres, and lifted where that rounding left it short, as ``plan`` does),
+is (:attr:`mavplan.cost.CostTerms.feasible`: no collision, zone, turn or climb penalty). The
+paper's rule, cost <= 3.5, can miss a collision when the other terms are small (P + a short
+under-terrain fraction can stay below 3.5).
 Its wall time is the optimiser's (and the seed search's, for a seeded run); reading the
 terrain is done once per worker and scenario, and is not counted.
 """
@@ -34,18 +36,10 @@ import numpy as np
 from .errors import InputError
 from .executors import Scheduler, map_jobs
 from .optimisers import ALGORITHMS
-from .planner import (
-    DEFAULT_WAYPOINTS,
-    PlanSettings,
-    judge_for,
-    objective_for,
-    optimiser_for,
-    read_problem,
-    seeded_start,
-)
+from .planner import DEFAULT_WAYPOINTS, PlanSettings, read_problem
 from .problem import Problem
 from .scenario import load_scenario
-from .solve import seed_population, solve, traced
+from .solve import RunOutcome, Setup, optimiser_for, prepare, run_once
 
 #: The paper's Table 2 (cost mean, standard deviation), for the results' README.
 PAPER_TABLE2 = {
@@ -126,20 +120,24 @@ def _settings(base: PlanSettings, algorithm: str, population: int, seed: int) ->
 
 
 def _run(job: tuple[str, str, int, int, int]) -> RunRecord:
-    path, algorithm, seed, evaluations, population = job
-    name, problem, base = _problem(path)
+    return _run_and_setup(job)[0]
+
+
+def _run_and_setup(job: tuple[str, str, int, int, int]) -> tuple[RunRecord, Setup, RunOutcome]:
+    """One run, with what it was set up and ended with (the mission it would carry is
+    ``mission_for(setup.problem, outcome.path_m)``)."""
+    scenario, algorithm, seed, evaluations, population = job
+    name, problem, base = _problem(scenario)
     settings = _settings(base, algorithm, population, seed)
     t0 = time.perf_counter()
-    init = None
-    if settings.seeded:
-        problem, path, _, _ = seeded_start(problem, settings)
-        init = seed_population(problem, path[1:-1], seed)
-    judge = judge_for(problem, settings)
-    objective, trace = traced(problem, objective_for(problem, settings), judge)
-    r = solve(problem, objective, optimiser_for(settings, problem.dim, evaluations), seed, init)
+    # the planner's one run: its best path judged as a mission would carry it (no fallback to the
+    # seed: the experiment measures the algorithm)
+    setup = prepare(problem, settings, evaluations)
+    run = run_once(setup, seed, repair_short=settings.flyable)
     wall = time.perf_counter() - t0
-    feasible = bool(judge.terms(problem.decode(r.best_x[None])).feasible[0])
-    return RunRecord(name, algorithm, seed, r.best_cost, r.evaluations, wall, *trace.arrays(), feasible)
+    r = run.result
+    record = RunRecord(name, algorithm, seed, r.best_cost, r.evaluations, wall, *run.trace.arrays(), run.feasible)
+    return record, setup, run
 
 
 def run_experiment(

@@ -7,12 +7,15 @@
    the grid for a path the aircraft can fly, or proves there is none
    (:class:`~mavplan.seed.NoPathError`). The problem is set up around it (its waypoint
    count when ``waypoints = "auto"``, its climb and descent loiters) and the seed, lifted
-   where it falls short as flown (:func:`~mavplan.seed.repair`), goes into the first swarm.
-2. **Optimise**: :func:`~mavplan.solve.solve` minimises the :class:`~mavplan.cost.PathCost`.
-3. **Judge as written**: the best path is taken as its mission carries it (1e-7 degree,
-   centimetres up) and judged again; a path that falls short is lifted and judged again,
-   and while it is still infeasible further runs (seeds ``seed + 1``, ...) are made within
-   ``settings.time_limit_s`` (or up to ``settings.max_runs`` runs in all).
+   where it falls short as flown (:func:`~mavplan.solve.repair`), goes into the first swarm
+   (:func:`~mavplan.solve.prepare`).
+2. **Optimise and judge as written** (:func:`~mavplan.solve.run_once`, the one run that
+   ``experiment`` and ``batch`` make too): the optimiser minimises the
+   :class:`~mavplan.cost.PathCost`; its best path is taken as its mission carries it (1e-7
+   degree, centimetres up) and judged again; a path that falls short is lifted and judged again.
+3. **Runs**: while the path is still infeasible further runs (seeds ``seed + 1``, ...) are made
+   as :class:`~mavplan.solve.Termination` says: within ``settings.time_limit_s`` (or up to
+   ``settings.max_runs`` runs in all); the seed path is the fallback.
 4. **Mission and check**: the path is laid out as mission items and checked independently
    (:func:`~mavplan.check.check_mission`) against the aircraft's own limits.
 
@@ -36,23 +39,18 @@ from pathlib import Path
 import numpy as np
 
 from .check import MissionCheck, check_mission, json_ready, rtl_advice
-from .cost import PathCost
 from .errors import InputError, MavplanWarning
 from .fileio import shown
 from .mission import END_ACTIONS, FRAMES, MissionItem, build_mission
-from .optimisers import ALGORITHMS, Optimiser, OptimiseResult, make_optimiser
+from .optimisers import ALGORITHMS, OptimiseResult
 from .problem import GeoPoint, Problem, build_problem
-from .seed import NoPathError, Seed, find_seed, repair, seeded_problem
-from .solve import Trace, seed_population, solve, traced
+from .seed import NoPathError, Seed
+from .solve import Termination, Trace, prepare, run_once
 from .vehicle import VehicleLimits
 from .zones import DangerZone
 
 #: intermediate waypoints of an unseeded plan with ``waypoints = "auto"`` (the paper's count)
 DEFAULT_WAYPOINTS = 5
-#: a swarm started from the closest-fit seed stops after this many iterations without a better path
-#: (it can rarely better that seed: on the shipped scenarios and routes it never did, neither in
-#: the default 150 iterations nor in 20,000 evaluations; each stalled iteration costs 0.01-0.05 s)
-PATIENCE = 5
 #: the highest DEM band number a setting may name (GDAL's own limit is far above any DEM's)
 MAX_BANDS = 65535
 #: the largest clearance above terrain, metres: far above what a fixed-wing keeps over terrain
@@ -372,53 +370,6 @@ def return_problem(problem: Problem, arrive_z: float) -> Problem:
     )
 
 
-def objective_for(problem: Problem, settings: PlanSettings) -> PathCost:
-    """The cost the optimiser minimises: the flown path's (default; asking :data:`~mavplan.cost.SPARE`
-    beyond ``check``) or the paper's model, with or without the turn and climb terms."""
-    return PathCost(problem, corridor=settings.corridor, flyable=settings.flyable, spare=settings.corridor)
-
-
-def judge_for(problem: Problem, settings: PlanSettings) -> PathCost:
-    """The same cost judging exactly as ``check`` does (no spare): whether a path is feasible."""
-    return PathCost(problem, corridor=settings.corridor, flyable=settings.flyable)
-
-
-def optimiser_for(settings: PlanSettings, dim: int, budget: int | None = None) -> Optimiser:
-    """The settings' optimiser for a search space of ``dim`` with ``budget`` evaluations (default:
-    the settings'). A swarm started from the closest-fit seed (``waypoints = "auto"``) stops after
-    :data:`PATIENCE` iterations without a better path; given a number of waypoints or a budget of
-    evaluations, it spends the budget."""
-    s = settings
-    patience = PATIENCE if s.seeded and s.waypoint_count is None and s.evaluations is None else 0
-    try:
-        return make_optimiser(
-            s.algorithm, s.swarm_size, budget or s.budget, w=s.w, a1=s.a1, a2=s.a2, dim=dim, patience=patience
-        )
-    except ValueError as exc:
-        raise InputError(str(exc)) from None
-
-
-def seeded_start(problem: Problem, settings: PlanSettings) -> tuple[Problem, np.ndarray, Seed, list[str]]:
-    """The problem set up around its seed, the seed path ``(K + 2, 3)`` as its mission carries it
-    and lifted where it falls short of the planner's objective, the seed, and notes.
-
-    Raises:
-        NoPathError: the grid search proves there is no path.
-    """
-    seed = find_seed(problem, settings.waypoint_count)
-    notes = list(seed.notes)
-    want = settings.waypoint_count
-    if want is not None and want < seed.waypoints:
-        notes.append(
-            f"the route needs {seed.waypoints} waypoints (its turns and terrain); {want} asked for: "
-            f"planning with {seed.waypoints}"
-        )
-    seeded, waypoints = seeded_problem(problem, seed, want)
-    path = np.vstack([seeded.start_m, waypoints, seeded.goal_m])
-    path, _ = repair(seeded, seeded.quantised(path), objective_for(seeded, settings))
-    return seeded, seeded.quantised(path), seed, notes
-
-
 def plan_problem(
     problem: Problem,
     settings: PlanSettings,
@@ -427,15 +378,10 @@ def plan_problem(
     """Plan a problem already read (steps 1-4 of the module docstring)."""
     s = settings
     t0 = time.perf_counter()
-    seed, init, fallback, notes = None, None, None, []
-    if s.seeded:
-        problem, fallback, seed, notes = seeded_start(problem, s)
-        init = seed_population(problem, fallback[1:-1], s.seed)
-    cost = objective_for(problem, s)
-    judge = judge_for(problem, s)  # the final word on a path as written: exactly check's
-    if fallback is not None and not judge.terms(fallback[None]).feasible[0]:
-        fallback = None
-    optimiser = optimiser_for(s, problem.dim)
+    setup = prepare(problem, s)
+    problem, seed, fallback, notes = setup.problem, setup.seed, setup.fallback, setup.notes
+    judge = setup.judge  # the final word on a path as written: exactly check's
+    stop = Termination.of(s)
 
     def on_batch(done: int, best: float, feasible: bool) -> None:
         if progress is not None:
@@ -443,21 +389,13 @@ def plan_problem(
 
     runs = 0
     while True:
-        objective, trace = traced(problem, cost, judge, on_batch)  # each run its own trace
-        result = solve(problem, objective, optimiser, s.seed + runs, init)
+        run = run_once(setup, s.seed + runs, repair_short=s.flyable, on_batch=on_batch)
         runs += 1
-        path_m = problem.quantised(problem.decode(result.best_x[None])[0])
-        ok = bool(judge.terms(path_m[None]).feasible[0])
-        if not ok and s.flyable:  # short by a little (a grid square the file's rounding touched): lift it
-            path_m, ok = repair(problem, path_m, judge)
-            path_m = problem.quantised(path_m)
-            ok = ok and bool(judge.terms(path_m[None]).feasible[0])
+        result, trace, path_m, ok = run.result, run.trace, run.path_m, run.feasible
         if not ok and fallback is not None:  # never worse than the safe seed
             notes.append("the optimiser's best path fell short as written; the seed path is used")
             path_m, ok = fallback, True
-        # the paper's unseeded algorithms run once, as the paper ran them
-        out_of_time = time.perf_counter() - t0 > s.time_limit_s if s.max_runs is None else runs >= s.max_runs
-        if ok or not s.seeded or out_of_time:
+        if stop.done(runs, time.perf_counter() - t0, ok):
             break
         if s.end == "rtl" and _only_rtl_fails(problem, path_m, s):
             break  # RTL flies a straight line home at RTL_ALTITUDE: no other path moves it

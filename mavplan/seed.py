@@ -22,7 +22,7 @@
    straight legs stay above the profile and within :data:`OVERSHOOT_M` of it.
 
 The seed is then judged as flown (:func:`mavplan.flightpath.evaluate_flight`) and lifted
-where a turn or a leg still falls short (:func:`repair`).
+where a turn or a leg still falls short (:func:`mavplan.solve.repair`).
 """
 
 from __future__ import annotations
@@ -667,59 +667,3 @@ def _enclosure(problem: Problem, closed, by, grow, parent, ends) -> str:
     return (
         f"no path: the {end} is shut in by {' and '.join(parts)} (zones kept {grow:.0f} m clear, the room a turn takes)"
     )
-
-
-def repair(problem: Problem, path: np.ndarray, cost, rounds: int = 40) -> tuple[np.ndarray, bool]:
-    """Lift a path's waypoints where it falls short of the clearance as flown; returns it and whether it is feasible.
-
-    Each round judges the path (``cost``: a :class:`~mavplan.cost.PathCost`) and raises the
-    interior waypoints at both ends of each short leg by the shortfall (plus 0.5 m), within
-    the altitude band; the start and goal stay.
-    """
-    from .flightpath import SHORTFALL, clearance_ok
-
-    path = np.array(path, float)
-    for _ in range(rounds):
-        if cost.terms(path[None]).feasible[0]:
-            return path, True
-        lifted = False
-        for j, row in enumerate(cost.flight_table(path)[: len(path) - 1]):
-            if not clearance_ok(row[SHORTFALL]):
-                for w in (j, j + 1):
-                    if 0 < w < len(path) - 1 and path[w, 2] < problem.z_max_m:
-                        path[w, 2] = min(path[w, 2] + row[SHORTFALL] + 0.5, problem.z_max_m)
-                        lifted = True
-        if not lifted:
-            break
-    return path, bool(cost.terms(path[None]).feasible[0])
-
-
-def seeded_problem(problem: Problem, seed: Seed, n_waypoints: int | None = None) -> tuple[Problem, np.ndarray]:
-    """The problem set up around a seed, and the seed's waypoints ``(n, 3)`` in it.
-
-    The start and goal take the seed's altitudes (a loiter climb over home, a descent in the
-    goal's loiter); waypoints are ordered along the seed's line. ``n_waypoints`` (None: the
-    seed's own count) adds points on the seed's longest legs; fewer than the seed needs are
-    not possible (the caller says so).
-    """
-    import dataclasses
-
-    path = seed.path_m.copy()
-    want = max(n_waypoints if n_waypoints is not None else seed.waypoints, seed.waypoints, 1)
-    while len(path) - 2 < want:  # split the longest leg in two
-        runs = np.hypot(*np.diff(path[:, :2], axis=0).T)
-        j = int(np.argmax(runs))
-        path = np.insert(path, j + 1, (path[j] + path[j + 1]) / 2, axis=0)
-    start = np.array([*problem.start_m[:2], path[0, 2]])
-    goal = np.array([*problem.goal_m[:2], path[-1, 2]])
-    new = dataclasses.replace(
-        problem,
-        start_m=start,
-        goal_m=goal,
-        takeoff_alt_m=seed.takeoff_alt_m,
-        goal_loiter_alt_m=seed.goal_loiter_alt_m,
-        n_waypoints=len(path) - 2,
-        route_m=seed.route_m,
-        z_max_m=max(problem.z_max_m, float(path[:, 2].max()) + 1.0),
-    )
-    return new, path[1:-1]

@@ -76,3 +76,25 @@ def test_unknown_algorithm_is_refused(tmp_path):
 def test_best_so_far_steps():
     got = best_so_far(np.array([10, 20, 30]), np.array([5.0, 3.0, 4.0]), np.array([0, 10, 25, 30, 99]))
     assert np.isnan(got[0]) and list(got[1:]) == [5.0, 3.0, 3.0, 3.0]
+
+
+def test_a_run_is_feasible_when_the_mission_it_would_write_passes_check(dems):
+    """The experiment's verdict is the planner's: its run's best path is judged as a mission
+    carries it (quantised, lifted where the rounding left it short), and that mission is what
+    ``check`` passes or fails. GA seed 0's best path (cost 3.94: short of the clearance as the
+    optimiser left it) is lifted and passes, as ``plan`` would write it; the experiment used to
+    count it infeasible. GA seed 1's fails either way."""
+    from mavplan.check import check_mission
+    from mavplan.experiment import _run_and_setup
+    from mavplan.planner import mission_for
+
+    verdicts = {}
+    for algorithm, seed in (("ga", 0), ("ga", 1)):
+        record, setup, run = _run_and_setup((str(MISSIONS / "dakrong.toml"), algorithm, seed, 200, 20))
+        p = setup.problem  # (seeded: the problem rebuilt around the seed)
+        items = mission_for(p, run.path_m, "amsl")
+        check = check_mission(items, p.terrain, p.zones_m, p.limits, p.clearance_m)
+        assert record.feasible == check.ok, (algorithm, seed, check.problems)
+        verdicts[seed] = (record.feasible, record.cost > 3.0)
+    # seed 0: the optimiser's path carries a penalty, its written (lifted) mission passes; seed 1 fails
+    assert verdicts == {0: (True, True), 1: (False, True)}

@@ -11,8 +11,9 @@ from hypothesis import strategies as st
 from mavplan import flightpath as fp
 from mavplan.check import check_mission
 from mavplan.cost import PathCost
-from mavplan.planner import PlanSettings, mission_for, read_problem, seeded_start
+from mavplan.planner import PlanSettings, mission_for, read_problem
 from mavplan.scenario import load_scenario
+from mavplan.solve import prepare
 from mavplan.terrain import dual_surface
 
 from .conftest import MISSIONS
@@ -102,7 +103,8 @@ def problem_and_seed(name):
     if name not in PROBLEMS:
         sc = load_scenario(MISSIONS / f"{name}.toml")
         s = PlanSettings().updated(**sc.settings)
-        problem, path, _, _ = seeded_start(read_problem(sc.dem_paths, sc.start, sc.goal, sc.zones, s), s)
+        setup = prepare(read_problem(sc.dem_paths, sc.start, sc.goal, sc.zones, s), s)
+        problem, path = setup.problem, setup.fallback
         PROBLEMS[name] = (problem, problem.encode(path[None, 1:-1])[0], PathCost(problem))
     return PROBLEMS[name]
 

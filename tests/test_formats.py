@@ -364,9 +364,9 @@ def test_the_convergence_trace_judges_feasibility_by_the_one_rule(dems, tmp_path
     infeasible and becomes feasible, so both verdicts are asserted; its figure shows both, a
     seeded plan's none of the grey."""
     from mavplan.check import check_mission
-    from mavplan.planner import PlanSettings, judge_for, mission_for, objective_for, optimiser_for, read_problem
+    from mavplan.planner import PlanSettings, mission_for, read_problem
     from mavplan.plots import run_convergence
-    from mavplan.solve import solve, traced
+    from mavplan.solve import judge_for, objective_for, optimiser_for, traced
 
     sc = load_scenario(MISSIONS / "daklak.toml")
     settings = PlanSettings(swarm_size=30, iterations=25, waypoints=4, seeded=False)
@@ -384,7 +384,7 @@ def test_the_convergence_trace_judges_feasibility_by_the_one_rule(dems, tmp_path
             bests.append(bests[-1])
         return total
 
-    solve(problem, objective, optimiser_for(settings, problem.dim), 0)
+    optimiser_for(settings, problem.dim).minimise(objective, problem.dim, 0)
     assert [c for c, _ in bests] == trace.cost and len(trace.feasible) == 26
     verdicts = {}
     for (_, path), flag in zip(bests, trace.feasible):

@@ -192,8 +192,9 @@ def test_a_start_altitude_to_the_millimetre_is_flown_as_written(dems):
     """A start given as 453.005 m is written as 453.01 m: the cost must lay the path out as that
     mission is flown (no phantom loiter climb over home), so its per-leg judgement is check's."""
     from mavplan import flightpath as fp
-    from mavplan.planner import PlanSettings, judge_for, plan_problem, read_problem
+    from mavplan.planner import PlanSettings, plan_problem, read_problem
     from mavplan.problem import GeoPoint
+    from mavplan.solve import judge_for
 
     sc = load_scenario(MISSIONS / "daklak.toml")
     s = PlanSettings().updated(**sc.settings)
