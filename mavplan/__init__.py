@@ -2,10 +2,12 @@
 
 The library reads top-down in this order:
 
-* :mod:`mavplan.geodesy`, :mod:`mavplan.dem` and :mod:`mavplan.terrain`: the space (local
-  frame, DEM tiles with their heights in metres, terrain grid);
+* :mod:`mavplan.geodesy`, :mod:`mavplan.dem`, :mod:`mavplan.terrain` and
+  :mod:`mavplan.terrain_io`: the space (local frame, DEM tiles opened once as a mosaic with
+  their heights in metres, the terrain grid and how it is read from them);
 * :mod:`mavplan.zones` and :mod:`mavplan.problem`: the problem (start, goal, danger zones);
-* :mod:`mavplan.cost`: the objective (the paper's eqs. 3-11);
+* :mod:`mavplan.cost` (compiled in :mod:`mavplan.kernel`): the objective (the paper's eqs. 3-11);
+* :mod:`mavplan.seed`: the grid search for a safe path, or the proof there is none;
 * :mod:`mavplan.optimisers`: the planners (mutation-PSO of eqs. 12-14, ...);
 * :mod:`mavplan.mission`: mission items and their one validation;
 * :mod:`mavplan.flight`, :mod:`mavplan.flown` and :mod:`mavplan.flightpath`: what ArduPlane
@@ -13,9 +15,15 @@ The library reads top-down in this order:
   mission) and its one compiled geometry;
 * :mod:`mavplan.check`: the safety check of any mission, on that geometry (the cost's
   penalties use the same one, so the plan and the check cannot disagree);
+  :mod:`mavplan.check_dem` reads the DEM around a mission for it, :mod:`mavplan.advice`
+  says what would make RTL's way home pass;
 * :mod:`mavplan.formats` and :mod:`mavplan.link`: mission files and the MAVLink link;
-* :mod:`mavplan.planner`: :func:`plan_mission`, which ties them together;
-* :mod:`mavplan.scenario` and :mod:`mavplan.cli`: scenario files and the command line.
+* :mod:`mavplan.solve`: the one run (seed, optimise, judge the path as written), which
+  ``plan``, ``experiment`` and ``batch`` make;
+* :mod:`mavplan.request` and :mod:`mavplan.planner`: what a plan is asked for (settings,
+  which input wins), and :func:`plan_mission`, which ties everything together;
+* :mod:`mavplan.scenario`, :mod:`mavplan.batch` and :mod:`mavplan.cli`: scenario files,
+  batches and the command line.
 """
 
 __version__ = "0.1.0"
@@ -29,7 +37,7 @@ _EXPORTS = {
     "InputError": "errors",
     "MavplanError": "errors",
     "Plan": "planner",
-    "PlanSettings": "planner",
+    "PlanSettings": "request",
     "plan_mission": "planner",
 }
 __all__ = [*_EXPORTS, "__version__"]

@@ -42,6 +42,7 @@ import numpy as np
 from . import flown
 from .kernel import flight_terms, swarm_terms
 from .problem import Problem
+from .terrain import MAX_WALK_STEPS
 
 #: The paper's collision penalty P.
 PENALTY = 3.0
@@ -49,10 +50,8 @@ PENALTY = 3.0
 #: gradients): the mission file's rounding (1e-7 degree, about 1 cm; centimetres up) moves
 #: a path by less, so a path planned with it still passes ``check`` as written. Altitudes are
 #: rounded up, so the clearance needs none (a square the rounding newly touches is lifted over
-#: by :func:`~mavplan.seed.repair`).
+#: by :func:`~mavplan.solve.repair`).
 SPARE = (0.0, 0.5, 0.5, 1e-3)
-#: The kernel's fixed-point Bresenham is exact below 46341 steps per leg.
-MAX_STEPS = 46_340
 
 
 @dataclass
@@ -107,8 +106,10 @@ class PathCost:
         if flyable and not corridor:
             raise ValueError("the paper's model (corridor=False) has no turn or climb terms (flyable=True)")
         t = problem.terrain
-        if max(t.shape) > MAX_STEPS:
-            raise ValueError(f"a {t.shape} grid is larger than the kernel's exact walk allows ({MAX_STEPS} a side)")
+        if max(t.shape) > MAX_WALK_STEPS:
+            raise ValueError(
+                f"a {t.shape} grid is larger than the kernel's exact walk allows ({MAX_WALK_STEPS} a side)"
+            )
         self._direct_m = float(np.linalg.norm(problem.goal_m - problem.start_m))
         self._zone_sum_m = float(problem.zones_m[:, 2].sum()) if len(problem.zones_m) else 0.0
         self._zones = np.ascontiguousarray(problem.zones_m, dtype=np.float64).reshape(-1, 3)
@@ -148,7 +149,7 @@ class PathCost:
 
     def flight_table(self, path_m: np.ndarray) -> np.ndarray:
         """The per-leg table (:data:`mavplan.flightpath.LEG_FIELDS`) of one path ``(M, 3)`` as flown,
-        with this cost's clearance (and spare): what :func:`~mavplan.seed.repair` lifts by."""
+        with this cost's clearance (and spare): what :func:`~mavplan.solve.repair` lifts by."""
         zones = self._zones.copy()
         zones[:, 2] += 2.0 * self._spare[1]
         flight = flown.of_planned(path_m, self._cfg)

@@ -33,181 +33,21 @@ import dataclasses
 import time
 import warnings
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from .check import MissionCheck, check_mission, json_ready, rtl_advice
-from .errors import InputError, MavplanWarning
-from .fileio import shown
-from .mission import END_ACTIONS, FRAMES, MissionItem, build_mission
-from .optimisers import ALGORITHMS, OptimiseResult
+from .errors import MavplanWarning
+from .mission import MissionItem, build_mission
+from .optimisers import OptimiseResult
 from .problem import GeoPoint, Problem, build_problem
+from .request import DEFAULT_WAYPOINTS, PlanSettings  # (the settings' home; imported from here too)
 from .seed import NoPathError, Seed
 from .solve import Termination, Trace, prepare, run_once
 from .vehicle import VehicleLimits
 from .zones import DangerZone
-
-#: intermediate waypoints of an unseeded plan with ``waypoints = "auto"`` (the paper's count)
-DEFAULT_WAYPOINTS = 5
-#: the highest DEM band number a setting may name (GDAL's own limit is far above any DEM's)
-MAX_BANDS = 65535
-#: the largest clearance above terrain, metres: far above what a fixed-wing keeps over terrain
-#: (5 km is already more than a short route can climb); a larger one is a typo, refused
-MAX_CLEARANCE_M = 5000.0
-#: the largest search margin around the route, metres (the area is cut to the DEM anyway)
-MAX_MARGIN_M = 100_000.0
-
-
-#: what the paper's model sets (:meth:`PlanSettings.paper`)
-_PAPER = ("corridor", "flyable", "seeded", "clearance_m")
-#: the command-line option of each setting whose name differs from its scenario key
-OPTIONS = {
-    "clearance_m": "--clearance",
-    "margin_m": "--margin",
-    "time_limit_s": "--time-limit",
-    "swarm_size": "--swarm-size",
-    "seeded": "--no-seed",
-    "corridor": "--paper",
-    "flyable": "--paper",
-}
-
-
-def _called(name: str) -> str:
-    """A setting as the user wrote it: the option, and the scenario key ([planner] table)."""
-    option = OPTIONS.get(name, "--" + name.replace("_", "-"))
-    return f"{option} ({name} in a scenario)"
-
-
-@dataclass
-class PlanSettings:
-    """Every setting of a plan, with its default. Names are the scenario file's keys."""
-
-    clearance_m: float = 50.0
-    margin_m: float = 1500.0
-    #: intermediate waypoints: "auto" (the seed's count, or :data:`DEFAULT_WAYPOINTS` unseeded) or a number
-    waypoints: int | str = "auto"
-    #: start the swarm from the grid search's path (:mod:`mavplan.seed`); False: the paper's unseeded swarm
-    seeded: bool = True
-    #: further runs while the best path is infeasible stop after this many seconds of planning
-    time_limit_s: float = 10.0
-    #: or after this many runs in all, whatever the time (a batch: its result then depends on
-    #: its inputs alone, not on how busy the machine is); None: the time limit rules
-    max_runs: int | None = None
-    algorithm: str = "mpso"
-    #: particles (PSO), population (GA) or about the population (DE)
-    swarm_size: int = 60
-    iterations: int = 150
-    #: budget of cost evaluations; default swarm_size * (iterations + 1)
-    evaluations: int | None = None
-    w: float = 0.7298
-    a1: float = 1.49618
-    a2: float = 1.49618
-    seed: int = 0
-    #: conservative between-cell collision test; False is the paper's exact model
-    corridor: bool = True
-    #: turn and climb terms (a mission the aircraft can fly); False is the paper's model
-    flyable: bool = True
-    frame: str = "amsl"
-    end: str = "loiter"
-    dem_crs: str | None = None
-    #: the DEM band to read (1-based); None: the one that says elevation, or the only one
-    dem_band: int | None = None
-
-    @classmethod
-    def paper(cls, **changes) -> PlanSettings:
-        """The paper's exact model, unseeded: terrain compared at the Bresenham cell only
-        (eq. 10), no turn or climb terms, no clearance; ``changes`` on top."""
-        return cls(corridor=False, flyable=False, seeded=False, clearance_m=0.0).updated(**changes)
-
-    @classmethod
-    def resolve(cls, scenario: dict, options: dict, *, paper: bool = False, no_seed: bool = False) -> PlanSettings:
-        """The settings of a plan, the one rule of which input wins: the defaults, then the
-        scenario's ``[planner]`` table, then the options given (``None``: not given).
-
-        ``paper`` (``--paper``) takes the paper's model over both, but a clearance given as an
-        option is kept; ``no_seed`` (``--no-seed``) starts the swarm at random.
-        """
-        s = cls().updated(**scenario).updated(**options)
-        if paper:
-            s = cls.paper(**{f.name: getattr(s, f.name) for f in fields(s) if f.name not in _PAPER}).updated(
-                clearance_m=options.get("clearance_m")
-            )
-        return s.updated(seeded=False) if no_seed else s
-
-    def updated(self, **changes) -> PlanSettings:
-        """A copy with ``changes`` applied; ``None`` values are ignored, unknown keys refused."""
-        names = {f.name for f in fields(self)}
-        unknown = sorted(set(changes) - names)
-        if unknown:
-            raise InputError(f"unknown planner setting(s): {', '.join(unknown)}")
-        values = {f.name: getattr(self, f.name) for f in fields(self)}
-        values.update({k: v for k, v in changes.items() if v is not None})
-        new = PlanSettings(**values)
-        new.validate()
-        return new
-
-    @property
-    def waypoint_count(self) -> int | None:
-        """The number of waypoints asked for, or None for "auto"."""
-        return None if self.waypoints == "auto" else int(self.waypoints)
-
-    @property
-    def budget(self) -> int:
-        """Cost evaluations the optimiser may spend."""
-        return self.evaluations if self.evaluations is not None else self.swarm_size * (self.iterations + 1)
-
-    def validate(self) -> None:
-        """Raise :class:`InputError` for a value of the wrong type or out of range."""
-        for name, choices in (("algorithm", ALGORITHMS), ("frame", tuple(FRAMES)), ("end", END_ACTIONS)):
-            v = getattr(self, name)
-            if not isinstance(v, str) or v not in choices:
-                raise InputError(f"{_called(name)} must be one of {', '.join(choices)}, got {shown(v)}")
-        for name in ("corridor", "flyable", "seeded"):
-            if not isinstance(getattr(self, name), bool):
-                raise InputError(f"{_called(name)} must be true or false, got {shown(getattr(self, name))}")
-        if self.dem_crs is not None and not isinstance(self.dem_crs, str):
-            raise InputError(
-                f"{_called('dem_crs')} must be a CRS string such as 'EPSG:4326', got {shown(self.dem_crs)}"
-            )
-        if self.dem_band is not None and (
-            isinstance(self.dem_band, bool) or not isinstance(self.dem_band, int) or not 1 <= self.dem_band <= MAX_BANDS
-        ):
-            raise InputError(
-                f"{_called('dem_band')} must be a band number from 1 to {MAX_BANDS}, got {shown(self.dem_band)}"
-            )
-        if self.waypoints != "auto" and (
-            isinstance(self.waypoints, bool) or not isinstance(self.waypoints, int) or not 1 <= self.waypoints <= 100
-        ):
-            raise InputError(
-                f"{_called('waypoints')} must be 'auto' or an integer from 1 to 100, got {shown(self.waypoints)}"
-            )
-        if self.flyable and not self.corridor:
-            raise InputError("the paper's model (corridor = false) has no turn or climb terms: set flyable = false too")
-        if self.seeded and not self.corridor:
-            raise InputError("the seed plans the flown path; the paper's model (corridor = false) runs unseeded")
-        limits = (("swarm_size", 1, 100_000), ("iterations", 0, 1_000_000), ("seed", 0, 2**63))
-        for name, least, most in limits:
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int) or not least <= v <= most:
-                raise InputError(f"{_called(name)} must be an integer from {least} to {most}, got {shown(v)}")
-        if self.max_runs is not None and (
-            isinstance(self.max_runs, bool) or not isinstance(self.max_runs, int) or not 1 <= self.max_runs <= 1000
-        ):
-            raise InputError(f"{_called('max_runs')} must be an integer from 1 to 1000, got {shown(self.max_runs)}")
-        if self.evaluations is not None and (
-            isinstance(self.evaluations, bool) or not isinstance(self.evaluations, int) or self.evaluations < 1
-        ):
-            raise InputError(f"{_called('evaluations')} must be a positive integer, got {shown(self.evaluations)}")
-        for name in ("clearance_m", "margin_m", "w", "a1", "a2", "time_limit_s"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v) or v < 0:
-                raise InputError(f"{_called(name)} must be a non-negative number, got {shown(v)}")
-        for name, most, what in (("clearance_m", MAX_CLEARANCE_M, "m above the terrain"),
-                                 ("margin_m", MAX_MARGIN_M, "m around the route")):  # fmt: skip
-            if getattr(self, name) > most:
-                raise InputError(f"{_called(name)} must be from 0 to {most:g} {what}, got {shown(getattr(self, name))}")
 
 
 @dataclass

@@ -20,6 +20,7 @@ from .dem import DemMosaic, mosaic_of
 from .errors import DEMError, InputError, MavplanWarning, ZoneError
 from .fileio import as_number, parse_float, shown
 from .geodesy import DEG_DECIMALS, LocalFrame, ceil_cm, mission_frame
+from .request import DEFAULT_CLEARANCE_M
 from .terrain import Bounds, TerrainGrid
 from .terrain_io import coverage as dem_coverage
 from .terrain_io import load_terrain
@@ -171,7 +172,7 @@ def build_problem(
     goal: GeoPoint,
     zones: Sequence[DangerZone] = (),
     *,
-    clearance_m: float = 50.0,
+    clearance_m: float = DEFAULT_CLEARANCE_M,
     margin_m: float = 1500.0,
     n_waypoints: int = 5,
     dem_crs: str | None = None,

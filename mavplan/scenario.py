@@ -21,7 +21,6 @@ Example (paths are relative to the scenario file)::
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -45,7 +44,8 @@ class Scenario:
     start: GeoPoint | None
     goal: GeoPoint | None
     zones: list[DangerZone] = field(default_factory=list)
-    #: PlanSettings overrides
+    #: PlanSettings overrides, as TOML typed them (:meth:`~mavplan.request.PlanSettings.resolve` types and checks
+    #: them through :func:`~mavplan.request.coerce`, as it does a routes file's cells and the options)
     settings: dict = field(default_factory=dict)
     description: str = ""
 
@@ -57,46 +57,6 @@ def load_scenario(path: str | Path, partial: bool = False) -> Scenario:
     """
     p = Path(path)
     return parse_scenario(read_text(p, "scenario file", ScenarioError, max_bytes=2**20), p, partial)
-
-
-def plan_inputs(
-    scenario: str | Path | None = None,
-    *,
-    dems: Sequence[str | Path] = (),
-    start: str | None = None,
-    goal: str | None = None,
-    zones: str | Path | None = None,
-) -> tuple[Scenario, bool]:
-    """What to plan, from a scenario file and the options given: the one rule of which wins.
-
-    An option wins over the scenario's key, and fills a key the scenario lacks (``--goal``
-    for a scenario without ``goal``); ``--zones`` replaces the scenario's zones. With
-    neither a scenario nor ``dems``, the built-in demo is planned (returns ``(scenario,
-    True)``); ``start`` and ``goal`` without a DEM are refused.
-
-    Raises:
-        InputError: a start, goal or DEM that nothing gives; ScenarioError: a bad scenario.
-    """
-    from .errors import InputError
-
-    if scenario is not None:
-        sc = load_scenario(scenario, partial=True)
-    elif dems:
-        sc = Scenario(name="mission", dem_paths=[], start=None, goal=None)
-    elif start or goal:
-        raise InputError("--start and --goal need --dem (or use --scenario)")
-    else:
-        return demo_scenario(), True
-    sc.dem_paths = list(dems) or sc.dem_paths
-    sc.start = GeoPoint.parse(start, "start") if start else sc.start
-    sc.goal = GeoPoint.parse(goal, "goal") if goal else sc.goal
-    if zones is not None:
-        sc.zones = read_zones_geojson(zones)
-    where = f" in {Path(scenario).name}" if scenario is not None else ""
-    for name, value in (("--dem", sc.dem_paths), ("--start", sc.start), ("--goal", sc.goal)):
-        if not value:
-            raise InputError(f"no {name[2:]}: give {name} (or put '{name[2:]}'{where or ' in a --scenario'})")
-    return sc, False
 
 
 def parse_scenario(text: str, path: str | Path, partial: bool = False) -> Scenario:

@@ -9,11 +9,20 @@ read from the DEM by :func:`mavplan.terrain_io.load_terrain`.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from .geodesy import LocalFrame
+
+#: Steps per leg within which the compiled walk's fixed-point Bresenham is exact: its rounding,
+#: under ``steps / 2**32``, stays below ``1 / (2 steps)`` while ``steps**2 < 2**31``
+#: (:func:`mavplan.kernel._minor_fixed_point`). The cost refuses a grid with a longer side.
+MAX_WALK_STEPS = math.isqrt(2**31 - 1)  # 46,340
+#: Largest grid side read from a DEM: a round figure under :data:`MAX_WALK_STEPS` (a leg within
+#: the grid walks fewer steps than its side), so every grid read is one the walk is exact on.
+MAX_GRID_CELLS = 40_000
 
 
 @dataclass(frozen=True)

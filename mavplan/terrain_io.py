@@ -44,15 +44,13 @@ from rasterio.windows import Window
 from .dem import DemMosaic, DemSource, PixelScale, gdal_errors
 from .errors import DEMError, MavplanWarning
 from .geodesy import LocalFrame
-from .terrain import Bounds, TerrainGrid
+from .terrain import MAX_GRID_CELLS, Bounds, TerrainGrid
 
 #: A void (a connected nodata region inside a tile's data) at most this wide along either of
 #: the raster's axes is filled with the highest height around it, as known terrain: 50 pixels
 #: of 1" SRTM, where its voids (radar shadow, steep slopes) are mostly far smaller. A wider
 #: one is a wall: unknown terrain the planner keeps out of and ``check`` refuses to fly over.
 MAX_FILL_M = 1500.0
-#: Largest grid side: the kernel's exact fixed-point Bresenham holds below 46341 steps.
-MAX_GRID_CELLS = 40_000
 #: Memory bound for the per-cell arrays of one plan, and for one tile's pixels read (bytes).
 MAX_GRID_BYTES = 2_000_000_000
 #: What a plan holds per grid cell at its peak, bytes: heights 8, known 1, the seed's 3x3 ceiling 8,

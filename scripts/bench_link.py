@@ -49,6 +49,9 @@ def main() -> None:
     from mavplan.link import MissionLink, upload_mission
     from mavplan.mission import MissionItem
 
+    # (a checkout from before MissionLink.connect opened a connection with MissionLink itself)
+    connect = getattr(MissionLink, "connect", MissionLink)
+
     items = [MissionItem(0, 0, 16, lat_deg=11.8, lon_deg=108.5, alt_m=1000.0)] + [
         MissionItem(i, 3, 16, lat_deg=11.8 + 0.001 * i, lon_deg=108.5 + 0.002 * i, alt_m=100.0 + i) for i in range(1, 9)
     ]
@@ -68,7 +71,7 @@ def main() -> None:
                     relay = Relay(vehicle.port, seed=seed, **FAULTS[name])
                     t0 = time.perf_counter()
                     try:
-                        with MissionLink(f"udpout:127.0.0.1:{relay.port}", heartbeat_timeout_s=10) as link:
+                        with connect(f"udpout:127.0.0.1:{relay.port}", heartbeat_timeout_s=10) as link:
                             t0 = time.perf_counter()
                             r = upload_mission(link, items, fence=fence)
                         resent = r.mission.resent + r.fence.resent + r.verify.resent
@@ -89,7 +92,7 @@ def main() -> None:
                     if r[0] is None:
                         print(f"   failed: {r[1]}: {r[2]}")
             if timeout_s == 1.5:
-                with MissionLink(f"udpout:127.0.0.1:{vehicle.port}") as link:
+                with connect(f"udpout:127.0.0.1:{vehicle.port}") as link:
                     times = []
                     for _ in range(5):
                         t0 = time.perf_counter()

@@ -9,6 +9,8 @@ from pathlib import Path
 import click
 
 from ..errors import IncompleteOutput, InfeasiblePlanError, InputError
+from ..formats import FORMATS
+from ..request import PlanSettings
 from .app import main
 from .options import (
     ALGORITHM_CHOICE,
@@ -31,15 +33,27 @@ from .options import (
     "--format",
     "out_format",
     default="wpl",
-    type=choice(("wpl", "plan", "geojson", "kml")),
-    help="Mission format: wpl (.waypoints), plan, geojson or kml [default wpl].",
+    type=choice(FORMATS),
+    help=f"Mission format: {', '.join(FORMATS)} [default wpl, written as .waypoints].",
 )
-@click.option("--clearance", "clearance_m", type=float, help="Height above terrain, metres [default 50].")
-@click.option("--algorithm", type=ALGORITHM_CHOICE, help="Optimiser for every route [default mpso].")
-@click.option("--waypoints", type=WAYPOINTS, help="Intermediate waypoints, N or auto [default auto].")
-@click.option("--seed", type=int, help="Random seed of every route without its own [default 0].")
-@click.option("--frame", type=FRAME_CHOICE, help="Altitude frame [default amsl].")
-@click.option("--end", type=END_CHOICE, help="What the mission does at the goal [default loiter].")
+# a planner option is every route's: it wins over the route's column, which wins over the default
+@click.option(
+    "--clearance",
+    "clearance_m",
+    type=float,
+    help=f"Height above terrain, metres [default {PlanSettings.clearance_m:g}].",
+)
+@click.option(
+    "--algorithm", type=ALGORITHM_CHOICE, help=f"Optimiser for every route [default {PlanSettings.algorithm}]."
+)
+@click.option(
+    "--waypoints", type=WAYPOINTS, help=f"Intermediate waypoints, N or auto [default {PlanSettings.waypoints}]."
+)
+@click.option(
+    "--seed", type=int, help=f"Random seed of every route, over its seed column [default {PlanSettings.seed}]."
+)
+@click.option("--frame", type=FRAME_CHOICE, help=f"Altitude frame [default {PlanSettings.frame}].")
+@click.option("--end", type=END_CHOICE, help=f"What the mission does at the goal [default {PlanSettings.end}].")
 @click.option("--jobs", type=click.IntRange(1), help="Worker processes of the local pool [default every core].")
 @scheduler_options("routes")
 @click.option("--quiet", is_flag=True, default=False, help="No progress bar on stderr.")

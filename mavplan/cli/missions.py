@@ -107,7 +107,7 @@ def convert(source, target, out_format, zones, dems, dem_crs, dem_band) -> None:
 @dem_crs_option
 @dem_band_option
 @click.option("--zones", type=click.Path(path_type=Path), help="GeoJSON danger zones.")
-@clearance_option("Clearance band, metres [default 50].")
+@clearance_option("Clearance band, metres")
 @click.option(
     "--out-dir",
     default="figures",

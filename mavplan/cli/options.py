@@ -8,14 +8,18 @@ touching the command line. Every choice is case-insensitive.
 
 from __future__ import annotations
 
+import dataclasses
 import sys
 from pathlib import Path
 
 import click
 
 from ..formats import FORMATS
+from ..link.settings import LinkSettings
 from ..mission import END_ACTIONS, FRAMES
 from ..optimisers import ALGORITHMS
+from ..request import DEFAULT_CLEARANCE_M
+from ..vehicle import VehicleLimits
 
 
 def choice(names) -> click.Choice:
@@ -116,12 +120,39 @@ _VEHICLE_OPTIONS = [
         type=click.Path(path_type=Path),
         help="ArduPilot parameter file (NAME VALUE per line) for the aircraft's limits.",
     ),
-    click.option("--airspeed", "airspeed_mps", type=float, help="Cruise airspeed, m/s [AIRSPEED_CRUISE, 22]."),
-    click.option("--roll-limit", "roll_limit_deg", type=float, help="Bank limit, degrees [ROLL_LIMIT_DEG, 45]."),
-    click.option("--climb-max", "climb_max_mps", type=float, help="Climb rate, m/s [TECS_CLMB_MAX, 5]."),
-    click.option("--sink-max", "sink_max_mps", type=float, help="Sink rate, m/s [TECS_SINK_MAX, 5]."),
-    click.option("--wp-radius", "wp_radius_m", type=float, help="Waypoint radius, m [WP_RADIUS, 90]."),
-    click.option("--wind", "wind_mps", type=float, help="Wind margin added to the airspeed for turns, m/s [0]."),
+    click.option(
+        "--airspeed",
+        "airspeed_mps",
+        type=float,
+        help=f"Cruise airspeed, m/s [AIRSPEED_CRUISE, {VehicleLimits.airspeed_mps:g}].",
+    ),
+    click.option(
+        "--roll-limit",
+        "roll_limit_deg",
+        type=float,
+        help=f"Bank limit, degrees [ROLL_LIMIT_DEG, {VehicleLimits.roll_limit_deg:g}].",
+    ),
+    click.option(
+        "--climb-max",
+        "climb_max_mps",
+        type=float,
+        help=f"Climb rate, m/s [TECS_CLMB_MAX, {VehicleLimits.climb_max_mps:g}].",
+    ),
+    click.option(
+        "--sink-max",
+        "sink_max_mps",
+        type=float,
+        help=f"Sink rate, m/s [TECS_SINK_MAX, {VehicleLimits.sink_max_mps:g}].",
+    ),
+    click.option(
+        "--wp-radius", "wp_radius_m", type=float, help=f"Waypoint radius, m [WP_RADIUS, {VehicleLimits.wp_radius_m:g}]."
+    ),
+    click.option(
+        "--wind",
+        "wind_mps",
+        type=float,
+        help=f"Wind margin added to the airspeed for turns, m/s [{VehicleLimits.wind_mps:g}].",
+    ),
 ]
 
 
@@ -140,8 +171,15 @@ def pop_limits(options: dict):
     return limits_from_params(read_params(params_file) if params_file else None, **given)
 
 
-def clearance_option(help_text: str = "Required height above terrain, metres [default 50]."):
-    return click.option("--clearance", "clearance_m", default=50.0, type=float, help=help_text)
+def clearance_option(help_text: str = "Required height above terrain, metres"):
+    """``--clearance`` as the commands that judge a mission take it (``help_text``, then its default)."""
+    return click.option(
+        "--clearance",
+        "clearance_m",
+        default=DEFAULT_CLEARANCE_M,
+        type=float,
+        help=f"{help_text} [default {DEFAULT_CLEARANCE_M:g}].",
+    )
 
 
 _LINK_OPTIONS = [
@@ -151,12 +189,12 @@ _LINK_OPTIONS = [
         metavar="CONNECT",
         help="pymavlink connection: udpout:HOST:PORT, udpin:0.0.0.0:PORT, tcp:HOST:PORT, /dev/ttyACM0.",
     ),
-    click.option("--baud", default=115200, help="Serial baud rate [default 115200]."),
+    click.option("--baud", default=LinkSettings.baud, help=f"Serial baud rate [default {LinkSettings.baud}]."),
     click.option(
         "--heartbeat-timeout",
         "heartbeat_timeout_s",
-        default=10.0,
-        help="Seconds to wait for the vehicle's HEARTBEAT [default 10].",
+        default=LinkSettings.heartbeat_timeout_s,
+        help=f"Seconds to wait for the vehicle's HEARTBEAT [default {LinkSettings.heartbeat_timeout_s:g}].",
     ),
     click.option("--target-system", type=int, help="Vehicle system id, 1-255 [default from its heartbeat]."),
     click.option("--target-component", type=int, help="Vehicle component id, 1-255 [default from its heartbeat]."),
@@ -174,6 +212,48 @@ def link_options(f):
     for option in reversed(_LINK_OPTIONS):
         f = option(f)
     return f
+
+
+def pop_link(connect: str, options: dict) -> LinkSettings:
+    """Take the link options out of ``options``: the :class:`~mavplan.link.LinkSettings` they
+    give with ``connect`` (refused here if bad, before anything is done)."""
+    names = {f.name for f in dataclasses.fields(LinkSettings)}
+    return LinkSettings(connect, **{k: options.pop(k) for k in list(options) if k in names})
+
+
+def retries_text(stats) -> str:
+    """A transfer's resends and restarts, as the link commands report them."""
+    return f"{stats.resent} resends, {stats.restarts} restarts"
+
+
+def upload_and_report(settings: LinkSettings, items, *, fence_zones=(), verify: bool = True,
+                      quiet: bool = False) -> None:  # fmt: skip
+    """Upload ``items`` (and ``fence_zones`` as exclusion circles) and read them back
+    (:func:`~mavplan.link.send_mission`), printing what happened."""
+    from ..link import MissionMismatch, send_mission
+
+    def connected(link) -> None:
+        click.echo(f"vehicle {link.target_system}:{link.target_component} on {settings.connect}")
+
+    try:
+        report = send_mission(settings, items, fence_zones=fence_zones, verify=verify,
+                              progress=item_progress("items", quiet), connected=connected)  # fmt: skip
+    except MissionMismatch as exc:
+        for line in exc.differences:
+            click.echo(f"  {line}", err=True)
+        raise
+    m = report.mission
+    click.echo(f"uploaded {len(items)} items in {m.elapsed_s:.2f} s ({retries_text(m)})")
+    if report.fence:
+        click.echo(
+            f"uploaded {len(fence_zones)} fence circles in {report.fence.elapsed_s:.2f} s"
+            f" ({report.fence.resent} resends)"
+        )
+    if report.verify:
+        click.echo(
+            f"verified: the vehicle holds exactly this mission{' and fence' if fence_zones else ''}"
+            f" (read back in {report.verify.elapsed_s:.2f} s, {retries_text(report.verify)})"
+        )
 
 
 def item_progress(label: str, quiet: bool = False):

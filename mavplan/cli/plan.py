@@ -10,6 +10,8 @@ from pathlib import Path
 import click
 
 from ..errors import InfeasiblePlanError, InputError
+from ..link import LinkError, LinkSettings
+from ..request import DEFAULT_WAYPOINTS, PlanSettings
 from .app import interrupted, main
 from .options import (
     ALGORITHM_CHOICE,
@@ -22,9 +24,9 @@ from .options import (
     flight_line,
     format_option,
     pop_limits,
+    upload_and_report,
     vehicle_options,
 )
-from .vehicle import send_mission
 
 
 @main.command(short_help="Plan a terrain-safe mission from START to GOAL.")
@@ -52,43 +54,49 @@ from .vehicle import send_mission
     "--clearance",
     "clearance_m",
     type=float,
-    help="Minimum height above terrain, metres [default 50; 0 is the paper's model].",
+    help=f"Minimum height above terrain, metres [default {PlanSettings.clearance_m:g}; 0 is the paper's model].",
 )
 @click.option(
-    "--margin", "margin_m", type=float, help="Search area around start, goal and zones, metres [default 1500]."
+    "--margin",
+    "margin_m",
+    type=float,
+    help=f"Search area around start, goal and zones, metres [default {PlanSettings.margin_m:g}].",
 )
 @click.option(
     "--waypoints",
     type=WAYPOINTS,
-    help="Intermediate waypoints to optimise: a number, or auto (the route's own count; 5 unseeded) [default auto].",
+    help="Intermediate waypoints to optimise: a number, or auto (the route's own count;"
+    f" {DEFAULT_WAYPOINTS} unseeded) [default {PlanSettings.waypoints}].",
 )
 @click.option(
     "--algorithm",
     type=ALGORITHM_CHOICE,
     help="mpso: the paper's PSO with adaptive mutation; apso: time-varying coefficients;"
-    " pso: standard; ga: real-coded GA; de: scipy's differential evolution [default mpso].",
+    f" pso: standard; ga: real-coded GA; de: scipy's differential evolution [default {PlanSettings.algorithm}].",
 )
-@click.option("--swarm-size", type=int, help="Particles, or GA/DE population [default 60].")
-@click.option("--iterations", type=int, help="Iterations at most [default 150].")
+@click.option("--swarm-size", type=int, help=f"Particles, or GA/DE population [default {PlanSettings.swarm_size}].")
+@click.option("--iterations", type=int, help=f"Iterations at most [default {PlanSettings.iterations}].")
 @click.option(
     "--evaluations",
     type=int,
     help="Budget of cost evaluations, the same for every algorithm [default swarm x (iterations + 1)].",
 )
-@click.option("--w", type=float, help="Inertia weight w of eq. 12 [default 0.7298].")
-@click.option("--a1", type=float, help="Personal influence a1 of eq. 12 [default 1.49618].")
-@click.option("--a2", type=float, help="Social influence a2 of eq. 12 [default 1.49618].")
-@click.option("--seed", type=int, help="Random seed; the same seed gives the same mission [default 0].")
+@click.option("--w", type=float, help=f"Inertia weight w of eq. 12 [default {PlanSettings.w:g}].")
+@click.option("--a1", type=float, help=f"Personal influence a1 of eq. 12 [default {PlanSettings.a1:g}].")
+@click.option("--a2", type=float, help=f"Social influence a2 of eq. 12 [default {PlanSettings.a2:g}].")
+@click.option(
+    "--seed", type=int, help=f"Random seed; the same seed gives the same mission [default {PlanSettings.seed}]."
+)
 @click.option(
     "--frame",
     type=FRAME_CHOICE,
-    help="Altitude frame of the items: amsl (0), relative to home (3), terrain (10) [default amsl].",
+    help=f"Altitude frame of the items: amsl (0), relative to home (3), terrain (10) [default {PlanSettings.frame}].",
 )
 @click.option(
     "--end",
     type=END_CHOICE,
     help="At the goal: loiter there, RTL (its straight line home), land, or return: fly a planned way home"
-    " and loiter over home [default loiter].",
+    f" and loiter over home [default {PlanSettings.end}].",
 )
 @click.option(
     "--paper",
@@ -107,7 +115,8 @@ from .vehicle import send_mission
     "--time-limit",
     "time_limit_s",
     type=float,
-    help="Seconds of planning within which further runs are made while the best path is infeasible [default 10].",
+    help="Seconds of planning within which further runs are made while the best path is infeasible"
+    f" [default {PlanSettings.time_limit_s:g}].",
 )
 @click.option(
     "--force", is_flag=True, default=False, help="Write the mission even if it hits terrain or enters a danger zone."
@@ -119,7 +128,9 @@ from .vehicle import send_mission
     help="Then upload the mission to this MAVLink connection (e.g. udpout:127.0.0.1:14550) and verify it.",
 )
 @click.option("--fence", is_flag=True, default=False, help="With --upload: also upload the zones as exclusion fences.")
-@click.option("--baud", default=115200, help="With --upload to a serial port [default 115200].")
+@click.option(
+    "--baud", default=LinkSettings.baud, help=f"With --upload to a serial port [default {LinkSettings.baud}]."
+)
 @vehicle_options
 @format_option
 @click.option(
@@ -160,8 +171,8 @@ def plan(
     """Optimise a path from START to GOAL and write it as a mission file."""
     from ..fileio import OutputSet, check_folder, check_writable
     from ..formats import format_of, mission_text
-    from ..planner import PlanSettings, plan_mission
-    from ..scenario import plan_inputs
+    from ..planner import plan_mission
+    from ..request import plan_inputs
 
     t0 = time.perf_counter()
     # everything that can be refused is refused before the work
@@ -169,10 +180,9 @@ def plan(
     fmt = format_of(out, out_format)
     if plot_dir is not None:
         check_folder(plot_dir, "--plot folder")
+    link_settings = None
     if upload_to:
-        from ..link import LinkError, parse_connection  # (pymavlink's import costs 0.1 s a plan)
-
-        parse_connection(upload_to)
+        link_settings = LinkSettings(upload_to, baud=baud)
         if force:
             raise InputError("--force writes an unsafe mission to a file only; it is never uploaded (drop --upload)")
     sc, demo = plan_inputs(scenario, dems=dems, start=start, goal=goal, zones=zones)
@@ -238,8 +248,8 @@ def plan(
             outputs += [str(f) for f in figures]
         if upload_to:
             try:
-                send_mission(result.items, upload_to, fence=result.problem.zones if fence else (), baud=baud,
-                             quiet=quiet)  # fmt: skip
+                fence_zones = result.problem.zones if fence else ()
+                upload_and_report(link_settings, result.items, fence_zones=fence_zones, quiet=quiet)
             except LinkError as exc:  # the mission is good: write it, then report the link's failure
                 link_error = exc
         if interrupted():

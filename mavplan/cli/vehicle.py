@@ -17,42 +17,12 @@ from .options import (
     item_progress,
     link_options,
     pop_limits,
+    pop_link,
+    retries_text,
+    upload_and_report,
     vehicle_options,
     zones_note,
 )
-
-
-def _retries(stats) -> str:
-    return f"{stats.resent} resends, {stats.restarts} restarts"
-
-
-def send_mission(items, connect, *, fence=(), verify=True, quiet=False, **link_options) -> None:
-    """Upload ``items`` (and ``fence`` zones as exclusion circles) and read them back, printing
-    what happened. The mission is validated before any connection is made."""
-    from ..link import MissionLink, MissionMismatch, upload_mission
-    from ..mission import fence_items, validate_items
-
-    fence = fence_items(fence)
-    validate_items(items, "the mission to upload")
-    with MissionLink(connect, progress=item_progress("items", quiet), **link_options) as link:
-        click.echo(f"vehicle {link.target_system}:{link.target_component} on {connect}")
-        try:
-            report = upload_mission(link, items, fence=fence, verify=verify)
-        except MissionMismatch as exc:
-            for line in exc.differences:
-                click.echo(f"  {line}", err=True)
-            raise
-    m = report.mission
-    click.echo(f"uploaded {len(items)} items in {m.elapsed_s:.2f} s ({_retries(m)})")
-    if report.fence:
-        click.echo(
-            f"uploaded {len(fence)} fence circles in {report.fence.elapsed_s:.2f} s ({report.fence.resent} resends)"
-        )
-    if report.verify:
-        click.echo(
-            f"verified: the vehicle holds exactly this mission{' and fence' if fence else ''}"
-            f" (read back in {report.verify.elapsed_s:.2f} s, {_retries(report.verify)})"
-        )
 
 
 @main.command(short_help="Check a mission, upload it to a vehicle and verify it.")
@@ -79,11 +49,10 @@ def upload(mission, connect, no_verify, dems, dem_crs, dem_band, zones, fence, c
     from ..check import check_before_upload, warning_lines
     from ..errors import CheckFailed
     from ..formats import read_mission
-    from ..link import check_link_settings
 
     limits = pop_limits(options)
     items = read_mission(mission)
-    check_link_settings(connect, **{k: v for k, v in options.items() if k != "quiet"})
+    link = pop_link(connect, options)
     if no_check and (dems or force or dem_band):
         raise InputError("--no-check sends the mission unchecked: drop --dem, --dem-band and --force, or --no-check")
     zone_list = zones_note(mission, zones)
@@ -112,7 +81,7 @@ def upload(mission, connect, no_verify, dems, dem_crs, dem_band, zones, fence, c
         )
     for line in warning_lines(result) if result is not None else ():
         click.echo(f"mavplan: warning: {line}", err=True)
-    send_mission(items, connect, fence=zone_list if fence else [], verify=not no_verify, **options)
+    upload_and_report(link, items, fence_zones=zone_list if fence else [], verify=not no_verify, **options)
 
 
 @main.command(short_help="Read the mission on board a vehicle into a file.")
@@ -132,7 +101,7 @@ def download(connect, out, out_format, quiet, **link_options) -> None:
 
     check_writable(out)
     format_of(out, out_format)
-    with MissionLink(connect, progress=item_progress("items", quiet), **link_options) as link:
+    with MissionLink.connect(pop_link(connect, link_options), progress=item_progress("items", quiet)) as link:
         items, stats = link.download()
     write_mission(items, out, out_format)
-    click.echo(f"downloaded {len(items)} items in {stats.elapsed_s:.2f} s ({_retries(stats)}); wrote {out}")
+    click.echo(f"downloaded {len(items)} items in {stats.elapsed_s:.2f} s ({retries_text(stats)}); wrote {out}")

@@ -12,6 +12,7 @@ from pathlib import Path
 
 from ..errors import InputError
 from ..fileio import shown, write_text_atomic
+from ..vehicle import VehicleLimits
 from .geo import geojson_text, kml_document
 from .qgcplan import plan_text, read_plan, read_plan_fence
 from .wpl import format_wpl, parse_wpl, read_wpl
@@ -104,7 +105,7 @@ def mission_text(
     name: str = "mission",
     zones: Sequence = (),
     terrain_amsl=None,
-    cruise_speed_mps: float = 22.0,
+    cruise_speed_mps: float = VehicleLimits.airspeed_mps,
 ) -> str:
     """The file text of ``items`` in ``fmt``; every format validates the items first."""
     if fmt == "plan":
@@ -123,7 +124,7 @@ def write_mission(
     *,
     zones: Sequence = (),
     terrain_amsl=None,
-    cruise_speed_mps: float = 22.0,
+    cruise_speed_mps: float = VehicleLimits.airspeed_mps,
 ) -> str:
     """Write ``items`` in ``fmt`` (or by extension) atomically; returns the format used."""
     fmt = format_of(path, fmt)

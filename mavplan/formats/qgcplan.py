@@ -21,6 +21,7 @@ from pathlib import Path
 from ..errors import InputError
 from ..fileio import as_integer, as_number, load_json, read_text, shown
 from ..mission import Frame, MissionItem, validate_items
+from ..vehicle import VehicleLimits
 
 #: MAV_FRAME -> QGroundControl AltitudeMode (1 relative, 2 absolute, 4 terrain frame)
 ALTITUDE_MODES = {0: 2, 5: 2, 3: 1, 6: 1, 10: 4, 11: 4}
@@ -31,7 +32,9 @@ def _null(v: float):
     return None if math.isnan(v) else v
 
 
-def plan_document(items: Sequence[MissionItem], zones: Sequence = (), cruise_speed_mps: float = 22.0) -> dict:
+def plan_document(
+    items: Sequence[MissionItem], zones: Sequence = (), cruise_speed_mps: float = VehicleLimits.airspeed_mps
+) -> dict:
     """The .plan JSON object of a mission (item 0 = home) and its danger zones."""
     if not items:
         raise InputError("an empty mission cannot be written as a .plan")
@@ -78,7 +81,9 @@ def plan_document(items: Sequence[MissionItem], zones: Sequence = (), cruise_spe
     }
 
 
-def plan_text(items: Sequence[MissionItem], zones: Sequence = (), cruise_speed_mps: float = 22.0) -> str:
+def plan_text(
+    items: Sequence[MissionItem], zones: Sequence = (), cruise_speed_mps: float = VehicleLimits.airspeed_mps
+) -> str:
     """The text of a .plan file (strict JSON: no NaN or Infinity)."""
     return json.dumps(plan_document(items, zones, cruise_speed_mps), indent=4, allow_nan=False) + "\n"
 

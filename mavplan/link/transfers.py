@@ -2,16 +2,18 @@
 
 A machine does no I/O and reads no clock: it is told what arrived (:meth:`Transfer.on_message`)
 or that its timer ran out (:meth:`Transfer.on_timeout`), at a time it is given, and answers
-with the messages to send. :func:`mavplan.link.session.run_transfer` drives it over a
+with the messages to send. :func:`mavplan.link.driver.run_transfer` drives it over a
 transport; tests drive it over a simulated radio in virtual time. The steps follow QGC's
 ``PlanManager`` and MAVSDK's ``MavlinkMissionTransferClient``:
 
-* upload: ``count`` (MISSION_COUNT sent, waiting for the first request) -> ``items`` (each
+* upload: ``COUNT`` (MISSION_COUNT sent, waiting for the first request) -> ``ITEMS`` (each
   MISSION_REQUEST_INT or legacy MISSION_REQUEST answered with its MISSION_ITEM_INT) ->
-  ``done`` (MISSION_ACK ACCEPTED after every item was requested);
-* download: ``list`` (MISSION_REQUEST_LIST sent, waiting for MISSION_COUNT) -> ``items``
-  (MISSION_REQUEST_INT for each item in turn) -> ``done`` (our MISSION_ACK sent);
-* clear: ``clear`` (MISSION_CLEAR_ALL sent) -> ``done`` (its ACK).
+  ``DONE`` (MISSION_ACK ACCEPTED after every item was requested);
+* download: ``LIST`` (MISSION_REQUEST_LIST sent, waiting for MISSION_COUNT) -> ``ITEMS``
+  (MISSION_REQUEST_INT for each item in turn) -> ``DONE`` (our MISSION_ACK sent);
+* clear: ``CLEAR`` (MISSION_CLEAR_ALL sent) -> ``DONE`` (its ACK).
+
+(the :class:`State` names; a transfer has :attr:`~Transfer.began` once past its first step)
 
 Resends are early (:class:`~mavplan.link.retry.RetryPolicy`), so vehicles see duplicates;
 each duplicate is harmless on the autopilots' side (measured against MAVSDK's server, read
@@ -35,6 +37,7 @@ failure it was not.
 
 from __future__ import annotations
 
+import enum
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
@@ -68,13 +71,26 @@ UNCONFIRMED_RESENDS = 2
 #: protocol timeouts of silence after which a vehicle that answered a transfer's first step
 #: has given it up, or rebooted: a vehicle still in it re-requests (or answers) within one
 SILENT_TIMEOUTS = 2
-#: the first step of each transfer: a vehicle that never answered it is not known to be there
-FIRST_STEPS = ("new", "count", "list", "clear")
 #: items beyond the last requested that go with a resend: this many next to it, and as many
 #: of the furthest sent
 AHEAD = 4
 #: copies of a download's final MISSION_ACK
 FINAL_ACKS = 3
+
+
+class State(enum.Enum):
+    """Where a transfer is (the module docstring has each machine's steps)."""
+
+    NEW = "new"  # not started
+    COUNT = "count"
+    LIST = "list"
+    CLEAR = "clear"
+    ITEMS = "items"
+    DONE = "done"
+
+
+#: the first step of each transfer: a vehicle that never answered it is not known to be there
+FIRST_STEPS = frozenset({State.NEW, State.COUNT, State.LIST, State.CLEAR})
 
 
 @dataclass
@@ -96,13 +112,16 @@ class TransferStats:
         self.confirmed = self.confirmed and other.confirmed
 
 
-class Restart(LinkError):
-    """The vehicle abandoned the transfer, or its outcome is unknown: start it again."""
+class Restart(Exception):
+    """The vehicle abandoned the transfer, or its outcome is unknown: start it again.
+
+    A signal from a machine to :func:`~mavplan.link.driver.run_transfer`, never the user's
+    error: when the restarts are spent, its message goes on as a :class:`LinkTimeout`."""
 
 
 class Unconfirmed(Restart):
     """Every item of an upload was sent, and no ACK came: the vehicle may hold it (its ACK
-    lost) or not. A read-back decides (:func:`~mavplan.link.session.upload_mission`), or the
+    lost) or not. A read-back decides (:func:`~mavplan.link.verify.upload_mission`), or the
     upload starts again."""
 
 
@@ -114,7 +133,7 @@ class Transfer:
 
     def __init__(self, target: tuple[int, int], mission_type: int, policy: RetryPolicy):
         self.target, self.mission_type, self.policy = target, mission_type, policy
-        self.state = "new"
+        self.state = State.NEW
         self.stats = TransferStats()
         self.timer = float("inf")  # when on_timeout is due
         self._last = None  # the outstanding message, and a description of it for errors
@@ -129,7 +148,12 @@ class Transfer:
 
     @property
     def done(self) -> bool:
-        return self.state == "done"
+        return self.state is State.DONE
+
+    @property
+    def began(self) -> bool:
+        """Past its first step: the vehicle answered it (a download's count is known)."""
+        return self.state not in FIRST_STEPS
 
     def _send(self, message, what: str, now: float, timed: bool = True) -> list:
         """Make ``message`` the outstanding one: sent now, resent when its timer runs out."""
@@ -169,7 +193,7 @@ class Transfer:
         lost: MAVSDK's server, measured, ignores a new MISSION_COUNT or MISSION_REQUEST_LIST
         then until its own timeout) returns to idle on it; an idle one ignores it. The pause
         keeps a reordering radio from delivering the cancel after the new request."""
-        if self.state not in ("count", "list") or self._last is None or self._cancelled:
+        if self.state not in (State.COUNT, State.LIST) or self._last is None or self._cancelled:
             self._cancelled = False
             return None
         if not self.cancel_from <= self._attempts < self.policy.retries:
@@ -180,7 +204,7 @@ class Transfer:
         return [cancel_message(self.target, self.mission_type)]
 
     def _finish(self, result=None) -> None:
-        self.state, self.result, self.timer, self._last = "done", result, float("inf"), None
+        self.state, self.result, self.timer, self._last = State.DONE, result, float("inf"), None
 
     def _ours(self, msg) -> bool:
         return getattr(msg, "mission_type", 0) == self.mission_type
@@ -193,11 +217,11 @@ class Transfer:
         silent_until = max(self._heard + SILENT_TIMEOUTS * self.policy.timeout_s,
                            self._sent_at + self.policy.rto_s(self._attempts))  # fmt: skip
         silent = self._resends_unheard >= UNCONFIRMED_RESENDS and now >= silent_until - 1e-9
-        if self.state not in FIRST_STEPS and silent:
+        if self.began and silent:
             raise Restart(f"the vehicle fell silent during {self.what} (it gave it up, or rebooted)")
         window_end = self._first_sent_at + self.policy.window_s()
         if self._attempts >= self.policy.retries and now < window_end - 1e-9:  # (woken to check the silence)
-            checks = self.state not in FIRST_STEPS and self._resends_unheard >= UNCONFIRMED_RESENDS
+            checks = self.began and self._resends_unheard >= UNCONFIRMED_RESENDS
             self.timer = min(window_end, silent_until) if checks else window_end
             return []
         if self._attempts >= self.policy.retries:
@@ -211,7 +235,7 @@ class Transfer:
         if self._attempts == self.policy.retries:  # the last resend: wait out the protocol's whole window
             self.timer = max(self.timer, window_end)
         self._resends_unheard += 1
-        if self.state not in FIRST_STEPS and self._resends_unheard >= UNCONFIRMED_RESENDS:
+        if self.began and self._resends_unheard >= UNCONFIRMED_RESENDS:
             heard_by = self._heard + SILENT_TIMEOUTS * self.policy.timeout_s
             check_at = max(heard_by, now + self.policy.rto_s(self._attempts))
             self.timer = min(self.timer, check_at)
@@ -239,7 +263,7 @@ class Upload(Transfer):
         self.what = f"the upload of the {type_name(mission_type)}"
 
     def start(self, now: float) -> list:
-        self.state = "count"
+        self.state = State.COUNT
         self._hear(now)
         return self._send(count_message(self.target, len(self.wire), self.mission_type), "MISSION_COUNT", now)
 
@@ -264,7 +288,7 @@ class Upload(Transfer):
             if not again:
                 self._answered(now)
                 self.highest = seq
-            self.state = "items"
+            self.state = State.ITEMS
             if self.progress:
                 self.progress(seq + 1, n)
             self.sent_upto = max(self.sent_upto, seq)
@@ -340,7 +364,7 @@ class Download(Transfer):
         self.what = f"the download of the {type_name(mission_type)}"
 
     def start(self, now: float) -> list:
-        self.state = "list"
+        self.state = State.LIST
         self._hear(now)
         return self._send(request_list_message(self.target, self.mission_type), "MISSION_REQUEST_LIST", now)
 
@@ -374,15 +398,15 @@ class Download(Transfer):
         if kind in ("MISSION_COUNT", *ITEMS):
             self._hear(now)
         if kind == "MISSION_COUNT":
-            if self.state != "list":
+            if self.state is not State.LIST:
                 return []  # the answer to a resent MISSION_REQUEST_LIST, already had
             if self._cancelled:
                 return []  # the download it begins ends with the cancel on its way: the next one counts
             self._answered(now)
-            self.state, self.count = "items", int(msg.count)
+            self.state, self.count = State.ITEMS, int(msg.count)
             return self._request_next(now)
         if kind in ITEMS:
-            if self.state != "items" or msg.seq != len(self.items):
+            if self.state is not State.ITEMS or msg.seq != len(self.items):
                 return []  # an item already had, sent again
             self._answered(now)
             self.items.append(from_wire(msg))
@@ -392,7 +416,7 @@ class Download(Transfer):
         if kind == "MISSION_ACK":
             if msg.type == ACCEPTED:
                 return []  # a late ACK of an earlier transfer
-            if self.state == "list":
+            if self.state is State.LIST:
                 raise VehicleRefused(f"the vehicle refused the download: {result_name(msg.type)}")
             raise Restart(f"the vehicle ended the download with {result_name(msg.type)}")
         return []
@@ -406,7 +430,7 @@ class Clear(Transfer):
         self.what = f"clearing the {type_name(mission_type)}"
 
     def start(self, now: float) -> list:
-        self.state = "clear"
+        self.state = State.CLEAR
         return self._send(clear_all_message(self.target, self.mission_type), "MISSION_CLEAR_ALL", now)
 
     def on_message(self, msg, now: float) -> list:

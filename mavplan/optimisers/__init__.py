@@ -28,9 +28,9 @@ def make_optimiser(
     name: str,
     population: int,
     evaluations: int,
-    w: float = 0.7298,
-    a1: float = 1.49618,
-    a2: float = 1.49618,
+    w: float = ParticleSwarm.w,
+    a1: float = ParticleSwarm.a1,
+    a2: float = ParticleSwarm.a2,
     dim: int | None = None,
     patience: int = 0,
 ) -> Optimiser:

@@ -84,13 +84,14 @@ def tvac_coefficients(t: int, iterations: int) -> tuple[float, float, float]:
 class ParticleSwarm:
     """A particle swarm over ``[0, 1]^dim``; see the module docstring for the variants.
 
-    Defaults: 60 particles, 150 iterations, ``w = 0.7298`` and ``a1 = a2 = 1.49618``
-    (Clerc and Kennedy's constriction values, a common PSO default; the paper gives none),
-    ``sigma = 0.1``, ``v_max = 0.2``.
+    Defaults: 60 particles, 150 iterations, Clerc and Kennedy's constriction coefficients
+    (a common PSO default; the paper gives none), ``sigma = 0.1``, ``v_max = 0.2``.
     """
 
     swarm_size: int = 60
     iterations: int = 150
+    #: the constriction coefficients, written only here (:func:`~mavplan.optimisers.make_optimiser` and the
+    #: planner's settings take them from these fields)
     w: float = 0.7298
     a1: float = 1.49618
     a2: float = 1.49618
