@@ -24,6 +24,10 @@ The flown path is built by :func:`mavplan.flown.of_mission` and judged by
 :func:`mavplan.flightpath.evaluate_flight`, the geometry the planner's cost judges its paths
 by (only ``--paper``'s Bresenham collision term is separate): the plan and the check share one
 model and one set of thresholds, so a feasible plan is a mission that passes.
+
+This module holds the rules and the verdict (:class:`MissionCheck`, with the warnings a pilot
+must see); reading the DEM around a mission for them is :mod:`mavplan.check_dem`, and the
+advice for a failing RTL is :mod:`mavplan.advice`.
 """
 
 from __future__ import annotations
@@ -32,21 +36,17 @@ import dataclasses
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
 
 import numpy as np
 
 from . import flightpath as fp
-from .fileio import shown
-from .flight import FlownPoint, resolve_mission
+from .fileio import json_ready, shown
+from .flight import ALTITUDE_COMMANDS, RELATIVE_FRAMES, TERRAIN_FRAMES, resolve_mission
 from .flightpath import FlownPath
 from .flown import ground_of, judge, of_mission
-from .mission import Command, Frame, MissionItem
+from .mission import Frame, MissionItem
 from .terrain import TerrainGrid
 from .vehicle import VehicleLimits
-
-if TYPE_CHECKING:
-    from .dem import DemMosaic
 
 
 @dataclass
@@ -161,20 +161,6 @@ class MissionCheck:
         )
 
 
-def json_ready(value):
-    """``value`` with numpy scalars made Python ones and every float that is not finite made None
-    (JSON has no inf or NaN)."""
-    if isinstance(value, dict):
-        return {k: json_ready(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [json_ready(v) for v in value]
-    if isinstance(value, np.generic):
-        value = value.item()
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    return value
-
-
 def check_mission(
     items: Sequence[MissionItem],
     terrain: TerrainGrid,
@@ -264,155 +250,19 @@ def check_mission(
                 f"{name} is too short for the turns (and climb-out) at its ends: they need {need:.0f} m of its "
                 f"{leg.run_m:.0f} m"
             )
-    relative = [it for it in items[1:] if it.frame in _RELATIVE_FRAMES and it.command in _ALTITUDE_COMMANDS]
+    relative = [it for it in items[1:] if it.frame in RELATIVE_FRAMES and it.command in ALTITUDE_COMMANDS]
     lowest = min(relative, key=lambda it: it.alt_m, default=None)
     if lowest is not None and lowest.alt_m < 0:
         result.below_home = (float(lowest.alt_m), lowest.seq)
-    terrain_frames = (Frame.GLOBAL_TERRAIN_ALT, Frame.GLOBAL_TERRAIN_ALT_INT)  # (every reader sends 11 as 10)
-    if any(it.frame in terrain_frames for it in items[1:]):
+    if any(it.frame in TERRAIN_FRAMES for it in items[1:]):
         # ArduPlane flies frame-10 altitudes only with TERRAIN_ENABLE and terrain data for the
         # route; without it, it refuses the items at upload or flies them above home
         as_home = [
-            dataclasses.replace(it, frame=Frame.GLOBAL_RELATIVE_ALT) if k and it.frame in terrain_frames else it
+            dataclasses.replace(it, frame=Frame.GLOBAL_RELATIVE_ALT) if k and it.frame in TERRAIN_FRAMES else it
             for k, it in enumerate(items)
         ]
         result.fallback = check_mission(as_home, terrain, zones_m, limits, clearance_m)
     return result
-
-
-def terrain_around(
-    points: Sequence[FlownPoint],
-    dem: DemMosaic | Sequence,
-    reach_m: float,
-    dem_crs: str | None = None,
-    *,
-    dem_band: int | None = None,
-) -> TerrainGrid:
-    """The DEM on a local grid around the given flown points, ``reach_m`` beyond them.
-
-    ``dem`` is an open :class:`~mavplan.dem.DemMosaic`, or the tiles' paths, then opened once
-    here (with ``dem_crs`` and ``dem_band``) for both their coverage and their heights.
-
-    Raises:
-        DEMError: the DEM cannot be read or does not cover one of the points.
-    """
-    from .dem import mosaic_of
-    from .errors import DEMError
-    from .geodesy import mission_frame
-    from .terrain import Bounds
-    from .terrain_io import coverage as dem_coverage
-    from .terrain_io import load_terrain
-
-    lat = np.array([p.lat_deg for p in points])
-    lon = np.array([p.lon_deg for p in points])
-    # the planner's frame for a mission from home to its last position (the return home aside)
-    last = next((p for p in reversed(points) if p.kind != "rtl"), points[0])
-    frame = mission_frame(points[0].lat_deg, points[0].lon_deg, last.lat_deg, last.lon_deg)
-    x, y = frame.to_local(lat, lon)
-    with mosaic_of(dem, dem_crs, dem_band=dem_band) as mosaic:
-        coverage = dem_coverage(mosaic, frame)
-        for p, xi, yi in zip(points, x, y):
-            if not coverage.contains(float(xi), float(yi)):
-                raise DEMError(f"item {p.seq} at {p.lat_deg:.6f},{p.lon_deg:.6f} is outside the DEM")
-        area = Bounds(float(x.min()), float(y.min()), float(x.max()), float(y.max())).expand(reach_m)
-        return load_terrain(mosaic, frame, area.intersect(coverage))
-
-
-def _positions(items: Sequence[MissionItem], limits: VehicleLimits) -> list[FlownPoint]:
-    """Where the aircraft flies, before any terrain is read (frame-10 heights taken as 0 here).
-
-    Raises:
-        InputError: bad numbers or frames, or nothing to fly.
-    """
-    from .errors import InputError
-
-    points = resolve_mission(items, lambda lat, lon: 0.0, limits).points
-    if len(points) < 2:
-        raise InputError("the mission has no leg to fly (it needs home and a position to fly to)")
-    return points
-
-
-def check_against_dem(
-    items: Sequence[MissionItem],
-    dem: DemMosaic | Sequence,
-    *,
-    zones: Sequence = (),
-    limits: VehicleLimits | None = None,
-    clearance_m: float = 50.0,
-    margin_m: float = 1000.0,
-    dem_crs: str | None = None,
-    dem_band: int | None = None,
-) -> tuple[MissionCheck, TerrainGrid]:
-    """Read the DEM around a mission (any tool's) and :func:`check_mission` it.
-
-    ``dem``: an open :class:`~mavplan.dem.DemMosaic`, or the tiles' paths, opened once
-    (:func:`terrain_around`).
-
-    Raises:
-        DEMError: the DEM cannot be read or does not cover a point the aircraft flies to.
-        InputError: the mission has nothing to fly, or bad numbers or frames.
-    """
-    from .zones import zones_to_local
-
-    limits = limits or VehicleLimits()
-    points = _positions(items, limits)  # refuses bad numbers and frames before any reading
-    reach = margin_m + max(p.limits.turn_radius_m for p in points) + max(p.radius_m for p in points)
-    reach = max(reach, margin_m + limits.loiter_radius_m)
-    terrain = terrain_around([p for p in points if p.kind != "takeoff"], dem, reach, dem_crs, dem_band=dem_band)
-    return check_mission(items, terrain, zones_to_local(zones, terrain.frame), limits, clearance_m), terrain
-
-
-def rtl_advice(
-    items: Sequence[MissionItem],
-    result: MissionCheck,
-    terrain: TerrainGrid,
-    zones_m: np.ndarray,
-    clearance_m: float,
-) -> str | None:
-    """Where RTL's straight way home fails, in one line: the lowest point it passes, the
-    RTL_ALTITUDE that would clear the terrain, and the zones, which no altitude clears (None:
-    the RTL legs pass, or there are none)."""
-    rtl = [leg for leg in result.legs if leg.kind == "rtl" and leg.flags]
-    if not rtl:
-        return None
-    limits = result.limits
-    parts = []
-    low = [leg for leg in rtl if not leg.clearance_ok]
-    if low:
-        leg = min(low, key=lambda x: x.short_clearance_m)
-        lat, lon = terrain.frame.to_geo(*leg.lowest_at_m)
-        parts.append(
-            f"RTL's straight line home passes {leg.min_clearance_m:.0f} m above the terrain at "
-            f"{float(lat):.5f},{float(lon):.5f}"
-        )
-
-        def clears(alt_m: float) -> bool:
-            lim = dataclasses.replace(limits, rtl_altitude_m=alt_m)
-            legs = check_mission(items, terrain, zones_m, lim, clearance_m).legs
-            return all(x.clearance_ok for x in legs if x.kind == "rtl")
-
-        if limits.rtl_at_current_altitude:
-            parts.append("RTL_ALTITUDE is -1 (the current altitude): set one that clears it")
-        elif not clears(top := min(limits.rtl_altitude_m + 3000.0, 32767.0)):  # (RTL_ALTITUDE's largest value)
-            parts.append("no RTL_ALTITUDE up to 3000 m more clears it")
-        else:
-            lo, hi = limits.rtl_altitude_m, top
-            while hi - lo > 1.0:  # the lowest whole metre that clears
-                mid = (lo + hi) / 2
-                lo, hi = (lo, mid) if clears(mid) else (mid, hi)
-            parts.append(f"RTL_ALTITUDE {math.ceil(hi):.0f} m (now {limits.rtl_altitude_m:g} m) would clear it")
-    inside = sum(leg.zone_m for leg in rtl)
-    if inside > 0:
-        parts.append(f"it flies {inside:.0f} m inside danger zones, which no altitude clears")
-    return "; ".join(parts) + " (--end return plans a way home)"
-
-
-_RELATIVE_FRAMES = (Frame.GLOBAL_RELATIVE_ALT, Frame.GLOBAL_RELATIVE_ALT_INT)
-#: commands whose altitude is where the aircraft flies (not RTL's, whose altitude is a parameter)
-_ALTITUDE_COMMANDS = frozenset(
-    {Command.NAV_WAYPOINT, Command.NAV_LOITER_UNLIM, Command.NAV_LOITER_TURNS, Command.NAV_LOITER_TIME,
-     Command.NAV_LAND, Command.NAV_TAKEOFF, Command.NAV_CONTINUE_AND_CHANGE_ALT, Command.NAV_LOITER_TO_ALT}
-)  # fmt: skip
 
 
 def warning_lines(result: MissionCheck) -> list[str]:
@@ -447,54 +297,19 @@ def fallback_line(result: MissionCheck) -> str | None:
     return f"{head} FAILS: {fb.problems[0]}{more}"
 
 
-def check_before_upload(
-    items: Sequence[MissionItem],
-    dem: DemMosaic | Sequence,
-    *,
-    zones: Sequence = (),
-    limits: VehicleLimits | None = None,
-    clearance_m: float = 50.0,
-    dem_crs: str | None = None,
-    dem_band: int | None = None,
-    skip: bool = False,
-    force: bool = False,
-) -> MissionCheck | None:
-    """The one rule for what may be sent to a vehicle: a mission is checked against the DEM
-    (and the zones and the aircraft's limits) first, and one that fails is not sent.
-
-    ``skip`` sends it unchecked (returns None); ``force`` sends a failing one all the same
-    (the check is returned, failing, for the caller to show). ``dem`` as :func:`check_against_dem`.
-
-    Raises:
-        InputError: no DEM to check against, and ``skip`` not given.
-        CheckFailed: the mission fails the check and ``force`` is not given.
-    """
-    from .errors import CheckFailed, InputError
-
-    if skip:
-        return None
-    if not dem:
-        raise InputError(
-            "upload checks the mission against the terrain first: give --dem (and --zones and --params "
-            "for the zones and the aircraft), or --no-check to send it unchecked"
-        )
-    result, _ = check_against_dem(
-        items, dem, zones=zones, limits=limits, clearance_m=clearance_m, dem_crs=dem_crs, dem_band=dem_band
-    )
-    if not result.ok and not force:
-        n = len(result.problems)
-        raise CheckFailed(
-            f"not uploaded: the mission fails the check ({n} problem{'s' * (n != 1)}); "
-            "fix it, or --force to upload it all the same",
-            result,
-        )
-    return result
+#: where the names that used to live here are now (imported on first use: they import this module)
+_MOVED = {
+    "terrain_around": "check_dem",
+    "check_against_dem": "check_dem",
+    "check_before_upload": "check_dem",
+    "terrain_lookup": "check_dem",
+    "rtl_advice": "advice",
+}
 
 
-def terrain_lookup(
-    items: Sequence[MissionItem], dem: DemMosaic | Sequence, margin_m: float = 500.0, dem_crs=None, *, dem_band=None
-):
-    """``f(lat, lon) -> terrain AMSL`` from the DEM around a mission's flown positions (``dem`` as
-    :func:`terrain_around`)."""
-    points = _positions(items, VehicleLimits())
-    return terrain_around(points, dem, margin_m, dem_crs, dem_band=dem_band).amsl_at
+def __getattr__(name: str):
+    if name in _MOVED:
+        import importlib
+
+        return getattr(importlib.import_module(f".{_MOVED[name]}", __package__), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

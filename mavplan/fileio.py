@@ -115,6 +115,20 @@ def load_json(text: str, name: str, error: type[InputError] = InputError):
         raise error(f"{name}: not valid JSON ({str(exc).splitlines()[0][:80]})") from None
 
 
+def json_ready(value):
+    """``value`` with numpy scalars made Python ones and every float that is not finite made None
+    (JSON has no inf or NaN)."""
+    if isinstance(value, dict):
+        return {k: json_ready(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [json_ready(v) for v in value]
+    if isinstance(value, np.generic):
+        value = value.item()
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
+
+
 def load_toml(text: str, name: str, error: type[InputError] = InputError) -> dict:
     """Parse TOML; bad syntax or absurd nesting gives one line."""
     try:

@@ -56,6 +56,8 @@ C = Command
 LOITERS = frozenset({C.NAV_LOITER_UNLIM, C.NAV_LOITER_TURNS, C.NAV_LOITER_TIME, C.NAV_LOITER_TO_ALT})
 #: commands flown to a position
 NAV_POSITION = frozenset({C.NAV_WAYPOINT, C.NAV_LAND, C.NAV_TAKEOFF, *LOITERS})
+#: commands whose altitude is where the aircraft flies (not RTL's, whose altitude is a parameter)
+ALTITUDE_COMMANDS = NAV_POSITION | {C.NAV_CONTINUE_AND_CHANGE_ALT}
 #: commands with no effect on the path, altitude, home or speed: conditions, camera, gimbal,
 #: servos and relays, ROI, fence enable, resume distance, jump tags
 NO_PATH_EFFECT = frozenset(

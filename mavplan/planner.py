@@ -38,8 +38,10 @@ from pathlib import Path
 
 import numpy as np
 
-from .check import MissionCheck, check_mission, json_ready, rtl_advice
+from .advice import rtl_advice
+from .check import MissionCheck, check_mission
 from .errors import MavplanWarning
+from .fileio import json_ready
 from .mission import MissionItem, build_mission
 from .optimisers import OptimiseResult
 from .problem import GeoPoint, Problem, build_problem

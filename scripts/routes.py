@@ -7,7 +7,7 @@ configuration (the defaults, and ``--evaluations 30000 --waypoints 8``), plans w
 0..N-1 through the library (:func:`mavplan.planner.plan_mission`, as ``mavplan plan`` does),
 writes the QGC WPL file, reads it back and
 
-* checks it as ``mavplan check`` does (:func:`mavplan.check.check_against_dem`: the DEM read
+* checks it as ``mavplan check`` does (:func:`mavplan.check_dem.check_against_dem`: the DEM read
   afresh around the mission), and
 * tests it against the raw DEM pixels, independently of mavplan's geometry
   (``tests/raw_pixels.py``): points every 5 m along the straight legs between the items'
@@ -42,7 +42,7 @@ CONFIGS = {"defaults": {}, "30000 evals, 8 wp": {"evaluations": 30000, "waypoint
 def one(job):
     """Plan, write, read back, check and test one (route, configuration, seed)."""
     path, config, seed, save = job
-    from mavplan.check import check_against_dem
+    from mavplan.check_dem import check_against_dem
     from mavplan.formats import read_wpl, write_mission
     from mavplan.planner import PlanSettings, plan_mission
     from mavplan.scenario import load_scenario

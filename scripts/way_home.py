@@ -4,7 +4,7 @@
 
 For each scenario plans with ``end = "return"`` through the library (as ``mavplan plan
 --end return`` does), writes the QGC WPL file, reads it back, checks it afresh
-(:func:`mavplan.check.check_against_dem`, with the zones) and tests it against the raw DEM
+(:func:`mavplan.check_dem.check_against_dem`, with the zones) and tests it against the raw DEM
 pixels (``tests/raw_pixels.py``). Prints, per scenario: missions written and passing, the
 way home's length against the straight line, its lowest clearance as check judges it, the
 raw pixels' lowest clearance over the whole mission, and the planning time (medians).
@@ -27,7 +27,7 @@ from tests.raw_pixels import raw_pixel_margins  # noqa: E402  (the independent r
 def main() -> None:
     from pyproj import Geod
 
-    from mavplan.check import check_against_dem
+    from mavplan.check_dem import check_against_dem
     from mavplan.formats import read_wpl, write_mission
     from mavplan.planner import PlanSettings, plan_mission
     from mavplan.scenario import load_scenario

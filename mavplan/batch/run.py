@@ -69,7 +69,7 @@ def plan_route(job: RouteJob) -> RouteResult:
 def _recheck(job: RouteJob) -> RouteResult | None:
     """The kept mission's recorded result if it passes the check against the DEM as it reads
     now, with the route's zones and clearance; None: plan the route again."""
-    from ..check import check_against_dem
+    from ..check_dem import check_against_dem
     from ..formats.qgcplan import parse_plan
     from ..formats.wpl import parse_wpl
     from ..zones import read_zones_geojson

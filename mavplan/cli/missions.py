@@ -31,7 +31,9 @@ from .options import (
 @vehicle_options
 def check(mission, dems, dem_crs, dem_band, zones, clearance_m, **vehicle) -> None:
     """Check any MISSION (QGC WPL 110 or .plan): terrain clearance, zones, turns, climbs. Exit 1 if it fails."""
-    from ..check import check_against_dem, rtl_advice, warning_lines
+    from ..advice import rtl_advice
+    from ..check import warning_lines
+    from ..check_dem import check_against_dem
     from ..errors import CheckFailed
     from ..formats import read_mission
     from ..zones import zones_to_local
@@ -94,7 +96,7 @@ def convert(source, target, out_format, zones, dems, dem_crs, dem_band) -> None:
     items = read_mission(source)
     terrain_amsl = None
     if dems:
-        from ..check import terrain_lookup
+        from ..check_dem import terrain_lookup
 
         terrain_amsl = terrain_lookup(items, list(dems), dem_crs=dem_crs, dem_band=dem_band)
     write_mission(items, target, fmt, zones=read_zones_geojson(zones) if zones else [], terrain_amsl=terrain_amsl)
@@ -119,7 +121,7 @@ def convert(source, target, out_format, zones, dems, dem_crs, dem_band) -> None:
 def plot(mission, dems, dem_crs, dem_band, zones, clearance_m, out_dir, svg, **vehicle) -> None:
     """Draw a MISSION over its terrain as check judges it: plan view, elevation profile and 3D
     view (PNG; --svg also SVG), what fails in red. Exit 1 if it fails the check (after drawing)."""
-    from ..check import check_against_dem
+    from ..check_dem import check_against_dem
     from ..errors import CheckFailed
     from ..fileio import check_folder
     from ..formats import read_mission

@@ -46,7 +46,8 @@ def upload(mission, connect, no_verify, dems, dem_crs, dem_band, zones, fence, c
            **options) -> None:  # fmt: skip
     """Check a MISSION (QGC WPL 110 or .plan) against the terrain, upload it to a vehicle and
     verify it by reading it back."""
-    from ..check import check_before_upload, warning_lines
+    from ..check import warning_lines
+    from ..check_dem import check_before_upload
     from ..errors import CheckFailed
     from ..formats import read_mission
 
