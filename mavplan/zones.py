@@ -117,26 +117,3 @@ def zones_to_geojson(zones: Iterable[DangerZone]) -> dict:
             for z in zones
         ],
     }
-
-
-def zone_fractions(a_xy: np.ndarray, b_xy: np.ndarray, zones_m: np.ndarray) -> np.ndarray:
-    """Fraction of each leg ``a -> b`` inside each circle; shape ``(..., zones)``.
-
-    ``a_xy``, ``b_xy``: ``(..., 2)``; ``zones_m``: rows ``[x, y, diameter]``. A leg with no
-    horizontal extent counts as wholly inside a circle that holds its end point.
-    """
-    centre = zones_m[:, :2]
-    radius = zones_m[:, 2] / 2
-    d = (b_xy - a_xy)[..., None, :]
-    f = a_xy[..., None, :] - centre
-    qa = (d * d).sum(-1)
-    qb = 2 * (f * d).sum(-1)
-    qc = (f * f).sum(-1) - radius**2
-    disc = qb * qb - 4 * qa * qc
-    moving = qa > 0
-    root = np.sqrt(np.where(disc > 0, disc, 0.0))
-    den = np.where(moving, 2 * qa, 1.0)
-    t1 = np.clip((-qb - root) / den, 0.0, 1.0)
-    t2 = np.clip((-qb + root) / den, 0.0, 1.0)
-    crossing = np.where(disc > 0, t2 - t1, 0.0)
-    return np.where(moving, crossing, (qc < 0).astype(float))

@@ -2,7 +2,12 @@
 
 from __future__ import annotations
 
+import atexit
+import json
 import os
+import re
+import shutil
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -14,15 +19,68 @@ from mavplan.problem import Problem
 from mavplan.terrain import Bounds, TerrainGrid
 
 ROOT = Path(__file__).resolve().parents[1]
+# the processes the tests start (``python -m mavplan``, Dask's workers) run the code under test, as this one
+# does, even where another copy of mavplan is installed
+os.environ["PYTHONPATH"] = os.pathsep.join(p for p in (str(ROOT), os.environ.get("PYTHONPATH")) if p)
+#: the shared DEMs: ``$MAVPLAN_DEMS``, or ``../shared/dems`` beside the repository
 DEMS = Path(os.environ.get("MAVPLAN_DEMS", ROOT.parent / "shared" / "dems"))
-MISSIONS = ROOT / "missions"
+
+
+def rerooted_missions(dems: Path) -> Path:
+    """A copy of ``missions/`` whose scenarios name their DEMs under ``dems``.
+
+    The shipped scenarios reach the DEMs by a relative ``../../shared/dems/...``, true only beside
+    ``../shared``; the tests read every scenario through this copy, so they find the DEMs where
+    :data:`DEMS` says, wherever the repository is (the library's own reading is unchanged).
+    """
+    copy = Path(tempfile.mkdtemp(prefix="tests-missions-")) / "missions"
+    atexit.register(shutil.rmtree, copy.parent, True)
+    shutil.copytree(ROOT / "missions", copy)
+    shared = re.compile(r'"(?:\.\./)+shared/dems/([^"]+)"')
+    for toml in copy.rglob("*.toml"):
+        text = toml.read_text()
+        toml.write_text(shared.sub(lambda m: json.dumps(str(dems.absolute() / m[1])), text))
+    return copy
+
+
+#: ``missions/`` as the tests read it (its DEMs under :data:`DEMS`): see :func:`rerooted_missions`
+MISSIONS = rerooted_missions(DEMS)
 SCENARIOS = sorted(MISSIONS.glob("*.toml"))
+
+
+def invoke(*args, catch_exceptions: bool = True):
+    """``mavplan ARGS`` in this process (each argument ``str``-ed): click's ``Result``.
+
+    ``catch_exceptions=False`` lets an exception escape the command, so that it fails the test
+    with its traceback instead of ending as exit 1.
+    """
+    from click.testing import CliRunner
+
+    from mavplan.cli import main
+
+    return CliRunner().invoke(main, [str(a) for a in args], catch_exceptions=catch_exceptions)
 
 
 @pytest.fixture(scope="session")
 def dems() -> Path:
     assert (DEMS / "daklak.tif").exists(), f"the shared DEMs are expected at {DEMS}"
     return DEMS
+
+
+@pytest.fixture(scope="session")
+def default_plan(tmp_path_factory, dems):
+    """``mavplan plan --scenario S --out m.waypoints`` at the defaults, run once a session for each scenario
+    (several modules judge the same default missions): ``default_plan(S)`` gives the command's click result
+    and the mission file, to read and never to change."""
+    runs: dict = {}
+
+    def plan(scenario):
+        if scenario not in runs:
+            out = tmp_path_factory.mktemp(f"default-{Path(scenario).stem}") / "m.waypoints"
+            runs[scenario] = invoke("plan", "--scenario", scenario, "--out", out, catch_exceptions=False), out
+        return runs[scenario]
+
+    return plan
 
 
 @pytest.fixture(scope="module")
@@ -161,14 +219,11 @@ def mission(points, frame=Frame.GLOBAL_RELATIVE_ALT, end=Command.NAV_LOITER_UNLI
 
 def run_check(tmp_path, items, dem, *extra):
     """``mavplan check`` (in process) of ``items`` written as a QGC WPL file."""
-    from click.testing import CliRunner
-
-    from mavplan.cli import main
     from mavplan.formats import write_mission
 
     path = tmp_path / "m.waypoints"
     write_mission(items, path)
-    return CliRunner().invoke(main, ["check", str(path), "--dem", str(dem), *map(str, extra)])
+    return invoke("check", path, "--dem", dem, *extra)
 
 
 GOOD = [
@@ -177,3 +232,52 @@ GOOD = [
     (north(3000), east(3000), 120),
     (north(500), east(4000), 120),
 ]
+
+
+# ----------------------------------------------------------------------------- the suite's time
+
+#: modules that compile no numba kernel: a whole run starts with them (:func:`pytest_collection_modifyitems`)
+KERNEL_FREE = ("test_fuzz.py", "test_link_faults.py", "test_validation.py", "test_inputs.py")
+#: the planner's kernels, compiled and cached by two small plans (the flown path's model and the paper's)
+WARM_KERNELS = """
+import sys
+from mavplan.cli import main
+quick = ["--swarm-size", "10", "--iterations", "5", "--waypoints", "3", "--quiet", "--out", sys.argv[2]]
+for extra in ([], ["--paper", "--force"]):
+    try:
+        main(["plan", "--scenario", sys.argv[1], *quick, *extra])
+    except SystemExit:
+        pass
+"""
+_warmer: list = []
+
+
+def pytest_collection_modifyitems(session, config, items) -> None:
+    """In a run of many tests, compile the kernels in a second process while the kernel-free modules run.
+
+    In a fresh clone numba compiles the planner's kernels at their first call (about 25 s, then cached
+    beside the code): the first test that plans, or both workers of the first batch, would wait for it
+    on one core while the other idles. Under pytest-xdist (``addopts``) the workers share the work
+    instead: the kernel-free files come first, and no warmer is started.
+    """
+    if len(items) < 100 or config.option.collectonly or not (DEMS / "daklak.tif").exists():
+        return
+    first = [it for it in items if it.path.name in KERNEL_FREE]
+    items[:] = first + [it for it in items if it.path.name not in KERNEL_FREE]
+    if "PYTEST_XDIST_WORKER" in os.environ:
+        # two workers: the one that draws the kernel-free files first runs them while the other
+        # compiles at its first plan (a third process compiling too would slow both)
+        return
+    import subprocess
+    import sys
+
+    out = Path(tempfile.mkdtemp(prefix="tests-warm-"))
+    atexit.register(shutil.rmtree, out, True)
+    cmd = [sys.executable, "-c", WARM_KERNELS, str(MISSIONS / "daklak.toml"), str(out / "m.waypoints")]
+    _warmer.append(subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+
+
+def pytest_sessionfinish(session, exitstatus) -> None:
+    for p in _warmer:  # (done long before the end of a whole run; cut short, it is stopped)
+        p.kill()
+        p.wait()

@@ -74,9 +74,21 @@ def raw_pixel_margins(items, dem_path, zones=()) -> tuple[float, float]:
     distance outside a zone's edge (inf without zones), metres."""
     with rasterio.open(dem_path) as ds:
         assert ds.scales[0] == 1 and ds.offsets[0] == 0, "raw pixels must be heights in metres"
-        home_ground = float(next(ds.sample([(items[0].lon_deg, items[0].lat_deg)]))[0])
+        band = ds.read(1)
+        outside = ds.nodata or 0
+
+        def sample(lon, lat) -> np.ndarray:
+            """The pixel under each point, as ``ds.sample`` picks it (its row and column by ``rowcol``, and
+            nodata, or 0, off the raster), from the band read once."""
+            rows, cols = (np.asarray(v, np.int64) for v in rasterio.transform.rowcol(ds.transform, lon, lat))
+            inside = (rows >= 0) & (rows < ds.height) & (cols >= 0) & (cols < ds.width)
+            picked = np.full(rows.shape, outside, band.dtype)
+            picked[inside] = band[rows[inside], cols[inside]]
+            return picked.astype(float)
+
+        home_ground = float(sample([items[0].lon_deg], [items[0].lat_deg])[0])
         pts = dense_points(items, home_ground)
-        ground = np.array([v[0] for v in ds.sample(zip(pts[:, 1], pts[:, 0]))], float)
+        ground = sample(pts[:, 1], pts[:, 0])
     lowest = float((pts[:, 2] - ground).min())
     margin = np.inf
     for z in zones:

@@ -11,25 +11,20 @@ import threading
 import time
 
 import pytest
-from click.testing import CliRunner
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from mavplan.batch import BadRoute, Route, plan_route, read_routes, run_batch
-from mavplan.check import check_against_dem
-from mavplan.cli import main
+from mavplan.check_dem import check_against_dem
 from mavplan.errors import InputError
 from mavplan.executors import Scheduler, parse_scheduler
 from mavplan.formats import read_wpl
 
+from .conftest import invoke
 from .raw_pixels import raw_pixel_margins
 from .route_sets import write_routes
 
 HEADER = "id,start_lat,start_lon,goal_lat,goal_lon"
-
-
-def run(*args):
-    return CliRunner().invoke(main, [str(a) for a in args])
 
 
 def summary_rows(folder) -> list[dict]:
@@ -205,7 +200,7 @@ def fifty(tmp_path_factory, dems):
     folder = tmp_path_factory.mktemp("fifty")
     routes = write_routes(folder, 50, unsolvable=4)
     out = folder / "out"
-    r = run("batch", routes, "--dem", dems, "--out-dir", out, "--jobs", 2)
+    r = invoke("batch", routes, "--dem", dems, "--out-dir", out, "--jobs", 2)
     return routes, out, r
 
 
@@ -241,7 +236,7 @@ def test_a_batch_of_50_routes_writes_a_checked_mission_for_each_solvable_one(fif
 def test_a_rerun_does_no_work_and_a_changed_route_is_replanned(fifty, dems, tmp_path):
     routes, out, _ = fifty
     before = {p.name: (p.stat().st_mtime_ns, p.read_bytes()) for p in out.glob("*.waypoints")}
-    r = run("batch", routes, "--dem", dems, "--out-dir", out, "--jobs", 2)
+    r = invoke("batch", routes, "--dem", dems, "--out-dir", out, "--jobs", 2)
     assert "0 planned, 50 unchanged" in r.stdout, r.output
     assert {p.name: (p.stat().st_mtime_ns, p.read_bytes()) for p in out.glob("*.waypoints")} == before
 
@@ -251,7 +246,7 @@ def test_a_rerun_does_no_work_and_a_changed_route_is_replanned(fifty, dems, tmp_
     changed = tmp_path / "routes.csv"
     changed.write_text("\n".join([lines[0], ",".join(first), *lines[2:]]) + "\n")
     (tmp_path / "ringed.geojson").write_text((routes.parent / "ringed.geojson").read_text())
-    r = run("batch", changed, "--dem", dems, "--out-dir", out, "--jobs", 2)
+    r = invoke("batch", changed, "--dem", dems, "--out-dir", out, "--jobs", 2)
     assert "1 planned, 49 unchanged" in r.stdout, r.output
     after = {p.name: p.read_bytes() for p in out.glob("*.waypoints")}
     name = f"{first[0]}.waypoints"
@@ -315,6 +310,32 @@ def test_experiment_on_a_local_cluster_gives_the_pools_records(dems):
     assert no_wall == [line.rsplit(",", 1)[0] for line in table_csv(summarise(b)).splitlines()]
 
 
+def test_an_option_beats_a_route_column_which_beats_the_default(tmp_path, dems, monkeypatch):
+    """batch follows plan's precedence (``PlanSettings.resolve``): the defaults (the batch's run
+    count among them), then a route's column, then the option given for every route."""
+    import mavplan.batch.run as batch  # (run_batch calls the job function of its own module)
+
+    seen = {}
+
+    def record(job):  # (one worker: the jobs run in this process)
+        seen[job.route.id] = job.settings
+        return batch.RouteResult(job.route.id, "no path", job.key, reason="not planned here")
+
+    monkeypatch.setattr(batch, "plan_route", record)
+    routes = tmp_path / "r.csv"
+    routes.write_text(f"{HEADER},clearance_m,seed,max_runs\na,13.21,108.005,13.262,108.105,80,7,5\n"
+                      "b,13.22,108.01,13.25,108.09,,,\n")  # fmt: skip
+    common = ("batch", routes, "--dem", dems / "daklak.tif", "--jobs", 1, "--quiet", "--out-dir")
+    assert invoke(*common, tmp_path / "o1").exit_code == 1  # (no route has a mission)
+    a, b = seen["a"], seen["b"]
+    assert (a.clearance_m, a.seed, a.max_runs) == (80.0, 7, 5)  # a column beats a default
+    assert (b.clearance_m, b.seed, b.max_runs) == (50.0, 0, batch.BATCH_MAX_RUNS)  # the defaults
+    assert invoke(*common, tmp_path / "o2", "--clearance", 120, "--seed", 3).exit_code == 1
+    a, b = seen["a"], seen["b"]
+    assert (a.clearance_m, a.seed) == (b.clearance_m, b.seed) == (120.0, 3)  # an option beats a column
+    assert a.max_runs == 5  # where no option is given, the column still stands
+
+
 def test_batch_bad_input_is_one_line_and_exit_2(tmp_path, dems):
     f = tmp_path / "r.csv"
     f.write_text("id,lat\n")
@@ -325,7 +346,7 @@ def test_batch_bad_input_is_one_line_and_exit_2(tmp_path, dems):
         ((tmp_path / "missing.csv", "--dem", dems, "--out-dir", tmp_path / "o3"), "missing.csv"),
         ((f, "--dem", tmp_path / "nope.tif", "--out-dir", tmp_path / "o4"), "no such file or folder"),
     ):
-        r = run("batch", *args)
+        r = invoke("batch", *args)
         assert r.exit_code == 2, r.output
         assert len(r.stderr.strip().splitlines()) == 1 and message in r.stderr, r.stderr
 
@@ -345,7 +366,7 @@ def test_a_route_that_turns_bad_loses_its_old_mission(dems, tmp_path):
 
 
 def test_a_route_that_errored_is_tried_again_on_the_next_run(dems, tmp_path, monkeypatch):
-    import mavplan.batch as batch
+    import mavplan.batch.run as batch
 
     routes = write_routes(tmp_path, 2, seed=8)
     out = tmp_path / "out"
@@ -372,7 +393,7 @@ def _dies_on_route_002(job):
 def test_a_pool_worker_that_dies_fails_its_routes_without_hanging_the_batch(dems, tmp_path, monkeypatch):
     """A route whose worker process dies (out of memory, a crash): the pool breaks, the routes
     still pending are recorded as errors, the summary is complete, and a rerun plans them."""
-    import mavplan.batch as batch
+    import mavplan.batch.run as batch
 
     routes = write_routes(tmp_path, 6, seed=9)
     out = tmp_path / "out"

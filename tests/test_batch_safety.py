@@ -29,7 +29,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 import rasterio
-from click.testing import CliRunner
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from rasterio.errors import NotGeoreferencedWarning
@@ -39,12 +38,11 @@ from rasterio.windows import Window
 
 from mavplan import provenance
 from mavplan.batch import RECORDS, BadRoute, Route, read_routes, run_batch
-from mavplan.cli import main
 from mavplan.errors import InputError
 from mavplan.formats import read_wpl, write_mission
 from mavplan.planner import PlanSettings
 
-from .conftest import DEMS
+from .conftest import DEMS, invoke
 from .raw_pixels import raw_pixel_margins
 from .test_batch import HEADER
 
@@ -102,10 +100,6 @@ def write_routes(folder: Path, *rows: str, name: str = "routes.csv") -> Path:
 
 def batch(routes, dems, out, **kw):
     return run_batch(routes, [str(d) for d in dems], out, workers=1, **kw)
-
-
-def run(*args):
-    return CliRunner().invoke(main, [str(a) for a in args])
 
 
 def lowest_m(mission: Path | list, reference: Path) -> float:
@@ -394,7 +388,7 @@ def test_a_records_folder_that_is_a_file_is_one_line_and_exit_2_and_a_link_is_re
     out = tmp_path / "a"
     out.mkdir()
     (out / RECORDS).write_text("not a folder")
-    r = run("batch", routes, "--dem", dem, "--out-dir", out)
+    r = invoke("batch", routes, "--dem", dem, "--out-dir", out)
     assert r.exit_code == 2 and len(r.stderr.strip().splitlines()) == 1, r.output
     assert "exists and is not a folder" in r.stderr and "Traceback" not in r.output
     assert sorted(p.name for p in out.iterdir()) == [RECORDS] and (out / RECORDS).read_text() == "not a folder"
@@ -403,7 +397,7 @@ def test_a_records_folder_that_is_a_file_is_one_line_and_exit_2_and_a_link_is_re
     (elsewhere / "r1.json").write_text("a user's file\n")
     out.mkdir()
     (out / RECORDS).symlink_to(elsewhere)
-    r = run("batch", routes, "--dem", dem, "--out-dir", out)
+    r = invoke("batch", routes, "--dem", dem, "--out-dir", out)
     assert r.exit_code == 0 and "was a symbolic link" in r.stderr, r.output
     assert not (out / RECORDS).is_symlink() and (out / RECORDS / "r1.json").is_file()
     assert [p.name for p in elsewhere.iterdir()] == ["r1.json"]
@@ -441,7 +435,7 @@ def test_a_zones_file_that_is_a_fifo_or_a_device_is_that_routes_bad_input(tmp_pa
         os.mkfifo(zones)
     routes = write_routes(tmp_path, ROUTE + f",{zones if kind == 'fifo' else '/dev/zero'}")
     with deadline(30):
-        r = run("batch", routes, "--dem", dem, "--out-dir", tmp_path / "out")
+        r = invoke("batch", routes, "--dem", dem, "--out-dir", tmp_path / "out")
     assert r.exit_code == 1 and len(r.stderr.strip().splitlines()) == 1, r.output
     row = (tmp_path / "out" / "summary.csv").read_text().splitlines()[1]
     assert "bad input" in row and "not a regular file" in row
@@ -487,7 +481,7 @@ def test_a_bad_route_never_deletes_a_file_the_batch_did_not_write(tmp_path):
     out.mkdir()
     (out / "notes.waypoints").write_text("QGC WPL 110\n")
     routes = write_routes(tmp_path, ROUTE, "notes,95,108.02,13.24,108.05,10,5")
-    r = run("batch", routes, "--dem", dem, "--out-dir", out)
+    r = invoke("batch", routes, "--dem", dem, "--out-dir", out)
     assert r.exit_code == 1 and (out / "notes.waypoints").read_text() == "QGC WPL 110\n", r.output
     manifest = json.loads((out / RECORDS / ".manifest.json").read_text())["files"]
     assert "notes.waypoints" not in manifest and "r1.waypoints" in manifest
@@ -500,7 +494,7 @@ def test_an_existing_mission_the_manifest_does_not_list_is_left_alone(tmp_path):
     (out / "r1.waypoints").write_text("mine\n")
     (out / "summary.csv").write_text("mine too\n")
     routes = write_routes(tmp_path, ROUTE)
-    r = run("batch", routes, "--dem", dem, "--out-dir", out)
+    r = invoke("batch", routes, "--dem", dem, "--out-dir", out)
     assert r.exit_code == 2 and "summary.csv exists and this batch did not write it" in r.stderr, r.output
     assert sorted(p.name for p in out.iterdir()) == ["r1.waypoints", "summary.csv"]  # (refused: nothing made)
     (out / "summary.csv").unlink()
@@ -548,21 +542,21 @@ def test_a_batch_into_a_full_file_system_is_never_exit_0(tmp_path, tiny_fs):
     dem = write_dem(tmp_path / "dem.tif")
     routes = write_routes(tmp_path, ROUTE)
     out = tiny_fs / "fleet"
-    assert run("batch", routes, "--dem", dem, "--out-dir", out).exit_code == 0
+    assert invoke("batch", routes, "--dem", dem, "--out-dir", out).exit_code == 0
     _fill(tiny_fs)
     moved = write_routes(tmp_path, ROUTE.replace("108.05", "108.052"), name="moved.csv")
-    r = run("batch", moved, "--dem", dem, "--out-dir", out)
+    r = invoke("batch", moved, "--dem", dem, "--out-dir", out)
     assert r.exit_code == 1 and len(r.stderr.strip().splitlines()) == 1, r.output
     assert "cannot write its mission" in r.stderr and "No space left" in r.stderr and "Traceback" not in r.output
     assert not (out / "r1.waypoints").exists()  # the old mission is not left to be flown
     for _ in range(2):
         _fill(tiny_fs)  # (what the removed files freed)
-        r = run("batch", moved, "--dem", dem, "--out-dir", out)
+        r = invoke("batch", moved, "--dem", dem, "--out-dir", out)
         assert r.exit_code in (1, 2) and len(r.stderr.strip().splitlines()) == 1, r.output
         assert "No space left" in r.stderr and "Traceback" not in r.output
         assert not [p for p in out.rglob("*") if p.name.endswith(".tmp")]  # (fileio's staged names)
     (tiny_fs / "filler").unlink()  # room again
-    r = run("batch", moved, "--dem", dem, "--out-dir", out)
+    r = invoke("batch", moved, "--dem", dem, "--out-dir", out)
     assert r.exit_code == 0 and (out / "r1.waypoints").is_file() and (out / "summary.csv").is_file(), r.output
 
 
@@ -572,14 +566,14 @@ def test_a_read_only_records_folder_or_out_dir_is_never_exit_0(tmp_path):
     dem = write_dem(tmp_path / "dem.tif")
     routes = write_routes(tmp_path, ROUTE)
     out = tmp_path / "out"
-    assert run("batch", routes, "--dem", dem, "--out-dir", out).exit_code == 0
+    assert invoke("batch", routes, "--dem", dem, "--out-dir", out).exit_code == 0
     moved = write_routes(tmp_path, ROUTE.replace("108.05", "108.052"), name="moved.csv")
     for folder, code in ((out / RECORDS, 1), (out, 2)):
         _mount("--bind", folder, folder)
         try:
             _mount("-o", "remount,bind,ro", folder)
             before = {p: p.read_bytes() for p in out.rglob("*") if p.is_file()}
-            r = run("batch", moved, "--dem", dem, "--out-dir", out)
+            r = invoke("batch", moved, "--dem", dem, "--out-dir", out)
             assert r.exit_code == code and len(r.stderr.strip().splitlines()) == 1, r.output
             assert "Read-only file system" in r.stderr or "not writable" in r.stderr, r.stderr
             if code == 2:  # nothing could be written: nothing is
@@ -629,7 +623,7 @@ def test_an_absurd_clearance_or_margin_is_bad_input_for_batch_and_plan(tmp_path)
     assert isinstance(b, BadRoute) and "from 0 to 100000 m" in b.reason
     assert isinstance(c, Route)  # the bounds themselves are allowed
     for option, value in (("--clearance", "1e6"), ("--margin", "1e7")):
-        r = run("plan", "--dem", DEMS / "daklak.tif", "--start", "13.215,108.02", "--goal", "13.24,108.05",
+        r = invoke("plan", "--dem", DEMS / "daklak.tif", "--start", "13.215,108.02", "--goal", "13.24,108.05",
                 option, value, "--out", tmp_path / "m.waypoints")  # fmt: skip
         assert r.exit_code == 2 and option in r.stderr and not (tmp_path / "m.waypoints").exists(), r.output
     with pytest.raises(InputError, match="5000"):

@@ -7,10 +7,8 @@ import json
 
 import numpy as np
 import pytest
-from click.testing import CliRunner
 
 from mavplan.check import check_mission
-from mavplan.cli import main
 from mavplan.cost import PathCost
 from mavplan.formats import format_wpl
 from mavplan.geodesy import LocalFrame
@@ -18,7 +16,7 @@ from mavplan.mission import Command, Frame, MissionItem
 from mavplan.terrain import TerrainGrid
 from mavplan.vehicle import VehicleLimits, limits_from_params, read_params
 
-from .conftest import GOOD, HOME, M_PER_DEG, MISSIONS, SCENARIOS, east, make_problem, mission, north, run_check
+from .conftest import GOOD, HOME, M_PER_DEG, MISSIONS, SCENARIOS, east, invoke, make_problem, mission, north, run_check
 
 
 def test_a_good_mission_passes(tmp_path, flat_dem):
@@ -244,17 +242,16 @@ def test_vehicle_limits_from_a_parameter_file(tmp_path):
 
 
 @pytest.mark.parametrize("scenario", SCENARIOS, ids=lambda p: p.stem)
-def test_every_planned_mission_passes_check(scenario, tmp_path, dems):
+def test_every_planned_mission_passes_check(scenario, tmp_path, default_plan):
     from mavplan.scenario import load_scenario
     from mavplan.zones import zones_to_geojson
 
-    out = tmp_path / "m.waypoints"
-    runner = CliRunner()
-    assert runner.invoke(main, ["plan", "--scenario", str(scenario), "--out", str(out)]).exit_code == 0
+    planned, out = default_plan(scenario)
+    assert planned.exit_code == 0
     sc = load_scenario(scenario)
     zones = tmp_path / "z.geojson"
     zones.write_text(json.dumps(zones_to_geojson(sc.zones)))
-    r = runner.invoke(main, ["check", str(out), "--dem", str(sc.dem_paths[0]), "--zones", str(zones)])
+    r = invoke("check", out, "--dem", sc.dem_paths[0], "--zones", zones)
     assert r.exit_code == 0, r.output
     assert "PASS" in r.output
 
@@ -263,14 +260,14 @@ def test_paper_model_plans_are_unflyable_and_refused(tmp_path, dems):
     # the paper's model (no clearance, Bresenham cells only, no turn or climb limits) finds a
     # "feasible" path (cost < 3.5) that dips under the terrain between cells
     out = tmp_path / "m.waypoints"
-    r = CliRunner().invoke(main, ["plan", "--scenario", str(MISSIONS / "dakrong.toml"), "--out", str(out), "--paper"])
+    r = invoke("plan", "--scenario", MISSIONS / "dakrong.toml", "--out", out, "--paper")
     assert "(paper's model)" in r.output and "collision 0.0000" in r.output
     assert r.exit_code == 1 and "no safe path found" in r.output and not out.exists()
     assert "above terrain (needs 0 m)" in r.output
 
 
 def test_check_bad_input(tmp_path, flat_dem):
-    r = CliRunner().invoke(main, ["check", str(tmp_path / "none.waypoints"), "--dem", str(flat_dem)])
+    r = invoke("check", tmp_path / "none.waypoints", "--dem", flat_dem)
     assert r.exit_code == 2 and "mission file not found" in r.output
     far = mission([(HOME[0], HOME[1], 100), (HOME[0] + 1.0, HOME[1], 100)])
     r = run_check(tmp_path, far, flat_dem)
@@ -316,7 +313,7 @@ def test_jumps_unknown_frames_and_bad_numbers(tmp_path, flat_dem):
     assert r.exit_code == 2 and "frame 4" in r.output
     nan = tmp_path / "nan.waypoints"  # written by hand: mavplan's own writers refuse it
     nan.write_text(format_wpl(mission(GOOD)).replace("\t120.000000\t1\n", "\tnan\t1\n", 1))
-    r = CliRunner().invoke(main, ["check", str(nan), "--dem", str(flat_dem)])
+    r = invoke("check", nan, "--dem", flat_dem)
     assert r.exit_code == 2 and "'nan' is not a finite number" in r.output
     r = run_check(tmp_path, mission(GOOD), flat_dem, "--clearance", "nan")
     assert r.exit_code == 2

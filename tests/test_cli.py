@@ -12,20 +12,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 import rasterio
-from click.testing import CliRunner
 
 from mavplan.cli import main
 from mavplan.errors import InputError
 from mavplan.formats import read_wpl
 from mavplan.scenario import load_scenario
 
-from .conftest import DEMS, MISSIONS, SCENARIOS, write_without_crs
+from .conftest import DEMS, MISSIONS, ROOT, SCENARIOS, invoke, write_without_crs
 
 QUICK = ["--swarm-size", "20", "--iterations", "30", "--waypoints", "3"]
-
-
-def run(*args):
-    return CliRunner().invoke(main, [str(a) for a in args], catch_exceptions=False)
 
 
 @pytest.mark.parametrize("scenario", SCENARIOS, ids=lambda p: p.stem)
@@ -33,7 +28,8 @@ def test_shipped_scenarios_meet_the_spec(scenario, dems):
     """4-8 zones of 0.8-3 km; the straight line crosses two or more and goes under terrain."""
     from mavplan.cost import PathCost
     from mavplan.problem import build_problem
-    from mavplan.zones import zone_fractions
+
+    from .reference_cost import zone_fractions
 
     sc = load_scenario(scenario)
     assert 4 <= len(sc.zones) <= 8
@@ -51,7 +47,10 @@ def test_same_seed_same_mission_other_seed_other_mission(tmp_path, start):
     sc = MISSIONS / "daklak.toml"
     a, b, c = tmp_path / "a.waypoints", tmp_path / "b.waypoints", tmp_path / "c.waypoints"
     for out, seed in ((a, 7), (b, 7), (c, 8)):
-        assert run("plan", "--scenario", sc, "--out", out, "--seed", seed, *start).exit_code == 0
+        assert (
+            invoke("plan", "--scenario", sc, "--out", out, "--seed", seed, *start, catch_exceptions=False).exit_code
+            == 0
+        )
     assert a.read_bytes() == b.read_bytes()
     assert a.read_bytes() != c.read_bytes()
 
@@ -61,7 +60,12 @@ def test_frames_and_end_actions(tmp_path, dems):
     files = {}
     for frame in ("amsl", "relative", "terrain"):
         files[frame] = tmp_path / f"{frame}.waypoints"
-        assert run("plan", "--scenario", sc, "--out", files[frame], "--frame", frame, *QUICK).exit_code == 0
+        assert (
+            invoke(
+                "plan", "--scenario", sc, "--out", files[frame], "--frame", frame, *QUICK, catch_exceptions=False
+            ).exit_code
+            == 0
+        )
     amsl, rel, ter = (read_wpl(files[f]) for f in ("amsl", "relative", "terrain"))
     home = amsl[0].alt_m
     assert {it.frame for it in rel[1:]} == {3} and {it.frame for it in ter[2:]} == {10}
@@ -78,12 +82,25 @@ def test_frames_and_end_actions(tmp_path, dems):
 
     # RTL flies straight home at 100 m above it: across this scenario's ridge and zones, so refused
     out = tmp_path / "refused.waypoints"
-    r = run("plan", "--scenario", sc, "--out", out, "--end", "rtl", *QUICK)
+    r = invoke("plan", "--scenario", sc, "--out", out, "--end", "rtl", *QUICK, catch_exceptions=False)
     assert r.exit_code == 1 and "the RTL return" in r.output and not out.exists()
     for end, cmd in (("rtl", 20), ("land", 21)):
         out = tmp_path / f"{end}.waypoints"
         # (no flyable landing exists here: one second of further runs is as good as ten)
-        r = run("plan", "--scenario", sc, "--out", out, "--end", end, "--force", "--time-limit", 1, *QUICK)
+        r = invoke(
+            "plan",
+            "--scenario",
+            sc,
+            "--out",
+            out,
+            "--end",
+            end,
+            "--force",
+            "--time-limit",
+            1,
+            *QUICK,
+            catch_exceptions=False,
+        )
         assert r.exit_code == 0
         last = read_wpl(out)[-1]
         assert last.command == cmd
@@ -97,7 +114,7 @@ def test_demo_runs_without_a_dem(tmp_path):
 
     out = tmp_path / "demo.waypoints"
     before = set(Path(tempfile.gettempdir()).glob("mavplan-*"))
-    r = run("plan", "--out", out)
+    r = invoke("plan", "--out", out, catch_exceptions=False)
     assert r.exit_code == 0, r.output
     # the demo DEM lives in memory (/vsimem/): no temporary folder is made, none can be left
     assert set(Path(tempfile.gettempdir()).glob("mavplan-*")) == before
@@ -124,7 +141,7 @@ def test_command_line_points_and_zones_file(tmp_path, dems):
         )
     )
     out = tmp_path / "m.waypoints"
-    r = run(
+    r = invoke(
         "plan",
         "--dem",
         dems / "daklak.tif",
@@ -137,6 +154,7 @@ def test_command_line_points_and_zones_file(tmp_path, dems):
         "--out",
         out,
         *QUICK,
+        catch_exceptions=False,
     )
     assert r.exit_code == 0, r.output
     items = read_wpl(out)
@@ -253,7 +271,7 @@ def test_bad_input_is_one_line_exit_2_and_no_file(case, tmp_path, dems):
         )
         code, stderr = proc.returncode, proc.stderr
     else:  # in process: the same handling of errors, a second each faster
-        r = CliRunner().invoke(main, ["plan", *args, *QUICK])
+        r = invoke("plan", *args, *QUICK)
         code, stderr = r.exit_code, r.stderr
     assert code == 2, stderr
     lines = stderr.strip().splitlines()
@@ -299,11 +317,11 @@ def test_infeasible_plan_exits_1_writes_nothing_unless_forced(tmp_path, dems):
         "--out",
         out,
     ]
-    r = run(*cli)
+    r = invoke(*cli, catch_exceptions=False)
     assert r.exit_code == 1
     assert "no safe path found" in r.output
     assert out.read_text() == "previous mission\n"  # left as it was
-    r = run(*cli, "--force")
+    r = invoke(*cli, "--force", catch_exceptions=False)
     assert r.exit_code == 0
     assert "UNSAFE" in r.output
     assert out.read_text().startswith("QGC WPL 110")
@@ -316,13 +334,13 @@ def test_output_keeps_permissions_follows_symlinks(tmp_path):
     target.chmod(0o640)
     link = tmp_path / "link.waypoints"
     link.symlink_to(target)
-    assert run("plan", "--scenario", sc, "--out", link, *QUICK).exit_code == 0
+    assert invoke("plan", "--scenario", sc, "--out", link, *QUICK, catch_exceptions=False).exit_code == 0
     assert link.is_symlink() and target.read_text().startswith("QGC WPL 110")
     assert target.stat().st_mode & 0o777 == 0o640
     fresh = tmp_path / "new.waypoints"
     old = os.umask(0o022)
     try:
-        assert run("plan", "--scenario", sc, "--out", fresh, *QUICK).exit_code == 0
+        assert invoke("plan", "--scenario", sc, "--out", fresh, *QUICK, catch_exceptions=False).exit_code == 0
     finally:
         os.umask(old)
     assert fresh.stat().st_mode & 0o777 == 0o644
@@ -330,11 +348,23 @@ def test_output_keeps_permissions_follows_symlinks(tmp_path):
 
 def test_warnings_for_land_and_an_unneeded_dem_crs(tmp_path, dems):
     out = tmp_path / "m.waypoints"
-    r = run("plan", "--scenario", MISSIONS / "daklak.toml", "--out", out, "--end", "land", "--time-limit", 1, *QUICK)
+    r = invoke(
+        "plan",
+        "--scenario",
+        MISSIONS / "daklak.toml",
+        "--out",
+        out,
+        "--end",
+        "land",
+        "--time-limit",
+        1,
+        *QUICK,
+        catch_exceptions=False,
+    )
     # NAV_LAND right after the goal's waypoint is a vertical drop: the check refuses it
     assert r.exit_code == 1 and "mavplan: warning: --end land" in r.output and not out.exists()
     assert "the landing approach (leg" in r.output and "sinks at inf %" in r.output
-    r = run(
+    r = invoke(
         "plan",
         "--dem",
         dems / "daklak.tif",
@@ -347,6 +377,7 @@ def test_warnings_for_land_and_an_unneeded_dem_crs(tmp_path, dems):
         "--out",
         out,
         *QUICK,
+        catch_exceptions=False,
     )
     assert r.exit_code == 0, r.output
     assert "has its own CRS" in r.output
@@ -355,7 +386,7 @@ def test_warnings_for_land_and_an_unneeded_dem_crs(tmp_path, dems):
 @pytest.mark.parametrize("algorithm", ["ga", "pso", "apso", "de"])
 def test_plan_with_each_algorithm_and_an_evaluation_budget(algorithm, tmp_path):
     out = tmp_path / "m.waypoints"
-    r = run(
+    r = invoke(
         "plan",
         "--scenario",
         MISSIONS / "daklak.toml",
@@ -367,6 +398,7 @@ def test_plan_with_each_algorithm_and_an_evaluation_budget(algorithm, tmp_path):
         1200,
         "--swarm-size",
         30,
+        catch_exceptions=False,
     )
     assert r.exit_code == 0, r.output
     assert f"{algorithm} (from the grid search's path" in r.output
@@ -383,20 +415,20 @@ def test_the_readme_example_runs_with_the_files_that_ship(tmp_path, dems, monkey
     import re
     import shlex
 
-    readme = (MISSIONS.parent / "README.md").read_text()
+    readme = (ROOT / "README.md").read_text()
     block = readme.split("## Using it", 1)[1].split("```", 2)[1]
     first = block.strip().split("\n\n")[0].splitlines()
     cmd = " ".join(line.rstrip("\\").strip() for line in first[:2])
     args = shlex.split(cmd)[1:]
     assert args[0] == "plan" and "missions/zones.geojson" in args and "missions/plane.parm" in args, args
     args = [a.replace("../shared/dems", str(dems)) for a in args]
-    monkeypatch.chdir(MISSIONS.parent)
+    monkeypatch.chdir(ROOT)
     out = tmp_path / "mission.waypoints"
     args[args.index("--out") + 1] = str(out)
-    r = run(*args)
+    r = invoke(*args, catch_exceptions=False)
     assert r.exit_code == 0 and "feasible: yes" in r.output, r.output
-    checked = run("check", out, "--dem", dems / "daklak.tif", "--zones", "missions/zones.geojson",
-                  "--params", "missions/plane.parm")  # fmt: skip
+    checked = invoke("check", out, "--dem", dems / "daklak.tif", "--zones", "missions/zones.geojson",
+                  "--params", "missions/plane.parm", catch_exceptions=False)  # fmt: skip
     assert checked.exit_code == 0 and re.search(r"PASS: clears the terrain by 5\d\.\d m", checked.output)
 
 
@@ -409,21 +441,20 @@ def test_options_fill_what_a_scenario_lacks(tmp_path, dems):
     lacking.write_text("\n".join(lines).replace("../../shared/dems", str(dems)) + "\n")
     sc = load_scenario(MISSIONS / "daklak.toml")
     goal = f"{sc.goal.lat_deg},{sc.goal.lon_deg}"
-    r = CliRunner().invoke(main, ["plan", "--scenario", lacking, "--goal", goal, "--out", tmp_path / "m.waypoints",
-                                  *QUICK, "--quiet"])  # fmt: skip
+    r = invoke("plan", "--scenario", lacking, "--goal", goal, "--out", tmp_path / "m.waypoints", *QUICK, "--quiet")
     assert r.exit_code == 0, r.output
-    r = CliRunner().invoke(main, ["plan", "--scenario", lacking, "--out", tmp_path / "n.waypoints"])
+    r = invoke("plan", "--scenario", lacking, "--out", tmp_path / "n.waypoints")
     assert r.exit_code == 2 and "no goal: give --goal (or put 'goal' in nogoal.toml)" in r.output, r.output
 
 
 def test_help_is_even():
     """Every command's summary is whole in the command list, every default is written one way
     ("[default X]", never click's "[default: X]"), and every option says what it is for."""
-    top = run("--help").output
+    top = invoke("--help", catch_exceptions=False).output
     listed = top.split("Commands:", 1)[1]
     assert "..." not in listed and len([line for line in listed.splitlines() if line.strip()]) == len(main.commands)
     for name, command in main.commands.items():
-        text = run(name, "--help").output
+        text = invoke(name, "--help", catch_exceptions=False).output
         assert "[default: " not in text, name
         for param in command.params:
             if isinstance(param, __import__("click").Option):
@@ -454,15 +485,19 @@ def test_choices_come_from_the_registries_and_ignore_case(tmp_path):
     from mavplan.optimisers import ALGORITHMS
 
     out = tmp_path / "m.plan"
-    r = run("plan", "--scenario", MISSIONS / "daklak.toml", "--out", out, "--algorithm", "MPSO", "--format", "PLAN",
-            "--frame", "Relative", "--end", "LOITER", *QUICK)  # fmt: skip
+    r = invoke("plan", "--scenario", MISSIONS / "daklak.toml", "--out", out, "--algorithm", "MPSO", "--format", "PLAN",
+            "--frame", "Relative", "--end", "LOITER", *QUICK, catch_exceptions=False)  # fmt: skip
     assert r.exit_code == 0, r.output
     assert {it["frame"] for it in json.loads(out.read_text())["mission"]["items"][1:]} == {3}
     for option, names in (("--algorithm", ALGORITHMS), ("--frame", FRAMES), ("--end", END_ACTIONS)):
-        r = CliRunner().invoke(main, ["plan", option, "nonesuch", "--out", str(tmp_path / "x.waypoints")])
+        r = invoke("plan", option, "nonesuch", "--out", tmp_path / "x.waypoints")
         assert r.exit_code == 2 and len(r.stderr.splitlines()) == 1, r.stderr
         assert all(f"'{name}'" in r.stderr for name in names) and f"'{option}'" in r.stderr
-    r = CliRunner().invoke(main, ["convert", str(out), str(tmp_path / "x.txt"), "--format", "gpx"])
+    r = invoke("convert", out, tmp_path / "x.txt", "--format", "gpx")
+    assert r.exit_code == 2 and all(f"'{name}'" in r.stderr for name in FORMATS), r.stderr
+    batch_format = next(p for p in main.commands["batch"].params if p.name == "out_format")
+    assert tuple(batch_format.type.choices) == FORMATS and not batch_format.type.case_sensitive
+    r = invoke("batch", tmp_path / "r.csv", "--dem", tmp_path, "--out-dir", tmp_path / "fleet", "--format", "gpx")
     assert r.exit_code == 2 and all(f"'{name}'" in r.stderr for name in FORMATS), r.stderr
     assert parse_algorithms("GA, mpso+SEED") == ["ga", "mpso+seed"]
     with pytest.raises(InputError, match=r"unknown algorithm\(s\) sa in --algorithms; choose from mpso, apso"):
@@ -474,16 +509,26 @@ def test_altitudes_below_home_are_said(tmp_path):
     be told (the mission moves with wherever the aircraft arms). The line names the lowest item,
     read back from the file; the same mission in AMSL says nothing."""
     rel, amsl = tmp_path / "rel.waypoints", tmp_path / "amsl.waypoints"
-    r = run("plan", "--scenario", MISSIONS / "dakrong.toml", "--out", rel, "--frame", "relative", "--quiet")
+    r = invoke(
+        "plan",
+        "--scenario",
+        MISSIONS / "dakrong.toml",
+        "--out",
+        rel,
+        "--frame",
+        "relative",
+        "--quiet",
+        catch_exceptions=False,
+    )
     assert r.exit_code == 0, r.output
     items = read_wpl(rel)
     lowest = min((it for it in items[1:] if it.frame == 3 and it.command != 20), key=lambda it: it.alt_m)
     assert lowest.alt_m < -1000
     said = f"altitudes go down to {lowest.alt_m:.0f} m (item {lowest.seq})"
     assert said in r.output
-    checked = run("check", rel, "--dem", DEMS / "ngoanmuc.tif")
+    checked = invoke("check", rel, "--dem", DEMS / "ngoanmuc.tif", catch_exceptions=False)
     assert checked.exit_code == 0 and f"warning: above-home (frame 3) {said}" in checked.output
-    r = run("plan", "--scenario", MISSIONS / "dakrong.toml", "--out", amsl, "--quiet")
+    r = invoke("plan", "--scenario", MISSIONS / "dakrong.toml", "--out", amsl, "--quiet", catch_exceptions=False)
     assert r.exit_code == 0 and "above-home" not in r.output and "go down to" not in r.output
 
 
@@ -501,20 +546,34 @@ COMMAND_IMPORTS = textwrap.dedent(
 )
 
 
-def test_a_command_imports_only_what_it_uses(tmp_path):
+def test_a_command_imports_only_what_it_uses(tmp_path, default_plan):
     """No figures, no link: ``plan`` and ``check`` load neither matplotlib nor pymavlink (their
-    imports are a fifth of a second of every run); ``plan --plot`` does load matplotlib."""
+    imports are a fifth of a second of every run); ``plan --plot`` does load matplotlib.
 
-    def imports(*args):
-        p = subprocess.run([sys.executable, "-c", COMMAND_IMPORTS, *map(str, args)], capture_output=True, text=True,
-                           timeout=120, cwd=tmp_path)  # fmt: skip
-        code, _, heavy = p.stdout.strip().splitlines()[-1].partition(" ")
+    Each command runs in an interpreter of its own, all three at once (the check reads the
+    session's default Daklak mission, the file the first command writes)."""
+    _, planned = default_plan(MISSIONS / "daklak.toml")
+    commands = {
+        "plan": ["plan", "--scenario", MISSIONS / "daklak.toml", "--out", tmp_path / "a.waypoints", "--quiet"],
+        "check": ["check", planned, "--dem", DEMS / "daklak.tif"],
+        "plot": ["plan", "--scenario", MISSIONS / "daklak.toml", "--out", tmp_path / "b.waypoints", "--plot", tmp_path,
+                 "--quiet"],
+    }  # fmt: skip
+    runs = {
+        name: subprocess.Popen([sys.executable, "-c", COMMAND_IMPORTS, *map(str, args)], stdout=subprocess.PIPE,
+                               stderr=subprocess.DEVNULL, text=True, cwd=tmp_path)
+        for name, args in commands.items()
+    }  # fmt: skip
+
+    def imports(name):
+        code, _, heavy = runs[name].communicate(timeout=120)[0].strip().splitlines()[-1].partition(" ")
         return int(code), heavy
 
-    out = tmp_path / "m.waypoints"
-    assert imports("plan", "--scenario", MISSIONS / "daklak.toml", "--out", out, "--quiet") == (0, "[]")
-    assert imports("check", out, "--dem", DEMS / "daklak.tif") == (0, "[]")
-    assert imports("plan", "--scenario", MISSIONS / "daklak.toml", "--out", out, "--plot", tmp_path, "--quiet") == (
-        0,
-        "['matplotlib']",
-    )
+    try:
+        assert imports("plan") == (0, "[]")
+        assert imports("check") == (0, "[]")
+        assert imports("plot") == (0, "['matplotlib']")
+    finally:
+        for p in runs.values():
+            p.kill()
+            p.wait()

@@ -8,10 +8,9 @@ import numpy as np
 import pytest
 
 from mavplan.cost import PENALTY, PathCost
-from mavplan.zones import zone_fractions
 
 from .conftest import flat_terrain, make_problem
-from .reference_cost import ReferenceCost, bresenham_cells
+from .reference_cost import ReferenceCost, bresenham_cells, zone_fractions
 
 
 def centre(c: float, r: float) -> tuple[float, float]:

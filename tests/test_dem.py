@@ -71,7 +71,7 @@ def test_heights_in_feet_are_converted(tmp_path, daklak, plain_mission, unit, me
 
 
 def test_feet_in_float32_plan_a_mission_that_is_safe_over_the_true_heights(tmp_path, daklak, dems):
-    from mavplan.check import check_against_dem
+    from mavplan.check_dem import check_against_dem
 
     path = variant(tmp_path, daklak, "feet32.tif", (daklak[0] / 0.3048).astype(np.float32), units="ft")
     plan = plan_mission([path], START, GOAL, settings=SETTINGS)

@@ -12,20 +12,14 @@ import threading
 import time
 
 import pytest
-from click.testing import CliRunner
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from mavplan import executors
-from mavplan.cli import main
 from mavplan.errors import InputError
 from mavplan.executors import Scheduler, map_jobs, parse_scheduler
 
-from .conftest import DEMS, MISSIONS
-
-
-def cli(*args):
-    return CliRunner().invoke(main, [str(a) for a in args])
+from .conftest import DEMS, MISSIONS, invoke
 
 
 def one_line(r, code: int, fragment: str) -> str:
@@ -90,9 +84,9 @@ def test_tls_without_tls_settings_is_refused_in_one_line(tmp_path, silent_server
     args = ("--scheduler", f"tls://127.0.0.1:{port}", "--scheduler-timeout", "1")
     none = {f"distributed.comm.tls.{k}": None for k in ("ca-file", "client.cert", "client.key")}
     with dask.config.set(none):
-        r = cli("batch", tmp_path / "r.csv", "--dem", DEMS / "daklak.tif", "--out-dir", tmp_path / "o", *args)
+        r = invoke("batch", tmp_path / "r.csv", "--dem", DEMS / "daklak.tif", "--out-dir", tmp_path / "o", *args)
         one_line(r, 2, "needs Dask's TLS settings (distributed.comm.tls.ca-file")
-        r = cli("experiment", "--scenario", MISSIONS / "daklak.toml", "--runs", "1", "--out", tmp_path / "x", *args)
+        r = invoke("experiment", "--scenario", MISSIONS / "daklak.toml", "--runs", "1", "--out", tmp_path / "x", *args)
         one_line(r, 2, "needs Dask's TLS settings")
     assert held == []  # refused before any connection
 
@@ -129,11 +123,11 @@ def test_a_scheduler_that_never_answers_is_one_line_within_its_timeout(tmp_path,
     args = ("--scheduler", f"tcp://127.0.0.1:{port}", "--scheduler-timeout", "1")
     said = f"cannot reach the Dask scheduler at tcp://127.0.0.1:{port}: no answer within 1 s"
     t0 = time.monotonic()
-    r = cli("batch", tmp_path / "r.csv", "--dem", DEMS / "daklak.tif", "--out-dir", tmp_path / "o", *args)
+    r = invoke("batch", tmp_path / "r.csv", "--dem", DEMS / "daklak.tif", "--out-dir", tmp_path / "o", *args)
     assert time.monotonic() - t0 < 1 + 2
     one_line(r, 2, said)
     t0 = time.monotonic()
-    r = cli("experiment", "--scenario", MISSIONS / "daklak.toml", "--algorithms", "ga", "--runs", "1", "--out",
+    r = invoke("experiment", "--scenario", MISSIONS / "daklak.toml", "--algorithms", "ga", "--runs", "1", "--out",
             tmp_path / "x", *args)  # fmt: skip
     assert time.monotonic() - t0 < 1 + 2
     one_line(r, 2, said)

@@ -5,13 +5,11 @@ from __future__ import annotations
 import csv
 
 import numpy as np
-from click.testing import CliRunner
 
-from mavplan.cli import main
 from mavplan.experiment import run_experiment, summarise, table_markdown
 from mavplan.plots import best_so_far
 
-from .conftest import MISSIONS
+from .conftest import MISSIONS, invoke
 
 SMALL = dict(evaluations=300, population=20)
 
@@ -34,23 +32,20 @@ def test_parallel_runs_equal_sequential_runs_and_summaries_add_up(dems):
 
 def test_experiment_command_writes_tables_and_figures(tmp_path, dems):
     out = tmp_path / "res"
-    r = CliRunner().invoke(
-        main,
-        [
-            "experiment",
-            "--scenario",
-            str(MISSIONS / "langco.toml"),
-            "--algorithms",
-            "pso,de",
-            "--runs",
-            "2",
-            "--evaluations",
-            "200",
-            "--swarm-size",
-            "20",
-            "--out",
-            str(out),
-        ],
+    r = invoke(
+        "experiment",
+        "--scenario",
+        MISSIONS / "langco.toml",
+        "--algorithms",
+        "pso,de",
+        "--runs",
+        "2",
+        "--evaluations",
+        "200",
+        "--swarm-size",
+        "20",
+        "--out",
+        out,
     )
     assert r.exit_code == 0, r.output
     rows = list(csv.DictReader((out / "table2.csv").open()))
@@ -69,7 +64,7 @@ def test_experiment_command_writes_tables_and_figures(tmp_path, dems):
 
 
 def test_unknown_algorithm_is_refused(tmp_path):
-    r = CliRunner().invoke(main, ["experiment", "--algorithms", "mpso,sa", "--out", str(tmp_path)])
+    r = invoke("experiment", "--algorithms", "mpso,sa", "--out", tmp_path)
     assert r.exit_code == 2 and "unknown algorithm(s) sa" in r.output
 
 

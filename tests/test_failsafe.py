@@ -17,22 +17,16 @@ import time
 from pathlib import Path
 
 import pytest
-from click.testing import CliRunner
 
-from mavplan.cli import main
 from mavplan.fileio import OutputSet
 
-from .conftest import DEMS, MISSIONS
+from .conftest import DEMS, MISSIONS, invoke
 from .peers import ScriptedVehicle, Vehicle
 
 DAKLAK = ["--start", "13.21,108.005", "--goal", "13.262,108.105"]
 #: what an upload checks the planned Daklak mission against
 CHECKED = ["--dem", DEMS / "daklak.tif"]
 QUICK = ["--swarm-size", "20", "--iterations", "20", "--waypoints", "3", "--quiet"]
-
-
-def cli(*args):
-    return CliRunner().invoke(main, [str(a) for a in args])
 
 
 def one_line(r, code: int, fragment: str = "") -> str:
@@ -54,9 +48,9 @@ def planned(tmp_path_factory, dems):
     """A good mission on Daklak (WPL and .plan), to break in many ways."""
     folder = tmp_path_factory.mktemp("planned")
     wpl = folder / "m.waypoints"
-    r = cli("plan", "--dem", dems / "daklak.tif", *DAKLAK, *QUICK, "--out", wpl)
+    r = invoke("plan", "--dem", dems / "daklak.tif", *DAKLAK, *QUICK, "--out", wpl)
     assert r.exit_code == 0, r.output
-    assert cli("convert", wpl, folder / "m.plan").exit_code == 0
+    assert invoke("convert", wpl, folder / "m.plan").exit_code == 0
     return wpl, folder / "m.plan"
 
 
@@ -89,11 +83,11 @@ def edited_plan(tmp_path, planned, name, edit) -> Path:
 def test_nested_json_and_toml(tmp_path, dems):
     deep = tmp_path / "deep.geojson"
     deep.write_text("[" * 100_000 + "]" * 100_000)
-    one_line(cli("plan", "--dem", dems / "daklak.tif", *DAKLAK, "--zones", deep, "--out", tmp_path / "m.txt"), 2,
+    one_line(invoke("plan", "--dem", dems / "daklak.tif", *DAKLAK, "--zones", deep, "--out", tmp_path / "m.txt"), 2,
              "JSON nested more than 64 levels")  # fmt: skip
     toml = tmp_path / "deep.toml"
     toml.write_text("a = " + "[" * 100_000 + "]" * 100_000)
-    one_line(cli("plan", "--scenario", toml, "--out", tmp_path / "m.txt"), 2, "nested too deeply")
+    one_line(invoke("plan", "--scenario", toml, "--out", tmp_path / "m.txt"), 2, "nested too deeply")
     assert leftovers(tmp_path) == ["deep.geojson", "deep.toml"]
 
 
@@ -103,10 +97,10 @@ def test_huge_integers(tmp_path, dems, planned):
         '{"type":"FeatureCollection","features":[{"type":"Feature","geometry":{"type":"Point",'
         '"coordinates":[108.05,13.23]},"properties":{"radius_m":' + "9" * 400 + "}}]}"
     )
-    one_line(cli("plan", "--dem", dems / "daklak.tif", *DAKLAK, "--zones", zones, "--out", tmp_path / "m.txt"), 2,
+    one_line(invoke("plan", "--dem", dems / "daklak.tif", *DAKLAK, "--zones", zones, "--out", tmp_path / "m.txt"), 2,
              "radius_m is too large")  # fmt: skip
     big = edited_plan(tmp_path, planned, "big.plan", lambda d: param(d, 0, 10**400))
-    one_line(cli("check", big, "--dem", dems / "daklak.tif"), 2, "param1 is too large")
+    one_line(invoke("check", big, "--dem", dems / "daklak.tif"), 2, "param1 is too large")
 
 
 @pytest.mark.parametrize(
@@ -121,16 +115,16 @@ def test_huge_integers(tmp_path, dems, planned):
 )
 def test_hostile_plan_files(tmp_path, dems, planned, name, edit, fragment):
     path = edited_plan(tmp_path, planned, f"{name}.plan", edit)
-    one_line(cli("check", path, "--dem", dems / "daklak.tif"), 2, fragment)
-    one_line(cli("convert", path, tmp_path / "out.waypoints"), 2, fragment)
-    one_line(cli("upload", path, "--no-check", "--connect", "udpout:127.0.0.1:9"), 2, fragment)
+    one_line(invoke("check", path, "--dem", dems / "daklak.tif"), 2, fragment)
+    one_line(invoke("convert", path, tmp_path / "out.waypoints"), 2, fragment)
+    one_line(invoke("upload", path, "--no-check", "--connect", "udpout:127.0.0.1:9"), 2, fragment)
     assert not (tmp_path / "out.waypoints").exists()
 
 
 def test_a_command_of_infinity(tmp_path, dems, planned):
     path = tmp_path / "inf.plan"
     path.write_text(planned[1].read_text().replace('"command": 16', '"command": Infinity', 1))
-    one_line(cli("check", path, "--dem", dems / "daklak.tif"), 2, "Infinity is not a JSON number")
+    one_line(invoke("check", path, "--dem", dems / "daklak.tif"), 2, "Infinity is not a JSON number")
 
 
 @pytest.mark.parametrize(
@@ -152,10 +146,10 @@ def test_values_mavlink_cannot_carry_are_refused_by_every_reader(tmp_path, dems,
                                                                  fragment):  # fmt: skip
     path = edited_wpl(tmp_path, planned, f"{name}.waypoints", row, column, value)
     t0 = time.monotonic()
-    one_line(cli("check", path, "--dem", dems / "daklak.tif"), 2, fragment)
-    one_line(cli("convert", path, tmp_path / "out.plan"), 2, fragment)
+    one_line(invoke("check", path, "--dem", dems / "daklak.tif"), 2, fragment)
+    one_line(invoke("convert", path, tmp_path / "out.plan"), 2, fragment)
     # refused before any connection is made: no 10 s wait for a heartbeat, nothing sent
-    one_line(cli("upload", path, "--no-check", "--connect", "udpout:127.0.0.1:9"), 2, fragment)
+    one_line(invoke("upload", path, "--no-check", "--connect", "udpout:127.0.0.1:9"), 2, fragment)
     assert time.monotonic() - t0 < 5 and not (tmp_path / "out.plan").exists()
 
 
@@ -166,7 +160,7 @@ def test_more_than_65535_items(tmp_path, planned):
     path = tmp_path / "huge.waypoints"
     path.write_text("\n".join([lines[0], *body]) + "\n")
     one_line(
-        cli("upload", path, "--no-check", "--connect", "udpout:127.0.0.1:9"),
+        invoke("upload", path, "--no-check", "--connect", "udpout:127.0.0.1:9"),
         2,
         "65537 items; a MAVLink mission holds at most",
     )
@@ -174,14 +168,14 @@ def test_more_than_65535_items(tmp_path, planned):
 
 def test_devices_and_huge_files_are_not_read(tmp_path, dems, planned):
     t0 = time.monotonic()
-    one_line(cli("check", "/dev/zero", "--dem", dems / "daklak.tif"), 2, "not a regular file")
+    one_line(invoke("check", "/dev/zero", "--dem", dems / "daklak.tif"), 2, "not a regular file")
     base = ["plan", "--dem", dems / "daklak.tif", *DAKLAK, "--out", tmp_path / "m.waypoints"]
-    one_line(cli(*base, "--zones", "/dev/zero"), 2, "zones file /dev/zero is not a regular file")
-    one_line(cli(*base, "--params", "/dev/zero"), 2, "parameter file /dev/zero is not a regular file")
+    one_line(invoke(*base, "--zones", "/dev/zero"), 2, "zones file /dev/zero is not a regular file")
+    one_line(invoke(*base, "--params", "/dev/zero"), 2, "parameter file /dev/zero is not a regular file")
     sparse = tmp_path / "ten_gb.waypoints"
     with open(sparse, "wb") as f:
         f.truncate(10 * 2**30)  # sparse: 10 GB long, no disk used
-    one_line(cli("check", sparse, "--dem", dems / "daklak.tif"), 2, "is 10240.0 MB; at most 32.0 MB is read")
+    one_line(invoke("check", sparse, "--dem", dems / "daklak.tif"), 2, "is 10240.0 MB; at most 32.0 MB is read")
     assert time.monotonic() - t0 < 10
     sparse.unlink()
     assert leftovers(tmp_path) == []
@@ -192,7 +186,7 @@ def test_json_with_many_quotes_is_judged_in_linear_time(tmp_path, dems):
     evil = tmp_path / "evil.plan"
     evil.write_text('"' + '\\"' * 400_000)  # 800 kB
     t0 = time.monotonic()
-    one_line(cli("check", evil, "--dem", dems / "daklak.tif"), 2, "not valid JSON")
+    one_line(invoke("check", evil, "--dem", dems / "daklak.tif"), 2, "not valid JSON")
     assert time.monotonic() - t0 < 5
 
 
@@ -204,7 +198,7 @@ def test_too_many_zones(tmp_path, dems):
     }
     zones = tmp_path / "z.geojson"
     zones.write_text(json.dumps({"type": "FeatureCollection", "features": [feature] * 1001}))
-    one_line(cli("plan", "--dem", dems / "daklak.tif", *DAKLAK, "--zones", zones, "--out", tmp_path / "m.txt"), 2,
+    one_line(invoke("plan", "--dem", dems / "daklak.tif", *DAKLAK, "--zones", zones, "--out", tmp_path / "m.txt"), 2,
              "1001 zones; at most 1000")  # fmt: skip
 
 
@@ -214,7 +208,7 @@ def test_too_many_zones(tmp_path, dems):
 )
 def test_only_ascii_digits_are_numbers(tmp_path, dems, planned, row, column, value):
     path = edited_wpl(tmp_path, planned, "unicode.waypoints", row, column, value)
-    one_line(cli("check", path, "--dem", dems / "daklak.tif"), 2, "is not")
+    one_line(invoke("check", path, "--dem", dems / "daklak.tif"), 2, "is not")
 
 
 @pytest.mark.parametrize("separator", ["\u2003", "\u00a0", "\u2028"])
@@ -223,13 +217,13 @@ def test_only_tabs_and_spaces_separate_columns(tmp_path, dems, planned, separato
     lines[3] = lines[3].replace("\t", separator, 2)
     path = tmp_path / "spaces.waypoints"
     path.write_text("\n".join(lines) + "\n")
-    one_line(cli("check", path, "--dem", dems / "daklak.tif"), 2, "line 4")
+    one_line(invoke("check", path, "--dem", dems / "daklak.tif"), 2, "line 4")
 
 
 def test_a_utf8_bom_is_read(tmp_path, dems, planned):
     path = tmp_path / "bom.waypoints"
     path.write_bytes(b"\xef\xbb\xbf" + planned[0].read_bytes())
-    r = cli("check", path, "--dem", dems / "daklak.tif")
+    r = invoke("check", path, "--dem", dems / "daklak.tif")
     assert r.exit_code == 0 and "PASS" in r.output
 
 
@@ -248,7 +242,9 @@ def test_a_utf8_bom_is_read(tmp_path, dems, planned):
     ],
 )
 def test_absurd_options(tmp_path, dems, args, fragment):
-    one_line(cli("plan", "--dem", dems / "daklak.tif", *DAKLAK, *args, "--out", tmp_path / "m.waypoints"), 2, fragment)
+    one_line(
+        invoke("plan", "--dem", dems / "daklak.tif", *DAKLAK, *args, "--out", tmp_path / "m.waypoints"), 2, fragment
+    )
     assert leftovers(tmp_path) == []
 
 
@@ -263,7 +259,7 @@ def test_absurd_options(tmp_path, dems, args, fragment):
     ],
 )
 def test_malformed_connection_strings_are_bad_input(planned, connect, fragment):
-    one_line(cli("upload", planned[0], "--no-check", "--connect", connect), 2, fragment)
+    one_line(invoke("upload", planned[0], "--no-check", "--connect", connect), 2, fragment)
 
 
 @pytest.mark.parametrize(
@@ -280,7 +276,7 @@ def test_malformed_connection_strings_are_bad_input(planned, connect, fragment):
 )
 def test_link_options_out_of_range(planned, option, value, fragment):
     t0 = time.monotonic()
-    one_line(cli("upload", planned[0], "--no-check", "--connect", "udpout:127.0.0.1:9", option, value), 2, fragment)
+    one_line(invoke("upload", planned[0], "--no-check", "--connect", "udpout:127.0.0.1:9", option, value), 2, fragment)
     assert time.monotonic() - t0 < 3  # refused before waiting for a heartbeat
 
 
@@ -292,12 +288,12 @@ def test_out_paths_that_cannot_be_written(tmp_path, dems):
     os.symlink(tmp_path / "loop2", loop)
     os.symlink(loop, tmp_path / "loop2")
     base = ["plan", "--dem", dems / "daklak.tif", *DAKLAK, *QUICK]
-    one_line(cli(*base, "--out", loop), 2, "ymlink loop")
-    one_line(cli(*base, "--out", tmp_path / ("a" * 300 + ".waypoints")), 2, "File name too long")
+    one_line(invoke(*base, "--out", loop), 2, "ymlink loop")
+    one_line(invoke(*base, "--out", tmp_path / ("a" * 300 + ".waypoints")), 2, "File name too long")
     readonly = tmp_path / "ro.waypoints"
     readonly.write_text("keep me\n")
     readonly.chmod(0o444)
-    one_line(cli(*base, "--out", readonly), 2, "is read-only")
+    one_line(invoke(*base, "--out", readonly), 2, "is read-only")
     assert readonly.read_text() == "keep me\n"
     assert leftovers(tmp_path) == ["loop", "loop2", "ro.waypoints"]
 
@@ -306,7 +302,7 @@ def test_a_replaced_file_keeps_its_permissions_but_not_setuid(tmp_path, planned)
     out = tmp_path / "m.plan"
     out.write_text("old\n")
     out.chmod(0o4750)
-    assert cli("convert", planned[0], out).exit_code == 0
+    assert invoke("convert", planned[0], out).exit_code == 0
     assert stat.S_IMODE(out.stat().st_mode) == 0o750 and json.loads(out.read_text())["fileType"] == "Plan"
 
 
@@ -315,10 +311,10 @@ def test_folders_that_are_files_fail_before_any_work(tmp_path, dems, planned):
     afile.write_text("")
     out = tmp_path / "m.waypoints"
     t0 = time.monotonic()
-    one_line(cli("plan", "--dem", dems / "daklak.tif", *DAKLAK, "--out", out, "--plot", afile), 2,
+    one_line(invoke("plan", "--dem", dems / "daklak.tif", *DAKLAK, "--out", out, "--plot", afile), 2,
              "--plot folder")  # fmt: skip
-    one_line(cli("plot", planned[0], "--dem", dems / "daklak.tif", "--out-dir", afile), 2, "--out-dir folder")
-    one_line(cli("experiment", "--out", afile, "--runs", 1), 2, "--out folder")
+    one_line(invoke("plot", planned[0], "--dem", dems / "daklak.tif", "--out-dir", afile), 2, "--out-dir folder")
+    one_line(invoke("experiment", "--out", afile, "--runs", 1), 2, "--out folder")
     assert time.monotonic() - t0 < 5 and leftovers(tmp_path) == ["afile"]
 
 
@@ -329,7 +325,7 @@ def test_an_unwritable_plot_folder_leaves_no_mission(tmp_path, dems):
     folder.mkdir()
     folder.chmod(0o555)
     out = tmp_path / "m.waypoints"
-    one_line(cli("plan", "--dem", dems / "daklak.tif", *DAKLAK, *QUICK, "--out", out, "--plot", folder), 2)
+    one_line(invoke("plan", "--dem", dems / "daklak.tif", *DAKLAK, *QUICK, "--out", out, "--plot", folder), 2)
     assert not out.exists()
 
 
@@ -342,7 +338,7 @@ def test_a_failure_while_writing_figures_leaves_no_mission(tmp_path, dems, monke
 
     monkeypatch.setattr(mavplan.plots, "view_3d", broken)
     out = tmp_path / "m.waypoints"
-    r = cli("plan", "--dem", dems / "daklak.tif", *DAKLAK, *QUICK, "--out", out, "--plot", tmp_path / "figs")
+    r = invoke("plan", "--dem", dems / "daklak.tif", *DAKLAK, *QUICK, "--out", out, "--plot", tmp_path / "figs")
     one_line(r, 3, "internal error: OSError")
     assert leftovers(tmp_path) == []  # no mission, no figures, no figs/ folder, no temporary file
 
@@ -350,10 +346,10 @@ def test_a_failure_while_writing_figures_leaves_no_mission(tmp_path, dems, monke
 def test_convert_keeps_null_params_null(tmp_path, planned):
     src = edited_plan(tmp_path, planned, "nullp.plan", lambda d: param(d, 3, None))
     out = tmp_path / "again.plan"
-    assert cli("convert", src, out).exit_code == 0
+    assert invoke("convert", src, out).exit_code == 0
     text = out.read_text()
     assert "NaN" not in text and json.loads(text)["mission"]["items"][1]["params"][3] is None
-    one_line(cli("convert", src, tmp_path / "x.waypoints"), 2, "param4 is unset (NaN)")
+    one_line(invoke("convert", src, tmp_path / "x.waypoints"), 2, "param4 is unset (NaN)")
 
 
 def test_staged_files_vanish_with_a_sigkilled_process(tmp_path):
@@ -403,24 +399,43 @@ def test_an_output_set_without_proc_copies_instead_of_linking(tmp_path, monkeypa
     assert (tmp_path / "m.waypoints").read_text() == "x" * 3_000_000 and leftovers(tmp_path) == ["m.waypoints"]
 
 
-@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
-def test_a_signal_mid_plan_exits_130_and_leaves_nothing(tmp_path, dems, sig):
-    out = tmp_path / "m.waypoints"
-    p = subprocess.Popen(
-        [sys.executable, "-m", "mavplan", "plan", "--dem", str(dems / "daklak.tif"), *DAKLAK, "--out", str(out),
-         "--evaluations", "100000000", "--plot", str(tmp_path / "figs"), "--quiet"],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )  # fmt: skip
-    time.sleep(4.0)  # well into the optimisation
+MID_PLAN_SIGNALS = [signal.SIGTERM, signal.SIGINT]
+
+
+@pytest.fixture(scope="module")
+def endless_plans(request, tmp_path_factory, dems):
+    """A 100-million-evaluation plan for each signal the test below is run with, all started at once
+    (side by side on two cores): ``{signal: (process, its folder, its start)}``."""
+    wanted = {it.callspec.params["sig"] for it in request.session.items
+              if it.originalname == "test_a_signal_mid_plan_exits_130_and_leaves_nothing"}  # fmt: skip
+    runs = {}
+    for sig in (s for s in MID_PLAN_SIGNALS if s in wanted):
+        folder = tmp_path_factory.mktemp(f"endless-{sig.name}")
+        p = subprocess.Popen(
+            [sys.executable, "-m", "mavplan", "plan", "--dem", str(dems / "daklak.tif"), *DAKLAK, "--out",
+             str(folder / "m.waypoints"), "--evaluations", "100000000", "--plot", str(folder / "figs"), "--quiet"],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )  # fmt: skip
+        runs[sig] = p, folder, time.monotonic()
+    yield runs
+    for p, _, _ in runs.values():
+        p.kill()  # never leave a 100-million-evaluation plan running
+        p.wait()
+
+
+@pytest.mark.parametrize("sig", MID_PLAN_SIGNALS)
+def test_a_signal_mid_plan_exits_130_and_leaves_nothing(endless_plans, sig):
+    p, folder, started = endless_plans[sig]
+    time.sleep(max(0.0, started + 4.0 - time.monotonic()))  # well into the optimisation
     p.send_signal(sig)
     try:
         _, err = p.communicate(timeout=30)
     finally:
         p.kill()  # never leave a 100-million-evaluation plan running
     assert p.returncode == 130 and err.strip().splitlines()[-1] == "mavplan: interrupted", err
-    assert "Traceback" not in err and leftovers(tmp_path) == []
+    assert "Traceback" not in err and leftovers(folder) == []
 
 
 def test_ctrl_c_on_an_experiment_stops_its_workers_quietly(tmp_path):
@@ -456,7 +471,7 @@ def test_a_signal_a_library_swallowed_still_ends_the_run(tmp_path, dems, monkeyp
 
     monkeypatch.setattr(mavplan.planner, "plan_mission", plan_then_signal)
     out = tmp_path / "m.waypoints"
-    r = cli("plan", "--dem", dems / "daklak.tif", *DAKLAK, *QUICK, "--out", out, "--plot", tmp_path / "figs")
+    r = invoke("plan", "--dem", dems / "daklak.tif", *DAKLAK, *QUICK, "--out", out, "--plot", tmp_path / "figs")
     assert r.exit_code == 130 and r.stderr == "mavplan: interrupted\n" and leftovers(tmp_path) == []
 
 
@@ -478,7 +493,7 @@ def test_a_signal_swallowed_during_the_optimisation_stops_it_at_once(tmp_path, d
 
     monkeypatch.setattr(mavplan.cost.PathCost, "terms", terms_then_signal)
     t0 = time.monotonic()
-    r = cli("plan", "--dem", dems / "daklak.tif", *DAKLAK, "--evaluations", "100000000", "--no-seed", "--quiet",
+    r = invoke("plan", "--dem", dems / "daklak.tif", *DAKLAK, "--evaluations", "100000000", "--no-seed", "--quiet",
             "--out", tmp_path / "m.waypoints")  # fmt: skip
     assert r.exit_code == 130 and r.stderr == "mavplan: interrupted\n", r.output
     assert time.monotonic() - t0 < 10 and len(calls) < 10 and leftovers(tmp_path) == []
@@ -516,14 +531,14 @@ def test_an_unexpected_exception_is_one_line_and_exit_3(tmp_path, dems, monkeypa
 
     monkeypatch.setattr(mavplan.planner, "plan_mission", bug)
     args = ["plan", "--dem", dems / "daklak.tif", *DAKLAK, "--out", tmp_path / "m.waypoints"]
-    line = one_line(cli(*args), 3, "mavplan: internal error: ZeroDivisionError: boom")
+    line = one_line(invoke(*args), 3, "mavplan: internal error: ZeroDivisionError: boom")
     assert "--debug" in line
-    r = cli("--debug", *args)
+    r = invoke("--debug", *args)
     assert r.exit_code == 3 and "Traceback" in r.stderr and 'raise ZeroDivisionError("boom")' in r.stderr
 
 
 def test_shipped_scenario_still_plans(tmp_path):
-    r = cli("plan", "--scenario", MISSIONS / "daklak.toml", *QUICK, "--out", tmp_path / "m.waypoints")
+    r = invoke("plan", "--scenario", MISSIONS / "daklak.toml", *QUICK, "--out", tmp_path / "m.waypoints")
     assert r.exit_code == 0 and r.stderr == ""
 
 
@@ -540,7 +555,7 @@ def scripted(request):
 @pytest.mark.parametrize("scripted", ["loop"], indirect=True)
 def test_a_looping_vehicle_is_given_up_on_and_cancelled(planned, scripted):
     t0 = time.monotonic()
-    r = cli("upload", planned[0], *CHECKED, "--connect", f"udpout:127.0.0.1:{scripted.port}", "--quiet")
+    r = invoke("upload", planned[0], *CHECKED, "--connect", f"udpout:127.0.0.1:{scripted.port}", "--quiet")
     one_line(r, 1, "times in one transfer; it is looping")
     assert time.monotonic() - t0 < 10
     time.sleep(0.3)
@@ -549,7 +564,7 @@ def test_a_looping_vehicle_is_given_up_on_and_cancelled(planned, scripted):
 
 @pytest.mark.parametrize("scripted", ["out_of_range"], indirect=True)
 def test_a_request_outside_the_mission_is_an_error_and_cancelled(planned, scripted):
-    r = cli("upload", planned[0], *CHECKED, "--connect", f"udpout:127.0.0.1:{scripted.port}", "--quiet")
+    r = invoke("upload", planned[0], *CHECKED, "--connect", f"udpout:127.0.0.1:{scripted.port}", "--quiet")
     one_line(r, 1, "the vehicle asked for item 12 of a 7-item mission")  # count + 5
     time.sleep(0.3)
     assert 15 in scripted.acks
@@ -558,7 +573,7 @@ def test_a_request_outside_the_mission_is_an_error_and_cancelled(planned, script
 @pytest.mark.parametrize("scripted", ["slow"], indirect=True)
 def test_the_overall_deadline_bounds_an_upload(planned, scripted):
     t0 = time.monotonic()
-    r = cli(
+    r = invoke(
         "upload",
         planned[0],
         "--dem",
@@ -579,7 +594,7 @@ def test_the_overall_deadline_bounds_an_upload(planned, scripted):
 @pytest.mark.parametrize("scripted", ["wrong_items"], indirect=True)
 def test_the_overall_deadline_bounds_a_download(tmp_path, scripted):
     t0 = time.monotonic()
-    r = cli("download", "--connect", f"udpout:127.0.0.1:{scripted.port}", "--out", tmp_path / "m.waypoints",
+    r = invoke("download", "--connect", f"udpout:127.0.0.1:{scripted.port}", "--out", tmp_path / "m.waypoints",
             "--timeout", 2, "--quiet")  # fmt: skip
     one_line(r, 1, "did not finish within its deadline of 2 s")
     assert time.monotonic() - t0 < 6 and leftovers(tmp_path) == []
@@ -603,7 +618,7 @@ def test_a_port_that_fails_mid_transfer_is_a_link_error(planned, monkeypatch):
     monkeypatch.setattr(mavutil.mavudp, "write", write)
     vehicle = ScriptedVehicle("slow")
     try:
-        with MissionLink(f"udpout:127.0.0.1:{vehicle.port}", heartbeat_timeout_s=5) as link:
+        with MissionLink.connect(f"udpout:127.0.0.1:{vehicle.port}", heartbeat_timeout_s=5) as link:
             unplugged["now"] = True
             with pytest.raises(LinkError, match="cannot send on .*: Input/output error"):
                 link.upload(read_wpl(planned[0]))
@@ -616,8 +631,10 @@ def test_a_refused_upload_leaves_the_vehicle_ready_for_the_next(tmp_path, planne
     bad = edited_wpl(tmp_path, planned, "bad.waypoints", 6, 8, "300.0")
     vehicle = Vehicle()
     try:
-        one_line(cli("upload", bad, "--no-check", "--connect", f"udpout:127.0.0.1:{vehicle.port}"), 2, "latitude 300")
-        r = cli("upload", planned[0], *CHECKED, "--connect", f"udpout:127.0.0.1:{vehicle.port}", "--quiet")
+        one_line(
+            invoke("upload", bad, "--no-check", "--connect", f"udpout:127.0.0.1:{vehicle.port}"), 2, "latitude 300"
+        )
+        r = invoke("upload", planned[0], *CHECKED, "--connect", f"udpout:127.0.0.1:{vehicle.port}", "--quiet")
         assert r.exit_code == 0 and "verified" in r.stdout, r.output
         result, held, _ = vehicle.next_mission()
         assert len(held) == 7
@@ -633,35 +650,34 @@ def test_an_unknown_extension_is_refused_and_nothing_is_written(planned, tmp_pat
     """QGroundControl reads ``*.mission`` as its old JSON format and nothing reads WPL in a
     ``.gpx``: writing a mission under a name no ground station opens as it is, is refused."""
     out = tmp_path / name
-    err = one_line(cli("convert", planned[0], out), 2, "unknown extension")
+    err = one_line(invoke("convert", planned[0], out), 2, "unknown extension")
     assert ".waypoints" in err and ".plan" in err and "--format" in err
-    r = cli("plan", "--dem", DEMS / "daklak.tif", *DAKLAK, *QUICK, "--out", out)
+    r = invoke("plan", "--dem", DEMS / "daklak.tif", *DAKLAK, *QUICK, "--out", out)
     one_line(r, 2, "unknown extension")
     assert leftovers(tmp_path) == []
 
 
 def test_a_format_that_contradicts_the_extension_is_refused(planned, tmp_path):
-    one_line(cli("convert", planned[0], tmp_path / "m.plan", "--format", "wpl"), 2, "a .plan file holds plan")
-    assert cli("convert", planned[0], tmp_path / "m.mission", "--format", "WPL").exit_code == 0  # asked for by name
+    one_line(invoke("convert", planned[0], tmp_path / "m.plan", "--format", "wpl"), 2, "a .plan file holds plan")
+    assert invoke("convert", planned[0], tmp_path / "m.mission", "--format", "WPL").exit_code == 0  # asked for by name
     assert (tmp_path / "m.mission").read_text().startswith("QGC WPL 110")
 
 
 def test_choices_are_case_insensitive(planned, tmp_path):
-    r = cli("plan", "--dem", DEMS / "daklak.tif", *DAKLAK, *QUICK, "--algorithm", "MPSO", "--frame", "AMSL",
+    r = invoke("plan", "--dem", DEMS / "daklak.tif", *DAKLAK, *QUICK, "--algorithm", "MPSO", "--frame", "AMSL",
             "--out", tmp_path / "m.waypoints")  # fmt: skip
     assert r.exit_code == 0, r.output
     assert "mpso (" in r.stdout
 
 
-def test_a_reader_that_goes_away_ends_the_process_quietly(tmp_path):
+def test_a_reader_that_goes_away_ends_the_process_quietly(planned):
     """``mavplan check m.waypoints ... | head -0``: the console entry point's quick exit still
     reports the broken pipe as exit 141 (as Unix tools do), with nothing on stderr."""
-    out = tmp_path / "m.waypoints"
-    assert cli("plan", "--dem", DEMS / "daklak.tif", *DAKLAK, *QUICK, "--out", out).exit_code == 0
-    p = subprocess.Popen([sys.executable, "-m", "mavplan", "check", str(out), *map(str, CHECKED)],
-                         stdout=subprocess.PIPE, stderr=subprocess.PIPE)  # fmt: skip
-    p.stdout.close()  # before it has written a line
-    _, err = p.communicate(timeout=120)
-    assert p.returncode == 141 and err == b"", err
-    p = subprocess.run([sys.executable, "-m", "mavplan", "check", str(out), *map(str, CHECKED)], capture_output=True)
-    assert p.returncode == 0 and p.stdout.decode().splitlines()[-1].startswith("PASS")  # flushed before the exit
+    check = [sys.executable, "-m", "mavplan", "check", str(planned[0]), *map(str, CHECKED)]
+    gone = subprocess.Popen(check, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    read = subprocess.Popen(check, stdout=subprocess.PIPE, stderr=subprocess.PIPE)  # (both at once)
+    gone.stdout.close()  # before it has written a line
+    _, err = gone.communicate(timeout=120)
+    assert gone.returncode == 141 and err == b"", err
+    out, _ = read.communicate(timeout=120)
+    assert read.returncode == 0 and out.decode().splitlines()[-1].startswith("PASS")  # flushed before the exit

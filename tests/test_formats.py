@@ -4,30 +4,30 @@ from __future__ import annotations
 
 import json
 import re
+import shutil
 import xml.etree.ElementTree as ET
 
 import numpy as np
 import pytest
-from click.testing import CliRunner
 
-from mavplan.cli import main
 from mavplan.errors import InputError
 from mavplan.formats import read_mission, read_wpl
 from mavplan.formats.qgcplan import parse_plan
 from mavplan.scenario import load_scenario
 from mavplan.zones import zones_to_geojson
 
-from .conftest import MISSIONS
+from .conftest import MISSIONS, invoke
 
 
 @pytest.fixture(scope="module")
-def planned(tmp_path_factory, dems):
+def planned(tmp_path_factory, default_plan):
     """The Daklak mission as .waypoints and .plan (with its zones), from `mavplan plan`."""
     d = tmp_path_factory.mktemp("f")
-    runner = CliRunner()
-    for name in ("m.waypoints", "m.plan"):
-        r = runner.invoke(main, ["plan", "--scenario", str(MISSIONS / "daklak.toml"), "--out", str(d / name)])
-        assert r.exit_code == 0, r.output
+    r, wpl = default_plan(MISSIONS / "daklak.toml")
+    assert r.exit_code == 0, r.output
+    shutil.copyfile(wpl, d / "m.waypoints")
+    r = invoke("plan", "--scenario", MISSIONS / "daklak.toml", "--out", d / "m.plan")
+    assert r.exit_code == 0, r.output
     zones = d / "zones.geojson"
     zones.write_text(json.dumps(zones_to_geojson(load_scenario(MISSIONS / "daklak.toml").zones)))
     return d
@@ -60,9 +60,7 @@ def test_plan_has_the_fields_qgroundcontrol_documents(planned):
 
 def test_plan_fence_holds_the_zones(planned, tmp_path):
     out = tmp_path / "z.plan"
-    r = CliRunner().invoke(
-        main, ["convert", str(planned / "m.waypoints"), str(out), "--zones", str(planned / "zones.geojson")]
-    )
+    r = invoke("convert", planned / "m.waypoints", out, "--zones", planned / "zones.geojson")
     assert r.exit_code == 0, r.output
     circles = json.loads(out.read_text())["geoFence"]["circles"]
     zones = load_scenario(MISSIONS / "daklak.toml").zones
@@ -73,9 +71,7 @@ def test_plan_fence_holds_the_zones(planned, tmp_path):
 
 def test_relative_frames_map_to_qgc_altitude_modes(tmp_path, dems):
     out = tmp_path / "rel.plan"
-    r = CliRunner().invoke(
-        main, ["plan", "--scenario", str(MISSIONS / "daklak.toml"), "--out", str(out), "--frame", "relative"]
-    )
+    r = invoke("plan", "--scenario", MISSIONS / "daklak.toml", "--out", out, "--frame", "relative")
     assert r.exit_code == 0, r.output
     items = json.loads(out.read_text())["mission"]["items"]
     assert {(i["frame"], i["AltitudeMode"]) for i in items} == {(3, 1)}
@@ -91,9 +87,7 @@ def test_bad_plans_are_refused():
 
 def test_geojson_is_rfc7946(planned, tmp_path):
     out = tmp_path / "m.geojson"
-    r = CliRunner().invoke(
-        main, ["convert", str(planned / "m.waypoints"), str(out), "--zones", str(planned / "zones.geojson")]
-    )
+    r = invoke("convert", planned / "m.waypoints", out, "--zones", planned / "zones.geojson")
     assert r.exit_code == 0, r.output
     doc = json.loads(out.read_text())
     assert doc["type"] == "FeatureCollection"
@@ -124,7 +118,7 @@ def test_geojson_is_rfc7946(planned, tmp_path):
 
 def test_kml_parses_and_has_absolute_altitudes(planned, tmp_path):
     out = tmp_path / "m.kml"
-    assert CliRunner().invoke(main, ["convert", str(planned / "m.plan"), str(out)]).exit_code == 0
+    assert invoke("convert", planned / "m.plan", out).exit_code == 0
     ns = {"k": "http://www.opengis.net/kml/2.2"}
     root = ET.parse(out).getroot()
     line = root.find(".//k:LineString", ns)
@@ -138,17 +132,7 @@ def test_kml_parses_and_has_absolute_altitudes(planned, tmp_path):
 
 
 def test_check_reads_plan_files(planned, dems):
-    r = CliRunner().invoke(
-        main,
-        [
-            "check",
-            str(planned / "m.plan"),
-            "--dem",
-            str(dems / "daklak.tif"),
-            "--zones",
-            str(planned / "zones.geojson"),
-        ],
-    )
+    r = invoke("check", planned / "m.plan", "--dem", dems / "daklak.tif", "--zones", planned / "zones.geojson")
     assert r.exit_code == 0 and "PASS" in r.output, r.output
 
 
@@ -156,19 +140,16 @@ def test_plot_command_and_plan_plot_write_every_figure(planned, tmp_path, dems):
     import matplotlib.image
 
     out = tmp_path / "figs"
-    r = CliRunner().invoke(
-        main,
-        [
-            "plot",
-            str(planned / "m.plan"),
-            "--dem",
-            str(dems / "daklak.tif"),
-            "--zones",
-            str(planned / "zones.geojson"),
-            "--out-dir",
-            str(out),
-            "--svg",
-        ],
+    r = invoke(
+        "plot",
+        planned / "m.plan",
+        "--dem",
+        dems / "daklak.tif",
+        "--zones",
+        planned / "zones.geojson",
+        "--out-dir",
+        out,
+        "--svg",
     )
     assert r.exit_code == 0, r.output
     for kind in ("plan", "profile", "3d"):
@@ -176,18 +157,15 @@ def test_plot_command_and_plan_plot_write_every_figure(planned, tmp_path, dems):
         assert svg.stat().st_size > 10_000 and svg.read_text().lstrip().startswith("<?xml")
         h, w = matplotlib.image.imread(png).shape[:2]
         assert w >= 700 and h >= 400 and png.stat().st_size > 20_000
-    r = CliRunner().invoke(
-        main,
-        [
-            "plan",
-            "--scenario",
-            str(MISSIONS / "daklak.toml"),
-            "--out",
-            str(tmp_path / "p.waypoints"),
-            "--plot",
-            str(tmp_path / "p"),
-            "--quiet",
-        ],
+    r = invoke(
+        "plan",
+        "--scenario",
+        MISSIONS / "daklak.toml",
+        "--out",
+        tmp_path / "p.waypoints",
+        "--plot",
+        tmp_path / "p",
+        "--quiet",
     )
     assert r.exit_code == 0, r.output
     assert {p.name for p in (tmp_path / "p").glob("*.png")} == {
@@ -211,7 +189,7 @@ def test_plot_marks_what_fails_in_red_and_exits_1(planned, tmp_path, dems):
     the worst point is the one check names, and the exit is 1."""
     import dataclasses
 
-    from mavplan.check import check_against_dem
+    from mavplan.check_dem import check_against_dem
     from mavplan.formats import write_mission
     from mavplan.plots import Drawing
 
@@ -222,7 +200,7 @@ def test_plot_marks_what_fails_in_red_and_exits_1(planned, tmp_path, dems):
     write_mission(low, bad)
     for mission, code in ((planned / "m.plan", 0), (bad, 1)):
         out = tmp_path / mission.stem
-        r = CliRunner().invoke(main, ["plot", str(mission), "--dem", str(dems / "daklak.tif"), "--out-dir", str(out)])
+        r = invoke("plot", mission, "--dem", dems / "daklak.tif", "--out-dir", out)
         assert r.exit_code == code, r.output
         red = [_red_pixels(out / f"{mission.stem}_{kind}.png") for kind in ("plan", "profile", "3d")]
         assert all(n > 200 for n in red) if code else all(n < 20 for n in red), red
@@ -236,7 +214,7 @@ def test_plot_marks_what_fails_in_red_and_exits_1(planned, tmp_path, dems):
 
 def test_json_summary(tmp_path, dems):
     out = tmp_path / "m.waypoints"
-    r = CliRunner().invoke(main, ["plan", "--scenario", str(MISSIONS / "daklak.toml"), "--out", str(out), "--json"])
+    r = invoke("plan", "--scenario", MISSIONS / "daklak.toml", "--out", out, "--json")
     assert r.exit_code == 0, r.output
     doc = json.loads(r.output)
     assert doc["feasible"] is True and doc["written"] is True and doc["outputs"] == [str(out)]
@@ -267,15 +245,14 @@ def test_a_plans_own_geofence_is_what_check_and_plot_judge_it_against(planned, t
     be dropped): check finds the same incursion as with the zones given as GeoJSON; a fence
     mavplan cannot model (polygons, inclusion) is refused in one line."""
     rtl = tmp_path / "rtl.waypoints"
-    r = CliRunner().invoke(main, ["plan", "--scenario", str(MISSIONS / "daklak.toml"), "--end", "rtl", "--force",
-                                  "--out", str(rtl), "--quiet"])  # fmt: skip
+    r = invoke("plan", "--scenario", MISSIONS / "daklak.toml", "--end", "rtl", "--force", "--out", rtl, "--quiet")
     assert r.exit_code == 0, r.output
     plan = tmp_path / "rtl.plan"
     zones = planned / "zones.geojson"
-    assert CliRunner().invoke(main, ["convert", str(rtl), str(plan), "--zones", str(zones)]).exit_code == 0
+    assert invoke("convert", rtl, plan, "--zones", zones).exit_code == 0
     dem = str(dems / "daklak.tif")
-    own = CliRunner().invoke(main, ["check", str(plan), "--dem", dem])
-    given = CliRunner().invoke(main, ["check", str(rtl), "--dem", dem, "--zones", str(zones)])
+    own = invoke("check", plan, "--dem", dem)
+    given = invoke("check", rtl, "--dem", dem, "--zones", zones)
     assert own.exit_code == given.exit_code == 1
     inside = [line for line in own.stdout.splitlines() if "inside danger zones" in line and line.startswith("  - ")]
     assert inside and inside == [line for line in given.stdout.splitlines() if "inside danger zones" in line
@@ -284,7 +261,7 @@ def test_a_plans_own_geofence_is_what_check_and_plot_judge_it_against(planned, t
     doc = json.loads(plan.read_text())
     doc["geoFence"]["polygons"] = [{"version": 1, "inclusion": False, "polygon": [[13.2, 108.0], [13.3, 108.0]]}]
     plan.write_text(json.dumps(doc))
-    r = CliRunner().invoke(main, ["check", str(plan), "--dem", dem])
+    r = invoke("check", plan, "--dem", dem)
     assert r.exit_code == 2 and r.stderr.strip().endswith(
         "polygons, which mavplan does not model; give --zones instead"
     )
@@ -300,10 +277,9 @@ def test_a_plans_own_fence_is_judged_even_when_zones_are_given(planned, tmp_path
     fenced = tmp_path / "fenced.plan"
     fenced.write_text(json.dumps(doc))
     dem = str(dems / "daklak.tif")
-    clean = CliRunner().invoke(main, ["check", str(planned / "m.plan"), "--dem", dem, "--zones",
-                                      str(planned / "zones.geojson")])  # fmt: skip
+    clean = invoke("check", planned / "m.plan", "--dem", dem, "--zones", planned / "zones.geojson")
     assert clean.exit_code == 0, clean.output
-    r = CliRunner().invoke(main, ["check", str(fenced), "--dem", dem, "--zones", str(planned / "zones.geojson")])
+    r = invoke("check", fenced, "--dem", dem, "--zones", planned / "zones.geojson")
     assert r.exit_code == 1, r.output
     assert any("inside danger zones" in line for line in r.stdout.splitlines()), r.stdout
     assert "and the geofence of fenced.plan" in r.stderr
@@ -321,14 +297,14 @@ def test_a_plan_with_rally_points_is_refused_not_passed(planned, tmp_path, dems)
         ["check", str(rally), "--dem", str(dems / "daklak.tif")],
         ["convert", str(rally), str(tmp_path / "r.waypoints")],
     ):
-        r = CliRunner().invoke(main, cmd)
+        r = invoke(*cmd)
         assert r.exit_code == 2, r.output
         assert "1 rally point;" in r.stderr and "Traceback" not in r.output
         assert len(r.stderr.strip().splitlines()) == 1
     assert not (tmp_path / "r.waypoints").exists()
     doc["rallyPoints"] = {"version": 2, "points": "x"}
     rally.write_text(json.dumps(doc))
-    assert CliRunner().invoke(main, ["check", str(rally), "--dem", str(dems / "daklak.tif")]).exit_code == 2
+    assert invoke("check", rally, "--dem", dems / "daklak.tif").exit_code == 2
 
 
 def test_a_zone_off_the_dem_is_said_out_loud(tmp_path, dems):
@@ -336,9 +312,20 @@ def test_a_zone_off_the_dem_is_said_out_loud(tmp_path, dems):
     point = {"type": "Point", "coordinates": [100.0, 10.0]}
     zone = {"type": "Feature", "geometry": point, "properties": {"radius_m": 500, "name": "Far"}}
     far.write_text(json.dumps({"type": "FeatureCollection", "features": [zone]}))
-    r = CliRunner().invoke(main, ["plan", "--dem", str(dems / "daklak.tif"), "--start", "13.21,108.005", "--goal",
-                                  "13.262,108.105", "--zones", str(far), "--out", str(tmp_path / "m.waypoints"),
-                                  "--quiet"])  # fmt: skip
+    r = invoke(
+        "plan",
+        "--dem",
+        dems / "daklak.tif",
+        "--start",
+        "13.21,108.005",
+        "--goal",
+        "13.262,108.105",
+        "--zones",
+        far,
+        "--out",
+        tmp_path / "m.waypoints",
+        "--quiet",
+    )
     assert r.exit_code == 0 and "danger zone Far at 10.000000,100.000000 lies off the DEM" in r.stderr, r.stderr
     assert "lat and lon swapped" in r.stderr
 
@@ -397,8 +384,16 @@ def test_the_convergence_trace_judges_feasibility_by_the_one_rule(dems, tmp_path
     png = run_convergence(trace, tmp_path / "unseeded", title="unseeded")[0]
     assert _grey_pixels(png) > 100 and _feasible_pixels(png) > 100
 
-    r = CliRunner().invoke(main, ["plan", "--scenario", MISSIONS / "daklak.toml", "--out", tmp_path / "s.waypoints",
-                                  "--plot", tmp_path / "figs", "--quiet"])  # fmt: skip
+    r = invoke(
+        "plan",
+        "--scenario",
+        MISSIONS / "daklak.toml",
+        "--out",
+        tmp_path / "s.waypoints",
+        "--plot",
+        tmp_path / "figs",
+        "--quiet",
+    )
     assert r.exit_code == 0, r.output
     seeded = tmp_path / "figs" / "s_convergence.png"
     assert _grey_pixels(seeded) < 20 and _feasible_pixels(seeded) > 100  # feasible from the first batch
@@ -410,8 +405,8 @@ def test_the_text_summary_and_json_are_one_summary(tmp_path):
     from mavplan.cli.plan import summary_lines
 
     sc = MISSIONS / "dakrong.toml"
-    text = CliRunner().invoke(main, ["plan", "--scenario", sc, "--out", tmp_path / "a.waypoints", "--quiet"])
-    js = CliRunner().invoke(main, ["plan", "--scenario", sc, "--out", tmp_path / "b.waypoints", "--json"])
+    text = invoke("plan", "--scenario", sc, "--out", tmp_path / "a.waypoints", "--quiet")
+    js = invoke("plan", "--scenario", sc, "--out", tmp_path / "b.waypoints", "--json")
     assert text.exit_code == 0 and js.exit_code == 0
     doc = json.loads(js.stdout, parse_constant=lambda c: pytest.fail(f"{c} in the JSON"))
 

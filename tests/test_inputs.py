@@ -122,6 +122,62 @@ def test_unknown_planner_setting_is_refused(tmp_path, dems):
             PlanSettings().updated(**bad)
 
 
+def test_one_coercion_types_cells_toml_and_options_alike(tmp_path):
+    """``request.coerce``: a routes file's cell is read by its setting's kind; a typed value (TOML,
+    an option, a call) is kept, but an integer stands for a float setting's float; a TOML string
+    stays a string, which the validation refuses for a flag or a number."""
+    from mavplan.request import PlanSettings, coerce
+
+    cells = {"clearance_m": (" 80 ", 80.0), "seed": ("7", 7), "waypoints": ("AUTO", "auto"), "flyable": ("True", True),
+             "algorithm": ("PSO", "pso"), "dem_crs": ("EPSG:4326", "EPSG:4326"), "dem_band": ("2", 2)}  # fmt: skip
+    for key, (text, value) in cells.items():
+        got = coerce(key, text, "r.csv: line 2", cell=True)
+        assert got == value and type(got) is type(value), key
+    with pytest.raises(InputError, match="r.csv: line 2: seed must be an integer, got 'x'"):
+        coerce("seed", "x", "r.csv: line 2", cell=True)
+    with pytest.raises(InputError, match="waypoints must be a single value"):
+        coerce("waypoints", [3], "feature 0", cell=True)
+    assert type(coerce("clearance_m", 80)) is float and coerce("seed", 4) == 4
+    assert coerce("corridor", "false") == "false"  # (a TOML string: the validation refuses it)
+    with pytest.raises(InputError, match=r"--w \(w in a scenario\) must be a non-negative number"):
+        coerce("w", 10**400)  # (it was a TypeError from numpy)
+    sc = tmp_path / "s.toml"
+    sc.write_text('dem = "x.tif"\nstart = [13.21, 108.005]\ngoal = [13.262, 108.105]\n[planner]\nclearance_m = 80\n')
+    s = PlanSettings.resolve(load_scenario(sc).settings, {})
+    assert s.clearance_m == 80.0 and type(s.clearance_m) is float  # as --clearance 80 gives it
+
+
+@pytest.mark.parametrize("command", ["plan", "batch"])
+def test_click_types_an_option_as_the_coercion_types_its_cell(command):
+    """click parses the options; a routes file's cell goes through ``request.coerce``: the same
+    text is the same value either way (a batch's option and its column mean the same)."""
+    import click
+
+    from mavplan.cli import main
+    from mavplan.request import CHOICES, KINDS, coerce
+
+    samples = {"float": ["50", "12.5", "1e2", "0"], "int": ["0", "3", "42"], "str": ["EPSG:4326"]}
+    cmd = main.commands[command]
+    ctx = click.Context(cmd)
+    checked = set()
+    for param in cmd.params:
+        if param.name not in KINDS:
+            continue
+        texts = samples[KINDS[param.name]]
+        if param.name in CHOICES:
+            texts = [t for name in CHOICES[param.name] for t in (name, name.upper())]
+        elif param.name == "waypoints":
+            texts = ["auto", "AUTO", "7"]
+        elif param.name == "dem_band":
+            texts = ["1", "2"]
+        for text in texts:
+            want = coerce(param.name, text, "r.csv", cell=True)
+            got = param.type_cast_value(ctx, text)
+            assert got == want and type(got) is type(want), (param.name, text, got, want)
+        checked.add(param.name)
+    assert {"clearance_m", "algorithm", "waypoints", "seed", "frame", "end", "dem_band"} <= checked
+
+
 def test_wpl_text_round_trip():
     items = build_mission(
         [13.2, 13.21, 13.22],

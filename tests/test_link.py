@@ -8,15 +8,13 @@ import sys
 import time
 
 import pytest
-from click.testing import CliRunner
 
-from mavplan.cli import main
 from mavplan.formats import read_wpl, write_mission
 from mavplan.link import FENCE, LinkError, MissionLink, compare_missions, upload_mission
 from mavplan.planner import PlanSettings, plan_mission
 from mavplan.scenario import load_scenario
 
-from .conftest import SCENARIOS
+from .conftest import SCENARIOS, invoke
 from .peers import MAVProxy, Relay, Vehicle, VehiclePool
 
 pytestmark = pytest.mark.filterwarnings("ignore::DeprecationWarning")
@@ -56,7 +54,7 @@ def mavplan(*args, timeout_s: float = 120, process: bool = False):
     in its own, as a user runs it."""
     t0 = time.monotonic()
     if not process:
-        r = CliRunner().invoke(main, [str(a) for a in args])
+        r = invoke(*args)
         return r.exit_code, r.stdout, r.stderr, time.monotonic() - t0
     p = subprocess.run(
         [sys.executable, "-m", "mavplan", *map(str, args)], capture_output=True, text=True, timeout=timeout_s
@@ -204,7 +202,7 @@ def test_silent_vehicle_times_out_after_five_resends(missions, vehicle):
     path, _ = missions["daklak"]
     relay = Relay(vehicle.port, only_heartbeats_up=True)
     try:
-        with MissionLink(f"udpout:127.0.0.1:{relay.port}", timeout_s=0.2) as link:
+        with MissionLink.connect(f"udpout:127.0.0.1:{relay.port}", timeout_s=0.2) as link:
             t0 = time.monotonic()
             with pytest.raises(LinkError, match="did not answer MISSION_COUNT after 5 resends"):
                 link.upload(read_wpl(path))
@@ -239,7 +237,7 @@ def test_fence_upload_holds_the_zones(missions, vehicle, tmp_path):
     )
     assert code == 0, err
     assert f"uploaded {len(sc.zones)} fence circles" in out and "mission and fence" in out
-    with MissionLink(f"udpout:127.0.0.1:{vehicle.port}") as link:
+    with MissionLink.connect(f"udpout:127.0.0.1:{vehicle.port}") as link:
         fence, _ = link.download(FENCE)
     assert [(f.command, f.param1) for f in fence] == [(5004, pytest.approx(z.radius_m)) for z in sc.zones]
     assert [(round(f.lat_deg, 7), round(f.lon_deg, 7)) for f in fence] == [(z.lat_deg, z.lon_deg) for z in sc.zones]
@@ -374,7 +372,7 @@ def test_a_vehicle_restarted_mid_upload_ends_up_holding_the_mission(missions):
         second.append(Vehicle(port=first.port))
 
     try:
-        with MissionLink(f"udpout:127.0.0.1:{relay.port}") as link:
+        with MissionLink.connect(f"udpout:127.0.0.1:{relay.port}") as link:
             thread = threading.Thread(target=restart)
             thread.start()
             report = upload_mission(link, items)
@@ -390,3 +388,20 @@ def test_a_vehicle_restarted_mid_upload_ends_up_holding_the_mission(missions):
         relay.close()
         for v in second:
             v.close()
+
+
+def test_link_settings_are_the_one_source_of_the_link_defaults():
+    """Our ids are a ground station's MAV_COMP_ID_MISSIONPLANNER (written as a number in
+    LinkSettings, so that the command line need not load pymavlink), and every command's link
+    options default to LinkSettings' fields."""
+    import dataclasses
+
+    from mavplan.cli import main
+    from mavplan.link import LinkSettings, mavlink
+
+    assert (LinkSettings.source_system, LinkSettings.source_component) == (255, mavlink.MAV_COMP_ID_MISSIONPLANNER)
+    fields = {f.name: f.default for f in dataclasses.fields(LinkSettings)}
+    for command in ("upload", "download", "plan"):
+        params = {p.name: p.default for p in main.commands[command].params}
+        given = {name for name, default in fields.items() if default is not None} & params.keys()
+        assert "baud" in given and {n: params[n] for n in given} == {n: fields[n] for n in given}, command

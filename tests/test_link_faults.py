@@ -15,6 +15,7 @@ from mavplan.link import (
     FENCE,
     MISSION,
     LinkError,
+    LinkSettings,
     MissionLink,
     RetryPolicy,
     from_wire,
@@ -33,7 +34,7 @@ FENCE_ITEMS = [MissionItem(i, 0, 5004, param1=400.0 + i, lat_deg=11.81 + 0.01 * 
 
 
 def link_over(radio: SimRadio) -> MissionLink:
-    return MissionLink("udpout:127.0.0.1:9", transport=radio, policy=RetryPolicy(clock=radio.clock))
+    return MissionLink(radio, policy=RetryPolicy(clock=radio.clock))
 
 
 def held(vehicle: SimVehicle, mission_type: int) -> list[MissionItem]:
@@ -129,8 +130,7 @@ def test_no_vehicle_at_all_ends_at_the_heartbeat_timeout():
     v = SimVehicle()
     radio = SimRadio(v, Channel(loss=1.0), Channel(loss=1.0), seed=0)
     with pytest.raises(LinkError, match="no heartbeat from a vehicle"):
-        MissionLink("udpout:127.0.0.1:9", transport=radio, policy=RetryPolicy(clock=radio.clock),
-                    heartbeat_timeout_s=3.0)  # fmt: skip
+        MissionLink(radio, LinkSettings(heartbeat_timeout_s=3.0), policy=RetryPolicy(clock=radio.clock))
     assert 3.0 <= radio.clock() < 3.3
 
 

@@ -112,7 +112,7 @@ def test_every_optimiser_improves_on_its_start_within_its_budget(name):
     assert sum(calls) == r.evaluations <= budget
     assert r.evaluations > budget - 2 * 30 * 2  # and uses nearly all of it
     assert r.best_cost < r.history[0]  # better than the best of the initial population
-    assert r.best_cost < 3.0  # found a path over the ridge
+    assert cost.terms(p.decode(r.best_x[None])).feasible[0]  # found a path over the ridge (and clear of the zone)
     assert len(r.history) == len(r.history_evaluations) and r.history_evaluations[-1] == r.evaluations
     assert r.best_cost == pytest.approx(cost(r.best_x[None])[0])
 

@@ -13,14 +13,12 @@ import json
 import re
 
 import pytest
-from click.testing import CliRunner
 
-from mavplan.cli import main
 from mavplan.formats import read_wpl
 from mavplan.scenario import load_scenario
 from mavplan.zones import zones_to_geojson
 
-from .conftest import MISSIONS, SCENARIOS, assert_mavwp_reads
+from .conftest import MISSIONS, SCENARIOS, assert_mavwp_reads, invoke
 from .raw_pixels import raw_pixel_margins
 
 ROUTES = sorted((MISSIONS / "routes").glob("*.toml"))
@@ -38,19 +36,14 @@ SOLVABLE = [p for p in ROUTES if expected(p) == "mission"]
 NO_PATH = [p for p in ROUTES if expected(p) == "no path"]
 
 
-def run(*args):
-    return CliRunner().invoke(main, [str(a) for a in args], catch_exceptions=False)
-
-
 def test_the_routes_cover_what_the_issue_names():
     assert len(SOLVABLE) >= 7 and len(NO_PATH) >= 2
     assert max(len(load_scenario(p).zones) for p in SOLVABLE) >= 12
 
 
 @pytest.mark.parametrize("route", SCENARIOS + SOLVABLE, ids=lambda p: p.stem)
-def test_a_solvable_route_gives_a_mission_that_check_and_the_raw_pixels_pass(route, tmp_path, dems):
-    out = tmp_path / "m.waypoints"
-    r = run("plan", "--scenario", route, "--out", out)
+def test_a_solvable_route_gives_a_mission_that_check_and_the_raw_pixels_pass(route, tmp_path, default_plan):
+    r, out = default_plan(route)
     assert r.exit_code == 0, r.output
     assert "feasible: yes" in r.output
     items = read_wpl(out)
@@ -66,7 +59,7 @@ def test_a_solvable_route_gives_a_mission_that_check_and_the_raw_pixels_pass(rou
     # mavplan check, reading the file and the DEM afresh
     zones = tmp_path / "zones.geojson"
     zones.write_text(json.dumps(zones_to_geojson(sc.zones)))
-    checked = run("check", out, "--dem", sc.dem_paths[0], "--zones", zones)
+    checked = invoke("check", out, "--dem", sc.dem_paths[0], "--zones", zones, catch_exceptions=False)
     assert checked.exit_code == 0, checked.output
     # independently of mavplan's geometry: every flown point against the DEM's own pixels
     lowest_m, zone_margin_m = raw_pixel_margins(items, sc.dem_paths[0], sc.zones)
@@ -81,7 +74,7 @@ def test_end_return_flies_a_planned_way_home_that_check_and_the_raw_pixels_pass(
     from pyproj import Geod
 
     out = tmp_path / "m.waypoints"
-    r = run("plan", "--scenario", route, "--end", "return", "--out", out)
+    r = invoke("plan", "--scenario", route, "--end", "return", "--out", out, catch_exceptions=False)
     assert r.exit_code == 0, r.output
     items = read_wpl(out)
     sc = load_scenario(route)
@@ -102,7 +95,7 @@ def test_end_return_flies_a_planned_way_home_that_check_and_the_raw_pixels_pass(
     assert direct <= sum(d) <= 1.5 * direct  # a way home, not a wander
     zones = tmp_path / "zones.geojson"
     zones.write_text(json.dumps(zones_to_geojson(sc.zones)))
-    checked = run("check", out, "--dem", sc.dem_paths[0], "--zones", zones)
+    checked = invoke("check", out, "--dem", sc.dem_paths[0], "--zones", zones, catch_exceptions=False)
     assert checked.exit_code == 0, checked.output
     lowest_m, zone_margin_m = raw_pixel_margins(items, sc.dem_paths[0], sc.zones)
     assert lowest_m >= 50.0 and zone_margin_m > 0.0, (lowest_m, zone_margin_m)
@@ -114,17 +107,20 @@ def test_end_rtl_says_what_the_straight_line_home_crosses_and_the_altitude_that_
     does not); it tells the user the zones need ``--end return``, and does not retry for 10 s."""
     route = MISSIONS / "daklak.toml"
     out = tmp_path / "m.waypoints"
-    r = run("plan", "--scenario", route, "--end", "rtl", "--out", out)
+    r = invoke("plan", "--scenario", route, "--end", "rtl", "--out", out, catch_exceptions=False)
     assert r.exit_code == 1 and "optimiser runs" not in r.output, r.output
     m = re.search(r"RTL_ALTITUDE (\d+) m \(now 100 m\) would clear it", r.output)
     assert m and "which no altitude clears" in r.output and "--end return" in r.output, r.output
     needed = int(m.group(1))
-    assert run("plan", "--scenario", route, "--end", "rtl", "--out", out, "--force").exit_code == 0
+    assert (
+        invoke("plan", "--scenario", route, "--end", "rtl", "--out", out, "--force", catch_exceptions=False).exit_code
+        == 0
+    )
     sc = load_scenario(route)
     for alt, clears in ((needed, True), (needed - 5, False)):
         params = tmp_path / "plane.parm"
         params.write_text(f"RTL_ALTITUDE {alt}\n")
-        checked = run("check", out, "--dem", sc.dem_paths[0], "--params", params)
+        checked = invoke("check", out, "--dem", sc.dem_paths[0], "--params", params, catch_exceptions=False)
         rtl_low = [line for line in checked.output.splitlines() if "the RTL return" in line and "above terrain" in line]
         assert (rtl_low == []) == clears, checked.output
 
@@ -132,7 +128,7 @@ def test_end_rtl_says_what_the_straight_line_home_crosses_and_the_altitude_that_
 @pytest.mark.parametrize("route", NO_PATH, ids=lambda p: p.stem)
 def test_an_unsolvable_route_exits_1_with_its_reason_and_writes_nothing(route, tmp_path, dems):
     out = tmp_path / "m.waypoints"
-    r = run("plan", "--scenario", route, "--out", out)
+    r = invoke("plan", "--scenario", route, "--out", out, catch_exceptions=False)
     assert r.exit_code == 1, r.output
     lines = [line for line in r.output.splitlines() if line.strip()]
     assert len(lines) == 1 and lines[0].startswith("mavplan: error: no path: "), r.output

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import pytest
 
-from .conftest import DEMS
+from .conftest import DEMS, invoke
 
 DAKLAK = ["--start", "13.21,108.005", "--goal", "13.262,108.105"]
 #: a plan that never ends by itself: the signal must end it
@@ -233,10 +233,7 @@ def test_what_fails_after_a_signal_is_its_echo_not_an_internal_error(monkeypatch
     """A first run in a fresh environment, signalled while numba was being imported, ended with exit 3
     ("ImportError: numba._devicearray failed to import"): the signal's KeyboardInterrupt had cut the
     import short. Any error once a signal has arrived is the signal's echo: exit 130, one line."""
-    from click.testing import CliRunner
-
     import mavplan.formats
-    from mavplan.cli import main
     from mavplan.cli.app import _SIGNALLED
 
     def cut_short(path):
@@ -246,5 +243,5 @@ def test_what_fails_after_a_signal_is_its_echo_not_an_internal_error(monkeypatch
     monkeypatch.setattr(mavplan.formats, "read_mission", cut_short)
     mission = tmp_path / "m.waypoints"
     mission.write_text("QGC WPL 110\n")
-    r = CliRunner().invoke(main, ["check", str(mission), "--dem", "x.tif"])
+    r = invoke("check", mission, "--dem", "x.tif")
     assert r.exit_code == 130 and r.stderr == "mavplan: interrupted\n", r.output

@@ -141,7 +141,7 @@ def opens_of(monkeypatch):
 def test_each_tile_is_opened_once_for_a_plan_and_once_for_a_check(dems, tmp_path, monkeypatch):
     """A plan opened every tile 3 times (its bounds, its pixel, its read), a check too; now the
     tiles are one DemMosaic, opened once and closed when the plan or check is done."""
-    from mavplan.check import check_against_dem
+    from mavplan.check_dem import check_against_dem
 
     tiles = cut_tiles(dems / "daklak.tif", tmp_path)
     counts, opened = opens_of(monkeypatch)
