@@ -295,21 +295,3 @@ def fallback_line(result: MissionCheck) -> str | None:
         return f"{head} still passes (clears the terrain by {fb.min_clearance_m:.1f} m)"
     more = f" and {len(fb.problems) - 1} more" if len(fb.problems) > 1 else ""
     return f"{head} FAILS: {fb.problems[0]}{more}"
-
-
-#: where the names that used to live here are now (imported on first use: they import this module)
-_MOVED = {
-    "terrain_around": "check_dem",
-    "check_against_dem": "check_dem",
-    "check_before_upload": "check_dem",
-    "terrain_lookup": "check_dem",
-    "rtl_advice": "advice",
-}
-
-
-def __getattr__(name: str):
-    if name in _MOVED:
-        import importlib
-
-        return getattr(importlib.import_module(f".{_MOVED[name]}", __package__), name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

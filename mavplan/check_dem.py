@@ -15,9 +15,8 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from .check import MissionCheck, check_mission
-from .flight import FlownPoint, resolve_mission
+from .flight import DEFAULT_CLEARANCE_M, FlownPoint, resolve_mission
 from .mission import MissionItem
-from .request import DEFAULT_CLEARANCE_M
 from .terrain import TerrainGrid
 from .vehicle import VehicleLimits
 

@@ -26,6 +26,7 @@ are bounded (:data:`NETWORK_DEFAULTS`, :func:`remote_request_bound_s`).
 
 from __future__ import annotations
 
+import errno
 import math
 import os
 import re
@@ -761,10 +762,19 @@ class DemMosaic:
         """
         if not paths:
             raise DEMError("no DEM given")
+        _room_for_files(len(paths))
         sources: list[DemSource] = []
         try:
             for p in paths:
-                sources.append(open_dem(p, dem_crs, dem_band=dem_band))
+                try:
+                    sources.append(open_dem(p, dem_crs, dem_band=dem_band))
+                except OSError as exc:
+                    if exc.errno not in (errno.EMFILE, errno.ENFILE):
+                        raise
+                    raise DEMError(
+                        f"too many files open to hold {len(paths)} DEM tiles at once (at {shown(str(p))}): "
+                        "raise the limit (ulimit -n) or join the tiles in one VRT (gdalbuildvrt)"
+                    ) from None
         except BaseException:
             for src in sources:
                 src.ds.close()
@@ -805,6 +815,23 @@ class DemMosaic:
     def pixel_scales(self, crs) -> list[PixelScale]:
         """Each tile's pixel measured in the local frame ``crs`` at its origin (:func:`pixel_scale`)."""
         return [pixel_scale(src, *self.transformers(src, crs)) for src in self.sources]
+
+
+def _room_for_files(n_tiles: int) -> None:
+    """Raise this process's soft limit on open files towards its hard limit when a mosaic of
+    ``n_tiles`` (each held open, with its sidecars) would come near it (a folder of tiles)."""
+    try:
+        import resource
+    except ImportError:  # (not on Windows)
+        return
+    soft, hard = resource.getrlimit(resource.RLIMIT_NOFILE)
+    want = 2 * n_tiles + 256
+    if soft == resource.RLIM_INFINITY or soft >= want:
+        return
+    try:
+        resource.setrlimit(resource.RLIMIT_NOFILE, (want if hard == resource.RLIM_INFINITY else min(want, hard), hard))
+    except (ValueError, OSError):
+        pass  # what is left is refused in one line when a tile cannot be opened
 
 
 @contextmanager

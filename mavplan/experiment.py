@@ -8,15 +8,17 @@ convergence figure per terrain.
 Every run is the planner's own (:func:`mavplan.solve.prepare` and :func:`mavplan.solve.run_once`):
 the same objective, seed, flyability and judge as ``plan``, with ArduPlane's default aircraft.
 The paper's algorithms run unseeded, as the paper ran them, on
-:data:`~mavplan.planner.DEFAULT_WAYPOINTS` waypoints; an algorithm named ``NAME+seed``
+:data:`~mavplan.request.DEFAULT_WAYPOINTS` waypoints; an algorithm named ``NAME+seed``
 (``mpso+seed``) starts from the grid search's path with the route's own waypoint count, as
 ``plan`` does by default.
 
-A run is *feasible* when its best path, as a mission would carry it (quantised to the file's
-1e-7 degree and centimetres, and lifted where that rounding left it short, as ``plan`` does),
-is (:attr:`mavplan.cost.CostTerms.feasible`: no collision, zone, turn or climb penalty). The
-paper's rule, cost <= 3.5, can miss a collision when the other terms are small (P + a short
-under-terrain fraction can stay below 3.5).
+A run's *cost* is the optimiser's best (what it minimised). It is *feasible* when its best
+path, as a mission would carry it (quantised to the file's 1e-7 degree and centimetres, and
+lifted where that rounding left it short, as ``plan`` does), is
+(:attr:`mavplan.cost.CostTerms.feasible`: no collision, zone, turn or climb penalty); the two
+can disagree where that lift rescues a path whose cost carries a penalty. The paper's rule,
+cost <= 3.5, can miss a collision when the other terms are small (P + a short under-terrain
+fraction can stay below 3.5).
 Its wall time is the optimiser's (and the seed search's, for a seeded run); reading the
 terrain is done once per worker and scenario, and is not counted.
 """
@@ -36,8 +38,9 @@ import numpy as np
 from .errors import InputError
 from .executors import Scheduler, map_jobs
 from .optimisers import ALGORITHMS
-from .planner import DEFAULT_WAYPOINTS, PlanSettings, read_problem
+from .planner import read_problem
 from .problem import Problem
+from .request import DEFAULT_WAYPOINTS, PlanSettings
 from .scenario import load_scenario
 from .solve import RunOutcome, Setup, optimiser_for, prepare, run_once
 

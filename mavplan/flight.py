@@ -51,6 +51,8 @@ from .mission import Command, MissionItem, command_name, validate_items
 from .vehicle import VehicleLimits
 
 GEOD = Geod(ellps="WGS84")
+#: the clearance above terrain a plan keeps and a check asks for unless told, metres
+DEFAULT_CLEARANCE_M = 50.0
 
 C = Command
 LOITERS = frozenset({C.NAV_LOITER_UNLIM, C.NAV_LOITER_TURNS, C.NAV_LOITER_TIME, C.NAV_LOITER_TO_ALT})

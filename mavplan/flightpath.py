@@ -87,7 +87,7 @@ class FlownPath(NamedTuple):
 
     Built in one of two places: :func:`mavplan.flown.of_planned` (a planned path laid out as
     the mission it becomes; the cost and the seed) and :func:`mavplan.flown.of_mission` (a
-    resolved mission from any tool; ``check``, the writers and the figures). numba takes it as
+    resolved mission from any tool; ``check`` and the figures). numba takes it as
     a tuple of arrays.
     """
 
@@ -220,7 +220,7 @@ def _judge(leg, ground, known, z, needed, x, y):
         leg[SHORT_NEEDED] = needed
     if not known:
         leg[OFF_DEM] = 1.0
-    return short > 1e-6
+    return not clearance_ok(short)
 
 
 @njit(cache=True, nogil=True)

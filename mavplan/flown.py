@@ -10,7 +10,8 @@ It is built
   the same compiled :func:`lay_out` for every particle, and the seed probes its climb-outs
   with it;
 * from a **resolved mission** (any tool's, :func:`mavplan.flight.resolve_mission`) by
-  :func:`of_mission`, which ``check``, the writers and the figures read.
+  :func:`of_mission`, which ``check`` judges and the figures draw (the map writers draw the
+  resolved points themselves: they need no terrain).
 
 :func:`ground_of` gives the terrain as the geometry reads it, :func:`judge` one flown path's
 per-leg table, and :func:`climb_out_line` the climb-out the figures draw.

@@ -19,8 +19,8 @@ import numpy as np
 from .dem import DemMosaic, mosaic_of
 from .errors import DEMError, InputError, MavplanWarning, ZoneError
 from .fileio import as_number, parse_float, shown
+from .flight import DEFAULT_CLEARANCE_M
 from .geodesy import DEG_DECIMALS, LocalFrame, ceil_cm, mission_frame
-from .request import DEFAULT_CLEARANCE_M
 from .terrain import Bounds, TerrainGrid
 from .terrain_io import coverage as dem_coverage
 from .terrain_io import load_terrain

@@ -21,6 +21,7 @@ import numpy as np
 
 from .errors import InputError
 from .fileio import as_number, parse_float, parse_int, shown
+from .flight import DEFAULT_CLEARANCE_M
 from .mission import END_ACTIONS, FRAMES
 from .optimisers import ALGORITHMS
 from .optimisers.pso import ParticleSwarm
@@ -28,8 +29,6 @@ from .optimisers.pso import ParticleSwarm
 if TYPE_CHECKING:
     from .scenario import Scenario
 
-#: the clearance above terrain a plan keeps and a check asks for unless told, metres
-DEFAULT_CLEARANCE_M = 50.0
 #: intermediate waypoints of an unseeded plan with ``waypoints = "auto"`` (the paper's count)
 DEFAULT_WAYPOINTS = 5
 #: the highest DEM band number a setting may name (GDAL's own limit is far above any DEM's)

@@ -30,7 +30,7 @@ from .problem import Problem
 from .seed import Seed, find_seed
 
 if TYPE_CHECKING:
-    from .planner import PlanSettings
+    from .request import PlanSettings
 
 #: a swarm started from the closest-fit seed stops after this many iterations without a better path
 #: (it can rarely better that seed: on the shipped scenarios and routes it never did, neither in

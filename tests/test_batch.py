@@ -326,11 +326,17 @@ def test_an_option_beats_a_route_column_which_beats_the_default(tmp_path, dems, 
     routes.write_text(f"{HEADER},clearance_m,seed,max_runs\na,13.21,108.005,13.262,108.105,80,7,5\n"
                       "b,13.22,108.01,13.25,108.09,,,\n")  # fmt: skip
     common = ("batch", routes, "--dem", dems / "daklak.tif", "--jobs", 1, "--quiet", "--out-dir")
-    assert invoke(*common, tmp_path / "o1").exit_code == 1  # (no route has a mission)
+    r = invoke(*common, tmp_path / "o1")
+    assert r.exit_code == 1 and "override" not in r.stderr  # (no route has a mission; nothing overridden)
     a, b = seen["a"], seen["b"]
     assert (a.clearance_m, a.seed, a.max_runs) == (80.0, 7, 5)  # a column beats a default
     assert (b.clearance_m, b.seed, b.max_runs) == (50.0, 0, batch.BATCH_MAX_RUNS)  # the defaults
-    assert invoke(*common, tmp_path / "o2", "--clearance", 120, "--seed", 3).exit_code == 1
+    r = invoke(*common, tmp_path / "o2", "--clearance", 120, "--seed", 3)
+    assert r.exit_code == 1
+    # the pilot hears which of a route's own settings an option overruled
+    warned = [line for line in r.stderr.splitlines() if "override the routes' own columns" in line]
+    assert len(warned) == 1 and "clearance_m in 1 route(s) (a: 80.0 -> 120.0)" in warned[0], r.stderr
+    assert "seed in 1 route(s) (a: 7 -> 3)" in warned[0]
     a, b = seen["a"], seen["b"]
     assert (a.clearance_m, a.seed) == (b.clearance_m, b.seed) == (120.0, 3)  # an option beats a column
     assert a.max_runs == 5  # where no option is given, the column still stands

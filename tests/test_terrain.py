@@ -339,3 +339,40 @@ def test_a_cell_has_one_height_whatever_the_grid_extent(dems, name):
     assert np.array_equal(sub_known, b.known)
     assert np.array_equal(sub_h[b.known], b.heights_m[b.known])
     assert b.known.mean() > 0.99  # the comparison covered real terrain
+
+
+def test_a_folder_of_many_tiles_opens_under_a_low_file_limit_or_is_refused_in_one_line(tmp_path):
+    """A mosaic holds its tiles open: 300 tiles under a soft limit of 80 open files are opened
+    (the soft limit is raised towards the hard one); with the hard limit at 80 too, the mosaic
+    is refused with a one-line DEMError, not an internal OSError (found by a review)."""
+    import resource
+    import subprocess
+    import sys
+
+    paths = []
+    for k in range(300):
+        p = tmp_path / f"t{k:03d}.tif"
+        with rasterio.open(p, "w", driver="GTiff", height=4, width=4, count=1, dtype="int16", crs="EPSG:4326",
+                           transform=from_origin(108.0 + 0.001 * k, 13.0, 0.00025, 0.00025)) as dst:  # fmt: skip
+            dst.write(np.full((4, 4), 100, np.int16), 1)
+        paths.append(str(p))
+    script = (
+        "import resource, sys\n"
+        "resource.setrlimit(resource.RLIMIT_NOFILE, (80, int(sys.argv[1])))\n"
+        "from mavplan.dem import DemMosaic\n"
+        "from mavplan.errors import DEMError\n"
+        "try:\n"
+        "    with DemMosaic.open(sys.argv[2:]) as m:\n"
+        "        print('opened', len(m.sources))\n"
+        "except DEMError as exc:\n"
+        "    print('refused', exc)\n"
+    )
+    _, hard = resource.getrlimit(resource.RLIMIT_NOFILE)
+    if hard != resource.RLIM_INFINITY and hard < 1000:
+        pytest.skip("this process's hard limit on open files is below 1000")
+    cap = str(hard if hard != resource.RLIM_INFINITY and hard < 4096 else 4096)
+    soft_only = subprocess.run([sys.executable, "-c", script, cap, *paths], capture_output=True, text=True)
+    assert soft_only.stdout.strip() == "opened 300", soft_only.stderr[-500:]
+    both = subprocess.run([sys.executable, "-c", script, "80", *paths], capture_output=True, text=True)
+    out = both.stdout.strip()
+    assert out.startswith("refused too many files open to hold 300 DEM tiles") and "\n" not in out, both.stderr[-500:]

@@ -6,12 +6,13 @@ from __future__ import annotations
 
 import dataclasses
 import time
+import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..dem import VSI_NETWORK, dem_files, is_vsi
-from ..errors import InputError, MavplanError
+from ..errors import InputError, MavplanError, MavplanWarning
 from ..executors import Scheduler, map_jobs
 from ..fileio import check_folder, load_json
 from ..formats import EXTENSIONS, FORMATS, mission_text
@@ -218,10 +219,14 @@ def _run(folder: _BatchFolder, routes, routes_path: Path, dems, base, options, f
         if _ID.match(rid) and rid.casefold() not in good_ids and rid.casefold() not in RESERVED_IDS:
             folder.forget(f"{rid}{ext}", rid)  # what it held no longer stands for the route's inputs
 
+    overridden: dict[str, list[str]] = {}  # a setting a route's column gives and an option overrides: its routes
     for i, route in enumerate(routes):
         if isinstance(route, BadRoute):
             refused(i, route.id, route.reason)
             continue
+        for name, value in route.settings.items():
+            if options.get(name) is not None and options[name] != value:
+                overridden.setdefault(name, []).append(f"{route.id}: {value} -> {options[name]}")
         try:
             s = PlanSettings.resolve(route.settings, options, base=base)  # the options win over the route's columns
             key, verified = route_key(route, dem, s, fmt)
@@ -243,6 +248,10 @@ def _run(folder: _BatchFolder, routes, routes_path: Path, dems, base, options, f
             jobs.append((i, RouteJob(route, tuple(dems), s, fmt, key, kept=text, previous=previous)))
         else:  # (a "no path" record over a DEM that cannot be verified too: it may have a path now)
             jobs.append((i, RouteJob(route, tuple(dems), s, fmt, key)))
+    if overridden:  # the rule is plan's, but a pilot who set a route's own clearance must hear it was overruled
+        said = "; ".join(f"{name} in {len(ids)} route(s) ({', '.join(ids[:3])}{', ...' if len(ids) > 3 else ''})"
+                         for name, ids in overridden.items())  # fmt: skip
+        warnings.warn(f"the options given override the routes' own columns: {said}", MavplanWarning, stacklevel=2)
     folder.claim([f"{job.route.id}{ext}" for _, job in jobs] + list(SUMMARIES))
 
     def arrived(j: int, result: RouteResult) -> None:

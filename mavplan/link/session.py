@@ -41,6 +41,8 @@ class MissionLink:
         progress: Callable[[int, int], None] | None = None,
         policy: RetryPolicy | None = None,
     ):
+        if isinstance(transport, str):  # (the old call, MissionLink("udp:..."), names a connection)
+            raise TypeError(f"MissionLink takes a transport; for {transport!r} use MissionLink.connect(...)")
         self.settings = settings = settings if settings is not None else LinkSettings()
         self.policy = policy or RetryPolicy(timeout_s=settings.timeout_s, retries=settings.retries)
         self.progress = progress

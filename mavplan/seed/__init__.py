@@ -36,9 +36,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import InfeasiblePlanError
 from ..flightpath import takeoff_run_m
 from ..problem import Problem
+from .errors import NoPathError, _NoWayBack
 from .grid import SHORTCUT_SLACK, _route, closed_cells
 from .profile import _away_from_turns, _ground_near, _need_at, _simplify, profile
 from .takeoff import _circle_clear_of_zones, _departure, _loiter_room, _longer_climb_out, _way_back_clear
@@ -63,19 +63,6 @@ OVERSHOOT_M = 10.0
 MAX_OVERSHOOT_M = 1000.0
 #: the least climb a loiter over home is planned for
 LOITER_CLIMB_MIN_M = 1.0
-
-
-class NoPathError(InfeasiblePlanError):
-    """The grid search proves there is no path: a start or goal enclosed, or a climb with no room."""
-
-
-class _NoWayBack(NoPathError):
-    """The loiter over home cannot be reached from the climb-out on the route's course (kept
-    within :func:`find_seed`, which tries other courses)."""
-
-    def __init__(self, message: str, takeoff_z: float) -> None:
-        super().__init__(message)
-        self.takeoff_z = takeoff_z
 
 
 @dataclass

@@ -13,6 +13,7 @@ import numpy as np
 from numba import njit
 
 from ..problem import Problem
+from .errors import NoPathError
 
 #: a straight shortcut may cost this much more than the cells it replaces
 SHORTCUT_SLACK = 0.03
@@ -169,7 +170,6 @@ def closed_cells(problem: Problem, margin_m: float | None = None) -> tuple[np.nd
 
 def _route(problem: Problem, weight, line_weight, a_m, b_m, closed, by, grow) -> np.ndarray:
     """The straightened A* line ``(K, 2)`` from ``a_m`` to ``b_m`` (exact ends), in metres."""
-    from . import NoPathError  # (the package defines it beside find_seed, which imports this module)
 
     t = problem.terrain
     col, row = t.fractional_index(np.array([a_m[0], b_m[0]]), np.array([a_m[1], b_m[1]]))

@@ -19,6 +19,7 @@ from .. import flightpath as fp
 from ..flown import flight_config, ground_of, of_planned
 from ..geodesy import ceil_cm
 from ..problem import Problem
+from .errors import NoPathError
 from .grid import _zone_name
 from .profile import _need_at, profile
 
@@ -36,7 +37,6 @@ def _departure(problem: Problem, towards, way_back: float | None = None) -> np.n
     Raises:
         NoPathError: no course out of home climbs clear of the terrain and the zones.
     """
-    from . import NoPathError  # (the package defines it beside find_seed, which imports this module)
 
     t = problem.terrain
     hx, hy = problem.start_m[:2]
@@ -120,7 +120,6 @@ def _way_back_clear(problem: Problem, towards, z: float) -> bool:
 
 def _loiter_room(problem: Problem, centre, z: float, name: str, height: float, s, need) -> None:
     """A climb (or descent) in a loiter needs its circle clear of zones and terrain at its lower altitude."""
-    from . import NoPathError
 
     lim = problem.limits
     r = max(lim.loiter_radius_m, lim.turn_radius_m)
@@ -146,7 +145,6 @@ def _loiter_room(problem: Problem, centre, z: float, name: str, height: float, s
 
 def _circle_clear_of_zones(problem: Problem, centre, what: str) -> None:
     """A loiter circle (at ``centre``) must keep out of every zone."""
-    from . import NoPathError
 
     r = max(problem.limits.loiter_radius_m, problem.limits.turn_radius_m)
     for q, (zx, zy, d) in enumerate(problem.zones_m):
