@@ -15,7 +15,7 @@ from pathlib import Path
 import click
 
 from ..formats import FORMATS
-from ..link.settings import LinkSettings
+from ..link.settings import DEADLINE_BASE_S, DEADLINE_PER_ITEM_S, LinkSettings
 from ..mission import END_ACTIONS, FRAMES
 from ..optimisers import ALGORITHMS
 from ..request import DEFAULT_CLEARANCE_M
@@ -202,7 +202,8 @@ _LINK_OPTIONS = [
         "--timeout",
         "deadline_s",
         type=float,
-        help="Seconds each transfer (upload, download, read-back) may take in all [default 30 + 2 per item].",
+        help="Seconds each transfer (upload, download, read-back) may take in all "
+        f"[default {DEADLINE_BASE_S:g} + {DEADLINE_PER_ITEM_S:g} per item].",
     ),
     click.option("--quiet", is_flag=True, default=False, help="No progress line on stderr."),
 ]

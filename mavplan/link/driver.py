@@ -20,6 +20,7 @@ from .codec import cancel_message, heartbeat_message
 from .errors import DeadlineExceeded, LinkTimeout, VehicleRefused
 from .probe import HEARTBEAT_S, RoundTripProbe
 from .retry import RetryPolicy
+from .settings import DEADLINE_BASE_S, DEADLINE_PER_ITEM_S
 from .transfers import Restart, Transfer, TransferStats, Unconfirmed
 from .transport import Transport
 
@@ -29,11 +30,12 @@ UNANSWERED_RESTARTS = 2
 
 
 def transfer_deadline_s(count: int) -> float:
-    """The default overall deadline of one transfer of ``count`` items: 30 s plus 2 s an item.
+    """The default overall deadline of one transfer of ``count`` items (:data:`~mavplan.link.settings.DEADLINE_BASE_S`
+    plus :data:`~mavplan.link.settings.DEADLINE_PER_ITEM_S` an item).
 
     Generous for a lossy radio, yet a vehicle that never finishes is given up on.
     """
-    return 30.0 + 2.0 * count
+    return DEADLINE_BASE_S + DEADLINE_PER_ITEM_S * count
 
 
 def addressed_to_us(msg, target: tuple[int, int], source: tuple[int, int]) -> bool:

@@ -21,6 +21,10 @@ from .retry import RETRIES, TIMEOUT_S
 _NETWORK = re.compile(r"(udpin|udpout|udp|udpbcast|tcp|tcpin):([A-Za-z0-9._-]+):(\d{1,5})")
 #: MAV_COMP_ID_MISSIONPLANNER, our component id (written here so that pymavlink need not load)
 MISSIONPLANNER = 190
+#: a transfer's default overall deadline: this much, and this much more per item
+#: (:func:`~mavplan.link.driver.transfer_deadline_s`; generous for a lossy radio)
+DEADLINE_BASE_S = 30.0
+DEADLINE_PER_ITEM_S = 2.0
 
 
 def parse_connection(text: str) -> str:
