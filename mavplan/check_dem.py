@@ -86,8 +86,12 @@ def check_against_dem(
     margin_m: float = 1000.0,
     dem_crs: str | None = None,
     dem_band: int | None = None,
+    rally: Sequence[MissionItem] = (),
+    failsafe_clearance_m: float | None = None,
+    strict_failsafe: bool = False,
 ) -> tuple[MissionCheck, TerrainGrid]:
-    """Read the DEM around a mission (any tool's) and :func:`check_mission` it.
+    """Read the DEM around a mission (any tool's) and :func:`check_mission` it (with its rally
+    points and failsafe rule).
 
     ``dem``: an open :class:`~mavplan.dem.DemMosaic`, or the tiles' paths, opened once
     (:func:`terrain_around`).
@@ -100,10 +104,13 @@ def check_against_dem(
 
     limits = limits or VehicleLimits()
     points = _positions(items, limits)  # refuses bad numbers and frames before any reading
-    reach = margin_m + max(p.limits.turn_radius_m for p in points) + max(p.radius_m for p in points)
+    # (the turn radius at 6 km: a bound, before the terrain gives the altitudes; it only sizes the grid)
+    reach = margin_m + max(p.limits.turn_radius_at(6000.0) for p in points) + max(p.radius_m for p in points)
     reach = max(reach, margin_m + limits.loiter_radius_m)
     terrain = terrain_around([p for p in points if p.kind != "takeoff"], dem, reach, dem_crs, dem_band=dem_band)
-    return check_mission(items, terrain, zones_to_local(zones, terrain.frame), limits, clearance_m), terrain
+    result = check_mission(items, terrain, zones_to_local(zones, terrain.frame), limits, clearance_m, rally=rally,
+                           failsafe_clearance_m=failsafe_clearance_m, strict_failsafe=strict_failsafe)  # fmt: skip
+    return result, terrain
 
 
 def check_before_upload(
@@ -117,6 +124,9 @@ def check_before_upload(
     dem_band: int | None = None,
     skip: bool = False,
     force: bool = False,
+    rally: Sequence[MissionItem] = (),
+    failsafe_clearance_m: float | None = None,
+    strict_failsafe: bool = False,
 ) -> MissionCheck | None:
     """The one rule for what may be sent to a vehicle: a mission is checked against the DEM
     (and the zones and the aircraft's limits) first, and one that fails is not sent.
@@ -138,8 +148,9 @@ def check_before_upload(
             "for the zones and the aircraft), or --no-check to send it unchecked"
         )
     result, _ = check_against_dem(
-        items, dem, zones=zones, limits=limits, clearance_m=clearance_m, dem_crs=dem_crs, dem_band=dem_band
-    )
+        items, dem, zones=zones, limits=limits, clearance_m=clearance_m, dem_crs=dem_crs, dem_band=dem_band,
+        rally=rally, failsafe_clearance_m=failsafe_clearance_m, strict_failsafe=strict_failsafe,
+    )  # fmt: skip
     if not result.ok and not force:
         n = len(result.problems)
         raise CheckFailed(

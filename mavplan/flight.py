@@ -27,7 +27,8 @@ Modelled (ArduPlane's ``commands_logic.cpp``; radii as AP_Mission stores them):
 * DO_SET_HOME (param 1 = 1: where the aircraft is; else the item's position): later frame-3
   altitudes and RTL use the new home;
 * DO_CHANGE_SPEED: a speed above the cruise airspeed widens the turns and flattens the
-  climb and sink gradients from the leg where it takes effect; a slower one is not credited;
+  climb and sink gradients from the leg where it takes effect; a slower one is not credited
+  (airspeeds are equivalent airspeeds, ground speeds are taken as such too: conservative);
 * DO_LAND_START: a marker. With RTL_AUTOLAND set, an RTL (explicit or at the end) would
   divert to the landing sequence, which is not followed: refused.
 
@@ -48,6 +49,7 @@ from pyproj import Geod
 
 from .errors import InputError
 from .mission import Command, MissionItem, command_name, validate_items
+from .rally import rally_points_amsl
 from .vehicle import VehicleLimits
 
 GEOD = Geod(ellps="WGS84")
@@ -114,9 +116,15 @@ class FlownMission:
 
 
 def resolve_mission(
-    items: Sequence[MissionItem], terrain_amsl: Callable[[float, float], float] | None, limits: VehicleLimits
+    items: Sequence[MissionItem],
+    terrain_amsl: Callable[[float, float], float] | None,
+    limits: VehicleLimits,
+    rally: Sequence[MissionItem] = (),
 ) -> FlownMission:
     """Follow a mission as ArduPlane flies it (see the module docstring).
+
+    ``rally``: the vehicle's rally points (:mod:`mavplan.rally`); an RTL goes to the nearest
+    within RALLY_LIMIT_KM (with RALLY_INCL_HOME, only if nearer than home) at its altitude.
 
     ``terrain_amsl(lat, lon)`` gives the terrain (for frame-10 altitudes and the ground at
     home); without it (None) home is item 0 as written and frame-10 items are refused.
@@ -140,6 +148,8 @@ def resolve_mission(
     else:
         terrain_amsl = _no_terrain
         home = (first.lat_deg, first.lon_deg, first.alt_m if first.frame in ABSOLUTE_FRAMES else _no_terrain(0, 0))
+    limits = limits.at_home(home[2])  # the air at home (where it arms), whatever DO_SET_HOME does later
+    rally_amsl = rally_points_amsl(rally, home[2])  # (above the home it arms at)
     out.points.append(FlownPoint(0, *home, "home", 0.0, limits, limits.wp_radius_m))
     now = limits  # the limits in force: a DO_CHANGE_SPEED changes them from the next leg on
     has_land_start = any(it.command == C.DO_LAND_START for it in items)
@@ -164,6 +174,11 @@ def resolve_mission(
         last = out.points[-1]
         alt = last.alt_m if limits.rtl_at_current_altitude else home[2] + limits.rtl_altitude_m
         circle = limits.rtl_radius_m or limits.loiter_radius_m  # RTL_RADIUS, else WP_LOITER_RAD
+        to = rally_for(last.lat_deg, last.lon_deg, (home[0], home[1]), rally_amsl, limits)
+        if to is not None:  # ArduPlane's RTL flies to the rally point, at its altitude
+            out.points.append(FlownPoint(it.seq, to[0], to[1], to[2], "rtl", circle, now, now.wp_radius_m))
+            out.notes.append(f"the RTL (item {it.seq}) goes to the rally point at {to[0]:.5f},{to[1]:.5f}")
+            return
         out.points.append(FlownPoint(it.seq, home[0], home[1], alt, "rtl", circle, now, now.wp_radius_m))
 
     ended = False
@@ -243,6 +258,22 @@ def resolve_mission(
     return out
 
 
+def rally_for(lat_deg: float, lon_deg: float, home, rally_amsl, limits: VehicleLimits):
+    """The rally point ``(lat, lon, alt)`` an RTL from here goes to (ArduPlane's ``AP_Rally``: the
+    nearest, if within RALLY_LIMIT_KM (0: any distance), and with RALLY_INCL_HOME only if nearer
+    than home); None: home."""
+    if not rally_amsl:
+        return None
+    lats, lons = [p[0] for p in rally_amsl], [p[1] for p in rally_amsl]
+    _, _, d = GEOD.inv([lon_deg] * len(lats), [lat_deg] * len(lats), lons, lats)
+    k = min(range(len(lats)), key=lambda q: d[q])
+    if limits.rally_limit_km > 0 and d[k] > limits.rally_limit_km * 1000.0:
+        return None
+    if limits.rally_incl_home and d[k] >= GEOD.inv(lon_deg, lat_deg, home[1], home[0])[2]:
+        return None
+    return rally_amsl[k]
+
+
 def _no_terrain(lat_deg: float, lon_deg: float) -> float:
     raise InputError("this mission's altitudes need the terrain (frame 10, or a home given above home)")
 
@@ -308,7 +339,10 @@ def _continue(it: MissionItem, points: list[FlownPoint], target_m: float, limits
     course, _, run = GEOD.inv(prev.lon_deg, prev.lat_deg, last.lon_deg, last.lat_deg)
     if run < 1.0:
         return None
-    gradient = limits.climb_gradient if dz > 0 else limits.sink_gradient
+    # at the true airspeed of the higher end, over the ground along the course (east, north)
+    unit = (math.sin(math.radians(course)), math.cos(math.radians(course)))
+    h = max(last.alt_m, target_m)
+    gradient = limits.climb_gradient_at(h, unit) if dz > 0 else limits.sink_gradient_at(h, unit)
     lon, lat, _ = GEOD.fwd(last.lon_deg, last.lat_deg, course, abs(dz) / gradient)
     return FlownPoint(it.seq, float(lat), float(lon), target_m, "continue", 0.0, limits, limits.wp_radius_m)
 

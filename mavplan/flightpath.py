@@ -6,7 +6,11 @@ loiter radius, the turn radius and turn-start distance in force, a kind (takeoff
 loiter, RTL, landing). :func:`evaluate_flight` follows it as ArduPlane flies it:
 
 * the climb-out from home (on the ground) along the first leg at the climb gradient: it
-  must stay above the terrain (bilinear) beyond the first cell;
+  must stay above the take-off surface (:data:`TAKEOFF_SURFACE` of its distance from home
+  above the ground, up to the clearance) beyond the first cell;
+* all of it in the air: each turn radius and gradient is the one in force there, at the
+  true airspeed of its altitude and over the ground in the wind (:mod:`mavplan.air`, filled
+  in by the builders in :mod:`mavplan.flown`);
 * every leg, whole, with its altitude linear between its ends;
 * every turn: the fillet arc of the turn radius, or, where the autopilot starts the turn
   earlier (WP_RADIUS or an item's acceptance radius), the corner it cuts: the triangle from
@@ -116,8 +120,6 @@ class Ground(NamedTuple):
     #: the dual surface (the highest of the four cells around each square) and where it is known
     dual: np.ndarray
     known: np.ndarray
-    #: the heights at cell centres (float64), for the bilinear ground under the climb-out
-    heights: np.ndarray
     #: (x0, y0, cell) of the grid
     grid: np.ndarray
 
@@ -149,9 +151,17 @@ def gradient_ok(gradient: float, limit: float, share: float = 0.0) -> bool:
 
 
 @njit(cache=True, nogil=True)
-def climb_out_ok(lowest_m: float, margin_m: float = 0.0) -> bool:
-    """The climb-out stays above the terrain (:func:`climb_out_clearance`), ``margin_m`` to spare."""
-    return lowest_m >= margin_m
+def climb_out_ok(margin_m: float) -> bool:
+    """The climb-out stays above the take-off surface (:func:`climb_out_of`'s margin over it)."""
+    return margin_m >= -CLEARANCE_TOL_M
+
+
+#: the take-off surface: the height above the terrain the climb-out must keep grows by this
+#: much per metre from home, up to the full clearance (see the README: "The take-off surface")
+TAKEOFF_SURFACE = 0.10
+#: the climb-out's first this many DEM cells from home are not judged: the launch and lift-off,
+#: within metres of a ground no DEM cell resolves
+TAKEOFF_RUN_CELLS = 2.0
 
 
 @njit(cache=True, nogil=True)
@@ -224,13 +234,14 @@ def _judge(leg, ground, known, z, needed, x, y):
 
 
 @njit(cache=True, nogil=True)
-def walk_segment(leg, m, k, grid, ax, ay, az, bx, by, bz, clearance, taper_z, floor_h):
+def walk_segment(leg, m, k, grid, ax, ay, az, bx, by, bz, clearance, taper_z, floor_h, taper_k=1.0):
     """Judge the straight segment a-b exactly against the dual surface ``m`` (known ``k``).
 
     ``grid`` is ``(x0, y0, cell)``. Every square the segment crosses is judged at the
-    segment's lowest altitude there. With ``taper_z`` finite (a landing), the clearance
-    needed is the height above ``taper_z`` (at most ``clearance``), and the part lower than
-    ``floor_h`` above it is not judged. Returns the length under the needed clearance.
+    segment's lowest altitude there. With ``taper_z`` finite (a landing, the climb-out), the
+    clearance needed is ``taper_k`` times the height above ``taper_z`` (at most ``clearance``),
+    and the part lower than ``floor_h`` above it is not judged. Returns the length under the
+    needed clearance.
     """
     x0, y0, cell = grid[0], grid[1], grid[2]
     c0, r0 = (ax - x0) / cell - 0.5, (y0 - ay) / cell - 0.5
@@ -275,7 +286,7 @@ def walk_segment(leg, m, k, grid, ax, ay, az, bx, by, bz, clearance, taper_z, fl
             z_lo, z_hi = az + dz * lo, az + dz * hi
             zmin = min(z_lo, z_hi)
             tm = lo if z_lo <= z_hi else hi
-            needed = min(clearance, zmin - taper_z) if tapered else clearance
+            needed = min(clearance, taper_k * (zmin - taper_z)) if tapered else clearance
             if _judge(leg, ground, k[si, sj], zmin, needed, ax + (bx - ax) * tm, ay + (by - ay) * tm):
                 under += (hi - lo) * length
         if t_next >= 1.0:
@@ -303,10 +314,10 @@ def _on_grid(grid, shape, x, y):
 
 
 @njit(cache=True, nogil=True)
-def _walk(leg, m, k, grid, ax, ay, az, bx, by, bz, clearance, taper_z, floor_h):
+def _walk(leg, m, k, grid, ax, ay, az, bx, by, bz, clearance, taper_z, floor_h, taper_k=1.0):
     if not (_on_grid(grid, m.shape, ax, ay) and _on_grid(grid, m.shape, bx, by)):
         leg[OFF_DEM] = 1.0
-    return walk_segment(leg, m, k, grid, ax, ay, az, bx, by, bz, clearance, taper_z, floor_h)
+    return walk_segment(leg, m, k, grid, ax, ay, az, bx, by, bz, clearance, taper_z, floor_h, taper_k)
 
 
 @njit(cache=True, nogil=True)
@@ -419,47 +430,6 @@ def _cut_corner(leg, m, k, grid, zones, ax, ay, az, wx, wy, wz, bx, by, bz, room
 
 
 @njit(cache=True, nogil=True)
-def bilinear(h, grid, x, y):
-    """Terrain between cell centres (clamped at the edges): the ground the aircraft takes off from."""
-    x0, y0, cell = grid[0], grid[1], grid[2]
-    rows, cols = h.shape
-    col = min(max((x - x0) / cell - 0.5, 0.0), cols - 1.0)
-    row = min(max((y0 - y) / cell - 0.5, 0.0), rows - 1.0)
-    c0 = min(int(np.floor(col)), cols - 2)
-    r0 = min(int(np.floor(row)), rows - 2)
-    fc, fr = col - c0, row - r0
-    top = h[r0, c0] * (1 - fc) + h[r0, c0 + 1] * fc
-    bottom = h[r0 + 1, c0] * (1 - fc) + h[r0 + 1, c0 + 1] * fc
-    return top * (1 - fr) + bottom * fr
-
-
-@njit(cache=True, nogil=True)
-def climb_out_clearance(h, grid, hx, hy, hz, sx, sy, tx, ty, top_z, run, whole=False):
-    """Lowest height above the terrain of the climb-out from home (``hx, hy`` on the ground ``hz``)
-    towards ``t`` through ``s`` at home, reaching ``top_z`` after ``run``; the first cell is not judged.
-
-    It ends at ``t`` if that is nearer, unless ``whole``: before a loiter over home NAV_TAKEOFF
-    climbs on, past the first waypoint's position, until its altitude.
-    """
-    cell = grid[2]
-    if run <= cell:
-        return 1e300
-    dx, dy = tx - sx, ty - sy
-    d = np.sqrt(dx * dx + dy * dy)
-    f = (run / d if whole else min(run / d, 1.0)) if d > 0.0 else 0.0
-    ex, ey = sx + dx * f, sy + dy * f
-    step = cell / 4.0
-    n = max(int(np.ceil(np.sqrt((ex - hx) ** 2 + (ey - hy) ** 2) / step)), 1)
-    lowest = 1e300
-    for s in range(n + 1):
-        u = s / n
-        x, y, z = hx + (ex - hx) * u, hy + (ey - hy) * u, hz + (top_z - hz) * u
-        if np.sqrt((x - hx) ** 2 + (y - hy) ** 2) > cell:
-            lowest = min(lowest, z - bilinear(h, grid, x, y))
-    return lowest
-
-
-@njit(cache=True, nogil=True)
 def reset_leg(leg):
     """A leg's row before anything is judged on it: nothing short, nothing low, nothing inside."""
     for q in range(N_FIELDS):
@@ -507,13 +477,44 @@ def back_to_home_loiter(leg, m, k, grid, zones, home, pts, run, loiter_r, turn_r
 
 
 @njit(cache=True, nogil=True)
-def climb_out_of(flown, ground):
-    """The lowest height above the terrain of a flown path's climb-out (:func:`climb_out_clearance`):
-    from home on the ground along the first leg's course, to the first point's altitude."""
+def climb_out_end(flown):
+    """Where the climb-out levels off, ``(x, y)``, and its run from home (0: there is none).
+
+    NAV_TAKEOFF heads from home along the first leg's course; before a loiter over home it
+    climbs on past the first waypoint's position until its altitude, otherwise it ends there
+    if that is nearer."""
     pts, home = flown.pts, flown.home
     run = takeoff_run_m(pts[0, 2], home[2], flown.climb_g[0])
-    return climb_out_clearance(ground.heights, ground.grid, home[0], home[1], home[2], pts[0, 0], pts[0, 1],
-                               pts[1, 0], pts[1, 1], pts[0, 2], run, flown.radius[0] > 0.0)  # fmt: skip
+    dx, dy = pts[1, 0] - pts[0, 0], pts[1, 1] - pts[0, 1]
+    d = np.sqrt(dx * dx + dy * dy)
+    if run <= 0.0 or d <= 0.0:
+        return home[0], home[1], 0.0
+    f = run / d if flown.radius[0] > 0.0 else min(run / d, 1.0)
+    return pts[0, 0] + dx * f, pts[0, 1] + dy * f, run
+
+
+@njit(cache=True, nogil=True)
+def climb_out_of(flown, ground, clearance):
+    """Judge a flown path's climb-out (from home on the ground to where NAV_TAKEOFF levels off)
+    against the take-off surface: it must keep :data:`TAKEOFF_SURFACE` times its distance from
+    home above the dual surface, up to the full ``clearance``. Its first cell (the ground run
+    and lift-off) is not judged. Returns its row (:data:`LEG_FIELDS`); ``-row[SHORTFALL]`` is
+    its margin over the surface."""
+    row = np.zeros(N_FIELDS)
+    reset_leg(row)
+    home = flown.home
+    ex, ey, run = climb_out_end(flown)
+    cell = ground.grid[2] * TAKEOFF_RUN_CELLS
+    if run <= cell:
+        return row
+    g = flown.climb_g[0]
+    out = np.sqrt((ex - home[0]) ** 2 + (ey - home[1]) ** 2)  # (less than the run where a waypoint is nearer)
+    z_end = min(flown.pts[0, 2], home[2] + g * out)  # at the climb gradient all the way
+    row[RUN] = run
+    row[LENGTH] = np.sqrt(out * out + (z_end - home[2]) ** 2)
+    row[UNDER] = _walk(row, ground.dual, ground.known, ground.grid, home[0], home[1], home[2], ex, ey,
+                       z_end, clearance, home[2], g * cell, TAKEOFF_SURFACE / g)  # fmt: skip
+    return row
 
 
 @njit(cache=True, nogil=True)
@@ -529,8 +530,8 @@ def way_back_of(leg, flown, ground, zones, clearance, loiter_r):
 @njit(cache=True, nogil=True)
 def evaluate_flight(flight, ground, clearance, zones, legs):
     """Judge a flown path (:class:`FlownPath`) over the ground (:class:`Ground`); fills ``legs``
-    (one row per leg, :data:`LEG_FIELDS`) and returns the climb-out's lowest height above the
-    terrain (``1e300`` where there is none to judge).
+    (one row per leg, :data:`LEG_FIELDS`) and returns the climb-out's row (:func:`climb_out_of`;
+    nothing judged where there is none).
 
     ``clearance``: the height above the ground every point needs; ``zones`` ``(Z, 3)``:
     x, y, diameter of the danger zones.
@@ -544,10 +545,12 @@ def evaluate_flight(flight, ground, clearance, zones, legs):
         reset_leg(legs[j])
     radii = radius.copy()
     takeoff_run = 0.0
-    climb_out = 1e300
     if nl >= 1 and (kind[0] == TAKEOFF or kind[0] == START):
         takeoff_run = takeoff_run_m(pts[0, 2], home[2], climb_g[0])
-        climb_out = climb_out_of(flight, ground)
+        climb_out = climb_out_of(flight, ground, clearance)
+    else:
+        climb_out = np.zeros(N_FIELDS)
+        reset_leg(climb_out)
     # the first leg begins where the climb-out ends, unless a loiter over home climbs on first:
     # then it leaves the loiter and is flown whole
     lead = takeoff_run if radius[0] <= 0.0 else 0.0

@@ -25,6 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
+from . import air
 from . import flightpath as fp
 from .flightpath import FlownPath, Ground
 
@@ -41,10 +42,8 @@ CFG = (
     "rtl_z",
     "rtl_r",
     "land_z",
-    "turn_r",
     "wp_radius",
-    "climb_g",
-    "sink_g",
+    "eas",
     "rtl_current",
 )
 (
@@ -59,12 +58,12 @@ CFG = (
     RTL_Z,
     RTL_R,
     LAND_Z,
-    TURN_R,
     WP_RADIUS,
-    CLIMB_G,
-    SINK_G,
+    EAS,
     RTL_CURRENT,
 ) = range(len(CFG))
+#: the air (:data:`mavplan.air.AIR_FIELDS`) follows the fields above in the configuration
+AIR0 = len(CFG)
 END_LOITER, END_RTL, END_LAND = 0, 1, 2
 
 #: the kinds of a resolved mission's points, as the geometry numbers them
@@ -83,7 +82,9 @@ def flight_config(problem, takeoff_z: float | None = None) -> np.ndarray:
     """What :func:`lay_out` needs to lay a planned path out as the mission flown (``takeoff_z``:
     another NAV_TAKEOFF altitude than the problem's, for the seed's probes)."""
     lim = problem.limits
-    cfg = np.zeros(len(CFG))
+    vec = lim.air_vector()
+    cfg = np.zeros(AIR0 + len(vec))
+    cfg[AIR0:] = vec
     cfg[HOME_X], cfg[HOME_Y] = problem.start_m[0], problem.start_m[1]
     cfg[HOME_Z] = problem.home_alt_m
     cfg[TAKEOFF_Z] = problem.takeoff_alt_m if takeoff_z is None else takeoff_z
@@ -94,26 +95,52 @@ def flight_config(problem, takeoff_z: float | None = None) -> np.ndarray:
     cfg[RTL_CURRENT] = float(lim.rtl_at_current_altitude)
     cfg[RTL_R] = lim.rtl_radius_m or lim.loiter_radius_m
     cfg[LAND_Z] = float(problem.terrain.height_at(problem.goal_m[0], problem.goal_m[1]))
-    cfg[TURN_R] = lim.turn_radius_m
     cfg[WP_RADIUS] = lim.wp_radius_m
-    cfg[CLIMB_G] = lim.climb_gradient
-    cfg[SINK_G] = lim.sink_gradient
+    cfg[EAS] = lim.airspeed_mps
     return cfg
+
+
+@njit(cache=True, nogil=True)
+def fill_air(pts, eas_turn, eas_leg, air_vec, turn_r, climb_g, sink_g):
+    """The turn radius at each point and the climb and sink gradients of the leg into it, in the
+    air (:mod:`mavplan.air`): each at the true airspeed of the highest altitude there, the
+    gradients over the ground along the leg's course. The first point's gradients are the
+    climb-out's: from home along the first leg, up to the takeoff altitude.
+
+    ``eas_turn[j]`` / ``eas_leg[j]``: the airspeed in the turn at point ``j`` and on the leg into
+    it (an array of one: the same everywhere).
+    """
+    f = pts.shape[0]
+    for j in range(f):
+        e_turn = eas_turn[min(j, eas_turn.shape[0] - 1)]
+        e_leg = eas_leg[min(j, eas_leg.shape[0] - 1)]
+        turn_r[j] = air.turn_radius(air_vec, e_turn, max(pts[j, 2], pts[j, 3]))
+        a = 0 if j == 0 else j - 1
+        b = 1 if j == 0 else j
+        h = pts[0, 2] if j == 0 else max(pts[a, 3], pts[b, 2])
+        ux, uy = 0.0, 0.0
+        if b < f:
+            dx, dy = pts[b, 0] - pts[a, 0], pts[b, 1] - pts[a, 1]
+            d = np.sqrt(dx * dx + dy * dy)
+            if d > 0.0:
+                ux, uy = dx / d, dy / d
+        climb_g[j] = air.climb_gradient(air_vec, e_leg, h, ux, uy)
+        sink_g[j] = air.sink_gradient(air_vec, e_leg, h, ux, uy)
 
 
 @njit(cache=True, nogil=True)
 def new_flight(cfg, f_max):
     """Room for the flown path of a planned path of up to ``f_max - 1`` points, with what every
-    point of it shares (the aircraft's turn radius, WP_RADIUS, gradients, home) filled in."""
+    point of it shares (WP_RADIUS, home) filled in."""
     return FlownPath(
         np.zeros((f_max, 4)),
         np.zeros(f_max),
-        np.full(f_max, cfg[TURN_R]),
+        np.zeros(f_max),
         np.full(f_max, cfg[WP_RADIUS]),
         np.zeros(f_max, np.bool_),
         np.zeros(f_max, np.int64),
-        np.full(f_max, cfg[CLIMB_G]),
-        np.full(f_max, cfg[SINK_G]),
+        np.zeros(f_max),
+        np.zeros(f_max),
         np.array([cfg[HOME_X], cfg[HOME_Y], cfg[HOME_Z]]),
     )
 
@@ -154,6 +181,8 @@ def lay_out(path, cfg, room):
         radius[mm] = 0.0
         kind[mm] = fp.LANDING
     f = mm + (0 if end == END_LOITER else 1)
+    eas = cfg[EAS : EAS + 1]
+    fill_air(pts[:f], eas, eas, cfg[AIR0:], room.turn_r[:f], room.climb_g[:f], room.sink_g[:f])
     return FlownPath(
         pts[:f], radius[:f], room.turn_r[:f], room.accept[:f], room.given[:f], kind[:f], room.climb_g[:f],
         room.sink_g[:f], room.home,
@@ -218,17 +247,21 @@ def of_mission(points: Sequence, frame) -> MissionFlight:
     if n < 2:
         return MissionFlight(None, at, kinds, no_takeoff)
     lims = [p.limits for p in at]
+    eas_leg = np.array([lim.airspeed_mps for lim in lims], float)
     # a turn is flown partly before a speed change listed at the next waypoint takes hold
-    turn_r = np.array([max(lims[j].turn_radius_m, lims[min(j + 1, n - 1)].turn_radius_m) for j in range(n)])
+    eas_turn = np.maximum(eas_leg, np.append(eas_leg[1:], eas_leg[-1]))
+    pts = np.ascontiguousarray(np.array(flown, float))
+    turn_r, climb_g, sink_g = np.zeros(n), np.zeros(n), np.zeros(n)
+    fill_air(pts, eas_turn, eas_leg, points[0].limits.air_vector(), turn_r, climb_g, sink_g)
     path = FlownPath(
-        np.ascontiguousarray(np.array(flown, float)),
+        pts,
         np.array(radii, float),
         turn_r,
         np.array([p.accept_m for p in at], float),
         np.array([p.accept_given for p in at], bool),
         np.array([KINDS[kd] for kd in kinds], np.int64),
-        np.array([lim.climb_gradient for lim in lims], float),
-        np.array([lim.sink_gradient for lim in lims], float),
+        climb_g,
+        sink_g,
         home_m,
     )
     return MissionFlight(path, at, kinds, no_takeoff)
@@ -237,29 +270,25 @@ def of_mission(points: Sequence, frame) -> MissionFlight:
 def ground_of(terrain) -> Ground:
     """The terrain (a :class:`~mavplan.terrain.TerrainGrid`) as the geometry reads it."""
     dual, known = terrain.dual
-    return Ground(dual, known, np.ascontiguousarray(terrain.heights_m, dtype=np.float64), terrain.grid)
+    return Ground(dual, known, terrain.grid)
 
 
-def judge(flown: FlownPath, ground: Ground, clearance_m: float, zones_m: np.ndarray) -> tuple[np.ndarray, float]:
+def judge(flown: FlownPath, ground: Ground, clearance_m: float, zones_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """:func:`mavplan.flightpath.evaluate_flight` of one flown path: its per-leg table
-    (:data:`~mavplan.flightpath.LEG_FIELDS`) and the climb-out's lowest height above the terrain."""
+    (:data:`~mavplan.flightpath.LEG_FIELDS`) and the climb-out's row."""
     table = np.zeros((max(len(flown.pts) - 1, 0), fp.N_FIELDS))
     zones = np.ascontiguousarray(zones_m, dtype=np.float64).reshape(-1, 3)
     climb_out = fp.evaluate_flight(flown, ground, float(clearance_m), zones, table)
-    return table, float(climb_out)
+    return table, climb_out
 
 
 def climb_out_line(flown: FlownPath) -> np.ndarray | None:
-    """The climb-out as :func:`mavplan.flightpath.climb_out_clearance` judges it, ``(2, 3)``: from
-    home on the ground to where NAV_TAKEOFF levels off (None: there is none)."""
-    pts, home = flown.pts, flown.home
-    if len(pts) < 2 or flown.kind[0] not in (fp.TAKEOFF, fp.START):
+    """The climb-out as :func:`mavplan.flightpath.climb_out_of` judges it, ``(2, 3)``: from home
+    on the ground to where NAV_TAKEOFF levels off (None: there is none)."""
+    if len(flown.pts) < 2 or flown.kind[0] not in (fp.TAKEOFF, fp.START):
         return None
-    run = fp.takeoff_run_m(pts[0, 2], home[2], flown.climb_g[0])
-    d = float(np.hypot(pts[1, 0] - pts[0, 0], pts[1, 1] - pts[0, 1]))
-    if run <= 0.0 or d <= 0.0:
+    ex, ey, run = fp.climb_out_end(flown)
+    if run <= 0.0:
         return None
-    # before a loiter over home NAV_TAKEOFF climbs on past the first waypoint's position
-    f = run / d if flown.radius[0] > 0.0 else min(run / d, 1.0)
-    end = pts[0, :2] + (pts[1, :2] - pts[0, :2]) * f
-    return np.array([[home[0], home[1], home[2]], [end[0], end[1], pts[0, 2]]])
+    home = flown.home
+    return np.array([[home[0], home[1], home[2]], [ex, ey, flown.pts[0, 2]]])

@@ -188,7 +188,8 @@ def flight_terms(paths, ground, clearance, zones, direct_m, zone_sum_m, z_min, z
             alt += leg * (path[j, 2] + path[j + 1, 2]) / 2.0
         safe = traj if traj > 0.0 else 1.0
         under, inside, need_sum, overlap, dz_sum, excess = 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
-        bad = not fp.climb_out_ok(climb_out, spare[0])
+        under += climb_out[fp.UNDER]
+        bad = not fp.climb_out_ok(-climb_out[fp.SHORTFALL]) or climb_out[fp.OFF_DEM] > 0.0
         for j in range(f - 1):
             row = table[j]
             under += row[fp.UNDER]

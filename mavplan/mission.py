@@ -9,7 +9,8 @@ may descend to its own altitude).
 
 :func:`validate_items` is the one validation of mission items: every reader calls it on
 what it read, every writer and the MAVLink link on what they are about to write or send.
-It holds the items to what MISSION_ITEM_INT can carry and what the fields mean.
+It holds the items to what MISSION_ITEM_INT can carry and what the fields mean;
+:func:`validate_rally` holds a rally list to it and to rally points.
 """
 
 from __future__ import annotations
@@ -165,6 +166,33 @@ def validate_items(items: Sequence[MissionItem], name: str = "mission") -> None:
                     raise InputError(f"{where}: {label} of {command_name(it.command)} must be an int32, got {v:g}")
 
 
+#: MAV_CMD_NAV_RALLY_POINT, the one command of a rally list (MAV_MISSION_TYPE_RALLY)
+RALLY_POINT = 5100
+#: the frames a rally point may be given in: AMSL (0, 5) or above home (3, 6)
+RALLY_FRAMES = (0, 3, 5, 6)
+
+
+def validate_rally(rally: Sequence[MissionItem], name: str = "rally points") -> None:
+    """Refuse, in one line, a rally list MAVLink cannot carry or that holds anything but rally
+    points: :func:`validate_items`, then MAV_CMD_NAV_RALLY_POINT (5100) items in a frame of
+    :data:`RALLY_FRAMES`. The one validation of a rally list: the file formats on what they
+    read and write, the link on what it sends and reads back.
+
+    Raises:
+        InputError: the first item that does not pass.
+    """
+    validate_items(rally, name)
+    for it in rally:
+        if it.command != RALLY_POINT:
+            raise InputError(
+                f"{name}: item {it.seq}: command {it.command} is not a rally point (MAV_CMD_NAV_RALLY_POINT, 5100)"
+            )
+        if it.frame not in RALLY_FRAMES:
+            raise InputError(
+                f"{name}: item {it.seq}: frame {it.frame}; a rally point is given AMSL (frame 0) or above home (3)"
+            )
+
+
 def build_mission(
     lat_deg: Sequence[float],
     lon_deg: Sequence[float],
@@ -179,6 +207,7 @@ def build_mission(
     goal_loiter_alt_amsl_m: float | None = None,
     turn_at: int | None = None,
     turn_alt_amsl_m: float | None = None,
+    loiter_radius_m: Callable[[float], float] | None = None,
 ) -> list[MissionItem]:
     """The mission for a path from start (index 0) to goal (last index).
 
@@ -195,6 +224,9 @@ def build_mission(
         turn_at, turn_alt_amsl_m: a NAV_LOITER_TO_ALT at point ``turn_at`` (after its waypoint)
             to ``turn_alt_amsl_m``: where a way home turns back on a circle (``end="return"``
             passes the goal's index; the last point is then home, loitered over as for "loiter").
+        loiter_radius_m: ``f(highest altitude AMSL)`` -> the radius a loiter there is written with,
+            0 for WP_LOITER_RAD (where the air and the wind widen the circle the aircraft can hold,
+            the file says so); None: 0 everywhere.
     """
     if frame not in FRAMES:
         raise ValueError(f"frame must be one of {sorted(FRAMES)}, got {frame!r}")
@@ -243,31 +275,44 @@ def build_mission(
             alt_m=takeoff_alt,
         )
     )
-    if alt[0] > takeoff:  # climb on over home (param2 = 0: WP_LOITER_RAD), then set off on the first leg
+
+    def radius(*alts: float) -> float:
+        return 0.0 if loiter_radius_m is None else float(loiter_radius_m(max(alts)))
+
+    if alt[0] > takeoff:  # climb on over home (param2: its radius, 0 WP_LOITER_RAD), then set off on the first leg
         items.append(
             MissionItem(
-                len(items), f, Command.NAV_LOITER_TO_ALT, lat_deg=lat[0], lon_deg=lon[0],
-                alt_m=to_frame(lat[0], lon[0], alt[0]),
+                len(items), f, Command.NAV_LOITER_TO_ALT, param2=radius(takeoff, alt[0]), lat_deg=lat[0],
+                lon_deg=lon[0], alt_m=to_frame(lat[0], lon[0], alt[0]),
             )
         )  # fmt: skip
     for k, (la, lo, a) in enumerate(zip(lat[1:], lon[1:], alt[1:]), start=1):
         items.append(
             MissionItem(len(items), f, Command.NAV_WAYPOINT, lat_deg=la, lon_deg=lo, alt_m=to_frame(la, lo, a))
         )
-        if k == turn_at:  # param2 = 0: WP_LOITER_RAD
+        if k == turn_at:  # param2: its radius (0: WP_LOITER_RAD)
             z = ceil_cm(turn_alt_amsl_m)
             items.append(
-                MissionItem(len(items), f, Command.NAV_LOITER_TO_ALT, lat_deg=la, lon_deg=lo, alt_m=to_frame(la, lo, z))
+                MissionItem(
+                    len(items),
+                    f,
+                    Command.NAV_LOITER_TO_ALT,
+                    param2=radius(a, z),
+                    lat_deg=la,
+                    lon_deg=lo,
+                    alt_m=to_frame(la, lo, z),
+                )  # fmt: skip
             )
 
-    def at_goal(command: int, alt_amsl: float) -> MissionItem:
+    def at_goal(command: int, alt_amsl: float, param3: float = 0.0) -> MissionItem:
         return MissionItem(
-            len(items), f, command, lat_deg=lat[-1], lon_deg=lon[-1], alt_m=to_frame(lat[-1], lon[-1], alt_amsl)
-        )
+            len(items), f, command, param3=param3, lat_deg=lat[-1], lon_deg=lon[-1],
+            alt_m=to_frame(lat[-1], lon[-1], alt_amsl),
+        )  # fmt: skip
 
-    if end in ("loiter", "return"):  # param3 = 0: loiter radius from the autopilot's WP_LOITER_RAD
+    if end in ("loiter", "return"):  # param3: the loiter radius (0: the autopilot's WP_LOITER_RAD)
         loiter = alt[-1] if goal_loiter_alt_amsl_m is None else ceil_cm(goal_loiter_alt_amsl_m)
-        items.append(at_goal(Command.NAV_LOITER_UNLIM, loiter))
+        items.append(at_goal(Command.NAV_LOITER_UNLIM, loiter, radius(alt[-1], loiter)))
     elif end == "rtl":
         items.append(MissionItem(len(items), f, Command.NAV_RETURN_TO_LAUNCH))
     else:

@@ -30,6 +30,7 @@ It returns a :class:`Plan`; writing or uploading it is the caller's decision
 from __future__ import annotations
 
 import dataclasses
+import math
 import time
 import warnings
 from collections.abc import Callable, Sequence
@@ -79,6 +80,8 @@ class Plan:
     #: ``end = "return"``: the way home's own plan (:func:`return_problem`); ``items`` and
     #: ``check`` are then the whole mission's, out and back
     way_home: Plan | None = None
+    #: rally points (MAV_CMD_NAV_RALLY_POINT items, :mod:`mavplan.rally`) written and uploaded with the mission
+    rally: list[MissionItem] = field(default_factory=list)
 
     @property
     def cost(self) -> float:
@@ -247,7 +250,7 @@ def plan_problem(
 
     terms = judge.terms(path_m[None]).row(0)
     lat, lon = problem.frame.to_geo(path_m[:, 0], path_m[:, 1])
-    if problem.takeoff_run_m > 0:  # the climb-out (and the way back to a loiter over home) was judged on it
+    if problem.climb_out_run_m(path_m[1]) > 0:  # the climb-out (and any way back to a loiter over home) was judged
         course = launch_course_deg(lat, lon)
         notes.append(
             f"launch on course {course:03.0f} deg (the first leg's): NAV_TAKEOFF climbs out on the heading "
@@ -264,7 +267,9 @@ def plan_problem(
             f"{way_home.problem.goal_loiter_alt_m:.0f} m"
         )
     items = mission_for(problem, path_m, s.frame, way_home)
-    check = check_mission(items, problem.terrain, problem.zones_m, problem.limits, s.clearance_m)
+    rally = _rally_for(problem, items, s, notes) if s.rally == "auto" else []
+    check = check_mission(items, problem.terrain, problem.zones_m, problem.limits, s.clearance_m, rally=rally,
+                          failsafe_clearance_m=s.failsafe_clearance_m, strict_failsafe=s.strict_failsafe)  # fmt: skip
     if s.end == "rtl" and not check.ok:
         advice = rtl_advice(items, check, problem.terrain, problem.zones_m, s.clearance_m)
         if advice:
@@ -287,7 +292,32 @@ def plan_problem(
         runs,
         notes,
         way_home,
+        rally,
     )
+
+
+def _rally_for(problem: Problem, items: list[MissionItem], s: PlanSettings, notes: list[str]) -> list[MissionItem]:
+    """``--rally auto``: the rally points :func:`mavplan.failsafe.place_rally` chooses for this
+    mission, as rally items (none where RTL home is safe already)."""
+    from .failsafe import FAILSAFE_SHARE, place_rally
+    from .flown import ground_of
+    from .rally import rally_items
+
+    first = check_mission(items, problem.terrain, problem.zones_m, problem.limits, s.clearance_m)
+    if first.flight is None:
+        return []
+    need = FAILSAFE_SHARE * s.clearance_m if s.failsafe_clearance_m is None else s.failsafe_clearance_m
+    points, failsafe = place_rally(first.flight, ground_of(problem.terrain), problem.zones_m, first.limits, need)
+    if not len(points):
+        return []
+    lat, lon = problem.frame.to_geo(points[:, 0], points[:, 1])
+    home_alt = first.home_alt_m
+    rally = rally_items([(float(a), float(b), float(z)) for a, b, z in zip(lat, lon, points[:, 2])], home_alt)
+    notes.append(
+        f"--rally auto: {len(rally)} rally point(s) at "
+        + ", ".join(f"{it.lat_deg:.5f},{it.lon_deg:.5f} {it.alt_m:.0f} m above home" for it in rally)
+    )
+    return rally
 
 
 def _only_rtl_fails(problem: Problem, path_m: np.ndarray, s: PlanSettings) -> bool:
@@ -335,4 +365,13 @@ def mission_for(
         goal_loiter_alt_amsl_m=goal_loiter if end in ("loiter", "return") else None,
         turn_at=turn_at,
         turn_alt_amsl_m=turn_z,
+        loiter_radius_m=lambda z: loiter_radius_for(problem.limits, z),
     )
+
+
+def loiter_radius_for(limits: VehicleLimits, alt_m: float) -> float:
+    """The radius a planned loiter at ``alt_m`` is written with: 0 (WP_LOITER_RAD) where the
+    aircraft holds that circle, else the turn radius there in whole metres, rounded up (the
+    circle it flies in this air and wind, which the check judges either way)."""
+    r = limits.turn_radius_at(alt_m)
+    return 0.0 if r <= limits.loiter_radius_m else float(math.ceil(r))

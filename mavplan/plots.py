@@ -338,8 +338,24 @@ def profile(
     if any(d.bad_leg):
         ax.plot([], [], color=BAD_COLOUR, lw=2.6, label="leg that fails the check")
     if d.climb_out is not None:  # from home on the ground, along the first leg
+        from .flightpath import TAKEOFF_SURFACE
+
         c = d.climb_out
         run = float(np.hypot(*(c[1, :2] - c[0, :2])))
+        # the ground under it, and the take-off surface it is judged against (:func:`flightpath.climb_out_of`)
+        u = np.linspace(0.0, 1.0, max(int(run * 1000 / (terrain.cell_m / 2)), 2))
+        under = terrain.highest_near(*(c[0, :2, None] + (c[1, :2, None] - c[0, :2, None]) * u) * 1000)
+        x = -run + u * run
+        ax.fill_between(x, base, under, color="saddlebrown", alpha=0.5, lw=0)
+        surface = under + np.minimum(TAKEOFF_SURFACE * u * run * 1000, clearance_m)
+        ax.plot(
+            x,
+            surface,
+            ":",
+            color="darkorange",
+            lw=1.4,
+            label=f"take-off surface ({100 * TAKEOFF_SURFACE:g} % of the distance, up to {clearance_m:g} m)",
+        )
         ax.plot([-run, 0.0], [c[0, 2], c[1, 2]], "--", color=BAD_COLOUR if d.climb_out_bad else "k", lw=1.8,
                 label="climb-out from home")  # fmt: skip
     edges = np.flatnonzero(np.diff(np.r_[0, inside.astype(int), 0]))

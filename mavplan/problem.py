@@ -23,12 +23,13 @@ from .flight import DEFAULT_CLEARANCE_M
 from .geodesy import DEG_DECIMALS, LocalFrame, ceil_cm, mission_frame
 from .terrain import Bounds, TerrainGrid
 from .terrain_io import coverage as dem_coverage
-from .terrain_io import load_terrain
+from .terrain_io import load_terrain, pixel_under_m
 from .vehicle import VehicleLimits
 from .zones import DangerZone, zones_to_local
 
 #: Without an ALT, start and goal fly at the highest terrain within this radius plus the
-#: clearance: enough room for the climb-out at home and the loiter circle at the goal.
+#: clearance: enough room for the climb-out at home and the loiter circle at the goal (within
+#: the circle's radius and two cells, where a wind or thin air widens it beyond this).
 ENDPOINT_FOOTPRINT_M = 150.0
 #: The altitude band reaches at least this far above the lowest ground plus the clearance.
 MIN_HEADROOM_M = 100.0
@@ -98,6 +99,7 @@ class Problem:
         # out exactly as the mission written from it is flown
         self.takeoff_alt_m = ceil_cm(self.start_m[2] if self.takeoff_alt_m is None else self.takeoff_alt_m)
         self.goal_loiter_alt_m = ceil_cm(self.goal_m[2] if self.goal_loiter_alt_m is None else self.goal_loiter_alt_m)
+        self.limits = self.limits.at_home(self.home_alt_m)  # the air at home, as an ISA deviation
         self.lower_m = np.array([self.search.xmin_m, self.search.ymin_m, self.z_min_m])
         self.upper_m = np.array([self.search.xmax_m, self.search.ymax_m, self.z_max_m])
         if self.route_m is None:
@@ -107,12 +109,29 @@ class Problem:
     def frame(self) -> LocalFrame:
         return self.terrain.frame
 
-    @property
-    def takeoff_run_m(self) -> float:
-        """Horizontal run of the climb-out from home to the takeoff altitude at the climb gradient."""
+    def climb_out_gradient(self, towards, top_z: float | None = None) -> float:
+        """The design climb of the climb-out from home towards ``towards`` (x, y), up to ``top_z``
+        (default the takeoff altitude): as :func:`mavplan.flown.fill_air` lays it out."""
+        dx, dy = towards[0] - self.start_m[0], towards[1] - self.start_m[1]
+        d = math.hypot(dx, dy)
+        course = (dx / d, dy / d) if d > 0 else (0.0, 0.0)
+        return self.limits.climb_gradient_at(self.takeoff_alt_m if top_z is None else top_z, course)
+
+    def climb_out_run_m(self, towards, top_z: float | None = None) -> float:
+        """Horizontal run of the climb-out from home towards ``towards`` up to ``top_z`` (default
+        the takeoff altitude)."""
         from .flightpath import takeoff_run_m
 
-        return takeoff_run_m(self.takeoff_alt_m, self.home_alt_m, self.limits.climb_gradient)
+        z = self.takeoff_alt_m if top_z is None else top_z
+        return takeoff_run_m(z, self.home_alt_m, self.climb_out_gradient(towards, z))
+
+    # The search's own bound on the aircraft (the seed's grid and corners): the widest turn
+    # anywhere the path may fly (the top of the altitude band). The flown path is judged with
+    # each turn's own radius.
+    @property
+    def turn_radius_m(self) -> float:
+        """The widest turn radius the path may need (at the top of the altitude band)."""
+        return self.limits.turn_radius_at(self.z_max_m)
 
     @property
     def dim(self) -> int:
@@ -246,14 +265,17 @@ def build_problem(
         ys = [sy, gy, *(zones_m[:, 1] - zones_m[:, 2] / 2), *(zones_m[:, 1] + zones_m[:, 2] / 2)]
         # whatever the margin, the grid holds the ground around start and goal that the climb-out
         # and the loiter need (and that is checked below)
-        lim = limits or VehicleLimits()
-        room = ENDPOINT_FOOTPRINT_M + max(lim.loiter_radius_m, lim.turn_radius_m) + 100.0
+        lim = (limits or VehicleLimits()).at_home(0.0)
+        # (the turn radius at 6 km: home's air is not known yet, and this only sizes the grid)
+        room = ENDPOINT_FOOTPRINT_M + max(lim.loiter_radius_m, lim.turn_radius_at(6000.0)) + 100.0
         area = Bounds(min(xs), min(ys), max(xs), max(ys)).expand(margin_m)
         area = area.union(*(Bounds(x, y, x, y).expand(room) for x, y in ((sx, sy), (gx, gy))))
         area = area.intersect(coverage)
         terrain = load_terrain(mosaic, frame, area)
+        pixel_at_home = pixel_under_m(mosaic, start.lat_deg, start.lon_deg)
 
     ends = []
+    lim_home = (limits or VehicleLimits()).at_home(_home_alt(float(terrain.height_at(sx, sy))))
     for name, (x, y), p in (("start", (sx, sy), start), ("goal", (gx, gy), goal)):
         if not terrain.known_within(x, y, ENDPOINT_FOOTPRINT_M):
             raise DEMError(
@@ -262,6 +284,11 @@ def build_problem(
             )
         ground = float(terrain.height_at(x, y))
         needed = terrain.max_height_within(x, y, ENDPOINT_FOOTPRINT_M) + clearance_m
+        for _ in range(3):  # a loiter there never turns tighter than the turn radius at its altitude
+            circle = max(lim_home.loiter_radius_m, lim_home.turn_radius_at(needed)) + 2 * terrain.cell_m
+            if circle <= ENDPOINT_FOOTPRINT_M:
+                break
+            needed = max(needed, terrain.max_height_within(x, y, circle) + clearance_m)
         if p.alt_m is None:
             z = ceil_cm(needed)  # the mission's altitudes are in centimetres: round up, never below
         elif p.alt_m < ground:
@@ -299,13 +326,16 @@ def build_problem(
         z_min_m=z_min,
         z_max_m=z_max,
         n_waypoints=int(n_waypoints),
-        home_alt_m=_home_alt(float(terrain.height_at(sx, sy))),
+        home_alt_m=_home_alt(float(terrain.height_at(sx, sy)), pixel_at_home),
         limits=limits or VehicleLimits(),
         end=end,
     )
 
 
-def _home_alt(ground_m: float) -> float:
-    """Home's altitude as ``check`` takes it from the mission: the lower of the ground and item 0's
-    altitude, which is the ground written to the centimetre."""
-    return min(ground_m, round(ground_m, 2))
+def _home_alt(ground_m: float, pixel_m: float | None = None) -> float:
+    """Home's altitude as ``check`` takes it from the mission: the lower of the grid's ground and
+    item 0's altitude. Item 0 is written at the lowest DEM pixel around home where that is lower
+    (:func:`~mavplan.terrain_io.pixel_under_m`: the aircraft climbs out from the real ground,
+    which the grid's highest-pixel cells over-state), to the centimetre, rounded down."""
+    low = ground_m if pixel_m is None else min(ground_m, pixel_m)
+    return min(ground_m, math.floor(low * 100.0) / 100.0)

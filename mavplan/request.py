@@ -53,7 +53,7 @@ OPTIONS = {
     "flyable": "--paper",
 }
 #: the settings that name one of a registry's entries
-CHOICES = {"algorithm": ALGORITHMS, "frame": tuple(FRAMES), "end": END_ACTIONS}
+CHOICES = {"algorithm": ALGORITHMS, "frame": tuple(FRAMES), "end": END_ACTIONS, "rally": ("auto",)}
 
 
 def _called(name: str) -> str:
@@ -97,6 +97,12 @@ class PlanSettings:
     dem_crs: str | None = None
     #: the DEM band to read (1-based); None: the one that says elevation, or the only one
     dem_band: int | None = None
+    #: "auto": place rally points that make the failsafe RTL safe from the whole route
+    rally: str | None = None
+    #: refuse a mission whose failsafe RTL is unsafe from some point (else a warning)
+    strict_failsafe: bool = False
+    #: the clearance a failsafe RTL must keep (None: half the clearance)
+    failsafe_clearance_m: float | None = None
 
     @classmethod
     def paper(cls, **changes) -> PlanSettings:
@@ -155,9 +161,18 @@ class PlanSettings:
         """Raise :class:`InputError` for a value of the wrong type or out of range."""
         for name, choices in CHOICES.items():
             v = getattr(self, name)
-            if not isinstance(v, str) or v not in choices:
+            if (v is not None or name != "rally") and (not isinstance(v, str) or v not in choices):  # (rally: optional)
                 raise InputError(f"{_called(name)} must be one of {', '.join(choices)}, got {shown(v)}")
-        for name in ("corridor", "flyable", "seeded"):
+        if self.failsafe_clearance_m is not None and (
+            isinstance(self.failsafe_clearance_m, bool)
+            or not isinstance(self.failsafe_clearance_m, (int, float))
+            or not 0 <= self.failsafe_clearance_m <= MAX_CLEARANCE_M
+        ):
+            raise InputError(
+                f"{_called('failsafe_clearance_m')} must be a number from 0 to {MAX_CLEARANCE_M:g} m, "
+                f"got {shown(self.failsafe_clearance_m)}"
+            )
+        for name in ("corridor", "flyable", "seeded", "strict_failsafe"):
             if not isinstance(getattr(self, name), bool):
                 raise InputError(f"{_called(name)} must be true or false, got {shown(getattr(self, name))}")
         if self.dem_crs is not None and not isinstance(self.dem_crs, str):

@@ -75,6 +75,29 @@ EXACT_ABOVE_CELLS = 0.01
 TOUCH_CELLS = 1e-6
 
 
+def pixel_under_m(mosaic: DemMosaic, lat_deg: float, lon_deg: float) -> float | None:
+    """The DEM's own pixel under a point, metres (the finest tile with data there; None: none).
+
+    The grid holds the highest pixel under each cell, which over-states the ground; the
+    aircraft takes off from the real ground, whose best estimate is the pixel itself.
+    """
+    from pyproj import Transformer
+
+    best = None  # (pixel size, height)
+    for src in mosaic.sources:
+        with gdal_errors(f"cannot place DEM {src.name} on the mission's frame"):
+            x, y = Transformer.from_crs("EPSG:4326", src.crs, always_xy=True).transform(lon_deg, lat_deg)
+        col, row = ~src.ds.transform * (x, y)
+        c, r = math.floor(col), math.floor(row)
+        if not (0 <= c < src.ds.width and 0 <= r < src.ds.height):
+            continue
+        h = float(src.read_metres(Window(c, r, 1, 1))[0, 0])
+        size = abs(src.ds.transform.a * src.ds.transform.e)
+        if math.isfinite(h) and (best is None or size < best[0]):
+            best = (size, h)
+    return None if best is None else best[1]
+
+
 def coverage(mosaic: DemMosaic, frame: LocalFrame) -> Bounds:
     """The bounding box in ``frame`` of the union of the tiles' footprints."""
     first, *rest = (Bounds(*box) for box in mosaic.bounds_in(frame.crs))

@@ -6,7 +6,8 @@ Prints, measured in this run on this machine (medians; ratios against a baseline
 1. paths per second of the flight kernel (the planner's cost: the path as flown, what check
    judges), of the paper's Bresenham kernel and of a bare walk over the same legs, one core;
 2. planning time at the defaults per shipped scenario and per hard route (missions/routes),
-   one core, library (DEM read to checked mission items);
+   one core, library (DEM read to checked mission items, the failsafe RTL judged), and with
+   ``--rally auto`` (its rally points placed), with the ratio of the two;
 3. `mavplan plan` per scenario: the library's plan time and the whole process (interpreter
    start and imports included), JIT cache warm, against two floors measured alongside (the
    core stack's imports; the same plus numba calling one cached function); and one cold
@@ -86,7 +87,8 @@ def planning(repeats: int) -> None:
     from mavplan.seed import NoPathError
 
     print(f"\n2. planning at the defaults, one core (library, median of {repeats}; every scenario and route)")
-    print(f"   {'scenario':22} {'direct km':>9} {'waypoints':>9} {'plan s':>7} {'terrain s':>9} {'seed+swarm s':>12}")
+    print(f"   {'scenario':22} {'direct km':>9} {'waypoints':>9} {'plan s':>7} {'terrain s':>9} {'seed+swarm s':>12}"
+          f" {'rally auto s':>12} {'ratio':>6} {'rally':>5}")  # fmt: skip
     for path in SCENARIOS + ROUTES:
         sc = load_scenario(path)
         settings = PlanSettings().updated(**sc.settings)
@@ -108,7 +110,14 @@ def planning(repeats: int) -> None:
         direct = float(np.linalg.norm(plan.problem.goal_m[:2] - plan.problem.start_m[:2])) / 1000
         terrain_s = statistics.median(r[1].timings_s["terrain"] for r in runs)
         opt_s = statistics.median(r[1].timings_s["optimise"] for r in runs)
-        print(f"   {name:22} {direct:9.1f} {plan.problem.n_waypoints:9d} {total:7.2f} {terrain_s:9.2f} {opt_s:12.2f}")
+        rally_runs = []
+        for _ in range(repeats):  # the same plan placing its rally points
+            t0 = time.perf_counter()
+            with_rally = plan_mission(sc.dem_paths, sc.start, sc.goal, sc.zones, settings.updated(rally="auto"))
+            rally_runs.append(time.perf_counter() - t0)
+        rally_s = statistics.median(rally_runs)
+        print(f"   {name:22} {direct:9.1f} {plan.problem.n_waypoints:9d} {total:7.2f} {terrain_s:9.2f} {opt_s:12.2f}"
+              f" {rally_s:12.2f} {rally_s / total:6.2f} {len(with_rally.rally):5d}")  # fmt: skip
 
 
 def run_plan(args: list[str], env: dict | None = None) -> tuple[float, float]:

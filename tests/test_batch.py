@@ -242,7 +242,10 @@ def test_a_rerun_does_no_work_and_a_changed_route_is_replanned(fifty, dems, tmp_
 
     lines = routes.read_text().splitlines()
     first = lines[1].split(",")
-    first[4] = f"{float(first[4]) + 0.003:.5f}"  # the first route's goal moves 300 m east
+    # the first route's goal (west of its start) moves 300 m further west: a longer route, with
+    # more room for its climb (300 m east it is "no path": it must climb 1 m more than its 5.6 km
+    # allow at the design climb, and no loiter over home clears the terrain)
+    first[4] = f"{float(first[4]) - 0.003:.5f}"
     changed = tmp_path / "routes.csv"
     changed.write_text("\n".join([lines[0], ",".join(first), *lines[2:]]) + "\n")
     (tmp_path / "ringed.geojson").write_text((routes.parent / "ringed.geojson").read_text())
@@ -259,7 +262,10 @@ def test_a_local_cluster_writes_what_the_process_pool_writes(dems, tmp_path):
     pool, cluster = tmp_path / "pool", tmp_path / "cluster"
     a = run_batch(routes, [dems], pool, workers=2)
     b = run_batch(routes, [dems], cluster, scheduler=parse_scheduler("local:2"))
-    assert a.planned == b.planned == 8 and a.counts() == b.counts() == {"ok": 7, "no path": 1}
+    # (one random route launches from a slope no climb-out clears over the take-off surface)
+    assert a.planned == b.planned == 8 and a.counts() == b.counts() == {"ok": 6, "no path": 2}
+    reasons = sorted(r.reason.split(":")[1].strip()[:19] for r in a.results if r.status == "no path")
+    assert reasons == ["no course out of ho", "the goal is shut in"], reasons
     assert outputs(pool) == outputs(cluster)
 
 

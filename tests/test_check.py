@@ -17,6 +17,7 @@ from mavplan.terrain import TerrainGrid
 from mavplan.vehicle import VehicleLimits, limits_from_params, read_params
 
 from .conftest import GOOD, HOME, M_PER_DEG, MISSIONS, SCENARIOS, east, invoke, make_problem, mission, north, run_check
+from .isa import isa_design_climb, isa_sigma
 
 
 def test_a_good_mission_passes(tmp_path, flat_dem):
@@ -46,7 +47,8 @@ def test_a_hairpin_turn_fails_only_the_turn(tmp_path, flat_dem):
 
 
 def test_a_40_percent_climb_fails_only_the_gradient(tmp_path, flat_dem):
-    # 400 m up in 1 km at 22 m/s: TECS allows 5 / sqrt(22^2 - 5^2) = 23 %
+    # 400 m up in 1 km, from 300 to 700 m AMSL: the design climb at its top (TAS 22.8 m/s,
+    # 0.8 x 5 m/s x sigma) is 16.7 %
     climb = [
         (HOME[0], HOME[1], 100),
         (north(1500), HOME[1], 100),
@@ -56,19 +58,23 @@ def test_a_40_percent_climb_fails_only_the_gradient(tmp_path, flat_dem):
     r = run_check(tmp_path, mission(climb), flat_dem)
     assert r.exit_code == 1
     problems = [line for line in r.output.splitlines() if line.startswith("  - ")]
-    assert problems == ["  - leg 2 climbs at 40 % (limit 23 %)"], r.output
-    # a slower climb rate in a parameter file makes a 20 % climb fail too; a faster one passes it
+    assert round(100 * isa_design_climb(700.0)) == 17
+    assert problems == ["  - leg 2 climbs at 40 % (limit 17 %)"], r.output
+    # a slower climb rate in a parameter file makes a 15 % climb (300 to 450 m AMSL, under the
+    # default 17.2 % there) fail too: 0.8 x 3 m/s x sigma gives 10.3 %
     params = tmp_path / "plane.parm"
     params.write_text("# saved by MAVProxy\nAIRSPEED_CRUISE 22\nTECS_CLMB_MAX,3.0\n")
     gentle = [
         (HOME[0], HOME[1], 100),
         (north(1500), HOME[1], 100),
-        (north(2500), HOME[1], 300),
-        (north(5000), HOME[1], 300),
+        (north(2500), HOME[1], 250),
+        (north(5000), HOME[1], 250),
     ]
+    assert isa_design_climb(450.0, climb_mps=3.0) < 0.15 < isa_design_climb(450.0)
     assert run_check(tmp_path, mission(gentle), flat_dem).exit_code == 0
     r = run_check(tmp_path, mission(gentle), flat_dem, "--params", params)
-    assert r.exit_code == 1 and "climbs at 20 % (limit 14 %)" in r.output
+    limit = round(100 * isa_design_climb(450.0, climb_mps=3.0))
+    assert r.exit_code == 1 and f"climbs at 15 % (limit {limit} %)" in r.output, r.output
 
 
 def test_a_leg_through_a_zone_fails_only_the_zone(tmp_path, flat_dem):
@@ -124,7 +130,7 @@ def test_a_leg_grazing_a_ridge_between_bresenham_cells():
 def test_climb_out_into_rising_terrain(tmp_path):
     frame = LocalFrame(*HOME)
     h = np.full((40, 40), 200.0)
-    h[:, 25:] = 330.0  # a 130 m cliff 300-400 m east of home
+    h[:, 25:] = 330.0  # a 130 m cliff from 150 m east of home (its first cell centre at 165 m)
     t = TerrainGrid(h, -20 * 30.0, 20 * 30.0, 30.0, frame, np.ones_like(h, bool))
     far = frame.to_geo(3000.0, 0.0)
     items = [
@@ -133,15 +139,26 @@ def test_climb_out_into_rising_terrain(tmp_path):
         MissionItem(2, 3, 16, lat_deg=float(far[0]), lon_deg=float(far[1]), alt_m=200.0),
     ]
     result = check_mission(items, t, np.zeros((0, 3)), VehicleLimits(), 50.0)
-    assert any("the climb-out from home meets terrain" in p for p in result.problems)
+    # the dual surface (the highest of the four cells around each square) is the cliff's from
+    # 135 m out, where the design climb to 400 m AMSL is 200 + 135 g m up; the take-off surface
+    # needs 10 % of 135 m there
+    g = isa_design_climb(400.0)
+    expected = (
+        f"the climb-out from home at its {100 * g:.1f} % design climb passes {200 + 135 * g - 330:.1f} m above the "
+        "terrain (needs 13.5 m there: the take-off surface, 10 % of the distance from home up to 50 m)"
+    )
+    assert expected in result.problems, result.problems
+    assert result.climb_out is not None and result.climb_out.lowest_from_home_m == pytest.approx(135.0)
 
 
 @pytest.mark.parametrize("hill_m", [0.0, 120.0])
 def test_the_way_back_to_a_loiter_over_home_is_flown_at_the_takeoff_altitude(hill_m):
-    """NAV_TAKEOFF to 150 m above home runs 644 m east at the 23 % climb before the aircraft
-    turns back to its NAV_LOITER_TO_ALT over home: a 120 m rise 560-760 m east, which the
-    climb-out clears and the loiter circle is far from, leaves the turn back there 30 m above
-    it, 20 m short of the clearance. It used to pass: the way back was not judged."""
+    """NAV_TAKEOFF to 150 m above home runs 855 m east at the 17.5 % design climb before the
+    aircraft turns back to its NAV_LOITER_TO_ALT over home: a 120 m rise 560-760 m east, which
+    the loiter circle is far from, leaves the way back over it at the takeoff altitude 30 m above
+    it, 20 m short of the clearance. It used to pass: the way back was not judged. (The climb-out
+    meets the rise too, under the take-off surface: any rise it clears by the surface, the
+    way back, higher and needing no more, clears.)"""
     frame = LocalFrame(*HOME)
     h = np.full((80, 80), 200.0)
     xs = -40 * 30.0 + (np.arange(80) + 0.5) * 30.0
@@ -156,12 +173,18 @@ def test_the_way_back_to_a_loiter_over_home_is_flown_at_the_takeoff_altitude(hil
         MissionItem(4, 3, 17, lat_deg=float(wp[0]), lon_deg=float(wp[1]), alt_m=300.0),
     ]
     result = check_mission(items, t, np.zeros((0, 3)), VehicleLimits(), 50.0)
-    run_m = 150.0 / VehicleLimits().climb_gradient
-    assert 640 < run_m < 650  # the climb-out ends over the rise, 150 m above home
+    g = isa_design_climb(350.0)  # up to 150 m above the 200 m home
+    run_m = 150.0 / g
+    assert 850 < run_m < 860 and result.climb_out.run_m == pytest.approx(run_m)  # beyond the rise
     if hill_m == 0.0:
         assert result.ok, result.problems
     else:
-        assert result.problems == ["leg 1 passes 30.0 m above terrain (needs 50 m)"], result.problems
+        # the rise's dual surface begins at the cell centre before its first (585 m): 555 m out
+        climb_out = (
+            f"the climb-out from home at its {100 * g:.1f} % design climb passes {200 + 555 * g - 320:.1f} m above "
+            "the terrain (needs 50.0 m there: the take-off surface, 10 % of the distance from home up to 50 m)"
+        )
+        assert result.problems == [climb_out, "leg 1 passes 30.0 m above terrain (needs 50 m)"], result.problems
 
 
 def _home_loiter_mission(frame, first_east_m: float) -> list:
@@ -176,13 +199,18 @@ def _home_loiter_mission(frame, first_east_m: float) -> list:
 
 
 def test_the_way_back_after_either_half_turn_is_judged():
-    """After turning back at the climb-out's end the aircraft is two turn radii (98 m) to one
-    side: a 130 m ridge 75-110 m south of the course, clear of the climb-out and of both turn
-    circles, is 20 m under the way back from the right-hand turn (it passed, found by a review)."""
+    """After turning back at the climb-out's end, 855 m east, the aircraft is two turn radii
+    (104 m: the 52 m of TAS 22.5 m/s at the loiter's 500 m AMSL) to one side: a 130 m ridge
+    75-110 m south of the course and 640-770 m east, clear of the climb-out and of both turn
+    circles, is 20 m under the way back from the right-hand turn, which heads for home from
+    (855, -104) (it passed, found by a review)."""
     frame = LocalFrame(*HOME)
     h = np.full((80, 80), 200.0)
     c = -40 * 30.0 + (np.arange(80) + 0.5) * 30.0
-    h[np.ix_((-c > 75) & (-c < 110), (c > 100) & (c < 550))] += 130.0  # rows run north to south
+    h[np.ix_((-c > 75) & (-c < 110), (c > 640) & (c < 770))] += 130.0  # rows run north to south
+    end, r = 150.0 / isa_design_climb(350.0), (22.0 / np.sqrt(isa_sigma(500.0))) ** 2 / 9.80665
+    # the way back over the ridge's dual band (75-135 m south, 615-795 m east), not its turn circle
+    assert -135 < -2 * r * 700 / end < -75 and end - np.sqrt(r**2 - (75 - r) ** 2) > 795
     t = TerrainGrid(h, -40 * 30.0, 40 * 30.0, 30.0, frame, np.ones_like(h, bool))
     result = check_mission(_home_loiter_mission(frame, 1000.0), t, np.zeros((0, 3)), VehicleLimits(), 50.0)
     assert result.problems == ["leg 1 passes 20.0 m above terrain (needs 50 m)"], result.problems
@@ -190,16 +218,21 @@ def test_the_way_back_after_either_half_turn_is_judged():
 
 @pytest.mark.parametrize("first_east_m", [100.0, 1500.0])
 def test_before_a_loiter_over_home_the_climb_out_runs_past_a_near_first_waypoint(first_east_m):
-    """NAV_TAKEOFF climbs on its course until its altitude (644 m out), wherever the first
+    """NAV_TAKEOFF climbs on its course until its altitude (855 m out), wherever the first
     waypoint is: a ridge 300 m out that the climb meets is found with the first waypoint 100 m
     out too (that climb-out used to be cut at the waypoint and passed)."""
     frame = LocalFrame(*HOME)
     h = np.full((80, 80), 200.0)
     c = -40 * 30.0 + (np.arange(80) + 0.5) * 30.0
-    h[:, (c > 280) & (c < 320)] += 90.0  # the climb is 70 m above home there
+    h[:, (c > 280) & (c < 320)] += 90.0  # the climb is 53 m above home there
     t = TerrainGrid(h, -40 * 30.0, 40 * 30.0, 30.0, frame, np.ones_like(h, bool))
     result = check_mission(_home_loiter_mission(frame, first_east_m), t, np.zeros((0, 3)), VehicleLimits(), 50.0)
-    assert any(p.startswith("the climb-out from home meets terrain") for p in result.problems), result.problems
+    g = isa_design_climb(350.0)  # the ridge's dual surface from 255 m out (its first cell centre 285 m)
+    expected = (
+        f"the climb-out from home at its {100 * g:.1f} % design climb passes {200 + 255 * g - 290:.1f} m above the "
+        "terrain (needs 25.5 m there: the take-off surface, 10 % of the distance from home up to 50 m)"
+    )
+    assert expected in result.problems, result.problems
 
 
 @pytest.mark.parametrize("hill_m", [0.0, 100.0])
@@ -236,9 +269,18 @@ def test_vehicle_limits_from_a_parameter_file(tmp_path):
     f.write_text("AIRSPEED_CRUISE,25\nROLL_LIMIT_DEG 30\nLIM_ROLL_CD 4500\nTECS_SINK_MAX 4\nWP_RADIUS 60\nOTHER 1\n")
     lim = limits_from_params(read_params(f), wind_mps=5.0)
     assert lim.airspeed_mps == 25 and lim.roll_limit_deg == 45  # the later line wins, in its centidegrees
-    assert lim.turn_radius_m == pytest.approx(30**2 / (9.80665 * 1.0))
-    assert lim.sink_gradient == pytest.approx(4 / np.sqrt(25**2 - 16)) and lim.wp_radius_m == 60
-    assert VehicleLimits().turn_radius_m == pytest.approx(49.35, abs=0.01)
+    # at sea level TAS is the 25 m/s; a 5 m/s wind from any direction adds to it over the ground
+    assert lim.turn_radius_at(0.0) == pytest.approx(30**2 / (9.80665 * 1.0))
+    assert lim.sink_gradient_at(0.0) == pytest.approx(4 / (np.sqrt(25**2 - 16) + 5)) and lim.wp_radius_m == 60
+    # at 3000 m the ISA tables' density ratio is 0.7423 (0.9093 / 1.225 kg/m3): TAS 29.0 m/s
+    assert isa_sigma(3000.0) == pytest.approx(0.9093 / 1.225, abs=2e-4)
+    assert lim.turn_radius_at(3000.0) == pytest.approx((25 / np.sqrt(0.9093 / 1.225) + 5) ** 2 / 9.80665, rel=2e-4)
+    assert VehicleLimits().turn_radius_at(0.0) == pytest.approx(49.35, abs=0.01)
+    # the planner's own climb margin, in the same file: 0.5 x TECS_CLMB_MAX 5 m/s at sea level
+    f.write_text("TECS_CLMB_MAX 5\nMAVPLAN_CLMB_MARGIN 0.5\n")
+    half = limits_from_params(read_params(f))
+    assert half.climb_margin == 0.5 and half.climb_rate_at(0.0) == pytest.approx(2.5)
+    assert half.climb_gradient_at(0.0) == pytest.approx(2.5 / np.sqrt(22**2 - 2.5**2))
 
 
 @pytest.mark.parametrize("scenario", SCENARIOS, ids=lambda p: p.stem)
@@ -353,3 +395,35 @@ def test_rtl_at_the_current_altitude(tmp_path, flat_dem):
     low.write_text("RTL_ALTITUDE 20\n")  # 20 m above home: under the 50 m clearance on the way back
     r = run_check(tmp_path, items, flat_dem, "--params", low)
     assert r.exit_code == 1 and "the RTL return" in r.output
+
+
+@pytest.mark.parametrize("mast_m", [40.0, 110.0])
+def test_a_mast_ahead_of_the_launch_must_be_cleared_by_the_take_off_surface_not_just_the_ground(mast_m):
+    """A surface model with a mast (one cell, as a tower is in a DSM) 690 m out on the climb-out:
+    the climb-out is then far enough out to need the full clearance above it. 110 m high, the
+    aircraft passes a few metres over its top: refused, where a climb-out judged only against the
+    ground would pass; 40 m high it clears it by more than the clearance."""
+    frame = LocalFrame(*HOME)
+    h = np.full((80, 80), 200.0)
+    h[40, 63] = 200.0 + mast_m  # (690 m east of home, which sits at the grid's centre cell)
+    t = TerrainGrid(h, -40 * 30.0 - 15.0, 40 * 30.0 + 15.0, 30.0, frame, np.ones_like(h, bool))
+    far = frame.to_geo(1150.0, 0.0)
+    items = [
+        MissionItem(0, 0, 16, lat_deg=HOME[0], lon_deg=HOME[1], alt_m=200.0, current=1),
+        MissionItem(1, 3, 22, param1=15, lat_deg=HOME[0], lon_deg=HOME[1], alt_m=150.0),
+        MissionItem(2, 3, 17, lat_deg=float(far[0]), lon_deg=float(far[1]), alt_m=150.0),
+    ]
+    result = check_mission(items, t, np.zeros((0, 3)), VehicleLimits(), 50.0)
+    g = isa_design_climb(350.0)
+    run = 150.0 / g  # the climb-out to 350 m runs past the mast
+    assert 690 < run < 1150 and result.climb_out.run_m == pytest.approx(run, rel=1e-6)
+    # the dual surface is the mast's on the squares next to its cell centre: from 660 m out
+    above = 660.0 * g - mast_m
+    climb_out_problems = [p for p in result.problems if p.startswith("the climb-out")]
+    if mast_m > 60:
+        assert 0 < above < 50 and climb_out_problems, result.problems  # above the mast, but not by the clearance
+        assert f"passes {above:.1f} m above the terrain (needs 50.0 m there" in climb_out_problems[0]
+        assert result.climb_out.surface_margin_m == pytest.approx(above - 50.0, abs=0.01)
+    else:
+        assert above > 50 and not climb_out_problems, result.problems
+        assert result.climb_out.surface_margin_m > 0

@@ -10,6 +10,7 @@ import pytest
 from mavplan.cost import PENALTY, PathCost
 
 from .conftest import flat_terrain, make_problem
+from .isa import isa_design_climb, isa_sigma
 from .reference_cost import ReferenceCost, bresenham_cells, zone_fractions
 
 
@@ -247,42 +248,47 @@ def test_kernel_equals_the_reference_on_hand_made_grids():
 
 
 def test_climb_term_by_hand():
-    from mavplan.vehicle import VehicleLimits
-
-    p = make_problem(flat_terrain(), (5, -5, 100), (2005, -5, 500), z_max_m=2000)
-    gradient = VehicleLimits().climb_gradient
-    assert gradient == pytest.approx(5 / math.sqrt(22**2 - 5**2))  # about 23 %
-    t = terms(p, [(5, -5, 100), (1005, -5, 500), (2005, -5, 500)], flight=True)
-    assert t.climb[0] == pytest.approx(PENALTY + (400 - gradient * 1000) / 400)
-    ok = terms(p, [(5, -5, 100), (1005, -5, 300), (2005, -5, 500)], flight=True)  # 20 % climbs
-    assert ok.climb[0] == 0.0
+    p = make_problem(flat_terrain(), (5, -5, 100), (2005, -5, 400), z_max_m=2000)
+    gradient = isa_design_climb(500.0)  # at the climb's top: 0.8 x 5 m/s x 0.953 at TAS 22.5 m/s
+    assert 0.17 < gradient < 0.175
+    # 400 m up in 1 km (40 %), then 100 m down (10 %, well within the sink): the excess over the
+    # climbs and sinks' 500 m
+    t = terms(p, [(5, -5, 100), (1005, -5, 500), (2005, -5, 400)], flight=True)
+    assert t.climb[0] == pytest.approx(PENALTY + (400 - gradient * 1000) / 500)
+    ok = terms(p, [(5, -5, 100), (1005, -5, 250), (2005, -5, 400)], flight=True)  # 15 % climbs
+    assert isa_design_climb(400.0) > 0.15 and ok.climb[0] == 0.0
 
 
 def test_turn_term_by_hand():
     from mavplan.vehicle import VehicleLimits
 
-    lim = VehicleLimits()  # the paths fly at home's height: no climb-out
+    lim = VehicleLimits()  # the paths fly at home's height, 100 m AMSL: no climb-out
     p = make_problem(flat_terrain(), (0, 0, 100), (1000, 1000, 100))
     square = terms(p, [(0, 0, 100), (1000, 0, 100), (1000, 1000, 100)], flight=True)
     assert square.turn[0] == 0.0  # 90 deg needs max(R, WP_RADIUS) = 90 m of each 1 km leg
     q = make_problem(flat_terrain(), (0, 0, 100), (0, 10, 100))
     hairpin = [(0, 0, 100), (1000, 0, 100), (0, 10, 100)]
     theta = math.pi - math.atan2(10, 1000)
-    room = lim.turn_radius_m * math.tan(theta / 2)
+    radius = (22.0 / math.sqrt(isa_sigma(100.0))) ** 2 / (9.80665 * math.tan(math.radians(45)))  # TAS at 100 m
+    room = radius * math.tan(theta / 2)
     leg2 = math.hypot(1000, 10)
     overlap = (room - 1000) + (room - leg2)
     assert terms(q, hairpin, flight=True).turn[0] == pytest.approx(PENALTY + overlap / (2 * room))
-    assert lim.turn_radius_m == pytest.approx(22**2 / (9.80665 * math.tan(math.radians(45))))
+    assert lim.turn_radius_at(0.0) == pytest.approx(22**2 / (9.80665 * math.tan(math.radians(45))))
+    assert lim.turn_radius_at(100.0) == pytest.approx(radius)
 
 
 def test_climb_out_takes_room_from_the_first_leg():
-    # home on the ground at 100 m, start 200 m up: the climb-out needs 100 / 0.233 = 428 m of leg 1
+    # home on the ground at 100 m, start 200 m up: at the design climb to 300 m AMSL (17.7 %)
+    # the climb-out needs 200 / 0.177 = 1131 m of leg 1
     t = flat_terrain()
     p = make_problem(t, (0, 0, 300), (2000, 0, 300))
-    assert p.takeoff_run_m == pytest.approx(200 / p.limits.climb_gradient)
+    run_m = 200 / isa_design_climb(300.0)
+    assert 1125 < run_m < 1135 and p.climb_out_run_m((400, 0)) == pytest.approx(run_m)
     short = terms(p, [(0, 0, 300), (400, 0, 300), (2000, 0, 300)], flight=True)
-    assert short.turn[0] > PENALTY  # 857 m of climb-out on a 400 m leg
-    assert terms(p, [(0, 0, 300), (1000, 0, 300), (2000, 0, 300)], flight=True).turn[0] == 0.0
+    assert short.turn[0] > PENALTY  # 1131 m of climb-out on a 400 m leg
+    assert terms(p, [(0, 0, 300), (1000, 0, 300), (2000, 0, 300)], flight=True).turn[0] > PENALTY  # nor 1 km
+    assert terms(p, [(0, 0, 300), (1200, 0, 300), (2000, 0, 300)], flight=True).turn[0] == 0.0
 
 
 def test_kernel_equals_the_reference_on_exact_ties():

@@ -104,7 +104,10 @@ def test_check_reads_the_elevation_band_and_dem_band_chooses_another(tmp_path, d
     mission = low_mission(tmp_path / "low.waypoints")
     under = run("check", mission, "--dem", dem)
     assert under.exit_code == 1 and "FAIL" in under.output  # 200 m AMSL is under band 2's terrain
-    over = run("check", mission, "--dem", dem, "--dem-band", "1")  # told to: the mask, 0-3 m
+    # told to: the mask, 0-3 m. Its noise rises up to 3 m from one 30 m cell to the next, 10 % of
+    # the distance: the take-off surface there needs a climb of 3 + 3 m in the first judged 30 m,
+    # more than the default 80 % design climb (17.9 %, 5.4 m) gives and less than the full climb
+    over = run("check", mission, "--dem", dem, "--dem-band", "1", "--climb-margin", "1")
     assert over.exit_code == 0 and "PASS" in over.output, over.output
 
 

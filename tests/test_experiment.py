@@ -76,20 +76,23 @@ def test_best_so_far_steps():
 def test_a_run_is_feasible_when_the_mission_it_would_write_passes_check(dems):
     """The experiment's verdict is the planner's: its run's best path is judged as a mission
     carries it (quantised, lifted where the rounding left it short), and that mission is what
-    ``check`` passes or fails. GA seed 0's best path (cost 3.94: short of the clearance as the
-    optimiser left it) is lifted and passes, as ``plan`` would write it; the experiment used to
-    count it infeasible. GA seed 1's fails either way."""
+    ``check`` passes or fails. On Daklak GA seed 1's best path (cost 3.94: short of the
+    clearance as the optimiser left it) is lifted and passes, as ``plan`` would write it; the
+    experiment used to count such a run infeasible. On Dakrong GA seeds 0 and 1 fail either way:
+    (since the take-off surface) their unseeded first legs climb out of home under it."""
     from mavplan.check import check_mission
     from mavplan.experiment import _run_and_setup
     from mavplan.planner import mission_for
 
     verdicts = {}
-    for algorithm, seed in (("ga", 0), ("ga", 1)):
-        record, setup, run = _run_and_setup((str(MISSIONS / "dakrong.toml"), algorithm, seed, 200, 20))
+    for scenario, seed in (("daklak", 1), ("dakrong", 0), ("dakrong", 1)):
+        record, setup, run = _run_and_setup((str(MISSIONS / f"{scenario}.toml"), "ga", seed, 200, 20))
         p = setup.problem  # (seeded: the problem rebuilt around the seed)
         items = mission_for(p, run.path_m, "amsl")
         check = check_mission(items, p.terrain, p.zones_m, p.limits, p.clearance_m)
-        assert record.feasible == check.ok, (algorithm, seed, check.problems)
-        verdicts[seed] = (record.feasible, record.cost > 3.0)
-    # seed 0: the optimiser's path carries a penalty, its written (lifted) mission passes; seed 1 fails
-    assert verdicts == {0: (True, True), 1: (False, True)}
+        assert record.feasible == check.ok, (scenario, seed, check.problems)
+        if scenario == "dakrong":
+            assert check.climb_out is not None and not check.climb_out.ok, check.problems
+        verdicts[scenario, seed] = (record.feasible, record.cost > 3.0)
+    # the optimiser's path carries a penalty in each; only Daklak's written (lifted) mission passes
+    assert verdicts == {("daklak", 1): (True, True), ("dakrong", 0): (False, True), ("dakrong", 1): (False, True)}

@@ -39,6 +39,18 @@ def one_line(r, code: int, fragment: str = "") -> str:
     return err[0]
 
 
+def error_after_warnings(r, code: int, fragment: str) -> str:
+    """:func:`one_line` for a command that may warn first (an ``upload``'s check prints what a pilot
+    must know, such as an unsafe failsafe RTL): its last stderr line is the one error, every line
+    before it a ``mavplan: warning:``."""
+    err = r.stderr.strip().splitlines()
+    assert r.exit_code == code, (r.exit_code, r.stdout, r.stderr)
+    assert "Traceback" not in r.output + r.stderr
+    assert err and all(line.startswith("mavplan: warning: ") for line in err[:-1]), err
+    assert err[-1].startswith("mavplan: error: ") and fragment in err[-1], err[-1]
+    return err[-1]
+
+
 def leftovers(folder: Path) -> list[str]:
     return sorted(p.name for p in folder.iterdir())
 
@@ -233,7 +245,11 @@ def test_a_utf8_bom_is_read(tmp_path, dems, planned):
 @pytest.mark.parametrize(
     "args, fragment",
     [
-        (["--wind", "1e308"], "wind margin (--wind) must be a number from 0 to 100 m/s"),
+        (["--wind", "1e308"], "wind speed (--wind) must be a number from 0 to 100 m/s"),
+        (["--wind", "5@abc"], "--wind must be SPEED or SPEED@FROM_DEG (m/s, degrees), got '5@abc'"),
+        (["--wind", "-3"], "--wind must be SPEED or SPEED@FROM_DEG (m/s, degrees), got '-3'"),
+        # 30 m/s is over 80 % of the 22 m/s cruise airspeed (17.6 m/s): too little way into it
+        (["--wind", "30"], "a 30 m/s wind (--wind) leaves an aircraft at 22 m/s too little speed over the ground"),
         (["--airspeed", "nan"], "airspeed (--airspeed, AIRSPEED_CRUISE) must be a number"),
         (["--clearance", "inf"], "--clearance (clearance_m in a scenario) must be a non-negative number"),
         (["--upload", "udpout:127.0.0.1:99999"], "port 99999 is not 1-65535"),
@@ -556,7 +572,7 @@ def scripted(request):
 def test_a_looping_vehicle_is_given_up_on_and_cancelled(planned, scripted):
     t0 = time.monotonic()
     r = invoke("upload", planned[0], *CHECKED, "--connect", f"udpout:127.0.0.1:{scripted.port}", "--quiet")
-    one_line(r, 1, "times in one transfer; it is looping")
+    error_after_warnings(r, 1, "times in one transfer; it is looping")
     assert time.monotonic() - t0 < 10
     time.sleep(0.3)
     assert 15 in scripted.acks  # MAV_MISSION_OPERATION_CANCELLED: the vehicle is told to stop
@@ -565,7 +581,7 @@ def test_a_looping_vehicle_is_given_up_on_and_cancelled(planned, scripted):
 @pytest.mark.parametrize("scripted", ["out_of_range"], indirect=True)
 def test_a_request_outside_the_mission_is_an_error_and_cancelled(planned, scripted):
     r = invoke("upload", planned[0], *CHECKED, "--connect", f"udpout:127.0.0.1:{scripted.port}", "--quiet")
-    one_line(r, 1, "the vehicle asked for item 12 of a 7-item mission")  # count + 5
+    error_after_warnings(r, 1, "the vehicle asked for item 12 of a 7-item mission")  # count + 5
     time.sleep(0.3)
     assert 15 in scripted.acks
 
@@ -585,7 +601,7 @@ def test_the_overall_deadline_bounds_an_upload(planned, scripted):
         "--quiet",
     )
     seconds = time.monotonic() - t0
-    one_line(r, 1, "did not finish within its deadline of 1.5 s")
+    error_after_warnings(r, 1, "did not finish within its deadline of 1.5 s")
     assert 1.4 < seconds < 5 and scripted.requests_sent < 7  # 7 items at 0.4 s an item need 2.8 s
     time.sleep(0.3)
     assert 15 in scripted.acks

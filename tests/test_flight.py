@@ -17,6 +17,7 @@ from mavplan.mission import Command, Frame, MissionItem
 from mavplan.vehicle import VehicleLimits
 
 from .conftest import GOOD, HOME, east, mission, north, run_check
+from .isa import isa_design_climb
 
 GEOD = Geod(ellps="WGS84")
 
@@ -56,7 +57,9 @@ def test_continue_and_change_alt_flies_on_along_the_course_at_the_gradient():
     assert after.kind == "continue" and after.alt_m == pytest.approx(350.0)
     course, _, run = GEOD.inv(before.lon_deg, before.lat_deg, after.lon_deg, after.lat_deg)
     assert course == pytest.approx(0.0, abs=0.01)  # still due north
-    assert run == pytest.approx(50.0 / VehicleLimits().climb_gradient, rel=1e-6)
+    # at the design climb of its higher end, 350 m AMSL: 17.5 %, 285 m of run
+    assert run == pytest.approx(50.0 / isa_design_climb(350.0), rel=1e-6)
+    assert 280 < run < 290
     # param 1 = 2 (descend only) while the target is above: it completes at once, no point is added
     skip = insert(mission(GOOD), 3, item(30, param1=2, alt_m=150.0))
     assert [p.kind for p in resolve_mission(skip, lambda la, lo: 200.0, VehicleLimits()).points] == [
@@ -354,11 +357,15 @@ def test_the_climb_out_starts_on_the_ground_whatever_item_0_says(tmp_path):
     route = [(HOME[0], HOME[1], 400), (north(3000), HOME[1], 400)]
     items = mission(route, frame=Frame.GLOBAL)  # AMSL: home's altitude only places the climb-out
     high_home = [replace(items[0], alt_m=2000.0), *items[1:]]
-    r = run_check(tmp_path, high_home, dem)
-    assert r.exit_code == 1 and "the climb-out from home meets terrain" in r.output, r.output
-    no_takeoff = renumbered([items[0], *items[2:]])
-    r = run_check(tmp_path, no_takeoff, dem)
-    assert r.exit_code == 1 and "the climb-out from home meets terrain" in r.output and "no NAV_TAKEOFF" in r.output
+    # from the 100 m ground at the design climb to 400 m (17.4 %): at most 164 m AMSL over the
+    # hill's far side, 370 m out, so at least 136 m under its top; and never below home
+    climb = f"the climb-out from home at its {100 * isa_design_climb(400.0):.1f} % design climb passes -"
+    for case in (high_home, renumbered([items[0], *items[2:]])):  # and with no NAV_TAKEOFF
+        r = run_check(tmp_path, case, dem)
+        line = next((p for p in problems(r) if p.startswith(climb)), None)
+        assert r.exit_code == 1 and line is not None, r.output
+        assert -200.0 <= float(line[len(climb) - 1 :].split()[0]) <= -(300 - 100 - 370 * isa_design_climb(400.0))
+    assert "no NAV_TAKEOFF" in r.output
 
 
 def test_a_landing_in_the_air_is_refused(tmp_path, flat_dem):

@@ -170,8 +170,10 @@ def test_the_swarms_hold_both_verdicts(name, dems):
 def test_the_figures_draw_the_climb_out_the_check_judged(speed_mps):
     """The figures' climb-out is the check's: from home on the ground along the first leg, as
     far as NAV_TAKEOFF climbs at the gradient in force. A DO_CHANGE_SPEED to 30 m/s before the
-    takeoff flattens it to 5 / sqrt(30^2 - 5^2) = 16.9 %: 150 m of climb then runs 887 m, not
-    the 644 m at cruise (the figures used to draw the cruise gradient whatever was flown)."""
+    takeoff flattens the design climb at the takeoff altitude, 350 m AMSL, from 17.5 % to 12.8 %
+    (TAS 30.5 m/s): 150 m of climb then runs 1174 m, not the 855 m at cruise (the figures used
+    to draw the cruise gradient whatever was flown). The first leg, 1500 m, holds the longer
+    climb-out and the turn into the loiter, whose 60 m the aircraft cannot hold at 30 m/s."""
     from mavplan.geodesy import LocalFrame
     from mavplan.mission import Command, Frame, MissionItem
     from mavplan.plots import Drawing
@@ -181,9 +183,9 @@ def test_the_figures_draw_the_climb_out_the_check_judged(speed_mps):
     from .conftest import HOME
 
     frame = LocalFrame(*HOME)
-    h = np.full((80, 80), 200.0)
-    t = TerrainGrid(h, -40 * 30.0, 40 * 30.0, 30.0, frame, np.ones_like(h, bool))
-    wp = frame.to_geo(1100.0, 0.0)
+    h = np.full((120, 120), 200.0)
+    t = TerrainGrid(h, -60 * 30.0, 60 * 30.0, 30.0, frame, np.ones_like(h, bool))
+    wp = frame.to_geo(1500.0, 0.0)
     items = [MissionItem(0, Frame.GLOBAL, Command.NAV_WAYPOINT, lat_deg=HOME[0], lon_deg=HOME[1], alt_m=200.0)]
     if speed_mps:
         items.append(MissionItem(1, Frame.GLOBAL_RELATIVE_ALT, Command.DO_CHANGE_SPEED, param1=0, param2=speed_mps))
@@ -193,7 +195,14 @@ def test_the_figures_draw_the_climb_out_the_check_judged(speed_mps):
     result = check_mission(items, t, np.zeros((0, 3)), VehicleLimits(), 50.0)
     assert result.ok, result.problems
     v = speed_mps or 22.0
-    run_m = 150.0 / (5.0 / np.sqrt(v * v - 25.0))  # TECS_CLMB_MAX 5 m/s at airspeed v: rise over run
+    # the design climb at 350 m AMSL, by the ISA textbook: 0.8 x TECS_CLMB_MAX 5 m/s x sigma
+    # over the horizontal part of TAS = v / sqrt(sigma)
+    sigma = (1.0 - 0.0065 * 350.0 / 288.15) ** 4.25588
+    tas, vz = v / np.sqrt(sigma), 0.8 * 5.0 * sigma
+    run_m = 150.0 / (vz / np.sqrt(tas**2 - vz**2))
+    assert (850 < run_m < 860) if v == 22.0 else (1170 < run_m < 1180)
+    if speed_mps:
+        assert any("cannot be held" in n for n in result.notes), result.notes
     c = Drawing.of(result, np.zeros((0, 3))).climb_out  # (km, km, m)
     assert c[0].tolist() == pytest.approx([0.0, 0.0, 200.0], abs=1e-6)  # home, on the ground
     assert c[1].tolist() == pytest.approx([run_m / 1000, 0.0, 350.0], abs=1e-3)

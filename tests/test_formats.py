@@ -285,22 +285,26 @@ def test_a_plans_own_fence_is_judged_even_when_zones_are_given(planned, tmp_path
     assert "and the geofence of fenced.plan" in r.stderr
 
 
-def test_a_plan_with_rally_points_is_refused_not_passed(planned, tmp_path, dems):
-    """ArduPlane's RTL flies to the nearest rally point at its altitude; the check does not judge that
-    way, so a .plan holding rally points is refused in one line (it passed before)."""
+def test_a_plans_rally_points_are_where_check_sends_the_failsafe_rtl(planned, tmp_path, dems):
+    """ArduPlane's RTL flies to the nearest rally point (within RALLY_LIMIT_KM) at its altitude: a
+    .plan's rally point 5 m above home, 4.6 km out, is where ``check`` judges the failsafe going,
+    and it hits the terrain there; ``--strict-failsafe`` refuses the mission for it. ``convert``,
+    which would drop the rally points, still refuses them in one line."""
     doc = json.loads((planned / "m.plan").read_text())
     home = doc["mission"]["plannedHomePosition"]
     doc["rallyPoints"]["points"] = [[home[0] + 0.03, home[1] + 0.03, 5.0]]  # 4.6 km out, 5 m above home
     rally = tmp_path / "rally.plan"
     rally.write_text(json.dumps(doc))
-    for cmd in (
-        ["check", str(rally), "--dem", str(dems / "daklak.tif")],
-        ["convert", str(rally), str(tmp_path / "r.waypoints")],
-    ):
-        r = invoke(*cmd)
-        assert r.exit_code == 2, r.output
-        assert "1 rally point;" in r.stderr and "Traceback" not in r.output
-        assert len(r.stderr.strip().splitlines()) == 1
+    r = invoke("check", str(rally), "--dem", str(dems / "daklak.tif"))
+    assert "the failsafe RTL may go to 1 rally point(s) (the rallyPoints of rally.plan)" in r.output, r.output
+    warning = [line for line in r.output.splitlines() if line.startswith("warning: a failsafe RTL (to home or 1")]
+    assert warning and "hits the terrain" in warning[0], r.output
+    strict = invoke("check", str(rally), "--dem", str(dems / "daklak.tif"), "--strict-failsafe")
+    assert strict.exit_code == 1 and "--strict-failsafe: a failsafe RTL (to home or 1" in strict.output
+    r = invoke("convert", str(rally), str(tmp_path / "r.waypoints"))
+    assert r.exit_code == 2, r.output
+    assert "1 rally point;" in r.stderr and "Traceback" not in r.output
+    assert len(r.stderr.strip().splitlines()) == 1
     assert not (tmp_path / "r.waypoints").exists()
     doc["rallyPoints"] = {"version": 2, "points": "x"}
     rally.write_text(json.dumps(doc))
@@ -416,7 +420,10 @@ def test_the_text_summary_and_json_are_one_summary(tmp_path):
     printed = text.stdout.splitlines()
     assert timeless(printed[: len(summary_lines(doc))]) == timeless(summary_lines(doc))
     assert doc["path_km"] == pytest.approx(float(re.search(r"path ([0-9.]+) km", text.stdout).group(1)), abs=0.006)
-    assert doc["check"]["warnings"] == [] and doc["stopped"] in ("stalled", "iterations", "converged")
+    # the one warning: the failsafe RTL home from the route (Dakrong's crosses ridges and zones)
+    assert doc["check"]["warnings"] == [doc["check"]["failsafe"]["line"]] and not doc["check"]["failsafe"]["ok"]
+    assert any(line == f"warning: {doc['check']['failsafe']['line']}" for line in printed)
+    assert doc["stopped"] in ("stalled", "iterations", "converged")
 
 
 def test_a_check_with_nothing_flown_summarises_without_infinities():
@@ -426,3 +433,223 @@ def test_a_check_with_nothing_flown_summarises_without_infinities():
     s = MissionCheck([], 50.0, VehicleLimits()).summary()
     assert s["min_clearance_m"] is None and s["steepest"] is None
     json.dumps(s, allow_nan=False)
+
+
+# ----------------------------------------------------------------------------- rally points
+
+RALLY_HOME = (13.21, 108.005, 401.96)  # home (lat, lon, AMSL) of the hand-made missions below
+
+
+def _rally_mission():
+    """A short mission (home at RALLY_HOME) and two rally points, 113 m and 80 m above home."""
+    from mavplan.mission import MissionItem
+
+    lat, lon, alt = RALLY_HOME
+    items = [
+        MissionItem(0, 0, 16, lat_deg=lat, lon_deg=lon, alt_m=alt, current=1),
+        MissionItem(1, 3, 22, param1=15, lat_deg=lat, lon_deg=lon, alt_m=60),
+        MissionItem(2, 3, 16, lat_deg=13.23, lon_deg=108.03, alt_m=120),
+    ]
+    rally = [
+        MissionItem(0, 3, 5100, lat_deg=13.2234567, lon_deg=108.0212345, alt_m=113),
+        MissionItem(1, 3, 5100, lat_deg=13.24, lon_deg=108.05, alt_m=80),
+    ]
+    return items, rally
+
+
+def test_a_plan_carries_rally_points_as_qgroundcontrols_version_2_and_reads_them_back(tmp_path):
+    """QGC's plan.md: ``rallyPoints`` {"version": 2, "points": [[lat, lon, alt], ...]}, the altitude
+    above home; the mission reads back unchanged, and the rally points as frame 3 items."""
+    from mavplan.formats import read_rally, write_mission
+    from mavplan.rally import rally_items
+
+    items, _ = _rally_mission()
+    # AMSL 514.5 and 481.96 over a home at 401.96: 112.54 m -> 113 (rounded up), exactly 80 m
+    rally = rally_items([(13.2234567, 108.0212345, 514.5), (13.24, 108.05, 481.96)], RALLY_HOME[2])
+    out = tmp_path / "r.plan"
+    assert write_mission(items, out, rally=rally) == "plan"
+    doc = json.loads(out.read_text())
+    assert doc["rallyPoints"] == {"version": 2, "points": [[13.2234567, 108.0212345, 113], [13.24, 108.05, 80]]}
+    back = read_rally(out)
+    assert [(it.seq, it.frame, it.command, it.lat_deg, it.lon_deg, it.alt_m) for it in back] == [
+        (0, 3, 5100, 13.2234567, 108.0212345, 113.0),
+        (1, 3, 5100, 13.24, 108.05, 80.0),
+    ]
+    assert read_mission(out, rally_ok=True) == items
+    with pytest.raises(InputError, match="2 rally points;"):  # the check's reader still refuses them
+        read_mission(out)
+    assert not list(tmp_path.glob("*.rally.waypoints"))  # a .plan needs no sidecar
+
+
+def test_plan_rally_points_of_version_3_and_the_refused_ones():
+    from mavplan.formats import parse_plan_rally
+
+    def doc(rally):
+        return {"fileType": "Plan", "mission": {}, "rallyPoints": rally}
+
+    v3 = {"version": 3, "points": [{"coordinate": [13.2, 108.0, 450.0], "frame": 0},
+                                   {"coordinate": [13.3, 108.1, 70], "frame": 3}]}  # fmt: skip
+    got = parse_plan_rally(doc(v3), "p.plan")
+    assert [(it.frame, it.lat_deg, it.lon_deg, it.alt_m) for it in got] == [(0, 13.2, 108.0, 450.0),
+                                                                            (3, 13.3, 108.1, 70.0)]  # fmt: skip
+    assert parse_plan_rally({"fileType": "Plan"}) == []
+    assert parse_plan_rally(doc({"version": 2, "points": []})) == []
+    bad = {
+        "version 1": ({"version": 1, "points": [[13.2, 108.0, 5.0]]}, "version 1 is not read"),
+        "no version": ({"points": []}, "with a version and points"),
+        "points not a list": ({"version": 2, "points": "x"}, "points must be a list"),
+        "two values": ({"version": 2, "points": [[13.2, 108.0]]}, "rally point 0 must be [lat, lon, alt]"),
+        "null altitude": ({"version": 2, "points": [[13.2, 108.0, None]]}, "altitude must be a number"),
+        "latitude 91": ({"version": 2, "points": [[91.0, 108.0, 5.0]]}, "latitude 91 is outside"),
+        "v3 without frame": ({"version": 3, "points": [{"coordinate": [13.2, 108.0, 5.0]}]}, "and frame"),
+        "v3 terrain frame": ({"version": 3, "points": [{"coordinate": [13.2, 108.0, 5.0], "frame": 10}]},
+                             "frame 10"),
+    }  # fmt: skip
+    for name, (rally, fragment) in bad.items():
+        with pytest.raises(InputError) as refused:
+            parse_plan_rally(doc(rally), "p.plan")
+        message = str(refused.value)
+        assert fragment in message and message.startswith("p.plan: ") and "\n" not in message, (name, message)
+
+
+@pytest.mark.parametrize("ext", [".waypoints", ".txt"])
+def test_formats_without_rally_points_get_a_sidecar_mavproxy_and_pymavlink_read(ext, tmp_path):
+    """Beside a QGC WPL file (which cannot carry rally points), STEM.rally.waypoints: QGC WPL 110 of
+    the 5100 items, read by pymavlink's MissionItemProtocol_Rally (MAVProxy's rally loader, in its own
+    process: it needs MAVLink 2 from the start) as the same points; the mission file is unchanged."""
+    import os
+    import subprocess
+    import sys
+
+    from mavplan.formats import rally_sidecar, read_rally, write_mission
+
+    items, rally = _rally_mission()
+    out = tmp_path / f"m{ext}"
+    plain = tmp_path / f"plain{ext}"
+    fmt = write_mission(items, out, rally=rally)
+    assert fmt == write_mission(items, plain)  # the return value is the format, as before
+    sidecar = tmp_path / "m.rally.waypoints"
+    assert rally_sidecar(out) == sidecar and sidecar.is_file()
+    assert out.read_text() == plain.read_text().replace("plain", "m")
+    assert not (tmp_path / "plain.rally.waypoints").exists()
+    lines = sidecar.read_text().splitlines()
+    assert lines[0] == "QGC WPL 110" and [line.split("\t")[2:4] for line in lines[1:]] == [["3", "5100"]] * 2
+    assert read_rally(sidecar) == rally
+    script = (
+        "import json, sys\nfrom pymavlink import mavwp\nloader = mavwp.MissionItemProtocol_Rally()\n"
+        "loader.load(sys.argv[1])\nw = [loader.item(i) for i in range(loader.count())]\n"
+        "print(json.dumps([[x.mission_type, x.seq, x.frame, x.command, x.x, x.y, x.z] for x in w]))\n"
+    )
+    p = subprocess.run([sys.executable, "-c", script, str(sidecar)], capture_output=True, text=True, timeout=60,
+                       env={**os.environ, "MAVLINK20": "1"})  # fmt: skip
+    assert p.returncode == 0, p.stderr
+    assert json.loads(p.stdout) == [
+        [2, 0, 3, 5100, 13.2234567, 108.0212345, 113.0],  # mission_type RALLY, seq, frame, command, x, y, z
+        [2, 1, 3, 5100, 13.24, 108.05, 80.0],
+    ]
+
+
+@pytest.mark.parametrize("ext", [".geojson", ".kml"])
+def test_files_for_viewing_get_no_rally_sidecar(ext, tmp_path):
+    """GeoJSON and KML are written for viewing, never uploaded: no sidecar beside them, and one
+    already there (it would be no ground station's) is left alone."""
+    from mavplan.formats import write_mission
+
+    items, rally = _rally_mission()
+    write_mission(items, tmp_path / f"m{ext}", rally=rally)
+    assert sorted(f.name for f in tmp_path.iterdir()) == [f"m{ext}"]
+    (tmp_path / "m.rally.waypoints").write_text("left")
+    write_mission(items, tmp_path / f"m{ext}")
+    assert (tmp_path / "m.rally.waypoints").read_text() == "left"
+
+
+def test_a_mission_written_without_rally_points_removes_the_old_sidecar(tmp_path, monkeypatch):
+    """An old STEM.rally.waypoints never goes up with a new mission: writing a QGC WPL mission
+    without rally points removes it, with the write. A write that fails (bad items, or the commit
+    itself) leaves both files as they were."""
+    import dataclasses
+
+    from mavplan.fileio import OutputSet
+    from mavplan.formats import mission_rally, rally_sidecar, stale_rally_sidecar, write_mission
+
+    items, rally = _rally_mission()
+    out = tmp_path / "m.waypoints"
+    write_mission(items, out, rally=rally)
+    side = rally_sidecar(out)
+    before = (out.read_text(), side.read_text())
+    assert mission_rally(out)[0] == rally and stale_rally_sidecar(out) == side
+    assert stale_rally_sidecar(out, rally=rally) is None and stale_rally_sidecar(tmp_path / "m.kml") is None
+
+    with pytest.raises(InputError):
+        write_mission([items[0], dataclasses.replace(items[1], lat_deg=300.0)], out)
+    real = OutputSet.commit
+
+    def failing(self):
+        assert not side.exists()  # set aside while the new files go in place
+        raise InputError("the disk is full")
+
+    monkeypatch.setattr(OutputSet, "commit", failing)
+    with pytest.raises(InputError, match="the disk is full"):
+        write_mission(items[:2], out)
+    monkeypatch.setattr(OutputSet, "commit", real)
+    assert (out.read_text(), side.read_text()) == before and sorted(f.name for f in tmp_path.iterdir()) == [
+        "m.rally.waypoints",
+        "m.waypoints",
+    ]  # (nothing set aside is left behind)
+
+    write_mission(items[:2], out)
+    assert not side.exists() and mission_rally(out) == ([], "")
+    assert len(out.read_text().splitlines()) == 3  # the new, two-item mission
+    assert sorted(f.name for f in tmp_path.iterdir()) == ["m.waypoints"]
+    side.mkdir()  # a folder of that name is no sidecar: nothing reads it, nothing removes it
+    write_mission(items, out)
+    assert side.is_dir()
+
+
+def test_a_rally_file_written_by_mavproxy_is_read_and_a_mission_is_not_a_rally_file(tmp_path):
+    """MAVProxy's ``rally save`` writes QGC WPL 110 with %f columns (this text is what MAVProxy 1.8.75
+    saved from the MAVSDK vehicle holding two points; tests/test_link.py runs it live); a mission file
+    given as a rally file is refused in one line."""
+    from mavplan.formats import read_rally, write_mission
+
+    saved = tmp_path / "saved.txt"
+    saved.write_text(
+        "QGC WPL 110\n"
+        "0\t0\t3\t5100\t0.000000\t0.000000\t0.000000\t0.000000\t13.220000\t108.020000\t113.000000\t1\n"
+        "1\t0\t3\t5100\t0.000000\t0.000000\t0.000000\t0.000000\t13.230000\t108.030000\t80.000000\t1\n"
+    )
+    assert [(it.frame, it.command, it.lat_deg, it.lon_deg, it.alt_m) for it in read_rally(saved)] == [
+        (3, 5100, 13.22, 108.02, 113.0),
+        (3, 5100, 13.23, 108.03, 80.0),
+    ]
+    items, _ = _rally_mission()
+    mission = tmp_path / "m.waypoints"
+    write_mission(items, mission)
+    with pytest.raises(InputError) as refused:
+        read_rally(mission)
+    assert str(refused.value) == (
+        "m.waypoints: item 0: command 16 is not a rally point (MAV_CMD_NAV_RALLY_POINT, 5100)"
+    )
+    with pytest.raises(InputError, match="hold no rally points"):
+        read_rally(tmp_path / "m.kml")
+
+
+def test_a_bad_rally_list_writes_neither_file(tmp_path):
+    import dataclasses
+
+    from mavplan.formats import write_mission
+
+    items, rally = _rally_mission()
+    for bad, fragment in (
+        ([rally[0], dataclasses.replace(rally[1], command=16)], "command 16 is not a rally point"),
+        ([dataclasses.replace(rally[0], seq=1)], "has seq 1"),
+    ):
+        for name in ("m.waypoints", "m.plan"):
+            with pytest.raises(InputError, match=fragment):
+                write_mission(items, tmp_path / name, rally=bad)
+    amsl = [dataclasses.replace(rally[0], frame=0, alt_m=514.0)]
+    with pytest.raises(InputError, match="a .plan holds rally points above home"):
+        write_mission(items, tmp_path / "m.plan", rally=amsl)
+    assert list(tmp_path.iterdir()) == []
+    write_mission(items, tmp_path / "m.waypoints", rally=amsl)  # QGC WPL carries the AMSL frame as it is
+    assert (tmp_path / "m.rally.waypoints").read_text().splitlines()[1].split("\t")[2] == "0"

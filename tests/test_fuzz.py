@@ -11,6 +11,7 @@ own reader and with pymavlink's ``mavwp``, as the same mission.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import os
@@ -22,7 +23,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from mavplan.errors import MavplanError
-from mavplan.formats import format_wpl, parse_wpl
+from mavplan.formats import format_rally_wpl, format_wpl, parse_plan_rally, parse_rally_wpl, parse_wpl
 from mavplan.formats.qgcplan import parse_plan, plan_text
 from mavplan.link import parse_connection
 from mavplan.mission import MissionItem
@@ -152,6 +153,76 @@ def test_plan_random_text_through_the_json_loader(text):
     from mavplan.fileio import load_json
 
     assert_one_line_or_ok(lambda t: parse_plan(load_json(t, "p.plan"), "p.plan"), text)
+
+
+# ----------------------------------------------------------------------------- rally points: .plan and QGC WPL
+
+RALLY_ROWS = [
+    MissionItem(0, 3, 5100, lat_deg=13.22, lon_deg=108.02, alt_m=113),
+    MissionItem(1, 3, 5100, lat_deg=13.23, lon_deg=108.03, alt_m=80),
+]
+VALID_RALLY_PLAN = json.loads(plan_text(parse_wpl(VALID_WPL), rally=RALLY_ROWS))
+VALID_RALLY_V3 = {
+    "fileType": "Plan",
+    "rallyPoints": {"version": 3, "points": [{"coordinate": [13.22, 108.02, 500.0], "frame": 0}]},
+}
+RALLY_PATHS = [("plan", p) for p in _paths(VALID_RALLY_PLAN)] + [("v3", p) for p in _paths(VALID_RALLY_V3)]
+VALID_RALLY_WPL = format_rally_wpl(RALLY_ROWS)
+
+
+@FUZZ
+@given(JSON_VALUES)
+def test_plan_rally_random_documents(doc):
+    assert_one_line_or_ok(parse_plan_rally, doc)
+    assert_one_line_or_ok(parse_plan_rally, {"fileType": "Plan", "rallyPoints": doc})
+    assert_one_line_or_ok(parse_plan_rally, {"fileType": "Plan", "rallyPoints": {"version": 2, "points": doc}})
+    assert_one_line_or_ok(parse_plan_rally, {"fileType": "Plan", "rallyPoints": {"version": 3, "points": [doc]}})
+
+
+@FUZZ
+@given(st.sampled_from(RALLY_PATHS), JSON_VALUES)
+def test_plan_rally_valid_file_with_one_node_replaced(where, value):
+    which, path = where
+    assert_one_line_or_ok(parse_plan_rally, _replaced(VALID_RALLY_PLAN if which == "plan" else VALID_RALLY_V3, path,
+                                                      value))  # fmt: skip
+
+
+@FUZZ
+@given(st.text(max_size=300))
+def test_plan_rally_random_text_through_the_json_loader(text):
+    from mavplan.fileio import load_json
+
+    assert_one_line_or_ok(lambda t: parse_plan_rally(load_json(t, "p.plan"), "p.plan"), text)
+
+
+@FUZZ
+@given(st.text(max_size=400))
+def test_rally_wpl_random_text(text):
+    assert_one_line_or_ok(parse_rally_wpl, "QGC WPL 110\n" + text)
+    assert_one_line_or_ok(parse_rally_wpl, text)
+
+
+@FUZZ
+@given(st.integers(1, 2), st.integers(0, 11), NUMBER_TOKENS)
+def test_rally_wpl_valid_file_with_one_token_replaced(line, column, token):
+    lines = VALID_RALLY_WPL.splitlines()
+    cols = lines[line].split("\t")
+    cols[column] = token
+    lines[line] = "\t".join(cols)
+    assert_one_line_or_ok(parse_rally_wpl, "\n".join(lines))
+
+
+@FUZZ
+@given(st.lists(st.tuples(st.integers(-90 * 10**7, 90 * 10**7), st.integers(-180 * 10**7, 180 * 10**7),
+                          st.integers(-32767, 32767), st.sampled_from([0, 3])), max_size=8))  # fmt: skip
+def test_rally_writers_read_back_the_same(points):
+    """Rally points (1e-7 degrees, whole metres) through the sidecar's QGC WPL (any frame) and a .plan
+    (above home) come back as the same items."""
+    rally = [MissionItem(k, frame, 5100, lat_deg=lat / 1e7, lon_deg=lon / 1e7, alt_m=float(alt))
+             for k, (lat, lon, alt, frame) in enumerate(points)]  # fmt: skip
+    assert parse_rally_wpl(format_rally_wpl(rally)) == rally
+    above = [dataclasses.replace(it, frame=3) for it in rally]
+    assert parse_plan_rally(json.loads(plan_text(parse_wpl(VALID_WPL), rally=above))) == above
 
 
 # ----------------------------------------------------------------------------- zones GeoJSON

@@ -50,8 +50,9 @@ def same(a: float, b: float) -> bool:
     return (math.isnan(a) and math.isnan(b)) or a == b
 
 
-def assert_qgc_reads_back(read: QGCPlan, items, zones, cruise_speed_mps: float) -> None:
-    """What QGroundControl holds after loading is the mission, fence and speed that were written."""
+def assert_qgc_reads_back(read: QGCPlan, items, zones, cruise_speed_mps: float, rally=()) -> None:
+    """What QGroundControl holds after loading is the mission, fence, speed and rally points that were
+    written (each rally point [lat, lon, alt above home])."""
     home = items[0]
     assert read.home == (home.lat_deg, home.lon_deg, home.alt_m)
     assert (read.firmware_type, read.vehicle_type) == (3, 1)  # ArduPilot, fixed wing
@@ -64,7 +65,7 @@ def assert_qgc_reads_back(read: QGCPlan, items, zones, cruise_speed_mps: float) 
         assert got.do_jump_id == it.seq  # home is seq 0, so QGC's sequence numbers are the MAVLink seqs
     assert read.fence_read, "QGC ignores a geoFence with no version or version 1"
     assert read.circles == [(z.lat_deg, z.lon_deg, z.radius_m, False) for z in zones]
-    assert read.rally_points == []
+    assert read.rally_points == [(r.lat_deg, r.lon_deg, r.alt_m) for r in rally]
 
 
 @pytest.fixture(scope="module")
@@ -95,15 +96,21 @@ HAND_MADE = [
 ]
 HAND_ZONES = [DangerZone(13.222, 108.03, 2000.0, "Z1"), DangerZone(13.2461, 108.0725, 1234.5, "Z2")]
 HAND_CRUISE_MPS = 23.6
+#: two rally points, 113 m and 80 m above home (MAV_CMD_NAV_RALLY_POINT, frame 3)
+HAND_RALLY = [
+    MissionItem(0, Frame.GLOBAL_RELATIVE_ALT, 5100, lat_deg=13.2234567, lon_deg=108.0212345, alt_m=113),
+    MissionItem(1, Frame.GLOBAL_RELATIVE_ALT, 5100, lat_deg=13.24, lon_deg=108.05, alt_m=80),
+]
 
 
 @pytest.fixture(params=["daklak", "hand-made"])
 def written(request):
-    """(text, items, zones, cruise speed) of a .plan as mavplan writes it."""
+    """(text, items, zones, cruise speed, rally points) of a .plan as mavplan writes it."""
     if request.param == "daklak":
         items, zones = request.getfixturevalue("planned")
-        return plan_text(items, zones), items, zones, 22.0  # the writer's default cruise speed
-    return plan_text(HAND_MADE, HAND_ZONES, HAND_CRUISE_MPS), HAND_MADE, HAND_ZONES, HAND_CRUISE_MPS
+        return plan_text(items, zones), items, zones, 22.0, []  # the writer's default cruise speed
+    text = plan_text(HAND_MADE, HAND_ZONES, HAND_CRUISE_MPS, HAND_RALLY)
+    return text, HAND_MADE, HAND_ZONES, HAND_CRUISE_MPS, HAND_RALLY
 
 
 # ----------------------------------------------------------------------------- tests: the files mavplan writes
@@ -117,20 +124,20 @@ def test_the_strict_parser_refuses_what_qt_refuses():
 
 
 def test_the_file_is_strict_json(written):
-    text, items, zones, speed = written
+    text, items, zones, speed, rally = written
     doc = strict_load(text)
-    assert doc == json.loads(json.dumps(plan_document(items, zones, speed), allow_nan=False))
+    assert doc == json.loads(json.dumps(plan_document(items, zones, speed, rally), allow_nan=False))
 
 
 def test_qgroundcontrol_loads_the_file_as_written(written):
-    text, items, zones, speed = written
-    assert_qgc_reads_back(qgc_load_plan(strict_load(text)), items, zones, speed)
+    text, items, zones, speed, rally = written
+    assert_qgc_reads_back(qgc_load_plan(strict_load(text)), items, zones, speed, rally)
 
 
 def test_params_are_null_exactly_where_unset_and_only_in_params_1_to_4(written):
     """QGC accepts null only in params 1-4 (as NaN). Params 5-7 are the position and must be numbers,
     and Mission Planner's older List<double> takes no null at all."""
-    text, items, _, _ = written
+    text, items, *_ = written
     for it, entry in zip(items[1:], strict_load(text)["mission"]["items"]):
         assert [p is None for p in entry["params"]] == [math.isnan(p) for p in it.params] + [False] * 3
         assert all(qt_type(p) == "Double" for p in entry["params"][4:])
@@ -184,13 +191,18 @@ def missions(draw):
 
 
 ZONES = st.lists(st.builds(DangerZone, LAT, LON, st.floats(1, 1_000_000)), max_size=4)
+#: rally points as ArduPilot keeps them: whole metres above home, int16
+RALLY = st.lists(st.tuples(LAT, LON, st.integers(-32767, 32767)), max_size=5).map(
+    lambda points: [MissionItem(k, Frame.GLOBAL_RELATIVE_ALT, 5100, lat_deg=lat, lon_deg=lon, alt_m=alt)
+                    for k, (lat, lon, alt) in enumerate(points)]
+)  # fmt: skip
 
 
 @PROPERTY
-@given(missions(), ZONES)
-def test_any_valid_mission_loads_in_qgroundcontrol_and_binds_in_mission_planner(items, zones):
-    doc = strict_load(plan_text(items, zones))
-    assert_qgc_reads_back(qgc_load_plan(doc), items, zones, 22.0)
+@given(missions(), ZONES, RALLY)
+def test_any_valid_mission_loads_in_qgroundcontrol_and_binds_in_mission_planner(items, zones, rally):
+    doc = strict_load(plan_text(items, zones, rally=rally))
+    assert_qgc_reads_back(qgc_load_plan(doc), items, zones, 22.0, rally)
     assert [v for v in mp_violations(doc) if not in_mission_header(v)] == []
 
 

@@ -161,7 +161,7 @@ def test_click_types_an_option_as_the_coercion_types_its_cell(command):
     ctx = click.Context(cmd)
     checked = set()
     for param in cmd.params:
-        if param.name not in KINDS:
+        if param.name not in KINDS or getattr(param, "is_flag", False):  # (a flag has no text to type)
             continue
         texts = samples[KINDS[param.name]]
         if param.name in CHOICES:

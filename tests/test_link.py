@@ -69,7 +69,7 @@ def test_upload_delivers_the_file_and_download_reads_it_back(name, missions, veh
     items = read_wpl(path)
     code, out, err, _ = mavplan("upload", path, "--no-check", "--connect", f"udpout:127.0.0.1:{vehicle.port}")
     assert code == 0, err
-    assert "verified: the vehicle holds exactly this mission" in out
+    assert "verified: the vehicle holds exactly this mission and no rally points" in out
     result, held, rows = vehicle.next_mission()
     assert compare_missions(items, held, home_position=True) == []
     # on the wire: _INT frames and round(deg * 1e7)
@@ -82,6 +82,7 @@ def test_upload_delivers_the_file_and_download_reads_it_back(name, missions, veh
     assert code == 0, err
     assert compare_missions(items, read_wpl(back), home_position=True) == []
     assert [it.frame for it in read_wpl(back)] == [it.frame for it in items]  # file frames again
+    assert "rally points" not in out and not (tmp_path / "back.rally.waypoints").exists()  # none held: nothing extra
 
 
 def test_upload_checks_the_mission_first_and_sends_only_a_safe_one(missions, vehicle, tmp_path):
@@ -102,6 +103,7 @@ def test_upload_checks_the_mission_first_and_sends_only_a_safe_one(missions, veh
     code, out, err, _ = mavplan("upload", path, *check, "--connect", f"udpout:127.0.0.1:{vehicle.port}")
     assert code == 0, err
     assert out.startswith("checked: clears the terrain by ") and "verified" in out, out
+    assert "failsafe RTL (to home)" in err, err  # judged: to home, with no rally points
     _, held, _ = vehicle.next_mission()
     assert compare_missions(read_wpl(path), held, home_position=True) == []
 
@@ -236,7 +238,7 @@ def test_fence_upload_holds_the_zones(missions, vehicle, tmp_path):
         "upload", path, "--no-check", "--connect", f"udpout:127.0.0.1:{vehicle.port}", "--fence", "--zones", zones
     )
     assert code == 0, err
-    assert f"uploaded {len(sc.zones)} fence circles" in out and "mission and fence" in out
+    assert f"uploaded {len(sc.zones)} fence circles" in out and "this mission, fence and no rally points" in out
     with MissionLink.connect(f"udpout:127.0.0.1:{vehicle.port}") as link:
         fence, _ = link.download(FENCE)
     assert [(f.command, f.param1) for f in fence] == [(5004, pytest.approx(z.radius_m)) for z in sc.zones]
@@ -319,11 +321,14 @@ def test_a_tcp_peer_that_closes_or_refuses_is_one_line(missions):
     code, out, err, seconds = mavplan(
         "upload", path, "--dem", sc.dem_paths[0], "--connect", f"tcp:127.0.0.1:{port}", "--heartbeat-timeout", 3
     )
-    assert code == 1 and err == f"mavplan: error: the vehicle closed the connection tcp:127.0.0.1:{port}\n"
+    assert code == 1, err
+    assert err.splitlines()[-1] == f"mavplan: error: the vehicle closed the connection tcp:127.0.0.1:{port}"
+    assert all(line.startswith("mavplan: warning: a failsafe RTL") for line in err.splitlines()[:-1]), err
     assert out.startswith("checked: ") and len(out.splitlines()) == 1 and seconds < 10
     server.close()
     code, _, err, _ = mavplan("upload", path, "--dem", sc.dem_paths[0], "--connect", f"tcp:127.0.0.1:{port}")
-    assert code == 1 and err.startswith("mavplan: error: cannot open") and len(err.splitlines()) == 1
+    assert code == 1 and err.splitlines()[-1].startswith("mavplan: error: cannot open"), err
+    assert all(line.startswith("mavplan: warning: a failsafe RTL") for line in err.splitlines()[:-1]), err
 
 
 def test_a_plan_file_with_an_unset_param_goes_up_and_comes_back_as_plan(missions, vehicle, tmp_path):
@@ -405,3 +410,193 @@ def test_link_settings_are_the_one_source_of_the_link_defaults():
         params = {p.name: p.default for p in main.commands[command].params}
         given = {name for name, default in fields.items() if default is not None} & params.keys()
         assert "baud" in given and {n: params[n] for n in given} == {n: fields[n] for n in given}, command
+
+
+# ----------------------------------------------------------------------------- rally points
+
+
+def _two_rally_points(items):
+    """Two rally points 2-3 km from home, 113 m and 80 m above it (frame 3, 5100)."""
+    from mavplan.mission import MissionItem
+
+    home = items[0]
+    return [
+        MissionItem(0, 3, 5100, lat_deg=round(home.lat_deg + 0.0212345, 7), lon_deg=round(home.lon_deg + 0.0123456, 7),
+                    alt_m=113),
+        MissionItem(1, 3, 5100, lat_deg=round(home.lat_deg - 0.015, 7), lon_deg=round(home.lon_deg + 0.02, 7),
+                    alt_m=80),
+    ]  # fmt: skip
+
+
+def _rally_rows(rally):
+    """The rows the vehicle must print for ``rally``: MISSION_ITEM_INT 5100 in frame 6, 1e7 ints, mission_type 2."""
+    return [(r.seq, 6, 5100, round(r.lat_deg * 1e7), round(r.lon_deg * 1e7), r.alt_m, 2) for r in rally]
+
+
+def test_upload_sends_the_rally_points_after_the_mission_and_download_writes_them(missions, vehicle, tmp_path):
+    """The rally points beside a .waypoints mission (its sidecar, found by default) go up after it as
+    the rally list (mission_type 2) and are verified; ``download`` writes them back, into a .plan or
+    into the sidecar of a .waypoints."""
+    import shutil
+
+    from mavplan.formats import read_mission, read_rally
+
+    src, _ = missions["daklak"]
+    items = read_wpl(src)
+    rally = _two_rally_points(items)
+    mission = tmp_path / "m.waypoints"
+    write_mission(items, mission, rally=rally)
+    assert mission.read_text() == src.read_text() and (tmp_path / "m.rally.waypoints").is_file()
+    code, out, err, _ = mavplan("upload", mission, "--no-check", "--connect", f"udpout:127.0.0.1:{vehicle.port}")
+    assert code == 0, err
+    assert "uploaded 2 rally points" in out
+    assert "verified: the vehicle holds exactly this mission and rally points" in out
+    assert re.search(r"note: 2 rally point\(s\) \(\S+/m\.rally\.waypoints\) are uploaded after the mission", err), err
+    _, held, rows = vehicle.next_mission()
+    assert {r[12] for r in rows} == {0} and compare_missions(items, held, home_position=True) == []
+    _, _, rows = vehicle.next_mission()  # then the rally list, by itself
+    assert [(r[0], r[1], r[2], r[9], r[10], r[11], r[12]) for r in rows] == _rally_rows(rally)
+    assert rows[0][9:11] == [round((items[0].lat_deg + 0.0212345) * 1e7), round((items[0].lon_deg + 0.0123456) * 1e7)]
+
+    back = tmp_path / "back.plan"
+    code, out, err, _ = mavplan("download", "--connect", f"udpout:127.0.0.1:{vehicle.port}", "--out", back)
+    assert code == 0, err
+    assert f"downloaded {len(items)} items and 2 rally points" in out
+    assert compare_missions(items, read_mission(back, rally_ok=True), home_position=True) == []
+    got = read_rally(back)
+    assert [(g.frame, g.command, round(g.lat_deg * 1e7), round(g.lon_deg * 1e7), g.alt_m) for g in got] == [
+        (3, 5100, round(r.lat_deg * 1e7), round(r.lon_deg * 1e7), r.alt_m) for r in rally
+    ]
+    wpl = tmp_path / "back.waypoints"
+    assert mavplan("download", "--connect", f"udpout:127.0.0.1:{vehicle.port}", "--out", wpl)[0] == 0
+    assert read_rally(tmp_path / "back.rally.waypoints") == rally  # 8 decimals: the same floats
+    assert compare_missions(items, read_wpl(wpl), home_position=True) == []
+
+    # the next mission goes up without rally points: the vehicle's list is emptied (its failsafe was judged to
+    # home), and a download into a folder holding an old sidecar removes that sidecar with the write
+    shutil.copyfile(src, tmp_path / "plain.waypoints")
+    code, out, err, _ = mavplan("upload", tmp_path / "plain.waypoints", "--no-check", "--connect",
+                                f"udpout:127.0.0.1:{vehicle.port}")  # fmt: skip
+    assert code == 0 and "this mission and no rally points" in out and "rally point(s)" not in err, err
+    vehicle.next_mission()  # (a cleared list is no incoming mission to MAVSDK's server)
+    with MissionLink.connect(f"udpout:127.0.0.1:{vehicle.port}") as link:
+        from mavplan.link import RALLY
+
+        assert link.download(RALLY)[0] == []
+    shutil.copyfile(tmp_path / "back.rally.waypoints", tmp_path / "old.rally.waypoints")
+    (tmp_path / "old.waypoints").write_text("QGC WPL 110\n")
+    code, out, err, _ = mavplan("download", "--connect", f"udpout:127.0.0.1:{vehicle.port}", "--out",
+                                tmp_path / "old.waypoints")  # fmt: skip
+    assert code == 0 and "rally points" not in out, err
+    assert f"note: removed {tmp_path / 'old.rally.waypoints'}: the vehicle holds no rally points" in err, err
+    assert not (tmp_path / "old.rally.waypoints").exists()
+    assert compare_missions(items, read_wpl(tmp_path / "old.waypoints"), home_position=True) == []
+
+
+def test_upload_takes_a_plans_own_rally_points_or_the_rally_option(missions, vehicle, tmp_path):
+    """A .plan's rallyPoints go up with it by default; --rally FILE (a .plan or a rally .waypoints)
+    gives them instead; a mission file given as --rally is refused before any connection."""
+    import json
+
+    from mavplan.formats import rally_sidecar
+
+    src, _ = missions["daklak"]
+    items = read_wpl(src)
+    rally = _two_rally_points(items)
+    plan = tmp_path / "m.plan"
+    write_mission(items, plan, rally=rally)
+    assert len(json.loads(plan.read_text())["rallyPoints"]["points"]) == 2 and not rally_sidecar(plan).exists()
+    connect = ("--connect", f"udpout:127.0.0.1:{vehicle.port}")
+    code, out, err, _ = mavplan("upload", plan, "--no-check", *connect)
+    assert code == 0 and "uploaded 2 rally points" in out and "(the rallyPoints of m.plan)" in err, err
+    vehicle.next_mission()
+    assert [(r[0], r[1], r[2], r[9], r[10], r[11], r[12]) for r in vehicle.next_mission()[2]] == _rally_rows(rally)
+
+    import dataclasses
+
+    one = tmp_path / "one.plan"
+    write_mission(items, one, rally=[dataclasses.replace(rally[1], seq=0)])
+    code, out, err, _ = mavplan("upload", src, "--no-check", "--rally", one, *connect)
+    assert code == 0 and "uploaded 1 rally points" in out and "verified" in out, err
+    vehicle.next_mission()
+    rows = vehicle.next_mission()[2]
+    assert [(r[0], r[9], r[10], r[11], r[12]) for r in rows] == [(0, *_rally_rows(rally)[1][3:])]
+    code, out, err, _ = mavplan("download", *connect, "--out", tmp_path / "view.kml")  # for viewing: no sidecar
+    assert code == 0 and "and 1 rally points" in out and "kml holds no rally points" in err, err
+    assert not rally_sidecar(tmp_path / "view.kml").exists()
+
+    code, _, err, _ = mavplan("upload", plan, "--no-check", "--rally", src, *connect)
+    assert code == 2 and err.strip() == (
+        f"mavplan: error: {src.name}: item 0: command 16 is not a rally point (MAV_CMD_NAV_RALLY_POINT, 5100)"
+    )
+    assert vehicle.missions.empty()
+
+
+def test_mavproxy_loads_our_rally_sidecar_and_we_read_what_it_saves(missions, vehicle, tmp_path):
+    """MAVProxy's ``rally load`` sends our sidecar to the vehicle as the same rally list; what its
+    ``rally save`` writes back is read as the same points (MAVProxy writes %f: 6 decimals)."""
+    from mavplan.formats import read_rally
+
+    src, _ = missions["daklak"]
+    items = read_wpl(src)
+    rally = _two_rally_points(items)
+    write_mission(items, tmp_path / "m.waypoints", rally=rally)
+    gcs = MAVProxy(vehicle.port, tmp_path)
+    try:
+        assert gcs.wait_for("online system"), "".join(gcs.lines)
+        time.sleep(1.0)  # let MAVProxy finish fetching what the vehicle holds
+        gcs.command(f"rally load {tmp_path / 'm.rally.waypoints'}")
+        _, _, rows = vehicle.next_mission()
+        gcs.command(f"rally save {tmp_path / 'saved.txt'}")
+        assert gcs.wait_for("Saved 2 rally items"), "".join(gcs.lines)
+    finally:
+        gcs.close()
+    # MAVProxy sends MISSION_ITEM_INT in frame 3 and truncates deg * 1e7 where we round
+    assert [(r[0], r[1], r[2], r[11], r[12]) for r in rows] == [(r.seq, 3, 5100, r.alt_m, 2) for r in rally]
+    assert all(abs(r[9] - round(p.lat_deg * 1e7)) <= 1 and abs(r[10] - round(p.lon_deg * 1e7)) <= 1
+               for r, p in zip(rows, rally))  # fmt: skip
+    saved = read_rally(tmp_path / "saved.txt")
+    assert [(s.frame, s.command, s.alt_m) for s in saved] == [(3, 5100, r.alt_m) for r in rally]
+    assert all(abs(s.lat_deg - r.lat_deg) <= 1e-6 and abs(s.lon_deg - r.lon_deg) <= 1e-6 for s, r in zip(saved, rally))
+
+
+def test_rally_read_back_compares_frame_families_and_ignores_autocontinue():
+    """ArduPilot gives a rally point back in frame 3 for the 6 sent, with autocontinue 0; a lower
+    altitude or another position is a difference."""
+    import dataclasses
+
+    from mavplan.link import rally_differences
+    from mavplan.mission import MissionItem
+
+    sent = [MissionItem(0, 3, 5100, lat_deg=13.2, lon_deg=108.0, alt_m=113),
+            MissionItem(1, 3, 5100, lat_deg=13.3, lon_deg=108.1, alt_m=80)]  # fmt: skip
+    ardupilot = [dataclasses.replace(it, frame=6, autocontinue=0) for it in sent]
+    assert rally_differences(sent, ardupilot) == []
+    lower = [ardupilot[0], dataclasses.replace(ardupilot[1], alt_m=79.0)]
+    assert rally_differences(sent, lower) == ["item 1: altitude 80.00 != 79.00"]
+    assert rally_differences(sent, [dataclasses.replace(ardupilot[0], lat_deg=13.2000001), ardupilot[1]]) == [
+        "item 0: position 13.2000000,108.0000000 != 13.2000001,108.0000000"
+    ]
+    assert rally_differences(sent, ardupilot[:1]) == ["the vehicle holds 1 items, the file has 2"]
+
+
+def test_upload_judges_the_failsafe_with_the_rally_points_it_sends(missions, vehicle, tmp_path):
+    """The check before upload judges a failsafe RTL to home or the nearest of the rally points that go
+    up with the mission; --strict-failsafe refuses an unsafe one before any connection (daklak's RTL
+    hits the terrain 11-13 km out, to home as to these two points near it)."""
+    src, sc = missions["daklak"]
+    items = read_wpl(src)
+    mission = tmp_path / "m.waypoints"
+    write_mission(items, mission, rally=_two_rally_points(items))
+    connect = ("--connect", f"udpout:127.0.0.1:{vehicle.port}")
+    code, out, err, _ = mavplan("upload", mission, "--dem", sc.dem_paths[0], "--strict-failsafe", *connect)
+    assert code == 1 and "  - --strict-failsafe: a failsafe RTL (to home or 2 rally point(s)) from " in err, err
+    assert "not uploaded" in err.splitlines()[-1] and "vehicle" not in out and vehicle.missions.empty()
+    code, out, err, _ = mavplan("upload", mission, "--dem", sc.dem_paths[0], "--failsafe-clearance", 0, *connect)
+    assert code == 0 and "mavplan: warning: a failsafe RTL (to home or 2 rally point(s)) from " in err, err
+    assert "does not judge" not in err and "this mission and rally points" in out
+    assert len(vehicle.next_mission()[1]) == len(items) and len(vehicle.next_mission()[1]) == 2
+    code, _, err, _ = mavplan("upload", mission, "--dem", sc.dem_paths[0], "--failsafe-clearance", -5, *connect)
+    assert code == 2 and "the failsafe clearance must be a number from 0 to 10000 m, got -5" in err, err
+    code, _, err, _ = mavplan("upload", mission, "--no-check", "--strict-failsafe", *connect)
+    assert code == 2 and "--strict-failsafe" in err and vehicle.missions.empty()

@@ -14,6 +14,7 @@ import pytest
 from mavplan.link import (
     FENCE,
     MISSION,
+    RALLY,
     LinkError,
     LinkSettings,
     MissionLink,
@@ -33,6 +34,20 @@ ITEMS = [MissionItem(0, 0, 16, lat_deg=11.8, lon_deg=108.5, alt_m=1000.0)] + [
 FENCE_ITEMS = [MissionItem(i, 0, 5004, param1=400.0 + i, lat_deg=11.81 + 0.01 * i, lon_deg=108.51) for i in range(5)]
 
 
+class ClearingVehicle(SimVehicle):
+    """:class:`SimVehicle` that also answers MISSION_CLEAR_ALL as MAVSDK's server does (measured):
+    when idle, it holds none of that type and ACKs it ACCEPTED; mid-transfer it ignores it. Every
+    upload clears the rally list of a mission without rally points."""
+
+    def handle(self, msg, now: float) -> list:
+        if msg.get_type() != "MISSION_CLEAR_ALL" or self.down_until > now:
+            return super().handle(msg, now)
+        if self.state != "idle":
+            return []
+        self.held[msg.mission_type] = []
+        return [mavlink.MAVLink_mission_ack_message(msg.get_srcSystem(), msg.get_srcComponent(), 0, msg.mission_type)]
+
+
 def link_over(radio: SimRadio) -> MissionLink:
     return MissionLink(radio, policy=RetryPolicy(clock=radio.clock))
 
@@ -49,7 +64,7 @@ def same(a: list[MissionItem], b: list[MissionItem]) -> bool:
 
 
 def transfer(up: Channel, down: Channel, seed: int, vehicle_timeout_s: float = 1.5, **vehicle):
-    v = SimVehicle(timeout_s=vehicle_timeout_s)
+    v = ClearingVehicle(timeout_s=vehicle_timeout_s)
     for k, val in vehicle.items():
         setattr(v, k, val)
     radio = SimRadio(v, up, down, seed=seed)
@@ -58,7 +73,7 @@ def transfer(up: Channel, down: Channel, seed: int, vehicle_timeout_s: float = 1
         report = upload_mission(link, ITEMS, fence=FENCE_ITEMS)
         elapsed = radio.clock() - t0
     # success is reported only for what the vehicle holds, item for item
-    assert same(held(v, MISSION)[1:], ITEMS[1:]) and same(held(v, FENCE), FENCE_ITEMS)
+    assert same(held(v, MISSION)[1:], ITEMS[1:]) and same(held(v, FENCE), FENCE_ITEMS) and held(v, RALLY) == []
     return report, elapsed, radio, v
 
 
@@ -86,8 +101,8 @@ def test_a_slow_radio_gets_no_spurious_resend():
     0.4 s round trip, and every timeout follows it with room to spare."""
     for seed in range(5):
         r, elapsed, radio, _ = transfer(Channel(delay_s=0.2, jitter_s=0.01), Channel(delay_s=0.2, jitter_s=0.01), seed)
-        assert (r.mission.resent, r.fence.resent, r.verify.resent) == (0, 0, 0)
-        assert radio.sent_types.count("MISSION_COUNT") == 2
+        assert (r.mission.resent, r.fence.resent, r.rally.resent, r.verify.resent) == (0, 0, 0, 0)
+        assert radio.sent_types.count("MISSION_COUNT") == 2 and radio.sent_types.count("MISSION_CLEAR_ALL") == 1
 
 
 def test_duplicated_and_reordered_datagrams_do_not_corrupt_the_transfer():
@@ -301,3 +316,110 @@ def test_a_download_whose_count_is_only_slow_survives_the_cancel():
     sent = radio.sent_types
     assert "MISSION_ACK" in sent[sent.index("MISSION_REQUEST_LIST") : sent.index("MISSION_REQUEST_INT")]  # a cancel
     assert radio.clock() - t0 < 0.4 * (len(ITEMS) + 2) + 1.0
+
+
+# ----------------------------------------------------------------------------- the rally list
+
+RALLY_ITEMS = [MissionItem(i, 3, 5100, lat_deg=11.82 + 0.01 * i, lon_deg=108.52, alt_m=150.0 + i) for i in range(3)]
+
+
+def refusing_rally(v: SimVehicle, result: int) -> None:
+    """The vehicle answers every rally transfer (a count, a clear, a request for the list) with ``result``."""
+    real = v.handle
+
+    def handle(msg, now):
+        kinds = ("MISSION_COUNT", "MISSION_CLEAR_ALL", "MISSION_REQUEST_LIST")
+        if getattr(msg, "mission_type", 0) == RALLY and msg.get_type() in kinds:
+            return [mavlink.MAVLink_mission_ack_message(msg.get_srcSystem(), msg.get_srcComponent(), result, RALLY)]
+        return real(msg, now)
+
+    v.handle = handle
+
+
+def test_every_upload_sets_the_rally_list_and_an_empty_one_clears_it():
+    """The rally points go up after the mission and are read back; a later upload without any clears
+    the list (MISSION_CLEAR_ALL of the rally type), so the vehicle holds none, and reads that back too."""
+    v = ClearingVehicle()
+    radio = SimRadio(v, Channel(), Channel(), seed=0)
+    with link_over(radio) as link:
+        first = upload_mission(link, ITEMS, rally=RALLY_ITEMS)
+        assert same(held(v, RALLY), RALLY_ITEMS) and first.rally is not None and first.rally_refused is None
+        counts = radio.sent_types.count("MISSION_COUNT")
+        second = upload_mission(link, ITEMS)
+    assert held(v, RALLY) == [] and same(held(v, MISSION)[1:], ITEMS[1:])
+    assert radio.sent_types.count("MISSION_COUNT") == counts + 1  # the mission only: the rally list is cleared
+    assert radio.sent_types.count("MISSION_CLEAR_ALL") == 1 and second.rally.sent == 1 and second.rally_refused is None
+    # the read-backs: the mission and the rally list each time (three and two items requested, then none)
+    assert radio.sent_types.count("MISSION_REQUEST_LIST") == 4
+
+
+def test_a_vehicle_that_keeps_no_rally_points():
+    """A vehicle that answers rally transfers MAV_MISSION_UNSUPPORTED: a mission without rally points
+    goes up and is verified (the report says the vehicle keeps none); one with rally points is refused
+    as a LinkError; a download gives no rally points and says why."""
+    from mavplan.link import VehicleRefused, download_mission
+
+    v = ClearingVehicle()
+    refusing_rally(v, mavlink.MAV_MISSION_UNSUPPORTED)
+    radio = SimRadio(v, Channel(), Channel(), seed=0)
+    with link_over(radio) as link:
+        report = upload_mission(link, ITEMS, fence=FENCE_ITEMS)
+        assert report.rally is None and report.rally_refused == "MAV_MISSION_UNSUPPORTED"
+        assert report.verify is not None and same(held(v, MISSION)[1:], ITEMS[1:])
+        got = download_mission(link)
+        assert same(got.items[1:], ITEMS[1:]) and got.rally == [] and got.rally_refused == "MAV_MISSION_UNSUPPORTED"
+        with pytest.raises(VehicleRefused, match="the vehicle refused the rally points: MAV_MISSION_UNSUPPORTED"):
+            upload_mission(link, ITEMS, rally=RALLY_ITEMS)
+
+
+def test_any_other_refusal_of_the_rally_list_is_an_error():
+    """MAV_MISSION_DENIED (ArduPilot busy with another ground station's transfer) says nothing about
+    what the vehicle holds: it may keep old rally points. The upload and the download fail."""
+    from mavplan.link import download_mission
+
+    v = ClearingVehicle()
+    v.held[RALLY] = [
+        mavlink.MAVLink_mission_item_int_message(*GCS, **to_wire(it, RALLY)) for it in RALLY_ITEMS
+    ]  # left by an earlier upload
+    refusing_rally(v, mavlink.MAV_MISSION_DENIED)
+    radio = SimRadio(v, Channel(), Channel(), seed=0)
+    with link_over(radio) as link:
+        with pytest.raises(LinkError, match="refused to clear the rally points: MAV_MISSION_DENIED"):
+            upload_mission(link, ITEMS)
+        with pytest.raises(LinkError, match="refused the download: MAV_MISSION_DENIED"):
+            download_mission(link)
+    assert len(held(v, RALLY)) == 3
+
+
+def test_a_vehicle_holding_other_rally_points_fails_the_read_back():
+    """A vehicle that accepts the rally list but keeps its own (the read-back differs) is a mismatch,
+    whether rally points were sent or none."""
+    from mavplan.link import MissionMismatch
+
+    for sent in (RALLY_ITEMS, []):
+        v = ClearingVehicle()
+        real = v.handle
+        old = [mavlink.MAVLink_mission_item_int_message(*GCS, **to_wire(it, RALLY)) for it in RALLY_ITEMS[:1]]
+
+        def handle(msg, now, real=real, v=v, old=old):
+            out = real(msg, now)
+            v.held[RALLY] = list(old)  # whatever arrives, it keeps one point of its own
+            return out
+
+        v.handle = handle
+        with link_over(SimRadio(v, Channel(), Channel(), seed=0)) as link:
+            with pytest.raises(MissionMismatch, match="rally list") as exc:
+                upload_mission(link, ITEMS, rally=sent)
+        assert exc.value.differences == [f"the vehicle holds 1 items, the file has {len(sent)}"]
+
+
+@pytest.mark.parametrize("vehicle_timeout_s", [0.5, 1.5])
+def test_rally_points_survive_a_lossy_radio(vehicle_timeout_s):
+    """30 % loss each way, every seed: the vehicle holds exactly the rally points reported uploaded."""
+    for seed in range(8):
+        v = ClearingVehicle(timeout_s=vehicle_timeout_s)
+        radio = SimRadio(v, Channel(loss=0.3), Channel(loss=0.3), seed=seed)
+        with link_over(radio) as link:
+            report = upload_mission(link, ITEMS, fence=FENCE_ITEMS, rally=RALLY_ITEMS)
+        assert same(held(v, RALLY), RALLY_ITEMS) and same(held(v, MISSION)[1:], ITEMS[1:]), seed
+        assert report.rally is not None and report.verify is not None

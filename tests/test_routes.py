@@ -37,7 +37,7 @@ NO_PATH = [p for p in ROUTES if expected(p) == "no path"]
 
 
 def test_the_routes_cover_what_the_issue_names():
-    assert len(SOLVABLE) >= 7 and len(NO_PATH) >= 2
+    assert len(SOLVABLE) >= 6 and len(NO_PATH) >= 3
     assert max(len(load_scenario(p).zones) for p in SOLVABLE) >= 12
 
 
@@ -62,9 +62,10 @@ def test_a_solvable_route_gives_a_mission_that_check_and_the_raw_pixels_pass(rou
     checked = invoke("check", out, "--dem", sc.dem_paths[0], "--zones", zones, catch_exceptions=False)
     assert checked.exit_code == 0, checked.output
     # independently of mavplan's geometry: every flown point against the DEM's own pixels
-    lowest_m, zone_margin_m = raw_pixel_margins(items, sc.dem_paths[0], sc.zones)
-    assert lowest_m >= 50.0, f"{lowest_m:.1f} m above the raw pixels"
-    assert zone_margin_m > 0.0, "the path enters a zone"
+    m = raw_pixel_margins(items, sc.dem_paths[0], sc.zones)
+    assert m.lowest_m >= 50.0, f"{m.lowest_m:.1f} m above the raw pixels"
+    assert m.zone_margin_m > 0.0, "the path enters a zone"
+    assert m.climb_out_margin_m >= 0.0, f"the climb-out is {-m.climb_out_margin_m:.1f} m under the take-off surface"
 
 
 @pytest.mark.parametrize("route", SCENARIOS, ids=lambda p: p.stem)
@@ -97,8 +98,8 @@ def test_end_return_flies_a_planned_way_home_that_check_and_the_raw_pixels_pass(
     zones.write_text(json.dumps(zones_to_geojson(sc.zones)))
     checked = invoke("check", out, "--dem", sc.dem_paths[0], "--zones", zones, catch_exceptions=False)
     assert checked.exit_code == 0, checked.output
-    lowest_m, zone_margin_m = raw_pixel_margins(items, sc.dem_paths[0], sc.zones)
-    assert lowest_m >= 50.0 and zone_margin_m > 0.0, (lowest_m, zone_margin_m)
+    m = raw_pixel_margins(items, sc.dem_paths[0], sc.zones)
+    assert m.lowest_m >= 50.0 and m.zone_margin_m > 0.0 and m.climb_out_margin_m >= 0.0, m
 
 
 def test_end_rtl_says_what_the_straight_line_home_crosses_and_the_altitude_that_clears_it(tmp_path, dems):
@@ -134,9 +135,10 @@ def test_an_unsolvable_route_exits_1_with_its_reason_and_writes_nothing(route, t
     assert len(lines) == 1 and lines[0].startswith("mavplan: error: no path: "), r.output
     if route.stem == "goal_ringed":  # the zones that shut the goal in are named
         assert all(f"R{i}" in lines[0] for i in range(1, 9)), lines[0]
-    else:  # the climb's numbers, and why there is no room to climb in a loiter
-        assert re.search(r"climb \d+ m more than its \d+\.\d km", lines[0]), lines[0]
-        assert re.search(r"runs \d+ m out", lines[0]), lines[0]
+    else:  # the climb's numbers: no course out of home clears the take-off surface, by how much
+        m = re.search(r"at the (\d+) % design climb .*passes ([\d.]+) m (above|below the top of) the terrain where "
+                      r"the surface needs ([\d.]+) m", lines[0])  # fmt: skip
+        assert m and float(m[2]) * (1 if m[3] == "above" else -1) < float(m[4]) and 10 < int(m[1]) < 20, lines[0]
     assert not out.exists() and list(tmp_path.iterdir()) == []
 
 
@@ -222,5 +224,4 @@ def test_a_start_beside_a_zone_is_not_called_missing_data(side, dems):
         assert "no data" not in str(exc) and "Near" in str(exc), str(exc)
     else:  # a plan (the CLI writes it only if feasible): a feasible one keeps out of the zone
         if plan.feasible:
-            _, margin_m = raw_pixel_margins(plan.items, sc.dem_paths[0], [near])
-            assert margin_m > 0.0
+            assert raw_pixel_margins(plan.items, sc.dem_paths[0], [near]).zone_margin_m > 0.0

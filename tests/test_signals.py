@@ -236,7 +236,7 @@ def test_what_fails_after_a_signal_is_its_echo_not_an_internal_error(monkeypatch
     import mavplan.formats
     from mavplan.cli.app import _SIGNALLED
 
-    def cut_short(path):
+    def cut_short(path, **_):
         _SIGNALLED.append(signal.SIGINT)  # the signal arrived, its KeyboardInterrupt lost in an import
         raise ImportError("numba._devicearray failed to import")
 

@@ -80,7 +80,8 @@ def _recheck(job: RouteJob) -> RouteResult | None:
         items = parse_wpl(job.kept, r.id) if job.fmt == "wpl" else parse_plan(load_json(job.kept, r.id), r.id)
         zones = read_zones_geojson(r.zones) if r.zones else []
         check, _ = check_against_dem(items, list(job.dem_paths), zones=zones, clearance_m=s.clearance_m,
-                                     dem_crs=s.dem_crs, dem_band=s.dem_band)  # fmt: skip
+                                     dem_crs=s.dem_crs, dem_band=s.dem_band, strict_failsafe=s.strict_failsafe,
+                                     failsafe_clearance_m=s.failsafe_clearance_m)  # fmt: skip
     except Exception:  # unreadable, or a DEM that cannot be read now: planning says why
         return None
     if not check.ok:
@@ -94,6 +95,8 @@ def _plan(job: RouteJob) -> RouteResult:
 
     r, t0 = job.route, time.perf_counter()
     try:
+        if job.settings.rally:  # its mission would be judged with rally points no batch output holds
+            raise InputError("batch writes no rally points: plan this route with mavplan plan --rally auto")
         zones = read_zones_geojson(r.zones) if r.zones else []
         plan = plan_mission(list(job.dem_paths), r.start, r.goal, zones, job.settings)
     except MavplanError as exc:

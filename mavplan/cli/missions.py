@@ -10,12 +10,15 @@ from ..errors import InputError
 from .app import main
 from .options import (
     clearance_option,
+    climb_out_line,
     dem_band_option,
     dem_crs_option,
     dem_option,
+    failsafe_options,
     flight_line,
     format_option,
     pop_limits,
+    rally_file_option,
     vehicle_options,
     zones_note,
 )
@@ -28,20 +31,28 @@ from .options import (
 @dem_band_option
 @click.option("--zones", type=click.Path(path_type=Path), help="GeoJSON danger zones the mission must avoid.")
 @clearance_option()
+@rally_file_option
+@failsafe_options
 @vehicle_options
-def check(mission, dems, dem_crs, dem_band, zones, clearance_m, **vehicle) -> None:
-    """Check any MISSION (QGC WPL 110 or .plan): terrain clearance, zones, turns, climbs. Exit 1 if it fails."""
+def check(mission, dems, dem_crs, dem_band, zones, clearance_m, rally_file, strict_failsafe, failsafe_clearance_m,
+          **vehicle) -> None:  # fmt: skip
+    """Check any MISSION (QGC WPL 110 or .plan): terrain clearance, zones, turns, climbs, and a failsafe RTL from
+    every point of it (to home or its rally points, see --rally). Exit 1 if it fails."""
     from ..advice import rtl_advice
     from ..check import warning_lines
     from ..check_dem import check_against_dem
     from ..errors import CheckFailed
-    from ..formats import read_mission
+    from ..formats import mission_rally, read_mission
     from ..zones import zones_to_local
 
-    items = read_mission(mission)
+    items = read_mission(mission, rally_ok=True)
+    rally, rally_from = mission_rally(mission, rally_file)
     zone_list = zones_note(mission, zones)
+    if rally:
+        click.echo(f"note: the failsafe RTL may go to {len(rally)} rally point(s) ({rally_from})")
     result, terrain = check_against_dem(
         items, list(dems), zones=zone_list, limits=pop_limits(vehicle), clearance_m=clearance_m, dem_crs=dem_crs,
+        rally=rally, failsafe_clearance_m=failsafe_clearance_m, strict_failsafe=bool(strict_failsafe),
         dem_band=dem_band,
     )  # fmt: skip
     click.echo(
@@ -59,7 +70,10 @@ def check(mission, dems, dem_crs, dem_band, zones, clearance_m, **vehicle) -> No
         )
     for note in result.notes:
         click.echo(f"note: {note}")
-    click.echo(flight_line(result.summary()))
+    summary = result.summary()
+    if summary["climb_out"]:
+        click.echo(climb_out_line(summary["climb_out"]))
+    click.echo(flight_line(summary))
     for line in warning_lines(result):
         click.echo(f"warning: {line}")
     if result.ok:

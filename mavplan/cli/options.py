@@ -111,7 +111,7 @@ format_option = click.option(
 
 #: the aircraft's limits: the parameter file, then each one by itself (an option wins over the file)
 VEHICLE_NAMES = ("params_file", "airspeed_mps", "roll_limit_deg", "climb_max_mps", "sink_max_mps", "wp_radius_m",
-                 "wind_mps")  # fmt: skip
+                 "wind", "climb_margin", "climb_lapse", "temperature_c", "isa_dev_k", "density_altitude_m")  # fmt: skip
 
 _VEHICLE_OPTIONS = [
     click.option(
@@ -149,10 +149,28 @@ _VEHICLE_OPTIONS = [
     ),
     click.option(
         "--wind",
-        "wind_mps",
-        type=float,
-        help=f"Wind margin added to the airspeed for turns, m/s [{VehicleLimits.wind_mps:g}].",
+        "wind",
+        metavar="SPEED[@FROM_DEG]",
+        help="A steady wind, m/s, blowing from FROM_DEG (true); SPEED alone: from any direction, the worst case "
+        "[calm].",
     ),
+    click.option(
+        "--climb-margin",
+        "climb_margin",
+        type=float,
+        help="Plan and check at this share of the climb performance, 0.1-1 "
+        f"[MAVPLAN_CLMB_MARGIN, {VehicleLimits.climb_margin:g}].",
+    ),
+    click.option(
+        "--climb-lapse",
+        "climb_lapse",
+        type=float,
+        help="Climb rate at altitude: TECS_CLMB_MAX x density ratio ^ this "
+        f"[MAVPLAN_CLMB_LAPSE, {VehicleLimits.climb_lapse:g}].",
+    ),
+    click.option("--temperature", "temperature_c", type=float, help="Air temperature at home, deg C [ISA]."),
+    click.option("--isa-deviation", "isa_dev_k", type=float, help="ISA temperature deviation, K [0]."),
+    click.option("--density-altitude", "density_altitude_m", type=float, help="Density altitude at home, m [ISA]."),
 ]
 
 
@@ -164,11 +182,45 @@ def vehicle_options(f):
 
 def pop_limits(options: dict):
     """Take the vehicle options out of ``options``: the :class:`~mavplan.vehicle.VehicleLimits` they give."""
+    from ..air import parse_wind
     from ..vehicle import limits_from_params, read_params
 
     given = {name: options.pop(name) for name in VEHICLE_NAMES}
     params_file = given.pop("params_file")
+    wind = given.pop("wind")
+    if wind is not None:
+        given["wind_mps"], given["wind_from_deg"] = parse_wind(wind)
     return limits_from_params(read_params(params_file) if params_file else None, **given)
+
+
+def failsafe_options(f):
+    """``--strict-failsafe`` and ``--failsafe-clearance``, as ``plan``, ``check`` and ``upload`` take them."""
+    f = click.option(
+        "--failsafe-clearance",
+        "failsafe_clearance_m",
+        type=float,
+        metavar="M",
+        help="Height above terrain a failsafe RTL must keep, metres [default half the clearance].",
+    )(f)
+    return click.option(
+        "--strict-failsafe",
+        "strict_failsafe",
+        is_flag=True,
+        default=None,
+        help="Refuse a mission from some point of which a failsafe RTL (home, or the nearest rally point) is "
+        "unsafe [else a warning].",
+    )(f)
+
+
+#: ``--rally FILE``, as ``check`` and ``upload`` take it
+rally_file_option = click.option(
+    "--rally",
+    "rally_file",
+    type=click.Path(path_type=Path),
+    help="Rally points the failsafe RTL may go to: a .plan's rallyPoints or a rally .waypoints file (QGC WPL 110 of "
+    "5100 items, MAVProxy's rally save) [default a .plan MISSION's own rallyPoints, else the NAME.rally.waypoints "
+    "beside MISSION, if there is one].",
+)
 
 
 def clearance_option(help_text: str = "Required height above terrain, metres"):
@@ -227,17 +279,17 @@ def retries_text(stats) -> str:
     return f"{stats.resent} resends, {stats.restarts} restarts"
 
 
-def upload_and_report(settings: LinkSettings, items, *, fence_zones=(), verify: bool = True,
+def upload_and_report(settings: LinkSettings, items, *, fence_zones=(), rally=(), verify: bool = True,
                       quiet: bool = False) -> None:  # fmt: skip
-    """Upload ``items`` (and ``fence_zones`` as exclusion circles) and read them back
-    (:func:`~mavplan.link.send_mission`), printing what happened."""
+    """Upload ``items`` (and ``fence_zones`` as exclusion circles), then the ``rally`` list (none:
+    an empty one), and read them back (:func:`~mavplan.link.send_mission`), printing what happened."""
     from ..link import MissionMismatch, send_mission
 
     def connected(link) -> None:
         click.echo(f"vehicle {link.target_system}:{link.target_component} on {settings.connect}")
 
     try:
-        report = send_mission(settings, items, fence_zones=fence_zones, verify=verify,
+        report = send_mission(settings, items, fence_zones=fence_zones, rally=rally, verify=verify,
                               progress=item_progress("items", quiet), connected=connected)  # fmt: skip
     except MissionMismatch as exc:
         for line in exc.differences:
@@ -245,14 +297,24 @@ def upload_and_report(settings: LinkSettings, items, *, fence_zones=(), verify: 
         raise
     m = report.mission
     click.echo(f"uploaded {len(items)} items in {m.elapsed_s:.2f} s ({retries_text(m)})")
-    if report.fence:
+    if report.fence is not None:
         click.echo(
             f"uploaded {len(fence_zones)} fence circles in {report.fence.elapsed_s:.2f} s"
             f" ({report.fence.resent} resends)"
         )
+    if rally:
+        click.echo(f"uploaded {len(rally)} rally points in {report.rally.elapsed_s:.2f} s "
+                   f"({retries_text(report.rally)})")  # fmt: skip
+    if report.rally_refused is not None:
+        click.echo(f"mavplan: warning: the vehicle keeps no rally points (it answers {report.rally_refused}): a "
+                   "failsafe RTL goes home", err=True)  # fmt: skip
     if report.verify:
+        held = ["mission"] + ["fence"] * bool(fence_zones)
+        if report.rally is not None:
+            held.append("rally points" if rally else "no rally points")
+        what = held[0] if len(held) == 1 else f"{', '.join(held[:-1])} and {held[-1]}"
         click.echo(
-            f"verified: the vehicle holds exactly this mission{' and fence' if fence_zones else ''}"
+            f"verified: the vehicle holds exactly this {what}"
             f" (read back in {report.verify.elapsed_s:.2f} s, {retries_text(report.verify)})"
         )
 
@@ -278,6 +340,17 @@ def zones_note(mission, zones) -> list:
     return zone_list
 
 
+def climb_out_line(climb: dict) -> str:
+    """The climb-out against the take-off surface, in one line (``climb``: the check's ``climb_out``)."""
+    margin = climb["surface_margin_m"]
+    return (
+        f"climb-out: {climb['run_m']:.0f} m at {100 * climb['gradient']:.1f} %, "
+        + (f"{margin:.1f} m over" if margin is not None and margin >= 0 else f"{-(margin or 0):.1f} m UNDER")
+        + f" the take-off surface ({100 * climb['surface_gradient']:g} % of the distance from home); lowest "
+        f"{climb['min_clearance_m']:.1f} m above the terrain, {climb['lowest_from_home_m']:.0f} m out"
+    )
+
+
 def flight_line(check: dict) -> str:
     """The aircraft's turn radius and climb gradient against the tightest turn and steepest leg."""
     parts = []
@@ -288,6 +361,13 @@ def flight_line(check: dict) -> str:
         steep = check["steepest"]
         gradient = f"{100 * steep['gradient']:+.1f} %" if steep["gradient"] is not None else "vertical"
         parts.append(f"steepest leg {gradient} (limit {100 * steep['limit']:.1f} %)")
-    return f"aircraft: R {check['turn_radius_m']:.0f} m, climb {100 * check['climb_gradient']:.1f} %; " + "; ".join(
-        parts
+    wind = check["wind"]
+    air = "" if wind is None else (
+        f" in a {wind['speed_mps']:g} m/s wind from "
+        + ("any direction" if wind["from_deg"] is None else f"{wind['from_deg']:03.0f} deg")
+    )  # fmt: skip
+    return (
+        f"aircraft at its highest, {check['highest_m']:.0f} m: TAS {check['tas_mps']:.1f} m/s, "
+        f"R {check['turn_radius_m']:.0f} m, design climb {100 * check['climb_gradient']:.1f} %{air}; "
+        + "; ".join(parts)
     )

@@ -18,9 +18,12 @@ from .options import (
     END_CHOICE,
     FRAME_CHOICE,
     WAYPOINTS,
+    choice,
+    climb_out_line,
     dem_band_option,
     dem_crs_option,
     dem_option,
+    failsafe_options,
     flight_line,
     format_option,
     pop_limits,
@@ -99,6 +102,13 @@ from .options import (
     f" and loiter over home [default {PlanSettings.end}].",
 )
 @click.option(
+    "--rally",
+    type=choice(("auto",)),
+    help="auto: place the fewest rally points that make a failsafe RTL from every point of the route safe; "
+    "written to a .plan (or beside other formats as NAME.rally.waypoints) and uploaded with the mission.",
+)
+@failsafe_options
+@click.option(
     "--paper",
     is_flag=True,
     default=False,
@@ -170,7 +180,7 @@ def plan(
 ) -> None:
     """Optimise a path from START to GOAL and write it as a mission file."""
     from ..fileio import OutputSet, check_folder, check_writable
-    from ..formats import format_of, mission_text
+    from ..formats import commit_removing, format_of, mission_text, rally_sidecar, stage_rally
     from ..planner import plan_mission
     from ..request import plan_inputs
 
@@ -227,9 +237,13 @@ def plan(
             zones=result.problem.zones,
             terrain_amsl=terrain.amsl_at,
             cruise_speed_mps=limits.airspeed_mps,
+            rally=result.rally,
         )
         staged.add_text(out, text)
         outputs.append(str(out))
+        stale = stage_rally(staged, out, fmt, result.rally)  # the rally points beside a .waypoints
+        if result.rally and fmt != "plan":
+            outputs.append(str(rally_sidecar(out)))
         figures = []
         if plot_dir is not None:
             from ..plots import mission_figures
@@ -249,13 +263,15 @@ def plan(
         if upload_to:
             try:
                 fence_zones = result.problem.zones if fence else ()
-                upload_and_report(link_settings, result.items, fence_zones=fence_zones, quiet=quiet)
+                upload_and_report(link_settings, result.items, fence_zones=fence_zones, rally=result.rally, quiet=quiet)
             except LinkError as exc:  # the mission is good: write it, then report the link's failure
                 link_error = exc
         if interrupted():
             raise KeyboardInterrupt  # never commit after a signal, even one a library swallowed
-        staged.commit()
+        commit_removing(staged, stale)
     say(f"wrote {out} ({fmt}, {len(result.items)} items) in {time.perf_counter() - t0:.2f} s")
+    if result.rally and fmt != "plan":
+        say(f"wrote {rally_sidecar(out)} ({len(result.rally)} rally points, QGC WPL 110)")
     if figures:
         say("wrote " + ", ".join(str(f) for f in figures))
     if as_json:
@@ -278,12 +294,15 @@ def summary_lines(s: dict) -> list[str]:
         f" + collision {t['collision']:.4f} + danger {t['danger']:.4f}{flight}",
         f"feasible: {'yes' if s['feasible'] else 'NO'}; path {s['path_km']:.2f} km; min clearance {lowest}"
         f" (required {c['required_clearance_m']:g} m); zone incursion {c['zone_incursion_m']:.0f} m",
+        *([climb_out_line(c["climb_out"])] if c["climb_out"] else []),
         flight_line(c),
         f"{s['algorithm']} ({start}, {s['waypoints']} waypoints): {s['iterations']} iterations,"
         f" {s['evaluations']} evaluations, stopped on {stopped}; seed {s['seed']}; plan time"
         f" {s['timings_s']['total']:.2f} s",
     ]
     lines += [f"note: {note}" for note in s["notes"]]
+    if c["failsafe"] and c["failsafe"]["ok"]:
+        lines.append(f"note: {c['failsafe']['line']}")
     lines += [f"warning: {line}" for line in c["warnings"]]
     return lines
 

@@ -4,7 +4,8 @@ Written as QGroundControl's file-format documentation describes it: ``fileType``
 ``version`` 1; a ``mission`` of version 2 for ArduPilot (``firmwareType`` 3) fixed-wing
 (``vehicleType`` 1) with ``cruiseSpeed``, ``plannedHomePosition`` ``[lat, lon, AMSL]`` and
 ``SimpleItem`` entries; ``geoFence`` version 2 with each danger zone as an exclusion circle;
-``rallyPoints`` version 2. Item 0 of a mission (home) is the planned home position.
+``rallyPoints`` version 2, each point ``[lat, lon, altitude above home]`` (the rally list of
+MAV_CMD_NAV_RALLY_POINT items, frame 3). Item 0 of a mission (home) is the planned home position.
 
 An unset param (NaN, MAVLink's "unset") is ``null`` in the file, as QGroundControl writes
 it; the JSON never holds a bare ``NaN``. Reading is strict: integers where QGC writes
@@ -20,12 +21,15 @@ from pathlib import Path
 
 from ..errors import InputError
 from ..fileio import as_integer, as_number, load_json, read_text, shown
-from ..mission import Frame, MissionItem, validate_items
+from ..mission import RALLY_POINT, Frame, MissionItem, validate_items, validate_rally
 from ..vehicle import VehicleLimits
 
 #: MAV_FRAME -> QGroundControl AltitudeMode (1 relative, 2 absolute, 4 terrain frame)
 ALTITUDE_MODES = {0: 2, 5: 2, 3: 1, 6: 1, 10: 4, 11: 4}
 FIRMWARE_ARDUPILOT, VEHICLE_FIXED_WING = 3, 1
+#: the ``rallyPoints`` version written: QGroundControl's 2, points ``[lat, lon, alt above home]``
+RALLY_VERSION = 2
+AXES = ("latitude", "longitude", "altitude")
 
 
 def _null(v: float):
@@ -33,12 +37,28 @@ def _null(v: float):
 
 
 def plan_document(
-    items: Sequence[MissionItem], zones: Sequence = (), cruise_speed_mps: float = VehicleLimits.airspeed_mps
+    items: Sequence[MissionItem],
+    zones: Sequence = (),
+    cruise_speed_mps: float = VehicleLimits.airspeed_mps,
+    rally: Sequence[MissionItem] = (),
 ) -> dict:
-    """The .plan JSON object of a mission (item 0 = home) and its danger zones."""
+    """The .plan JSON object of a mission (item 0 = home), its danger zones and its ``rally``
+    points (5100 items above home, frame 3 or 6: QGroundControl's version 2 holds no other).
+
+    Raises:
+        InputError: an empty mission, items MAVLink cannot carry, or rally items that are not
+            rally points above home.
+    """
     if not items:
         raise InputError("an empty mission cannot be written as a .plan")
     validate_items(items)
+    validate_rally(rally)
+    for it in rally:
+        if it.frame not in (Frame.GLOBAL_RELATIVE_ALT, Frame.GLOBAL_RELATIVE_ALT_INT):
+            raise InputError(
+                f"rally points: item {it.seq} is AMSL (frame {it.frame}); a .plan holds rally points above home "
+                "(frame 3) only"
+            )
     home, rest = items[0], items[1:]
     simple = []
     for n, it in enumerate(rest, start=1):
@@ -77,19 +97,25 @@ def plan_document(
                 for z in zones
             ],
         },
-        "rallyPoints": {"version": 2, "points": []},
+        "rallyPoints": {"version": RALLY_VERSION, "points": [[it.lat_deg, it.lon_deg, it.alt_m] for it in rally]},
     }
 
 
 def plan_text(
-    items: Sequence[MissionItem], zones: Sequence = (), cruise_speed_mps: float = VehicleLimits.airspeed_mps
+    items: Sequence[MissionItem],
+    zones: Sequence = (),
+    cruise_speed_mps: float = VehicleLimits.airspeed_mps,
+    rally: Sequence[MissionItem] = (),
 ) -> str:
-    """The text of a .plan file (strict JSON: no NaN or Infinity)."""
-    return json.dumps(plan_document(items, zones, cruise_speed_mps), indent=4, allow_nan=False) + "\n"
+    """The text of a .plan file (strict JSON: no NaN or Infinity); see :func:`plan_document`."""
+    return json.dumps(plan_document(items, zones, cruise_speed_mps, rally), indent=4, allow_nan=False) + "\n"
 
 
-def parse_plan(doc, name: str = "plan") -> list[MissionItem]:
-    """The mission of a .plan object: home as item 0, then its SimpleItems."""
+def parse_plan(doc, name: str = "plan", *, rally_ok: bool = False) -> list[MissionItem]:
+    """The mission of a .plan object: home as item 0, then its SimpleItems.
+
+    A plan holding rally points is refused unless ``rally_ok`` (the caller reads them with
+    :func:`parse_plan_rally` and takes them into account)."""
     if not isinstance(doc, dict) or doc.get("fileType") != "Plan" or not isinstance(doc.get("mission"), dict):
         raise InputError(f"{name}: not a QGroundControl plan (fileType 'Plan' with a mission)")
     mission = doc["mission"]
@@ -120,7 +146,8 @@ def parse_plan(doc, name: str = "plan") -> list[MissionItem]:
         pos = [as_number(v, f"{where}: param{k}") for k, v in enumerate(params[4:], start=5)]
         items.append(MissionItem(len(items), frame, command, *p, *pos, 0, int(auto)))
     validate_items(items, name)
-    _refuse_rally_points(doc, name)
+    if not rally_ok:
+        _refuse_rally_points(doc, name)
     return items
 
 
@@ -180,7 +207,53 @@ def read_plan_fence(path: str | Path) -> list:
     return parse_plan_fence(load_json(read_text(p, "plan file"), p.name), p.name)
 
 
-def read_plan(path: str | Path) -> list[MissionItem]:
-    """Read the mission of a .plan file."""
+def parse_plan_rally(doc, name: str = "plan") -> list[MissionItem]:
+    """The rally points of a .plan object as a rally list (5100 items; [] without ``rallyPoints``).
+
+    ``rallyPoints`` version 2 (QGroundControl's): ``points`` of ``[lat, lon, alt above home]``,
+    read as frame 3. Version 3: ``points`` of ``{"coordinate": [lat, lon, alt], "frame": F}``,
+    F one of :data:`~mavplan.mission.RALLY_FRAMES`. Every value a finite number (no ``null``).
+
+    Raises:
+        InputError: one line naming the first thing that does not pass.
+    """
+    if not isinstance(doc, dict) or doc.get("fileType") != "Plan":
+        raise InputError(f"{name}: not a QGroundControl plan (fileType 'Plan')")
+    rally = doc.get("rallyPoints")
+    if rally is None:
+        return []
+    if not isinstance(rally, dict) or "points" not in rally or "version" not in rally:
+        raise InputError(f"{name}: rallyPoints must be an object with a version and points")
+    version = as_integer(rally["version"], f"{name}: rallyPoints.version", 0, 2**31, InputError)
+    if version not in (2, 3):
+        raise InputError(f"{name}: rallyPoints version {version} is not read (2: [lat, lon, alt above home], or 3)")
+    points = rally["points"]
+    if not isinstance(points, list):
+        raise InputError(f"{name}: rallyPoints.points must be a list")
+    items = []
+    for n, point in enumerate(points):
+        where = f"{name}: rally point {n}"
+        frame = Frame.GLOBAL_RELATIVE_ALT
+        if version == 3:
+            if not (isinstance(point, dict) and "coordinate" in point and "frame" in point):
+                raise InputError(f"{where} must be an object with coordinate [lat, lon, alt] and frame")
+            frame = as_integer(point["frame"], f"{where}: frame", 0, 255, InputError)
+            point = point["coordinate"]
+        if not (isinstance(point, list) and len(point) == 3):
+            raise InputError(f"{where} must be [lat, lon, alt]")
+        lat, lon, alt = (as_number(v, f"{where}: {key}") for key, v in zip(AXES, point))
+        items.append(MissionItem(n, int(frame), RALLY_POINT, lat_deg=lat, lon_deg=lon, alt_m=alt))
+    validate_rally(items, f"{name}: rallyPoints")
+    return items
+
+
+def read_plan_rally(path: str | Path) -> list[MissionItem]:
+    """The rally points of a .plan file (:func:`parse_plan_rally`)."""
     p = Path(path)
-    return parse_plan(load_json(read_text(p, "plan file"), p.name), p.name)
+    return parse_plan_rally(load_json(read_text(p, "plan file"), p.name), p.name)
+
+
+def read_plan(path: str | Path, *, rally_ok: bool = False) -> list[MissionItem]:
+    """Read the mission of a .plan file (:func:`parse_plan`)."""
+    p = Path(path)
+    return parse_plan(load_json(read_text(p, "plan file"), p.name), p.name, rally_ok=rally_ok)

@@ -14,11 +14,15 @@ pymavlink connection string (``udpout:127.0.0.1:14550``, ``tcp:127.0.0.1:5760``,
   (resends that follow the measured round trip, restarts, an overall deadline);
 * :mod:`~mavplan.link.probe`: finding the vehicle by its HEARTBEAT, timing the round trip;
 * :mod:`~mavplan.link.session`: :class:`~mavplan.link.session.MissionLink`, one vehicle's link;
-* :mod:`~mavplan.link.verify`: upload and read-back (:func:`~mavplan.link.verify.upload_mission`,
-  and the whole workflow of a command, :func:`~mavplan.link.verify.send_mission`).
+* :mod:`~mavplan.link.verify`: upload and read-back of a mission with its fence and rally list
+  (:func:`~mavplan.link.verify.upload_mission`, and the whole workflow of a command,
+  :func:`~mavplan.link.verify.send_mission`), and reading both back
+  (:func:`~mavplan.link.verify.download_mission`, :func:`~mavplan.link.verify.fetch_mission`).
 
-Nothing is sent unless it passes :func:`~mavplan.mission.validate_items`; a NACK names its
-MAV_MISSION_RESULT; success is reported only when the vehicle's read-back matches.
+Nothing is sent unless it passes :func:`~mavplan.mission.validate_items` (a rally list
+:func:`~mavplan.mission.validate_rally`); a NACK names its MAV_MISSION_RESULT; success is
+reported only when the vehicle's read-back matches. Every upload sets the rally list (an
+empty one for a mission without rally points).
 
 The names below are imported on first use: the command line reads :class:`LinkSettings`'s
 defaults without loading pymavlink.
@@ -50,7 +54,11 @@ _EXPORTS = {
     "run_transfer": "driver",
     "transfer_deadline_s": "driver",
     "MissionLink": "session",
+    "MissionDownload": "verify",
     "UploadReport": "verify",
+    "download_mission": "verify",
+    "fetch_mission": "verify",
+    "rally_differences": "verify",
     "send_mission": "verify",
     "upload_mission": "verify",
 }

@@ -36,7 +36,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..flightpath import takeoff_run_m
 from ..problem import Problem
 from .errors import NoPathError, _NoWayBack
 from .grid import SHORTCUT_SLACK, _route, closed_cells
@@ -124,7 +123,6 @@ def _lay_out(problem: Problem, route: np.ndarray, grow: float, max_waypoints: in
     """Altitudes along a 2D route, waypoints (at most ``max_waypoints`` where the route's corners
     allow), and the loiters a climb or descent needs."""
     t = problem.terrain
-    lim = problem.limits
     notes: list[str] = []
     # samples along the route, and which of them are its corners
     pts, corner_idx = [route[0]], [0]
@@ -140,10 +138,13 @@ def _lay_out(problem: Problem, route: np.ndarray, grow: float, max_waypoints: in
     # the climb-out from home: over its run the aircraft is climbing to the takeoff altitude,
     # so the route's own climbing and sinking start after it
     takeoff_z = float(problem.takeoff_alt_m)
-    run = takeoff_run_m(takeoff_z, problem.home_alt_m, lim.climb_gradient)
+    run = problem.climb_out_run_m(route[1], takeoff_z)
     z_goal = float(problem.goal_loiter_alt_m)
-    # a little inside the gradients, so that altitudes written to the centimetre stay within them
-    climb, sink = lim.climb_gradient * SEED_RATE, lim.sink_gradient * SEED_RATE
+    # a little inside the gradients, so that altitudes written to the centimetre stay within them;
+    # the flattest anywhere the profile flies (the highest it needs: thinner air, the worst course)
+    top_h = max(float(need.max()), takeoff_z, z_goal)
+    lim = problem.limits
+    climb, sink = lim.climb_gradient_at(top_h) * SEED_RATE, lim.sink_gradient_at(top_h) * SEED_RATE
     climb_out = need.copy()
     climb_out[s < run] = -np.inf  # the climb-out has its own rule (above the terrain), judged as flown
     ds = np.maximum(s[1:] - np.maximum(s[:-1], run), 0.0)  # distance past the climb-out's end
@@ -167,7 +168,7 @@ def _lay_out(problem: Problem, route: np.ndarray, grow: float, max_waypoints: in
         notes.append(f"the start climbs {top - takeoff_z:.0f} m in a loiter over home before the first leg")
         _loiter_room(problem, problem.start_m[:2], takeoff_z, "start", top - takeoff_z, s, need)
         if not _way_back_clear(problem, route[1], takeoff_z):
-            run_m = takeoff_run_m(takeoff_z, problem.home_alt_m, lim.climb_gradient)
+            run_m = problem.climb_out_run_m(route[1], takeoff_z)
             raise _NoWayBack(
                 f"no path: at the start the route must climb {top - takeoff_z:.0f} m more than its "
                 f"{s[-1] / 1000:.1f} km allow, and no course out of home reaches a loiter over home: the "

@@ -140,7 +140,7 @@ def closed_cells(problem: Problem, margin_m: float | None = None) -> tuple[np.nd
     """
     t = problem.terrain
     lim = problem.limits
-    grow = max(lim.turn_radius_m, lim.wp_radius_m) + t.cell_m if margin_m is None else margin_m
+    grow = max(problem.turn_radius_m, lim.wp_radius_m) + t.cell_m if margin_m is None else margin_m
     rows, cols = t.shape
     xs = t.x0_m + (np.arange(cols) + 0.5) * t.cell_m
     ys = t.y0_m - (np.arange(rows) + 0.5) * t.cell_m

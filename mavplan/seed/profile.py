@@ -44,6 +44,7 @@ def _simplify(x, p, breaks, allowed, z0, climb, sink, tol):
     is_break = np.zeros(n, np.bool_)
     for b in breaks:
         is_break[b] = True
+    is_break[n - 1] = True  # the goal ends the line wherever the last corner's turn leaves it
     idx = [0]
     alt = [z0]
     a, za = 0, z0
@@ -59,7 +60,7 @@ def _simplify(x, p, breaks, allowed, z0, climb, sink, tol):
             need_slope = (p[b] - za) / dx
             if need_slope > slope:
                 slope = need_slope
-            if slope > climb + 1e-12:
+            if slope > climb * (1.0 + 1e-9) + 1e-12:  # (a profile rising at the climb itself, to rounding)
                 break
             # does the line with this slope overshoot the profile by more than tol anywhere since a?
             over = False
@@ -90,7 +91,7 @@ def _ground_near(problem: Problem, pts: np.ndarray, route: np.ndarray) -> np.nda
     sj = np.clip(np.floor(col).astype(int) + 1, 0, m.shape[1] - 1)
     ground = near[si, sj].astype(float)
     lim = problem.limits
-    reach = max(lim.turn_radius_m, lim.wp_radius_m) + t.cell_m
+    reach = max(problem.turn_radius_m, lim.wp_radius_m) + t.cell_m
     span = int(math.ceil(reach / t.cell_m))
     for cx, cy in route[1:-1]:
         close = np.hypot(pts[:, 0] - cx, pts[:, 1] - cy) <= 2 * reach
@@ -118,7 +119,7 @@ def _away_from_turns(problem: Problem, route: np.ndarray, s: np.ndarray, corner_
         nu, nv = np.hypot(*u), np.hypot(*v)
         if nu == 0 or nv == 0:
             continue
-        room = turn_room(u[0] / nu, u[1] / nu, v[0] / nv, v[1] / nv, lim.turn_radius_m, lim.wp_radius_m)
+        room = turn_room(u[0] / nu, u[1] / nu, v[0] / nv, v[1] / nv, problem.turn_radius_m, lim.wp_radius_m)
         c = s[corner_idx[k]]
         allowed[np.abs(s - c) <= room + problem.terrain.cell_m] = False
     return allowed

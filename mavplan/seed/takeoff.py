@@ -41,38 +41,56 @@ def _departure(problem: Problem, towards, way_back: float | None = None) -> np.n
     t = problem.terrain
     hx, hy = problem.start_m[:2]
     top_z = problem.takeoff_alt_m if way_back is None else way_back
-    run = fp.takeoff_run_m(top_z, problem.home_alt_m, problem.limits.climb_gradient)
     cfg, ground = flight_config(problem, takeoff_z=top_z), ground_of(t)
+    clearance = float(problem.clearance_m)
+    best: list = []  # the course that came closest to the surface: (margin, course, clearance, needed)
 
-    reach = run + max(problem.limits.turn_radius_m, problem.limits.wp_radius_m) + 2 * t.cell_m
+    def run_on(course: float) -> float:  # the climb-out's run on this course (the wind may favour one)
+        return problem.climb_out_run_m((hx + math.cos(course), hy + math.sin(course)), top_z)
+
+    def reach(course: float) -> float:
+        return run_on(course) + max(problem.turn_radius_m, problem.limits.wp_radius_m) + 2 * t.cell_m
 
     def clear(course: float, zones: bool = True) -> bool:
+        run = run_on(course)
         tx, ty = hx + math.cos(course) * (run + 1.0), hy + math.sin(course) * (run + 1.0)
         # the climb-out of a mission whose first leg is on this course, as the check flies it
-        low = fp.climb_out_of(of_planned(np.array([[hx, hy, top_z], [tx, ty, top_z]]), cfg), ground)
+        row = fp.climb_out_of(of_planned(np.array([[hx, hy, top_z], [tx, ty, top_z]]), cfg), ground, clearance)
+        if row[fp.OFF_DEM] <= 0.0 and (not best or -row[fp.SHORTFALL] > best[0]):
+            best[:] = [-row[fp.SHORTFALL], course, row[fp.SHORT_CLEARANCE], row[fp.SHORT_NEEDED]]
         if way_back is not None and not _way_back_clear(problem, (tx, ty), top_z):
             return False
         # another course must not fly into a zone on its way out to the departure point (the
         # route's own course is the search's, which keeps clear of the zones already)
-        ex, ey = hx + math.cos(course) * reach, hy + math.sin(course) * reach
+        ex, ey = hx + math.cos(course) * reach(course), hy + math.sin(course) * reach(course)
         if zones and any(fp.zone_fraction(hx, hy, ex, ey, zx, zy, d / 2) > 0.0 for zx, zy, d in problem.zones_m):
             return False
-        return fp.climb_out_ok(low) and t.known_within(tx, ty, 0.0)
+        return fp.climb_out_ok(-row[fp.SHORTFALL]) and row[fp.OFF_DEM] <= 0.0 and t.known_within(tx, ty, 0.0)
 
     route_course = math.atan2(towards[1] - hy, towards[0] - hx)
-    if way_back is None and (run <= t.cell_m or clear(route_course, zones=False)):
+    if way_back is None and (
+        run_on(route_course) <= fp.TAKEOFF_RUN_CELLS * t.cell_m or clear(route_course, zones=False)
+    ):
         return None
     # 5 degree steps either way, the nearest first; for a loiter climb no more than a right angle
     # off (its first leg leaves home on that course and turns onto the route at the departure point)
     for k in range(1, 19 if way_back is not None else 37):
         for course in (route_course + math.radians(5 * k), route_course - math.radians(5 * k)):
             if clear(course):
-                return np.array([hx + math.cos(course) * reach, hy + math.sin(course) * reach])
+                return np.array([hx + math.cos(course) * reach(course), hy + math.sin(course) * reach(course)])
     if way_back is not None:
         return None
+    closest = ""
+    if best and best[0] < 0:
+        margin, course, above, needed = best
+        where = f"{above:.1f} m above" if above >= 0 else f"{-above:.1f} m below the top of"
+        closest = (
+            f" (the closest, course {math.degrees(math.pi / 2 - course) % 360:03.0f} deg, passes {where} the terrain "
+            f"where the surface needs {needed:.1f} m)"
+        )
     raise NoPathError(
-        f"no path: no course out of home climbs clear of the terrain and the zones at the "
-        f"{100 * problem.limits.climb_gradient:.0f} % climb to the takeoff altitude"
+        f"no path: no course out of home climbs clear of the take-off surface and the zones at the "
+        f"{100 * problem.climb_out_gradient(towards, top_z):.0f} % design climb to the takeoff altitude{closest}"
     )
 
 
@@ -86,10 +104,15 @@ def _longer_climb_out(problem: Problem, route, pts, need, s, corner_idx, climb, 
     lim, t = problem.limits, problem.terrain
     hx, hy = problem.start_m[:2]
     # the climb-out ends before the first corner's turn begins (WP_RADIUS or the turn's own room)
-    first_m = float(s[corner_idx[1]]) - (max(lim.wp_radius_m, lim.turn_radius_m) + t.cell_m if len(route) > 2 else 0.0)
+    first_m = float(s[corner_idx[1]])
+    if len(route) > 2:  # the room the first corner's turn takes (its angle's, as the check judges it)
+        u, v = np.subtract(route[1], route[0]), np.subtract(route[2], route[1])
+        nu, nv = float(np.hypot(*u)), float(np.hypot(*v))
+        room = fp.turn_room(u[0] / nu, u[1] / nu, v[0] / nv, v[1] / nv, problem.turn_radius_m, lim.wp_radius_m)
+        first_m -= max(room, lim.wp_radius_m, problem.turn_radius_m) + t.cell_m
     z = takeoff_z
-    for _ in range(30):  # each round raises the altitude to what the profile then needs
-        run = fp.takeoff_run_m(z, problem.home_alt_m, lim.climb_gradient)
+    for _ in range(300):  # each round raises the altitude to what the profile then needs
+        run = problem.climb_out_run_m(route[1], z)
         if run > first_m:
             return None
         co = need.copy()
@@ -99,7 +122,8 @@ def _longer_climb_out(problem: Problem, route, pts, need, s, corner_idx, climb, 
         p[0] = max(p[0], _need_at(problem, route, pts, s, run))  # clear where the climb-out ends
         if p[0] <= z + 0.01:
             first = of_planned(np.array([[hx, hy, z], [route[1][0], route[1][1], z]]), flight_config(problem, z))
-            return (z, run, co, p) if fp.climb_out_ok(fp.climb_out_of(first, ground_of(t))) else None
+            row = fp.climb_out_of(first, ground_of(t), float(problem.clearance_m))
+            return (z, run, co, p) if fp.climb_out_ok(-row[fp.SHORTFALL]) and row[fp.OFF_DEM] <= 0.0 else None
         z = ceil_cm(float(p[0]))
     return None
 
@@ -122,7 +146,7 @@ def _loiter_room(problem: Problem, centre, z: float, name: str, height: float, s
     """A climb (or descent) in a loiter needs its circle clear of zones and terrain at its lower altitude."""
 
     lim = problem.limits
-    r = max(lim.loiter_radius_m, lim.turn_radius_m)
+    r = max(lim.loiter_radius_m, lim.turn_radius_at(z + height))
     t = problem.terrain
     ang = np.linspace(0, 2 * np.pi, max(int(2 * np.pi * r / (t.cell_m / 4)), 8), endpoint=False)
     x, y = centre[0] + r * np.cos(ang), centre[1] + r * np.sin(ang)
@@ -146,7 +170,7 @@ def _loiter_room(problem: Problem, centre, z: float, name: str, height: float, s
 def _circle_clear_of_zones(problem: Problem, centre, what: str) -> None:
     """A loiter circle (at ``centre``) must keep out of every zone."""
 
-    r = max(problem.limits.loiter_radius_m, problem.limits.turn_radius_m)
+    r = max(problem.limits.loiter_radius_m, problem.turn_radius_m)
     for q, (zx, zy, d) in enumerate(problem.zones_m):
         if math.hypot(centre[0] - zx, centre[1] - zy) < d / 2 + r:
             raise NoPathError(f"no path: {what} (a {r:.0f} m circle) enters danger zone {_zone_name(problem, q)}")
