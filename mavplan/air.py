@@ -20,7 +20,8 @@ The geometry over the ground follows the true airspeed and the wind:
   proportion to density, as the Gagg-Ferrar power lapse ``P/P0 ~ sigma`` gives for the
   available power). The gradient over the ground is that rate over the ground speed along
   the leg: ``sqrt(TAS^2 - vz^2 - crosswind^2) + tailwind``, or ``+ W`` where the wind may
-  come from any direction;
+  come from any direction; a headwind or a crosswind, which would steepen it, is not credited
+  (the still-air gradient is the steepest taken: a wind that drops or veers leaves that);
 * **sinks**: TECS_SINK_MAX over the same ground speed. The aircraft can always sink less
   than planned, which leaves it higher over the terrain: no margin is taken.
 
@@ -44,7 +45,8 @@ G_MPS2 = 9.80665
 T0_K = 288.15
 LAPSE_K_PER_M = 0.0065
 PRESSURE_EXP = G_MPS2 / (LAPSE_K_PER_M * 287.05287)
-#: the model holds in the troposphere: flown altitudes above this are refused
+#: the model holds in the troposphere: above it the air is taken as at the tropopause (its
+#: pressure and temperature held), which under-states TAS there; no DEM reaches it
 TROPOPAUSE_M = 11_000.0
 
 #: the air vector's layout
@@ -104,8 +106,13 @@ def ground_speed(air, v_horizontal, ux, uy):
 def _gradient(air, eas_mps, h_m, vz, ux, uy):
     v = tas(air, eas_mps, h_m)
     vz = min(vz, 0.99 * v)
-    gs = ground_speed(air, np.sqrt(v * v - vz * vz), ux, uy)
-    return vz / gs if gs > 0.0 else 0.0
+    v_h = np.sqrt(v * v - vz * vz)
+    gs = ground_speed(air, v_h, ux, uy)
+    if gs <= 0.0:
+        return 0.0  # it cannot make way along the leg
+    # a headwind (or a crosswind) would steepen the gradient over the ground: it is not credited,
+    # since a wind that drops or veers leaves the aircraft with the still-air gradient
+    return vz / max(gs, v_h)
 
 
 @njit(cache=True, nogil=True)

@@ -66,7 +66,9 @@ def _samples(flight, step):
     along = np.zeros(n_max)
     n = 0
     s0 = 0.0
+    at = np.zeros(f)  # each point's distance along the route
     for j in range(f - 1):
+        at[j] = s0
         if kind[j + 1] == fp.RTL or kind[j + 1] == fp.LANDING:
             break  # the planned RTL (or landing) is judged as a leg already
         ax, ay, az = pts[j, 0], pts[j, 1], pts[j, 3]
@@ -82,11 +84,13 @@ def _samples(flight, step):
         for q in range(m + 1):
             t = min(start + q * step, d)
             out[n, 0], out[n, 1] = ax + ux * t, ay + uy * t
-            out[n, 2] = az + (bz - az) * t / d
+            # (the first leg climbs or sinks from where the climb-out ends, as the flown path does)
+            out[n, 2] = az + (bz - az) * ((t - start) / (d - start) if d > start else 1.0)
             out[n, 3], out[n, 4] = ux, uy
             along[n] = s0 + t
             n += 1
         s0 += d
+        at[j + 1] = s0
     for j in range(1, f):
         if radius[j] <= 0.0 or kind[j] == fp.RTL:
             continue
@@ -95,8 +99,8 @@ def _samples(flight, step):
         for q in range(8):
             a = 2.0 * np.pi * q / 8.0
             out[n, 0], out[n, 1], out[n, 2] = pts[j, 0] + r * np.cos(a), pts[j, 1] + r * np.sin(a), z
-            out[n, 3], out[n, 4] = -np.sin(a), np.cos(a)
-            along[n] = s0
+            out[n, 3], out[n, 4] = np.sin(a), -np.cos(a)  # clockwise, as ArduPlane loiters unless told
+            along[n] = at[j]
             n += 1
     return out[:n], along[:n]
 
@@ -118,10 +122,9 @@ def _rtl_line(leg, ground, zones, sx, sy, sz, dx, dy, target, air_vec, eas, clea
             fp._walk(leg, m, k, grid, cx, cy, target, dx, dy, target, clearance, -1e301, 0.0)
         else:
             fp._walk(leg, m, k, grid, sx, sy, sz, dx, dy, sz + g * run, clearance, -1e301, 0.0)
-    else:  # glides down over the distance, no more steeply than it can sink
-        g = air.sink_gradient(air_vec, eas, sz, ux, uy)
-        end = max(target, sz - g * run)
-        fp._walk(leg, m, k, grid, sx, sy, sz, dx, dy, end, clearance, -1e301, 0.0)
+    else:  # glides down in proportion to the distance, reaching the altitude there (ArduPlane's glide
+        # slope; where it cannot sink that fast it stays higher: the line is the lowest it flies)
+        fp._walk(leg, m, k, grid, sx, sy, sz, dx, dy, target, clearance, -1e301, 0.0)
     leg[fp.ZONE] += fp._zone_length(sx, sy, dx, dy, run, zones)
 
 
@@ -164,7 +167,10 @@ def _turn_then_line(leg, ground, zones, p, dest, side, r, climb_g, sink_g, air_v
     a_t = beta - side * alpha
     sweep = (side * (a_t - a0)) % (2.0 * np.pi)
     run = sweep * r
-    z_t = _towards(pz, target, climb_g, sink_g, run)
+    if target > pz:
+        z_t = _towards(pz, target, climb_g, sink_g, run)
+    else:  # the glide in proportion to the whole way, the turn and the line (its lowest)
+        z_t = pz - (pz - target) * run / (run + np.sqrt(d * d - r * r))
     fp._arc(leg, m, k, grid, zones, cx, cy, r, a0, side * sweep, pz, z_t, clearance)
     _rtl_line(leg, ground, zones, cx + r * np.cos(a_t), cy + r * np.sin(a_t), z_t, dest[0], dest[1], target,
               air_vec, eas, clearance)  # fmt: skip
@@ -232,6 +238,8 @@ class Failsafe:
     #: where the samples go: -1 home, else the rally point's index
     dest: np.ndarray
     required_m: float
+    #: whether each sample's RTL leaves the area the DEM covers (it is then not safe)
+    off_dem: np.ndarray
     #: the lowest RTL_ALTITUDE (whole metres) that clears the terrain from the samples going home
     #: whose RTL any altitude up to 3000 m more clears, and how many those are (of how many too
     #: low): None where none is
@@ -296,6 +304,8 @@ class Failsafe:
             )
         if (self.zone_m[bad] > 0).any():
             parts.append(f"flies up to {float(self.zone_m[bad].max()):.0f} m inside danger zones")
+        if (self.off_dem & bad).any():
+            parts.append(f"from {int((self.off_dem & bad).sum())} of them leaves the area the DEM covers")
         fix = []
         if self.rtl_altitude_fix_m is not None:
             k, m = self.fixed
@@ -390,12 +400,13 @@ def judge_failsafe(
     samples, along = _samples(flight, SAMPLE_M)
     rows, which = _judge(samples, flight, ground, zones, limits, clearance_m, rally)
     safe = np.array([_safe(r) for r in rows], bool)
-    result = Failsafe(along, safe, rows[:, fp.MIN_CLEARANCE], rows[:, fp.ZONE], which, float(clearance_m),
+    off = rows[:, fp.OFF_DEM] > 0
+    result = Failsafe(along, safe, rows[:, fp.MIN_CLEARANCE], rows[:, fp.ZONE], which, float(clearance_m), off,
                       rally_m=rally)  # fmt: skip
     low_home = (~safe) & (which < 0) & ~(rows[:, fp.SHORT_CLEARANCE] >= clearance_m)
     if low_home.any() and not limits.rtl_at_current_altitude:
         fix, k = _rtl_altitude_fix(samples[low_home], flight, ground, zones, limits, clearance_m)
-        result = Failsafe(along, safe, rows[:, fp.MIN_CLEARANCE], rows[:, fp.ZONE], which, float(clearance_m),
+        result = Failsafe(along, safe, rows[:, fp.MIN_CLEARANCE], rows[:, fp.ZONE], which, float(clearance_m), off,
                           fix, (k, int(low_home.sum())), rally)  # fmt: skip
     return result
 

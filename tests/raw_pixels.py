@@ -19,8 +19,9 @@ own formulas here (ICAO Doc 7488), not mavplan's::
     TAS   = 22 / sqrt(sigma)
 
 * the design climb at altitude ``h``: ``vz = margin * 5 * sigma``, over the ground at
-  ``sqrt(TAS^2 - vz^2 - cross^2) + along`` (the wind's components across and along the course),
-  or ``sqrt(TAS^2 - vz^2) + W`` for a wind from any direction;
+  ``sqrt(TAS^2 - vz^2 - cross^2) + along`` (the wind's components across and along the course;
+  never less than the still air's ``sqrt(TAS^2 - vz^2)``), or ``sqrt(TAS^2 - vz^2) + W`` for a
+  wind from any direction;
 * the turn radius at ``h``: ``(TAS + W)^2 / (g tan 45)``; a loiter circle is never tighter.
 """
 
@@ -71,7 +72,8 @@ def climb_gradient(h_m, course_deg, wind_mps=0.0, wind_from_deg=None, climb_marg
         return vz / (math.sqrt(v * v - vz * vz) + wind_mps)
     rel = math.radians(course_deg - wind_from_deg)  # the wind blows towards wind_from_deg + 180
     along, cross = -wind_mps * math.cos(rel), wind_mps * math.sin(rel)
-    return vz / (math.sqrt(v * v - vz * vz - cross * cross) + along)
+    still = math.sqrt(v * v - vz * vz)  # a headwind or crosswind, which would steepen it, is not credited
+    return vz / max(math.sqrt(still * still - cross * cross) + along, still)
 
 
 def _circle(lat, lon, radius, alt, step_m) -> np.ndarray:
@@ -408,9 +410,8 @@ def raw_failsafe_margins(items, rally_items, dem_path, zones=(), *, failsafe_cle
         t = np.linspace(0.0, run, m)
         if target > sz:  # climbs at once, then holds the altitude
             z = np.minimum(sz + climb_gradient(target, az, climb_margin=climb_margin, **air) * t, target)
-        else:  # glides down in proportion to the distance, no steeper than it can sink
-            end = max(target, sz - sink_gradient(sz, sink_mps=sink_mps, **air) * run)
-            z = sz + (end - sz) * t / max(run, 1e-9)
+        else:  # glides down in proportion to the distance, reaching the altitude there (the lowest it flies)
+            z = sz + (target - sz) * t / max(run, 1e-9)
         add(np.array(line.lats), np.array(line.lons), z, i)
 
     for i, (la, lo, pz, course) in enumerate(samples):
@@ -424,13 +425,15 @@ def raw_failsafe_margins(items, rally_items, dem_path, zones=(), *, failsafe_cle
         def z_after(run, pz=pz, target=target, climb_g=climb_g, sink_g=sink_g, level=level):
             return pz if level else _towards(pz, target, climb_g, sink_g, run)
 
-        def arc(side, sweep_deg, clat, clon, i=i, pz=pz, r=r, course=course):
-            """The arc from the sample about the centre ``c`` (side 1: a right turn, clockwise)."""
+        def arc(side, sweep_deg, clat, clon, z_end=None, i=i, pz=pz, r=r, course=course):
+            """The arc from the sample about the centre ``c`` (side 1: a right turn, clockwise), to
+            ``z_end`` at its end (default: :func:`z_after` its length)."""
             n = max(int(np.ceil(np.radians(sweep_deg) * r / step_m)), 1)
             k = np.arange(n + 1) / n
             az = course - 90.0 * side + side * sweep_deg * k  # from the centre: the sample at k = 0
             plon, plat, _ = GEOD.fwd(np.full(n + 1, clon), np.full(n + 1, clat), az, np.full(n + 1, r))
-            add(plat, plon, pz + (z_after(np.radians(sweep_deg) * r) - pz) * k, i)
+            end = z_after(np.radians(sweep_deg) * r) if z_end is None else z_end
+            add(plat, plon, pz + (end - pz) * k, i)
             return plat[-1], plon[-1]
 
         if turn == "either":  # both whole circles, the lines from the sample and the half turns' ends
@@ -457,8 +460,12 @@ def raw_failsafe_margins(items, rally_items, dem_path, zones=(), *, failsafe_cle
             sweep = (side * (a_t - (course - 90.0 * side))) % 360.0
             if sweep > 359.9:  # a destination dead ahead (a rally point on this leg): no turn, not a
                 sweep = 0.0  # circle for the rounding of a turn of a few millionths of a degree
-            tla, tlo = arc(side, sweep, clat, clon)
-            line_to(i, tla, tlo, z_after(np.radians(sweep) * r), dla, dlo, target)
+            turn_m = np.radians(sweep) * r
+            z_t = z_after(turn_m)
+            if target < pz:  # the glide in proportion to the whole way: the turn and the line
+                z_t = pz - (pz - target) * turn_m / (turn_m + np.sqrt(d * d - r * r))
+            tla, tlo = arc(side, sweep, clat, clon, z_t)
+            line_to(i, tla, tlo, z_t, dla, dlo, target)
     for q in sorted(set(dest.tolist())):  # the loiter at each destination used, for its samples
         dla, dlo, target = dests[q]
         ring = _circle(dla, dlo, max(LOITER_R_M, turn_radius(target, **air)), target, step_m)

@@ -89,10 +89,11 @@ def test_a_density_altitude_makes_the_air_at_home_as_dense_as_isa_there(home_m, 
 EAST, WEST, NORTH, SOUTH = (1.0, 0.0), (-1.0, 0.0), (0.0, 1.0), (0.0, -1.0)
 
 
-def test_a_west_wind_flattens_the_climb_east_and_steepens_it_west():
+def test_a_west_wind_flattens_the_climb_east_and_is_not_credited_west():
     """``--wind 10@270`` blows from the west: flying east it is a 10 m/s tailwind, west a headwind,
     north and south a crosswind. At 2000 m (ICAO sigma 0.8217, TAS 24.27 m/s) the design climb
-    is 0.8 * 5 * 0.8217 m/s over the ground speed each way."""
+    is 0.8 * 5 * 0.8217 m/s over the ground speed: east the tailwind's; west and across the
+    still-air one (a headwind or crosswind would steepen it; a wind that drops leaves that)."""
     speed, from_deg = air.parse_wind("10@270")
     assert (speed, from_deg) == (10.0, 270.0)
     lim = VehicleLimits(wind_mps=speed, wind_from_deg=from_deg)
@@ -100,11 +101,11 @@ def test_a_west_wind_flattens_the_climb_east_and_steepens_it_west():
     vz = 0.8 * 5.0 * s
     flat = math.sqrt(v * v - vz * vz)
     east, west = lim.climb_gradient_at(h, EAST), lim.climb_gradient_at(h, WEST)
-    assert east < VehicleLimits().climb_gradient_at(h) < west
+    assert east < VehicleLimits().climb_gradient_at(h) == west
     assert east == pytest.approx(vz / (flat + 10.0), rel=5e-3)
-    assert west == pytest.approx(vz / (flat - 10.0), rel=5e-3)
+    assert west == pytest.approx(vz / flat, rel=5e-3)
     for across in (NORTH, SOUTH):
-        assert lim.climb_gradient_at(h, across) == pytest.approx(vz / math.sqrt(flat**2 - 100.0), rel=5e-3)
+        assert lim.climb_gradient_at(h, across) == pytest.approx(vz / flat, rel=5e-3)
     # a wind from the north, likewise turned
     north = VehicleLimits(wind_mps=10.0, wind_from_deg=0.0)
     assert north.climb_gradient_at(h, SOUTH) == pytest.approx(east, rel=1e-9)
@@ -112,7 +113,7 @@ def test_a_west_wind_flattens_the_climb_east_and_steepens_it_west():
     # sinks: 5 m/s over the same ground speeds (no margin)
     sink_flat = math.sqrt(v * v - 25.0)
     assert lim.sink_gradient_at(h, EAST) == pytest.approx(5.0 / (sink_flat + 10.0), rel=5e-3)
-    assert lim.sink_gradient_at(h, WEST) == pytest.approx(5.0 / (sink_flat - 10.0), rel=5e-3)
+    assert lim.sink_gradient_at(h, WEST) == pytest.approx(5.0 / sink_flat, rel=5e-3)
     # a turn faces every way: its tightest radius over the ground is downwind's
     assert lim.turn_radius_at(h) == pytest.approx((v + 10.0) ** 2 / G, rel=5e-3)
 

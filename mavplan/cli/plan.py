@@ -105,7 +105,7 @@ from .options import (
     "--rally",
     type=choice(("auto",)),
     help="auto: place the fewest rally points that make a failsafe RTL from every point of the route safe; "
-    "written to a .plan (or beside other formats as NAME.rally.waypoints) and uploaded with the mission.",
+    "written into a .plan (or beside a .waypoints as NAME.rally.waypoints) and uploaded with the mission.",
 )
 @failsafe_options
 @click.option(
@@ -180,7 +180,15 @@ def plan(
 ) -> None:
     """Optimise a path from START to GOAL and write it as a mission file."""
     from ..fileio import OutputSet, check_folder, check_writable
-    from ..formats import commit_removing, format_of, mission_text, rally_sidecar, stage_rally
+    from ..formats import (
+        SIDECAR_FORMATS,
+        check_rally_format,
+        commit_removing,
+        format_of,
+        mission_text,
+        rally_sidecar,
+        stage_rally,
+    )
     from ..planner import plan_mission
     from ..request import plan_inputs
 
@@ -202,6 +210,8 @@ def plan(
     settings = PlanSettings.resolve(
         sc.settings, dict(options, dem_crs=dem_crs, dem_band=dem_band), paper=paper, no_seed=no_seed
     )
+    if settings.rally:
+        check_rally_format(fmt)
     bar = None if quiet else optimise_progress()
 
     def progress(*state) -> None:  # a signal whose KeyboardInterrupt a library swallowed still stops the run
@@ -242,7 +252,7 @@ def plan(
         staged.add_text(out, text)
         outputs.append(str(out))
         stale = stage_rally(staged, out, fmt, result.rally)  # the rally points beside a .waypoints
-        if result.rally and fmt != "plan":
+        if result.rally and fmt in SIDECAR_FORMATS:
             outputs.append(str(rally_sidecar(out)))
         figures = []
         if plot_dir is not None:
@@ -270,7 +280,7 @@ def plan(
             raise KeyboardInterrupt  # never commit after a signal, even one a library swallowed
         commit_removing(staged, stale)
     say(f"wrote {out} ({fmt}, {len(result.items)} items) in {time.perf_counter() - t0:.2f} s")
-    if result.rally and fmt != "plan":
+    if result.rally and fmt in SIDECAR_FORMATS:
         say(f"wrote {rally_sidecar(out)} ({len(result.rally)} rally points, QGC WPL 110)")
     if figures:
         say("wrote " + ", ".join(str(f) for f in figures))

@@ -55,6 +55,20 @@ FORMATS = ("wpl", "plan", "geojson", "kml")
 #: station uploads from that cannot carry them (a .plan holds its own; GeoJSON and KML are
 #: for viewing)
 SIDECAR_FORMATS = ("wpl",)
+#: the formats a mission's rally points go out with: in the file, or beside it
+RALLY_FORMATS = ("plan", *SIDECAR_FORMATS)
+
+
+def check_rally_format(fmt: str) -> None:
+    """Refuse, before any planning, rally points for a format that carries none (GeoJSON, KML):
+    the mission would be judged with rally points its user never gets."""
+    if fmt not in RALLY_FORMATS:
+        raise InputError(
+            f"--rally auto needs a format that carries rally points (.plan, or .waypoints with NAME.rally.waypoints "
+            f"beside it), not {fmt}"
+        )
+
+
 #: what each extension holds; any other is refused for writing (QGC reads ``.mission`` as its
 #: old JSON format, so WPL text there would not open)
 EXTENSIONS = {
