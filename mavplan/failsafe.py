@@ -131,7 +131,7 @@ def _rtl_line(leg, ground, zones, sx, sy, sz, dx, dy, target, air_vec, eas, clea
 @njit(cache=True, nogil=True)
 def _towards(z, target, climb_g, sink_g, run):
     """The altitude ``run`` metres on from ``z``: climbing to ``target`` at ``climb_g``, or sinking
-    to it no faster than ``sink_g`` (RTL glides more gently than that: this is the lower)."""
+    to it no faster than ``sink_g`` (where the destination lies inside the turn circle)."""
     if target > z:
         return min(z + climb_g * run, target)
     return max(z - sink_g * run, target)
@@ -240,7 +240,7 @@ class Failsafe:
     required_m: float
     #: whether each sample's RTL leaves the area the DEM covers (it is then not safe)
     off_dem: np.ndarray
-    #: the lowest RTL_ALTITUDE (whole metres) that clears the terrain from the samples going home
+    #: the lowest RTL_ALTITUDE (in :data:`FIX_STEP_M`) that clears the terrain from the samples going home
     #: whose RTL any altitude up to 3000 m more clears, and how many those are (of how many too
     #: low): None where none is
     rtl_altitude_fix_m: float | None = None
