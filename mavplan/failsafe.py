@@ -35,6 +35,7 @@ from numba import njit
 from . import air
 from . import flightpath as fp
 from .flightpath import FlownPath, Ground
+from .rally import choose_rally
 from .vehicle import VehicleLimits
 
 #: the failsafe is judged from a point of the route every this many metres
@@ -325,20 +326,10 @@ class Failsafe:
 
 
 def _destinations(samples: np.ndarray, home_m: np.ndarray, rally_m: np.ndarray, limits: VehicleLimits):
-    """Where RTL goes from each sample: -1 home, else the rally point (ArduPlane's choice)."""
-    which = np.full(len(samples), -1, np.int64)
-    if not len(rally_m):
-        return which
+    """Where RTL goes from each sample: -1 home, else the rally point (:func:`mavplan.rally.choose_rally`)."""
     d = np.hypot(samples[:, None, 0] - rally_m[None, :, 0], samples[:, None, 1] - rally_m[None, :, 1])
-    nearest = d.argmin(axis=1)
-    dn = d[np.arange(len(samples)), nearest]
-    use = np.ones(len(samples), bool)
-    if limits.rally_limit_km > 0:
-        use &= dn <= limits.rally_limit_km * 1000.0
-    if limits.rally_incl_home:
-        use &= dn < np.hypot(samples[:, 0] - home_m[0], samples[:, 1] - home_m[1])
-    which[use] = nearest[use]
-    return which
+    home = np.hypot(samples[:, 0] - home_m[0], samples[:, 1] - home_m[1])
+    return choose_rally(d, home, limits.rally_limit_km, bool(limits.rally_incl_home))
 
 
 def _home_dest(flight: FlownPath, limits: VehicleLimits) -> np.ndarray | None:

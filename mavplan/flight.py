@@ -49,7 +49,7 @@ from pyproj import Geod
 
 from .errors import InputError
 from .mission import Command, MissionItem, command_name, validate_items
-from .rally import rally_points_amsl
+from .rally import choose_rally, rally_points_amsl
 from .vehicle import VehicleLimits
 
 GEOD = Geod(ellps="WGS84")
@@ -259,19 +259,15 @@ def resolve_mission(
 
 
 def rally_for(lat_deg: float, lon_deg: float, home, rally_amsl, limits: VehicleLimits):
-    """The rally point ``(lat, lon, alt)`` an RTL from here goes to (ArduPlane's ``AP_Rally``: the
-    nearest, if within RALLY_LIMIT_KM (0: any distance), and with RALLY_INCL_HOME only if nearer
-    than home); None: home."""
+    """The rally point ``(lat, lon, alt)`` an RTL from here goes to (:func:`mavplan.rally.choose_rally`,
+    by geodesic distance); None: home."""
     if not rally_amsl:
         return None
     lats, lons = [p[0] for p in rally_amsl], [p[1] for p in rally_amsl]
     _, _, d = GEOD.inv([lon_deg] * len(lats), [lat_deg] * len(lats), lons, lats)
-    k = min(range(len(lats)), key=lambda q: d[q])
-    if limits.rally_limit_km > 0 and d[k] > limits.rally_limit_km * 1000.0:
-        return None
-    if limits.rally_incl_home and d[k] >= GEOD.inv(lon_deg, lat_deg, home[1], home[0])[2]:
-        return None
-    return rally_amsl[k]
+    to_home = GEOD.inv(lon_deg, lat_deg, home[1], home[0])[2]
+    k = int(choose_rally([d], [to_home], limits.rally_limit_km, bool(limits.rally_incl_home))[0])
+    return None if k < 0 else rally_amsl[k]
 
 
 def _no_terrain(lat_deg: float, lon_deg: float) -> float:

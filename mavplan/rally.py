@@ -11,6 +11,8 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 
+import numpy as np
+
 from .errors import InputError
 from .mission import RALLY_POINT, Frame, MissionItem, validate_rally
 
@@ -41,3 +43,25 @@ def rally_points_amsl(items: Sequence[MissionItem], home_alt_m: float) -> list[t
     """
     validate_rally(items)
     return [(it.lat_deg, it.lon_deg, it.alt_m if it.frame in (0, 5) else home_alt_m + it.alt_m) for it in items]
+
+
+def choose_rally(to_rally_m: np.ndarray, to_home_m: np.ndarray, rally_limit_km: float, incl_home: bool) -> np.ndarray:
+    """Where an RTL from each of ``S`` points goes, as ArduPlane's ``AP_Rally`` chooses: the index
+    of the nearest rally point, or -1 for home. ``to_rally_m`` ``(S, R)``: the distances to the
+    rally points; ``to_home_m`` ``(S,)``: to home. The nearest rally point is taken if it lies
+    within RALLY_LIMIT_KM (0: any distance) and, with RALLY_INCL_HOME, only if nearer than home.
+    The one rule of it, for a mission's RTL (:func:`mavplan.flight.resolve_mission`) and the
+    failsafe's (:mod:`mavplan.failsafe`)."""
+    to_rally_m = np.asarray(to_rally_m, float).reshape(len(to_home_m), -1)
+    which = np.full(len(to_home_m), -1, np.int64)
+    if to_rally_m.shape[1] == 0:
+        return which
+    nearest = to_rally_m.argmin(axis=1)
+    dn = to_rally_m[np.arange(len(nearest)), nearest]
+    use = np.ones(len(nearest), bool)
+    if rally_limit_km > 0:
+        use &= dn <= rally_limit_km * 1000.0
+    if incl_home:
+        use &= dn < np.asarray(to_home_m, float)
+    which[use] = nearest[use]
+    return which

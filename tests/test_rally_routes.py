@@ -12,6 +12,7 @@ from __future__ import annotations
 import json
 import re
 
+import numpy as np
 import pytest
 
 from mavplan.formats import rally_sidecar, read_rally, read_wpl
@@ -85,3 +86,17 @@ def test_without_rally_points_the_daklak_rtl_home_is_unsafe_and_the_raw_pixels_a
         f"daklak without rally: {m.unsafe} of {len(m.samples)} unsafe (plan: {warned[1]} of {warned[2]}), "
         f"lowest {m.lowest_m:.1f} m, zone margin {m.zone_margin_m:.1f} m"
     )
+
+
+def test_rtl_goes_to_the_nearest_rally_point_within_the_limit_as_ap_rally_chooses():
+    """ArduPlane's rule (AP_Rally: the nearest rally point; beyond RALLY_LIMIT_KM home; with
+    RALLY_INCL_HOME 1 home when it is nearer; Plane's default RALLY_INCL_HOME is 0, so a rally
+    point within the limit wins even over a nearer home)."""
+    from mavplan.rally import choose_rally
+
+    to_rally = np.array([[6000.0, 3000.0], [100.0, 7000.0], [9000.0, 9000.0], [4999.0, 5001.0]])
+    to_home = np.array([50.0, 500.0, 10.0, 6000.0])
+    assert choose_rally(to_rally, to_home, 5.0, False).tolist() == [1, 0, -1, 0]
+    assert choose_rally(to_rally, to_home, 5.0, True).tolist() == [-1, 0, -1, 0]
+    assert choose_rally(to_rally, to_home, 0.0, False).tolist() == [1, 0, 0, 0]  # 0: any distance
+    assert choose_rally(np.zeros((4, 0)), to_home, 5.0, False).tolist() == [-1, -1, -1, -1]
