@@ -43,7 +43,7 @@ def rtl_advice(
 
         def clears(alt_m: float) -> bool:
             lim = dataclasses.replace(limits, rtl_altitude_m=alt_m)
-            legs = check_mission(items, terrain, zones_m, lim, clearance_m).legs
+            legs = check_mission(items, terrain, zones_m, lim, clearance_m, failsafe=False).legs
             return all(x.clearance_ok for x in legs if x.kind == "rtl")
 
         if limits.rtl_at_current_altitude:

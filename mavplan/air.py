@@ -48,6 +48,9 @@ PRESSURE_EXP = G_MPS2 / (LAPSE_K_PER_M * 287.05287)
 #: the model holds in the troposphere: above it the air is taken as at the tropopause (its
 #: pressure and temperature held), which under-states TAS there; no DEM reaches it
 TROPOPAUSE_M = 11_000.0
+#: an altitude above any route's, at which a turn radius bounds how far a grid must reach before
+#: the altitudes (or home's air) are known: it only sizes the terrain read
+SIZING_ALT_M = 6000.0
 
 #: the air vector's layout
 AIR_FIELDS = ("isa_dev_k", "wind_mps", "wind_to_x", "wind_to_y", "wind_any", "tan_roll", "climb_mps", "sink_mps",

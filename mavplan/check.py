@@ -221,13 +221,15 @@ def check_mission(
     rally: Sequence[MissionItem] = (),
     failsafe_clearance_m: float | None = None,
     strict_failsafe: bool = False,
+    failsafe: bool = True,
 ) -> MissionCheck:
     """Check a mission against terrain, zones and the aircraft's limits (see the module docstring).
 
     The failsafe RTL from every point of the route (to home or the nearest of the ``rally``
     points) is judged too (:func:`mavplan.failsafe.judge_failsafe`), with
     ``failsafe_clearance_m`` (default :data:`~mavplan.failsafe.FAILSAFE_SHARE` of the
-    clearance): a warning, or with ``strict_failsafe`` a problem.
+    clearance): a warning, or with ``strict_failsafe`` a problem. ``failsafe=False`` leaves it out, for
+    the internal re-checks that read only the legs.
 
     Raises:
         InputError: items MAVLink cannot carry, a frame no autopilot flies to, a bad clearance.
@@ -268,7 +270,8 @@ def check_mission(
                 f"{wind_text(limits)}"
             )
     _loiters_widened(result, mission, flight)
-    _judge_failsafe(result, flight, terrain, zones_m, rally, failsafe_clearance_m, strict_failsafe)
+    if failsafe:
+        _judge_failsafe(result, flight, terrain, zones_m, rally, failsafe_clearance_m, strict_failsafe)
     for j, row in enumerate(table):
         kind = {"rtl": "rtl", "landing": "landing"}.get(kinds[j + 1], "leg")
         leg = Leg(j + 1, kind, seqs[j], seqs[j + 1], flown[j][[0, 1, 3]], flown[j + 1][[0, 1, 2]])
@@ -335,7 +338,7 @@ def check_mission(
             for k, it in enumerate(items)
         ]
         result.fallback = check_mission(as_home, terrain, zones_m, limits, clearance_m, rally=rally,
-                                        failsafe_clearance_m=failsafe_clearance_m)  # fmt: skip
+                                        failsafe_clearance_m=failsafe_clearance_m, failsafe=failsafe)  # fmt: skip
     return result
 
 

@@ -14,6 +14,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from .air import SIZING_ALT_M
 from .check import MissionCheck, check_mission
 from .flight import DEFAULT_CLEARANCE_M, FlownPoint, resolve_mission
 from .mission import MissionItem
@@ -104,8 +105,8 @@ def check_against_dem(
 
     limits = limits or VehicleLimits()
     points = _positions(items, limits)  # refuses bad numbers and frames before any reading
-    # (the turn radius at 6 km: a bound, before the terrain gives the altitudes; it only sizes the grid)
-    reach = margin_m + max(p.limits.turn_radius_at(6000.0) for p in points) + max(p.radius_m for p in points)
+    # (a bound before the terrain gives the altitudes: it only sizes the grid)
+    reach = margin_m + max(p.limits.turn_radius_at(SIZING_ALT_M) for p in points) + max(p.radius_m for p in points)
     reach = max(reach, margin_m + limits.loiter_radius_m)
     terrain = terrain_around([p for p in points if p.kind != "takeoff"], dem, reach, dem_crs, dem_band=dem_band)
     result = check_mission(items, terrain, zones_to_local(zones, terrain.frame), limits, clearance_m, rally=rally,

@@ -303,7 +303,7 @@ def _rally_for(problem: Problem, items: list[MissionItem], s: PlanSettings, note
     from .flown import ground_of
     from .rally import rally_items
 
-    first = check_mission(items, problem.terrain, problem.zones_m, problem.limits, s.clearance_m)
+    first = check_mission(items, problem.terrain, problem.zones_m, problem.limits, s.clearance_m, failsafe=False)
     if first.flight is None:
         return []
     need = FAILSAFE_SHARE * s.clearance_m if s.failsafe_clearance_m is None else s.failsafe_clearance_m
@@ -323,7 +323,7 @@ def _rally_for(problem: Problem, items: list[MissionItem], s: PlanSettings, note
 def _only_rtl_fails(problem: Problem, path_m: np.ndarray, s: PlanSettings) -> bool:
     """Whether the mission of ``path_m`` fails the check on its RTL return alone."""
     items = mission_for(problem, path_m, s.frame)
-    check = check_mission(items, problem.terrain, problem.zones_m, problem.limits, s.clearance_m)
+    check = check_mission(items, problem.terrain, problem.zones_m, problem.limits, s.clearance_m, failsafe=False)
     kinds = {leg.kind for leg in check.legs if leg.flags}
     from_legs = sum(len(leg.flags) for leg in check.legs)  # one problem per flag; others are not a leg's
     return kinds == {"rtl"} and len(check.problems) == from_legs

@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .air import SIZING_ALT_M
 from .dem import DemMosaic, mosaic_of
 from .errors import DEMError, InputError, MavplanWarning, ZoneError
 from .fileio import as_number, parse_float, shown
@@ -111,11 +112,12 @@ class Problem:
 
     def climb_out_gradient(self, towards, top_z: float | None = None) -> float:
         """The design climb of the climb-out from home towards ``towards`` (x, y), up to ``top_z``
-        (default the takeoff altitude): as :func:`mavplan.flown.fill_air` lays it out."""
-        dx, dy = towards[0] - self.start_m[0], towards[1] - self.start_m[1]
-        d = math.hypot(dx, dy)
-        course = (dx / d, dy / d) if d > 0 else (0.0, 0.0)
-        return self.limits.climb_gradient_at(self.takeoff_alt_m if top_z is None else top_z, course)
+        (default the takeoff altitude): the flown path's own (:func:`mavplan.flown.fill_air`)."""
+        from .flown import flight_config, of_planned
+
+        z = self.takeoff_alt_m if top_z is None else top_z
+        first = np.array([[self.start_m[0], self.start_m[1], z], [towards[0], towards[1], z]], float)
+        return float(of_planned(first, flight_config(self, z)).climb_g[0])
 
     def climb_out_run_m(self, towards, top_z: float | None = None) -> float:
         """Horizontal run of the climb-out from home towards ``towards`` up to ``top_z`` (default
@@ -266,8 +268,8 @@ def build_problem(
         # whatever the margin, the grid holds the ground around start and goal that the climb-out
         # and the loiter need (and that is checked below)
         lim = (limits or VehicleLimits()).at_home(0.0)
-        # (the turn radius at 6 km: home's air is not known yet, and this only sizes the grid)
-        room = ENDPOINT_FOOTPRINT_M + max(lim.loiter_radius_m, lim.turn_radius_at(6000.0)) + 100.0
+        # (home's air is not known yet, and this only sizes the grid)
+        room = ENDPOINT_FOOTPRINT_M + max(lim.loiter_radius_m, lim.turn_radius_at(SIZING_ALT_M)) + 100.0
         area = Bounds(min(xs), min(ys), max(xs), max(ys)).expand(margin_m)
         area = area.union(*(Bounds(x, y, x, y).expand(room) for x, y in ((sx, sy), (gx, gy))))
         area = area.intersect(coverage)
@@ -334,7 +336,7 @@ def build_problem(
 
 def _home_alt(ground_m: float, pixel_m: float | None = None) -> float:
     """Home's altitude as ``check`` takes it from the mission: the lower of the grid's ground and
-    item 0's altitude. Item 0 is written at the lowest DEM pixel around home where that is lower
+    item 0's altitude. Item 0 is written at the DEM's own pixel under home where that is lower
     (:func:`~mavplan.terrain_io.pixel_under_m`: the aircraft climbs out from the real ground,
     which the grid's highest-pixel cells over-state), to the centimetre, rounded down."""
     low = ground_m if pixel_m is None else min(ground_m, pixel_m)
