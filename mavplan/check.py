@@ -151,6 +151,8 @@ class MissionCheck:
     fallback: MissionCheck | None = None
     #: what was judged (:mod:`mavplan.flown`), for the figures to draw (None: no leg to fly)
     flight: FlownPath | None = None
+    #: the mission item each point of ``flight`` stands for (the last one merged into it)
+    flight_seqs: list[int] = field(default_factory=list)
     #: the failsafe RTL from every point of the route (:mod:`mavplan.failsafe`; None: no leg to fly)
     failsafe: Failsafe | None = None
     #: above-home (frame 3/6) items below home: the lowest such altitude (m, negative) and its item
@@ -251,7 +253,7 @@ def check_mission(
     flight, kinds = mission.path, mission.kinds
     seqs = [p.seq for p in mission.at]
     table, co = judge(flight, ground_of(terrain), clearance_m, zones_m)
-    result.flight = flight
+    result.flight, result.flight_seqs = flight, seqs
     flown = flight.pts
     if kinds[0] in ("takeoff", "start") and co[fp.RUN] > 0:
         home = flight.home

@@ -128,12 +128,16 @@ def check_before_upload(
     rally: Sequence[MissionItem] = (),
     failsafe_clearance_m: float | None = None,
     strict_failsafe: bool = False,
-) -> MissionCheck | None:
+    verb: str = "upload",
+    with_terrain: bool = False,
+):
     """The one rule for what may be sent to a vehicle: a mission is checked against the DEM
     (and the zones and the aircraft's limits) first, and one that fails is not sent.
 
     ``skip`` sends it unchecked (returns None); ``force`` sends a failing one all the same
     (the check is returned, failing, for the caller to show). ``dem`` as :func:`check_against_dem`.
+    ``verb`` names what is refused ("upload", "fly"); ``with_terrain`` returns ``(check, terrain)``
+    (``(None, None)`` unchecked), for a judge of the flight over the same ground.
 
     Raises:
         InputError: no DEM to check against, and ``skip`` not given.
@@ -142,24 +146,25 @@ def check_before_upload(
     from .errors import CheckFailed, InputError
 
     if skip:
-        return None
+        return (None, None) if with_terrain else None
     if not dem:
         raise InputError(
-            "upload checks the mission against the terrain first: give --dem (and --zones and --params "
+            f"{verb} checks the mission against the terrain first: give --dem (and --zones and --params "
             "for the zones and the aircraft), or --no-check to send it unchecked"
         )
-    result, _ = check_against_dem(
+    result, terrain = check_against_dem(
         items, dem, zones=zones, limits=limits, clearance_m=clearance_m, dem_crs=dem_crs, dem_band=dem_band,
         rally=rally, failsafe_clearance_m=failsafe_clearance_m, strict_failsafe=strict_failsafe,
     )  # fmt: skip
     if not result.ok and not force:
         n = len(result.problems)
+        done = {"upload": "uploaded", "fly": "flown"}.get(verb, verb)
         raise CheckFailed(
-            f"not uploaded: the mission fails the check ({n} problem{'s' * (n != 1)}); "
-            "fix it, or --force to upload it all the same",
+            f"not {done}: the mission fails the check ({n} problem{'s' * (n != 1)}); "
+            f"fix it, or --force to {verb} it all the same",
             result,
         )
-    return result
+    return (result, terrain) if with_terrain else result
 
 
 def terrain_lookup(

@@ -340,15 +340,25 @@ def _arc(leg, m, k, grid, zones, cx, cy, r, ang0, sweep, z0, z1, clearance):
 @njit(cache=True, nogil=True)
 def _fillet(leg, m, k, grid, zones, ax, ay, az, wx, wy, wz, bx, by, bz, radius, clearance):
     """The fillet arc of ``radius`` tangent to legs a-w and w-b (skipped for a straight or reversing turn)."""
+    ok, cx, cy, r, ang0, sweep, z0, z1 = fillet_arc(ax, ay, az, wx, wy, wz, bx, by, bz, radius)
+    if not ok:
+        return 0.0
+    return _arc(leg, m, k, grid, zones, cx, cy, r, ang0, sweep, z0, z1, clearance)
+
+
+@njit(cache=True, nogil=True)
+def fillet_arc(ax, ay, az, wx, wy, wz, bx, by, bz, radius):
+    """The fillet arc of ``radius`` tangent to legs a-w and w-b: ``(ok, cx, cy, r, ang0, sweep, z0, z1)``
+    (not ok: a straight or reversing turn, which has none)."""
     ux, uy, vx, vy = wx - ax, wy - ay, bx - wx, by - wy
     nu, nv = np.sqrt(ux * ux + uy * uy), np.sqrt(vx * vx + vy * vy)
     if nu == 0.0 or nv == 0.0:
-        return 0.0
+        return False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
     ux, uy, vx, vy = ux / nu, uy / nu, vx / nv, vy / nv
     cross, dot = ux * vy - uy * vx, ux * vx + uy * vy
     theta = np.arctan2(abs(cross), dot)
     if theta < 1e-3 or theta > np.pi - 1e-3:
-        return 0.0
+        return False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
     d = min(radius * np.tan(theta / 2.0), nu, nv)  # a turn that does not fit: its ground is judged anyway
     px, py = wx - ux * d, wy - uy * d
     side = 1.0 if cross > 0.0 else -1.0
@@ -358,7 +368,7 @@ def _fillet(leg, m, k, grid, zones, ax, ay, az, wx, wy, wz, bx, by, bz, radius, 
     ang0 = np.arctan2(py - cy, px - cx)
     z0 = wz + (az - wz) * (d / nu)
     z1 = wz + (bz - wz) * (d / nv)
-    return _arc(leg, m, k, grid, zones, cx, cy, r, ang0, side * theta, z0, z1, clearance)
+    return True, cx, cy, r, ang0, side * theta, z0, z1
 
 
 @njit(cache=True, nogil=True, inline="always")
@@ -374,18 +384,9 @@ def _cut_corner(leg, m, k, grid, zones, ax, ay, az, wx, wy, wz, bx, by, bz, room
     path stays in the triangle (switch point, waypoint, the point ``room`` down the next
     leg). Every square the triangle touches is judged at the triangle's lowest altitude.
     """
-    ux, uy, vx, vy = wx - ax, wy - ay, bx - wx, by - wy
-    nu, nv = np.sqrt(ux * ux + uy * uy), np.sqrt(vx * vx + vy * vy)
-    if nu == 0.0 or nv == 0.0 or room <= 0.0:
+    cut, p_x, p_y, q_x, q_y, z = corner_cut(ax, ay, az, wx, wy, wz, bx, by, bz, room, radius)
+    if not cut:
         return False, 0.0
-    ux, uy, vx, vy = ux / nu, uy / nu, vx / nv, vy / nv
-    theta = np.arctan2(abs(ux * vy - uy * vx), ux * vx + uy * vy)
-    if theta < 1e-3 or theta > np.pi - 1e-3 or room <= radius * np.tan(theta / 2.0) + 1e-6:
-        return False, 0.0
-    d_in, d_out = min(room, nu), min(room, nv)
-    p_x, p_y = wx - ux * d_in, wy - uy * d_in
-    q_x, q_y = wx + vx * d_out, wy + vy * d_out
-    z = min(wz, wz + (az - wz) * d_in / nu, wz + (bz - wz) * d_out / nv)
     x0, y0, cell = grid[0], grid[1], grid[2]
     # the triangle in cell-centre index units, and the squares (unit cells between centres) it touches
     tc = np.array([(p_x - x0) / cell - 0.5, (wx - x0) / cell - 0.5, (q_x - x0) / cell - 0.5])
@@ -427,6 +428,24 @@ def _cut_corner(leg, m, k, grid, zones, ax, ay, az, wx, wy, wz, bx, by, bz, room
         if (d1 >= 0 and d2 >= 0 and d3 >= 0) or (d1 <= 0 and d2 <= 0 and d3 <= 0):
             leg[ZONE] += zones[q, 2]
     return True, (chord * n_under / n_all if n_all else 0.0)
+
+
+@njit(cache=True, nogil=True)
+def corner_cut(ax, ay, az, wx, wy, wz, bx, by, bz, room, radius):
+    """The triangle an early turn ``room`` before waypoint w stays in: ``(cut, px, py, qx, qy, z)``, from
+    the switch point p to the point q as far down the next leg, at its lowest altitude ``z`` (not cut:
+    the fillet starts at least as early, and is flown)."""
+    ux, uy, vx, vy = wx - ax, wy - ay, bx - wx, by - wy
+    nu, nv = np.sqrt(ux * ux + uy * uy), np.sqrt(vx * vx + vy * vy)
+    if nu == 0.0 or nv == 0.0 or room <= 0.0:
+        return False, 0.0, 0.0, 0.0, 0.0, 0.0
+    ux, uy, vx, vy = ux / nu, uy / nu, vx / nv, vy / nv
+    theta = np.arctan2(abs(ux * vy - uy * vx), ux * vx + uy * vy)
+    if theta < 1e-3 or theta > np.pi - 1e-3 or room <= radius * np.tan(theta / 2.0) + 1e-6:
+        return False, 0.0, 0.0, 0.0, 0.0, 0.0
+    d_in, d_out = min(room, nu), min(room, nv)
+    z = min(wz, wz + (az - wz) * d_in / nu, wz + (bz - wz) * d_out / nv)
+    return True, wx - ux * d_in, wy - uy * d_in, wx + vx * d_out, wy + vy * d_out, z
 
 
 @njit(cache=True, nogil=True)
@@ -528,33 +547,22 @@ def way_back_of(leg, flown, ground, zones, clearance, loiter_r):
 
 
 @njit(cache=True, nogil=True)
-def evaluate_flight(flight, ground, clearance, zones, legs):
-    """Judge a flown path (:class:`FlownPath`) over the ground (:class:`Ground`); fills ``legs``
-    (one row per leg, :data:`LEG_FIELDS`) and returns the climb-out's row (:func:`climb_out_of`;
-    nothing judged where there is none).
+def turn_rooms(flight):
+    """Where each turn of a flown path starts, and the circles flown: ``(lead, rooms, radii)``.
 
-    ``clearance``: the height above the ground every point needs; ``zones`` ``(Z, 3)``:
-    x, y, diameter of the danger zones.
+    ``lead``: the climb-out's run along the first leg (the first leg begins there, unless a
+    loiter over home climbs on first: then it leaves the loiter and is flown whole);
+    ``rooms[j]``: how far before point j the turn there starts (the fillet, ArduPlane's early
+    turn, or the item's own acceptance radius); ``radii[j]``: the circle flown at j (a loiter's,
+    or the turn radius where RTL mode turns for home on a circle), 0 where none.
     """
     pts, radius, turn_r, kind = flight.pts, flight.radius, flight.turn_r, flight.kind
-    accept, given, climb_g, sink_g, home = flight.accept, flight.given, flight.climb_g, flight.sink_g, flight.home
-    m, k, grid = ground.dual, ground.known, ground.grid
     f = pts.shape[0]
-    nl = f - 1
-    for j in range(nl):
-        reset_leg(legs[j])
     radii = radius.copy()
     takeoff_run = 0.0
-    if nl >= 1 and (kind[0] == TAKEOFF or kind[0] == START):
-        takeoff_run = takeoff_run_m(pts[0, 2], home[2], climb_g[0])
-        climb_out = climb_out_of(flight, ground, clearance)
-    else:
-        climb_out = np.zeros(N_FIELDS)
-        reset_leg(climb_out)
-    # the first leg begins where the climb-out ends, unless a loiter over home climbs on first:
-    # then it leaves the loiter and is flown whole
+    if f >= 2 and (kind[0] == TAKEOFF or kind[0] == START):
+        takeoff_run = takeoff_run_m(pts[0, 2], flight.home[2], flight.climb_g[0])
     lead = takeoff_run if radius[0] <= 0.0 else 0.0
-    # where each turn starts: the climb-out's run at the first point, then each waypoint's room
     rooms = np.zeros(f)
     rooms[0] = lead
     for j in range(1, f - 1):
@@ -567,10 +575,35 @@ def evaluate_flight(flight, ground, clearance, zones, legs):
             radii[j] = turn_r[j]
             continue
         ux, uy, vx, vy = ux / nu, uy / nu, vx / nv, vy / nv
-        if given[j]:
-            rooms[j] = max(turn_room(ux, uy, vx, vy, turn_r[j], 0.0), accept[j])
+        if flight.given[j]:
+            rooms[j] = max(turn_room(ux, uy, vx, vy, turn_r[j], 0.0), flight.accept[j])
         else:
-            rooms[j] = turn_room(ux, uy, vx, vy, turn_r[j], accept[j])
+            rooms[j] = turn_room(ux, uy, vx, vy, turn_r[j], flight.accept[j])
+    return lead, rooms, radii
+
+
+@njit(cache=True, nogil=True)
+def evaluate_flight(flight, ground, clearance, zones, legs):
+    """Judge a flown path (:class:`FlownPath`) over the ground (:class:`Ground`); fills ``legs``
+    (one row per leg, :data:`LEG_FIELDS`) and returns the climb-out's row (:func:`climb_out_of`;
+    nothing judged where there is none).
+
+    ``clearance``: the height above the ground every point needs; ``zones`` ``(Z, 3)``:
+    x, y, diameter of the danger zones.
+    """
+    pts, radius, turn_r, kind = flight.pts, flight.radius, flight.turn_r, flight.kind
+    climb_g, sink_g = flight.climb_g, flight.sink_g
+    m, k, grid = ground.dual, ground.known, ground.grid
+    f = pts.shape[0]
+    nl = f - 1
+    for j in range(nl):
+        reset_leg(legs[j])
+    if nl >= 1 and (kind[0] == TAKEOFF or kind[0] == START):
+        climb_out = climb_out_of(flight, ground, clearance)
+    else:
+        climb_out = np.zeros(N_FIELDS)
+        reset_leg(climb_out)
+    lead, rooms, radii = turn_rooms(flight)
     for j in range(nl):
         leg = legs[j]
         ax, ay, az = pts[j, 0], pts[j, 1], pts[j, 3]

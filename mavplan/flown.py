@@ -21,6 +21,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
@@ -292,3 +293,120 @@ def climb_out_line(flown: FlownPath) -> np.ndarray | None:
         return None
     home = flown.home
     return np.array([[home[0], home[1], home[2]], [ex, ey, flown.pts[0, 2]]])
+
+
+class Trace(NamedTuple):
+    """A flown path laid out as points every few metres: what the simulator's track is compared with.
+
+    Each point carries the altitude band the model allows there (``z_lo``..``z_hi``: a loiter
+    that climbs, or a corner's lowest altitude) and the flown points whose legs it belongs to
+    (``tag_lo``..``tag_hi``: a turn at point j belongs to the legs into j and into j + 1).
+    ``corners`` are the triangles early turns stay in (``(K, 6)``: p, w, q), tagged like their turns.
+    """
+
+    xy: np.ndarray
+    z_lo: np.ndarray
+    z_hi: np.ndarray
+    tag_lo: np.ndarray
+    tag_hi: np.ndarray
+    corners: np.ndarray
+    corner_z: np.ndarray
+    corner_tag: np.ndarray
+
+
+def trace(flown: FlownPath, step_m: float = 2.0) -> Trace:
+    """The geometry :func:`mavplan.flightpath.evaluate_flight` judges, as points ``step_m`` apart:
+    the climb-out, each leg from where it is flown, each turn's fillet arc or cut corner's chord (and
+    its triangle), the way back to a loiter over home, and the circles. It reads the same compiled
+    pieces (:func:`~mavplan.flightpath.turn_rooms`, :func:`~mavplan.flightpath.fillet_arc`,
+    :func:`~mavplan.flightpath.corner_cut`, :func:`~mavplan.flightpath.climb_out_end`)."""
+    pts, home, kind = flown.pts, flown.home, flown.kind
+    f = len(pts)
+    xy: list[np.ndarray] = []
+    zl: list[np.ndarray] = []
+    zh: list[np.ndarray] = []
+    tags: list[tuple[int, int, int]] = []
+    corners, corner_z, corner_tag = [], [], []
+
+    def line(a, b, za, zb, lo, hi) -> None:
+        n = max(int(np.ceil(np.hypot(b[0] - a[0], b[1] - a[1]) / step_m)), 1)
+        s = np.linspace(0.0, 1.0, n + 1)
+        xy.append(np.column_stack([a[0] + (b[0] - a[0]) * s, a[1] + (b[1] - a[1]) * s]))
+        z = za + (zb - za) * s
+        zl.append(z)
+        zh.append(z)
+        tags.append((lo, hi, n + 1))
+
+    def arc(cx, cy, r, ang0, sweep, z0, z1, lo, hi, band=None) -> None:
+        n = max(int(np.ceil(r * abs(sweep) / step_m)), 2)
+        a = ang0 + sweep * np.linspace(0.0, 1.0, n + 1)
+        xy.append(np.column_stack([cx + r * np.cos(a), cy + r * np.sin(a)]))
+        z = z0 + (z1 - z0) * np.linspace(0.0, 1.0, n + 1)
+        zl.append(np.full(n + 1, band[0]) if band else z)
+        zh.append(np.full(n + 1, band[1]) if band else z)
+        tags.append((lo, hi, n + 1))
+
+    if f >= 2:
+        lead, rooms, radii = fp.turn_rooms(flown)
+        takeoff = kind[0] in (fp.TAKEOFF, fp.START)
+        if takeoff:
+            ex, ey, run = fp.climb_out_end(flown)
+            if run > 0.0:
+                out = np.hypot(ex - home[0], ey - home[1])
+                z_end = min(pts[0, 2], home[2] + flown.climb_g[0] * out)
+                line(home[:2], (ex, ey), home[2], z_end, 0, 1)
+            if flown.radius[0] > 0.0 and run > 0.0:  # the way back to a loiter over home: both turns
+                d = np.hypot(pts[1, 0] - pts[0, 0], pts[1, 1] - pts[0, 1])
+                if d > 0.0:
+                    ux, uy = (pts[1, 0] - pts[0, 0]) / d, (pts[1, 1] - pts[0, 1]) / d
+                    tr = flown.turn_r[0]
+                    for side in (-1.0, 1.0):
+                        arc(ex - side * uy * tr, ey + side * ux * tr, tr, 0.0, 2 * np.pi, pts[0, 2], pts[0, 2], 0, 1)
+                        sx, sy = ex - 2 * side * uy * tr, ey + 2 * side * ux * tr
+                        line((sx, sy), pts[0, :2], pts[0, 2], pts[0, 2], 0, 1)
+                    line((ex, ey), pts[0, :2], pts[0, 2], pts[0, 2], 0, 1)
+        for j in range(f - 1):
+            a, b = pts[j], pts[j + 1]
+            run = np.hypot(b[0] - a[0], b[1] - a[1])
+            s = (a[0], a[1])
+            if j == 0 and lead > 0.0 and run > 0.0:
+                fr = min(lead / run, 1.0)
+                s = (a[0] + (b[0] - a[0]) * fr, a[1] + (b[1] - a[1]) * fr)
+            # the first leg also belongs to the takeoff: NAV_TAKEOFF climbs on along it until its altitude
+            line(s, b[:2], a[3], b[2], 0 if j == 0 and takeoff else j + 1, j + 1)
+        for j in range(1, f - 1):
+            a, w, b = pts[j - 1], pts[j], pts[j + 1]
+            wz = min(w[2], w[3])
+            cut, px, py, qx, qy, z = fp.corner_cut(a[0], a[1], a[3], w[0], w[1], wz, b[0], b[1], b[2], rooms[j],
+                                                   flown.turn_r[j])  # fmt: skip
+            if cut:
+                line((px, py), (qx, qy), z, z, j, j + 1)
+                corners.append((px, py, w[0], w[1], qx, qy))
+                corner_z.append((z, max(w[2], w[3], a[3], b[2])))
+                corner_tag.append((j, j + 1))
+                continue
+            ok, cx, cy, r, ang0, sweep, z0, z1 = fp.fillet_arc(a[0], a[1], a[3], w[0], w[1], wz, b[0], b[1], b[2],
+                                                                flown.turn_r[j])  # fmt: skip
+            if ok:
+                arc(cx, cy, r, ang0, sweep, z0, z1, j, j + 1)
+        for j in range(f):
+            if radii[j] <= 0.0:
+                continue
+            r = max(radii[j], flown.turn_r[j])
+            z0, z1 = sorted((pts[j, 2], pts[j, 3]))
+            arc(pts[j, 0], pts[j, 1], r, 0.0, 2 * np.pi, z0, z1, max(j, 0), min(j + 1, f - 1), band=(z0, z1))
+    if not xy:
+        empty = np.zeros(0)
+        return Trace(np.zeros((0, 2)), empty, empty, empty.astype(int), empty.astype(int), np.zeros((0, 6)),
+                     np.zeros((0, 2)), np.zeros((0, 2), int))  # fmt: skip
+    counts = [n for _, _, n in tags]
+    return Trace(
+        np.concatenate(xy),
+        np.concatenate(zl),
+        np.concatenate(zh),
+        np.repeat([lo for lo, _, _ in tags], counts),
+        np.repeat([hi for _, hi, _ in tags], counts),
+        np.array(corners, float).reshape(-1, 6),
+        np.array(corner_z, float).reshape(-1, 2),
+        np.array(corner_tag, int).reshape(-1, 2),
+    )

@@ -141,6 +141,8 @@ class Drawing:
     climb_out_bad: bool
     zones: list[tuple[float, float, float, str]]  # x, y, radius (km), name
     problems: list[str]
+    #: a simulated or flown track over the path (:func:`flown_track`), or None
+    track: dict | None = None
 
     @classmethod
     def of(cls, check, zones_m: np.ndarray, zone_names: Sequence[str] = ()) -> Drawing:
@@ -200,6 +202,38 @@ def _vertex_labels(where: np.ndarray, min_gap: float) -> list[int]:
         if np.linalg.norm(where[k] - where[keep[-1]]) >= min_gap:
             keep.append(k)
     return keep
+
+
+TRACK_COLOUR = "#e4007c"
+
+
+def flown_track(terrain, drawing: Drawing, flown) -> dict:
+    """A flown track (``flown``: a :class:`mavplan.sim.simulate.Simulation`) as the figures draw it: x, y (km)
+    on the map; for the profile, each sample's distance along the planned legs (its projection on the leg
+    it flies, from its active item), its altitude and the DEM's pixel under it; its lowest point."""
+    track, verdict = flown.track, flown.verdict
+    x, y = terrain.frame.to_local(track.lat_deg, track.lon_deg)
+    x, y = np.asarray(x, float) / 1000, np.asarray(y, float) / 1000
+    v = drawing.vertices
+    runs = np.hypot(*np.diff(v[:, :2], axis=0).T)
+    cum = np.r_[0.0, np.cumsum(runs)]
+    j = np.clip(np.searchsorted(np.asarray(drawing.seqs), track.seq, side="left"), 1, len(v) - 1)
+    a, b = v[j - 1, :2], v[j, :2]
+    ab = b - a
+    t = np.clip(((x - a[:, 0]) * ab[:, 0] + (y - a[:, 1]) * ab[:, 1]) / np.maximum((ab**2).sum(1), 1e-12), 0, 1)
+    along = cum[j - 1] + t * runs[j - 1]
+    if drawing.climb_out is not None:  # the climb-out is drawn before 0, home at minus its run (as the model's)
+        c = drawing.climb_out
+        run = float(np.hypot(*(c[1, :2] - c[0, :2])))
+        taking_off = np.cumsum(track.seq > drawing.seqs[0]) == 0
+        along = np.where(taking_off, np.hypot(x - c[0, 0], y - c[0, 1]) - run, along)
+    low = verdict.lowest
+    lowest = None
+    if low is not None:
+        k = int(np.argmin(np.abs(track.t_s - low.t_s)))
+        lowest = (x[k], y[k], along[k], track.alt_m[k], f"flown: {low.height_m:.0f} m above the DEM")
+    return {"x": x, "y": y, "along": along, "alt": track.alt_m, "ground": track.alt_m - verdict.height_m,
+            "ok": verdict.ok, "lowest": lowest, "label": f"simulated track ({flown.conditions.text})"}  # fmt: skip
 
 
 def plan_view(
@@ -265,6 +299,13 @@ def plan_view(
         ax.plot([], [], "X", color=BAD_COLOUR, ms=9, label="below the clearance (check)")
     if any(d.bad_leg):
         ax.plot([], [], "-", color=BAD_COLOUR, lw=3, label="leg that fails the check")
+    if d.track is not None:
+        tr = d.track
+        ax.plot(tr["x"], tr["y"], "-", color=TRACK_COLOUR, lw=1.0, zorder=5, label=tr["label"])
+        if tr["lowest"] is not None:
+            lx, ly, _, _, text = tr["lowest"]
+            ax.plot(lx, ly, "v", color=TRACK_COLOUR if tr["ok"] else BAD_COLOUR, ms=9, mec="white", zorder=6,
+                    label=text)  # fmt: skip
     ax.set_xlim(ext[0], ext[1])
     ax.set_ylim(ext[2], ext[3])
     ax.set_aspect("equal")
@@ -367,6 +408,16 @@ def profile(
         ax.plot(dist[i], z, "X", color=BAD_COLOUR, ms=10, mec="white", zorder=5)
         ax.annotate(text, (dist[i], z), xytext=(5, 8), textcoords="offset points", color=BAD_COLOUR, fontsize=8,
                     fontweight="bold")  # fmt: skip
+    if d.track is not None:
+        tr = d.track
+        order = np.argsort(tr["along"], kind="stable")
+        ax.plot(tr["along"], tr["alt"], "-", color=TRACK_COLOUR, lw=0.9, label=tr["label"])
+        ax.plot(tr["along"][order], tr["ground"][order], ",", color="0.2", alpha=0.5,
+                label="the DEM's pixel under the track")  # fmt: skip
+        if tr["lowest"] is not None:
+            _, _, la, lz, text = tr["lowest"]
+            ax.plot(la, lz, "v", color=TRACK_COLOUR if tr["ok"] else BAD_COLOUR, ms=9, mec="white", zorder=6,
+                    label=text)  # fmt: skip
     for k in _vertex_labels(at, at[-1] / 45):
         ax.axvline(at[k], color="0.4", lw=0.5, ls=":")
         ax.text(at[k], 1.01, str(d.seqs[k]), transform=ax.get_xaxis_transform(), ha="center", va="bottom", fontsize=7)
@@ -479,15 +530,19 @@ def mission_figures(
     formats=("png",),
     outputs: OutputSet | None = None,
     zone_names: Sequence[str] = (),
+    flown=None,
 ) -> list[Path]:
     """All figures of a checked mission (``check``: its :class:`~mavplan.check.MissionCheck`)
-    into ``out_dir``: plan view, profile, 3D view and (given a run) convergence.
+    into ``out_dir``: plan view, profile, 3D view and (given a run) convergence. ``flown`` (a
+    :class:`mavplan.sim.simulate.Simulation`): its track is drawn over the plan view and the profile.
 
     With ``outputs`` the files are staged there and appear at its commit (the folder too, if
     it has to be made); without, they are written now, all or none.
     """
     out_dir = Path(out_dir)
     d = Drawing.of(check, zones_m, zone_names)
+    if flown is not None:
+        d.track = flown_track(terrain, d, flown)
     with OutputSet() as own:
         out = outputs if outputs is not None else own
         files = plan_view(terrain, d, out_dir / f"{name}_plan", formats, f"{name}: plan view", out)

@@ -81,21 +81,37 @@ def pixel_under_m(mosaic: DemMosaic, lat_deg: float, lon_deg: float) -> float | 
     The grid holds the highest pixel under each cell, which over-states the ground; the
     aircraft takes off from the real ground, whose best estimate is the pixel itself.
     """
+    h = float(pixels_under_m(mosaic, np.array([lat_deg]), np.array([lon_deg]))[0])
+    return h if math.isfinite(h) else None
+
+
+def pixels_under_m(mosaic: DemMosaic, lat_deg: np.ndarray, lon_deg: np.ndarray) -> np.ndarray:
+    """The DEM's own pixel under each point, metres (the finest tile with data there; NaN: none).
+
+    Each tile's window around the points is read once: a flown track's thousands of samples are
+    judged against the raw pixels, not the planner's grid.
+    """
     from pyproj import Transformer
 
-    best = None  # (pixel size, height)
+    lat, lon = np.asarray(lat_deg, float).ravel(), np.asarray(lon_deg, float).ravel()
+    out = np.full(lat.shape, np.nan)
+    best = np.full(lat.shape, np.inf)  # the pixel size the height came from
     for src in mosaic.sources:
         with gdal_errors(f"cannot place DEM {src.name} on the mission's frame"):
-            x, y = Transformer.from_crs("EPSG:4326", src.crs, always_xy=True).transform(lon_deg, lat_deg)
-        col, row = ~src.ds.transform * (x, y)
-        c, r = math.floor(col), math.floor(row)
-        if not (0 <= c < src.ds.width and 0 <= r < src.ds.height):
-            continue
-        h = float(src.read_metres(Window(c, r, 1, 1))[0, 0])
+            x, y = Transformer.from_crs("EPSG:4326", src.crs, always_xy=True).transform(lon, lat)
+        col, row = ~src.ds.transform * (np.asarray(x), np.asarray(y))
+        c, r = np.floor(col), np.floor(row)
         size = abs(src.ds.transform.a * src.ds.transform.e)
-        if math.isfinite(h) and (best is None or size < best[0]):
-            best = (size, h)
-    return None if best is None else best[1]
+        inside = (c >= 0) & (c < src.ds.width) & (r >= 0) & (r < src.ds.height) & (size < best)
+        if not inside.any():
+            continue
+        c0, r0 = int(c[inside].min()), int(r[inside].min())
+        window = Window(c0, r0, int(c[inside].max()) - c0 + 1, int(r[inside].max()) - r0 + 1)
+        h = src.read_metres(window)[(r[inside] - r0).astype(np.int64), (c[inside] - c0).astype(np.int64)]
+        take = np.isfinite(h)
+        idx = np.flatnonzero(inside)[take]
+        out[idx], best[idx] = h[take], size
+    return out
 
 
 def coverage(mosaic: DemMosaic, frame: LocalFrame) -> Bounds:
@@ -686,3 +702,79 @@ def _inside_mask(nodata: np.ndarray, edges=(True, True, True, True)) -> np.ndarr
     edge = np.unique(np.concatenate(on_border)) if on_border else np.zeros(0, int)
     outside = np.isin(labels, edge[edge > 0])
     return (~outside).astype(np.uint8)
+
+
+class RawPixels:
+    """The DEM's own pixels around an area, held in memory for lookups at simulation rates.
+
+    ``at(lat, lon)`` is :func:`pixel_under_m` (the finest tile with data there; NaN: none) without
+    a read per call: each tile's window over the area is read once. It pickles (the windows and
+    the tiles' CRS as WKT), so a worker process flies over the same ground.
+    """
+
+    def __init__(self, mosaic: DemMosaic, lat_deg: Sequence[float], lon_deg: Sequence[float], margin_m: float):
+        from pyproj import CRS, Transformer
+
+        lat, lon = np.asarray(lat_deg, float), np.asarray(lon_deg, float)
+        pad_lat = margin_m / 111_000.0
+        pad_lon = margin_m / (111_000.0 * max(math.cos(math.radians(float(np.abs(lat).max()))), 0.01))
+        box_lat = np.array([lat.min() - pad_lat, lat.max() + pad_lat])
+        box_lon = np.array([lon.min() - pad_lon, lon.max() + pad_lon])
+        self._tiles = []  # (size, crs wkt or None for geographic, inverse affine, heights)
+        for src in sorted(mosaic.sources, key=lambda s: abs(s.ds.transform.a * s.ds.transform.e)):
+            with gdal_errors(f"cannot place DEM {src.name} on the mission's frame"):
+                gx, gy = np.meshgrid(np.linspace(*box_lon, 9), np.linspace(*box_lat, 9))
+                x, y = Transformer.from_crs("EPSG:4326", src.crs, always_xy=True).transform(gx.ravel(), gy.ravel())
+            col, row = ~src.ds.transform * (np.asarray(x), np.asarray(y))
+            c0, c1 = max(int(np.floor(col.min())) - 1, 0), min(int(np.ceil(col.max())) + 1, src.ds.width)
+            r0, r1 = max(int(np.floor(row.min())) - 1, 0), min(int(np.ceil(row.max())) + 1, src.ds.height)
+            if c1 <= c0 or r1 <= r0:
+                continue
+            h = src.read_metres(Window(c0, r0, c1 - c0, r1 - r0))
+            inverse = tuple(~src.ds.transform)[:6]
+            crs = CRS.from_user_input(src.crs)
+            geographic = crs.equals(CRS.from_epsg(4326), ignore_axis_order=True)  # lon/lat already: no transform
+            self._tiles.append((None if geographic else crs.to_wkt(), inverse, c0, r0, np.ascontiguousarray(h)))
+        self._transformers: dict = {}
+
+    def __getstate__(self) -> dict:
+        return {"_tiles": self._tiles, "_transformers": {}}
+
+    def _to_tile(self, wkt: str | None, lat, lon):
+        if wkt is None:
+            return lon, lat
+        if wkt not in self._transformers:
+            from pyproj import Transformer
+
+            self._transformers[wkt] = Transformer.from_crs("EPSG:4326", wkt, always_xy=True)
+        return self._transformers[wkt].transform(lon, lat)
+
+    def many(self, lat_deg, lon_deg) -> np.ndarray:
+        """The pixel under each point (NaN where no tile has data)."""
+        lat, lon = np.atleast_1d(np.asarray(lat_deg, float)), np.atleast_1d(np.asarray(lon_deg, float))
+        out = np.full(lat.shape, np.nan)
+        for wkt, (a, b, c, d, e, f), c0, r0, h in self._tiles:
+            todo = np.isnan(out)
+            if not todo.any():
+                break
+            x, y = self._to_tile(wkt, lat[todo], lon[todo])
+            col = np.floor(a * np.asarray(x) + b * np.asarray(y) + c).astype(np.int64) - c0
+            row = np.floor(d * np.asarray(x) + e * np.asarray(y) + f).astype(np.int64) - r0
+            inside = (col >= 0) & (col < h.shape[1]) & (row >= 0) & (row < h.shape[0])
+            vals = np.full(col.shape, np.nan)
+            vals[inside] = h[row[inside], col[inside]]
+            out[np.flatnonzero(todo)] = vals
+        return out
+
+    def at(self, lat_deg: float, lon_deg: float) -> float:
+        """The pixel under one point, metres (NaN: none)."""
+        for wkt, (a, b, c, d, e, f), c0, r0, h in self._tiles:
+            x, y = self._to_tile(wkt, lat_deg, lon_deg)
+            col, row = math.floor(a * x + b * y + c) - c0, math.floor(d * x + e * y + f) - r0
+            if 0 <= col < h.shape[1] and 0 <= row < h.shape[0]:
+                v = float(h[row, col])
+                if math.isfinite(v):
+                    return v
+        return math.nan
+
+    __call__ = at

@@ -139,6 +139,16 @@ class VehicleLimits:
         """Steepest descent over the ground at ``h_m`` along ``course``, drop over run."""
         return float(air.sink_gradient(self.air_vector(), self.airspeed_mps, h_m, *course))
 
+    def as_params(self) -> dict[str, float]:
+        """These limits as the ArduPilot parameters they stand for (their current names), so that a
+        simulated autopilot flies the aircraft the planner planned for: the file's values, then the options."""
+        out = {}
+        for name, (field_name, scale) in PARAMS.items():
+            if name in LEGACY_PARAMS:
+                continue
+            out[name] = getattr(self, field_name) / scale
+        return out
+
     def updated(self, **changes) -> VehicleLimits:
         """A copy with the given values; ``None`` leaves a value as it is."""
         return replace(self, **{k: v for k, v in changes.items() if v is not None})
@@ -207,6 +217,10 @@ PARAMS = {
     "MAVPLAN_CLMB_MARGIN": ("climb_margin", 1.0),
     "MAVPLAN_CLMB_LAPSE": ("climb_lapse", 1.0),
 }
+
+
+#: older names of parameters :data:`PARAMS` also knows by their current names
+LEGACY_PARAMS = frozenset({"TRIM_ARSPD_CM", "LIM_ROLL_CD", "ALT_HOLD_RTL"})
 
 
 def read_params(path: str | Path) -> dict[str, float]:

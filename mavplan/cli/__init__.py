@@ -13,7 +13,7 @@ from . import signals as _signals
 if _signals.is_console_entry():
     _signals.install_for_process()
 
-from . import batch, experiment, missions, plan, vehicle  # noqa: E402, F401 (each registers its commands)
+from . import batch, experiment, fly, missions, plan, sim, simvehicle, vehicle  # noqa: E402, F401 (each registers its commands)
 from .app import interrupted, main, run  # noqa: E402
 
 __all__ = ["interrupted", "main", "run"]

@@ -18,10 +18,12 @@ from .options import (
     flight_line,
     format_option,
     pop_limits,
+    pop_vehicle,
     rally_file_option,
     vehicle_options,
     zones_note,
 )
+from .sim import flight_options, fly_before, pop_flights
 
 
 @main.command(short_help="Check any mission against terrain, zones and the aircraft.")
@@ -34,10 +36,14 @@ from .options import (
 @rally_file_option
 @failsafe_options
 @vehicle_options
+@click.option("--simulate", is_flag=True, default=False,
+              help="Also fly it in JSBSim (see `mavplan simulate`); a flight that fails fails the check.")  # fmt: skip
+@flight_options
 def check(mission, dems, dem_crs, dem_band, zones, clearance_m, rally_file, strict_failsafe, failsafe_clearance_m,
-          **vehicle) -> None:  # fmt: skip
+          simulate, **vehicle) -> None:  # fmt: skip
     """Check any MISSION (QGC WPL 110 or .plan): terrain clearance, zones, turns, climbs, and a failsafe RTL from
-    every point of it (to home or its rally points, see --rally). Exit 1 if it fails."""
+    every point of it (to home or its rally points, see --rally). Exit 1 if it fails. With --simulate, fly it
+    too (seed 0) and judge the flight by the same rules."""
     from ..advice import rtl_advice
     from ..check import warning_lines
     from ..check_dem import check_against_dem
@@ -50,8 +56,10 @@ def check(mission, dems, dem_crs, dem_band, zones, clearance_m, rally_file, stri
     zone_list = zones_note(mission, zones)
     if rally:
         click.echo(f"note: the failsafe RTL may go to {len(rally)} rally point(s) ({rally_from})")
+    limits, params = pop_vehicle(vehicle)
+    flights = pop_flights(limits, vehicle) if simulate else None
     result, terrain = check_against_dem(
-        items, list(dems), zones=zone_list, limits=pop_limits(vehicle), clearance_m=clearance_m, dem_crs=dem_crs,
+        items, list(dems), zones=zone_list, limits=limits, clearance_m=clearance_m, dem_crs=dem_crs,
         rally=rally, failsafe_clearance_m=failsafe_clearance_m, strict_failsafe=bool(strict_failsafe),
         dem_band=dem_band,
     )  # fmt: skip
@@ -77,9 +85,13 @@ def check(mission, dems, dem_crs, dem_band, zones, clearance_m, rally_file, stri
     for line in warning_lines(result):
         click.echo(f"warning: {line}")
     if result.ok:
+        if flights is not None:
+            fly_before(items, dems, zones=zone_list, limits=limits, params=params, clearance_m=clearance_m,
+                       rally=rally, flights=flights, options=vehicle, check=(result, terrain), dem_crs=dem_crs,
+                       dem_band=dem_band)  # fmt: skip
         click.echo(
             f"PASS: clears the terrain by {result.min_clearance_m:.1f} m (>= {clearance_m:g}), enters no zone,"
-            " every turn and climb is within the aircraft's limits"
+            " every turn and climb is within the aircraft's limits" + (", and so does the flight" if flights else "")
         )
         return
     for problem in result.problems:

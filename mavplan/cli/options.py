@@ -14,6 +14,7 @@ from pathlib import Path
 
 import click
 
+from ..errors import InputError
 from ..formats import FORMATS
 from ..link.settings import DEADLINE_BASE_S, DEADLINE_PER_ITEM_S, LinkSettings
 from ..mission import END_ACTIONS, FRAMES
@@ -193,6 +194,15 @@ def pop_limits(options: dict):
     return limits_from_params(read_params(params_file) if params_file else None, **given)
 
 
+def pop_vehicle(options: dict) -> tuple:
+    """:func:`pop_limits`, and the parameter file's values as read (a simulated autopilot reads them too)."""
+    from ..vehicle import read_params
+
+    params_file = options.get("params_file")
+    params = read_params(params_file) if params_file else {}
+    return pop_limits(options), params
+
+
 def failsafe_options(f):
     """``--strict-failsafe`` and ``--failsafe-clearance``, as ``plan``, ``check`` and ``upload`` take them."""
     f = click.option(
@@ -285,16 +295,23 @@ def upload_and_report(settings: LinkSettings, items, *, fence_zones=(), rally=()
     an empty one), and read them back (:func:`~mavplan.link.send_mission`), printing what happened."""
     from ..link import MissionMismatch, send_mission
 
-    def connected(link) -> None:
-        click.echo(f"vehicle {link.target_system}:{link.target_component} on {settings.connect}")
-
     try:
         report = send_mission(settings, items, fence_zones=fence_zones, rally=rally, verify=verify,
-                              progress=item_progress("items", quiet), connected=connected)  # fmt: skip
+                              progress=item_progress("items", quiet),
+                              connected=lambda link: click.echo(connected_line(link, settings)))  # fmt: skip
     except MissionMismatch as exc:
         for line in exc.differences:
             click.echo(f"  {line}", err=True)
         raise
+    upload_lines(report, items, fence_zones, rally)
+
+
+def connected_line(link, settings: LinkSettings) -> str:
+    return f"vehicle {link.target_system}:{link.target_component} on {settings.connect}"
+
+
+def upload_lines(report, items, fence_zones, rally) -> None:
+    """Print what an upload did (:class:`~mavplan.link.UploadReport`): ``upload``, ``plan --upload``, ``fly``."""
     m = report.mission
     click.echo(f"uploaded {len(items)} items in {m.elapsed_s:.2f} s ({retries_text(m)})")
     if report.fence is not None:
@@ -302,7 +319,7 @@ def upload_and_report(settings: LinkSettings, items, *, fence_zones=(), rally=()
             f"uploaded {len(fence_zones)} fence circles in {report.fence.elapsed_s:.2f} s"
             f" ({report.fence.resent} resends)"
         )
-    if rally:
+    if rally and report.rally is not None:
         click.echo(f"uploaded {len(rally)} rally points in {report.rally.elapsed_s:.2f} s "
                    f"({retries_text(report.rally)})")  # fmt: skip
     if report.rally_refused is not None:
@@ -317,6 +334,104 @@ def upload_and_report(settings: LinkSettings, items, *, fence_zones=(), rally=()
             f"verified: the vehicle holds exactly this {what}"
             f" (read back in {report.verify.elapsed_s:.2f} s, {retries_text(report.verify)})"
         )
+
+
+def vehicle_check_options(verb: str, sends: str):
+    """What ``upload`` and ``fly`` take to check a mission before it goes to a vehicle (``verb``: "upload"
+    or "fly"; ``sends``: the verb's help text, e.g. "Send")."""
+
+    def apply(f):
+        for option in reversed(
+            [
+                click.option(
+                    "--no-verify",
+                    is_flag=True,
+                    default=False,
+                    help="Do not read the mission (and rally points) back to compare them.",
+                ),  # fmt: skip
+                dem_option(
+                    "DEM tile(s) to check the mission against before it is sent"
+                    + " and to judge the flight over" * (verb == "fly")
+                    + " (required unless --no-check)."
+                ),
+                dem_crs_option,
+                dem_band_option,
+                click.option(
+                    "--zones",
+                    type=click.Path(path_type=Path),
+                    help="GeoJSON danger zones: checked against, and with --fence uploaded as exclusion circles.",
+                ),  # fmt: skip
+                click.option(
+                    "--fence", is_flag=True, default=False, help="Also upload the --zones as exclusion circle fences."
+                ),  # fmt: skip
+                rally_file_option,
+                clearance_option(),
+                failsafe_options,
+                vehicle_options,
+                click.option(
+                    "--no-check", is_flag=True, default=False, help=f"{sends} the mission without checking it first."
+                ),  # fmt: skip
+                click.option(
+                    "--force", is_flag=True, default=False, help=f"{sends} a mission that fails the check all the same."
+                ),  # fmt: skip
+            ]
+        ):
+            f = option(f)
+        return f
+
+    return apply
+
+
+def check_for_vehicle(verb: str, mission, items, options: dict, limits, with_terrain: bool = False):
+    """:func:`~mavplan.check_dem.check_before_upload` of ``items`` with the options :func:`vehicle_check_options`
+    added (``options`` loses them), printing what it found; returns ``(check, terrain, zones, rally)``."""
+    from ..check import warning_lines
+    from ..check_dem import check_before_upload
+    from ..errors import CheckFailed
+    from ..formats import mission_rally
+
+    o = {k: options.pop(k) for k in ("dems", "dem_crs", "dem_band", "zones", "fence", "rally_file", "clearance_m",
+                                     "strict_failsafe", "failsafe_clearance_m", "no_check", "force")}  # fmt: skip
+    rally, rally_from = mission_rally(mission, o["rally_file"])
+    if o["no_check"] and (o["dems"] or o["force"] or o["dem_band"] or o["strict_failsafe"]
+                          or o["failsafe_clearance_m"] is not None):  # fmt: skip
+        raise InputError(f"--no-check {'flies' if verb == 'fly' else 'sends'} the mission unchecked: drop --dem, "
+                         "--dem-band, --force, --strict-failsafe and --failsafe-clearance, or --no-check")  # fmt: skip
+    zone_list = zones_note(mission, o["zones"])
+    if o["fence"] and not zone_list:
+        raise InputError("--fence needs --zones (the danger zones to upload), or a .plan with a geofence")
+    try:
+        result, terrain = check_before_upload(
+            items, list(o["dems"]), zones=zone_list, limits=limits, clearance_m=o["clearance_m"],
+            dem_crs=o["dem_crs"], dem_band=o["dem_band"], skip=o["no_check"], force=o["force"], rally=rally,
+            failsafe_clearance_m=o["failsafe_clearance_m"], strict_failsafe=bool(o["strict_failsafe"]), verb=verb,
+            with_terrain=True,
+        )  # fmt: skip
+    except CheckFailed as exc:
+        for problem in exc.result.problems:
+            click.echo(f"  - {problem}", err=True)
+        raise
+    if result is None:
+        click.echo(f"mavplan: warning: --no-check: the mission is {'flown' if verb == 'fly' else 'sent'} without a "
+                   "check against the terrain", err=True)  # fmt: skip
+    elif not result.ok:
+        for problem in result.problems:
+            click.echo(f"  - {problem}", err=True)
+        click.echo(f"mavplan: warning: --force: {verb}ing a mission that fails the check ({len(result.problems)} "
+                   "problems)", err=True)  # fmt: skip
+    else:
+        click.echo(
+            f"checked: clears the terrain by {result.min_clearance_m:.1f} m (>= {o['clearance_m']:g}), enters no zone,"
+            " every turn and climb within the aircraft's limits"
+        )
+    if result is not None and result.failsafe is not None and result.failsafe.ok:
+        click.echo(f"note: {result.failsafe.line()}", err=True)
+    for line in warning_lines(result) if result is not None else ():
+        click.echo(f"mavplan: warning: {line}", err=True)
+    if rally:
+        click.echo(f"note: {len(rally)} rally point(s) ({rally_from}) are uploaded after the mission", err=True)
+    fence_zones = zone_list if o["fence"] else []
+    return result, terrain, zone_list, fence_zones, rally, o
 
 
 def item_progress(label: str, quiet: bool = False):

@@ -26,10 +26,11 @@ from .options import (
     failsafe_options,
     flight_line,
     format_option,
-    pop_limits,
+    pop_vehicle,
     upload_and_report,
     vehicle_options,
 )
+from .sim import FLIGHT_OPTION_NAMES, flight_options, fly_before, pop_flights
 
 
 @main.command(short_help="Plan a terrain-safe mission from START to GOAL.")
@@ -142,6 +143,10 @@ from .options import (
     "--baud", default=LinkSettings.baud, help=f"With --upload to a serial port [default {LinkSettings.baud}]."
 )
 @vehicle_options
+@click.option("--simulate", is_flag=True, default=False,
+              help="Fly the mission in JSBSim before writing it (see `mavplan simulate`); a flight that fails is "
+              "refused like a failed check.")  # fmt: skip
+@flight_options
 @format_option
 @click.option(
     "--plot",
@@ -176,6 +181,7 @@ def plan(
     plot_dir,
     quiet,
     as_json,
+    simulate,
     **options,
 ) -> None:
     """Optimise a path from START to GOAL and write it as a mission file."""
@@ -206,7 +212,8 @@ def plan(
     sc, demo = plan_inputs(scenario, dems=dems, start=start, goal=goal, zones=zones)
     if demo:
         click.echo(f"no --dem or --scenario: planning the built-in demo on {sc.name}", err=True)
-    limits = pop_limits(options)
+    limits, params = pop_vehicle(options)
+    flight_opts = {k: options.pop(k) for k in FLIGHT_OPTION_NAMES}
     settings = PlanSettings.resolve(
         sc.settings, dict(options, dem_crs=dem_crs, dem_band=dem_band), paper=paper, no_seed=no_seed
     )
@@ -236,6 +243,13 @@ def plan(
             )
         click.echo(f"mavplan: warning: writing an UNSAFE mission because of --force: {reasons}", err=True)
     terrain = result.problem.terrain
+    flights = None
+    if simulate and result.feasible:
+        flights = pop_flights(limits, flight_opts, settings.seed)
+        flights = fly_before(result.items, sc.dem_paths, zones=result.problem.zones, limits=limits, params=params,
+                             clearance_m=result.problem.clearance_m, rally=result.rally, flights=flights,
+                             options=flight_opts, check=(result.check, terrain), dem_crs=settings.dem_crs,
+                             dem_band=settings.dem_band, as_json=as_json)  # fmt: skip
     link_error = None
     # one commit point: the mission and the figures appear together after all of them are
     # written (and after an upload), or none of them does
@@ -285,7 +299,8 @@ def plan(
     if figures:
         say("wrote " + ", ".join(str(f) for f in figures))
     if as_json:
-        click.echo(json.dumps(dict(summary, written=True, outputs=outputs), indent=2))
+        extra = {} if flights is None else {"simulated": flights.summary()}
+        click.echo(json.dumps(dict(summary, written=True, outputs=outputs, **extra), indent=2))
     if link_error is not None:
         raise link_error
 
