@@ -42,6 +42,13 @@ from numba import njit
 
 #: kinds of flown points
 START, TAKEOFF, WAYPOINT, LOITER, CONTINUE, RTL, LANDING = 0, 1, 2, 3, 4, 5, 6
+#: TECS flies a climb this long behind its line (its height demand's lag, first order): a climb at
+#: gradient g settles ``g * CLIMB_LAG_S * ground speed`` below the line, and makes it up as it levels off.
+#: Measured on the simulated ArduPlane (mavplan.sim): climbs of 3-20 % flown 2.0-13.4 m below
+#: their line at 22.3 m/s over the ground, 3.0 s in every case (README, "The model against the flight")
+CLIMB_LAG_S = 3.0
+#: the deficit is judged in pieces of half a lag over this many lags from a leg's start (95 % made up), then whole
+CATCH_UP_LAGS = 3.0
 #: a turn needing this much room is a reversal (a hairpin: no room is enough)
 REVERSAL_M = 1e6
 #: the last metres of height of a landing approach, not judged against the DEM (SRTM-class
@@ -112,6 +119,10 @@ class FlownPath(NamedTuple):
     sink_g: np.ndarray
     #: (3,): home: x, y and the ground's altitude there
     home: np.ndarray
+    #: (F,): how far behind its line the autopilot flies a climb into each point, metres along the
+    #: path (:data:`CLIMB_LAG_S` at the ground speed, a tailwind's at worst): a climb of gradient g
+    #: is flown ``g * lag`` below its line
+    lag: np.ndarray
 
 
 class Ground(NamedTuple):
@@ -583,6 +594,45 @@ def turn_rooms(flight):
 
 
 @njit(cache=True, nogil=True)
+def deficit_after(c0, target, lag, s):
+    """How far below its line the aircraft is ``s`` along a leg it entered ``c0`` below, whose own climb
+    it flies ``target`` below (a first-order lag over the distance ``lag``: TECS's height demand)."""
+    if lag <= 0.0:
+        return target
+    return target + (c0 - target) * np.exp(-s / lag)
+
+
+@njit(cache=True, nogil=True)
+def climb_target(flight, j, lead):
+    """The deficit a climb on leg j (point j to j + 1) settles to: ``gradient * lag`` (0 unless it climbs)."""
+    pts = flight.pts
+    run = np.sqrt((pts[j + 1, 0] - pts[j, 0]) ** 2 + (pts[j + 1, 1] - pts[j, 1]) ** 2)
+    flown = max(run - (lead if j == 0 else 0.0), 0.0)
+    dz = pts[j + 1, 2] - pts[j, 3]
+    if dz <= 0.0 or flown <= 0.0:
+        return 0.0
+    return min(dz / flown * flight.lag[j + 1], dz)
+
+
+@njit(cache=True, nogil=True)
+def climb_deficits(flight, lead):
+    """How far below its line the aircraft arrives at each point: each climb is flown
+    :data:`CLIMB_LAG_S` behind (:func:`deficit_after`, from the deficit it was entered with towards
+    :func:`climb_target`), and made up on level legs and descents; a loiter's circle gives it the
+    time to catch up. ``lead``: the first leg's climb-out (the takeoff's own climb, at full
+    throttle, starts from 0)."""
+    pts, radius = flight.pts, flight.radius
+    f = pts.shape[0]
+    out = np.zeros(f)
+    for j in range(f - 1):
+        run = np.sqrt((pts[j + 1, 0] - pts[j, 0]) ** 2 + (pts[j + 1, 1] - pts[j, 1]) ** 2)
+        flown = max(run - (lead if j == 0 else 0.0), 0.0)
+        c = deficit_after(out[j], climb_target(flight, j, lead), flight.lag[j + 1], flown)
+        out[j + 1] = 0.0 if radius[j + 1] > 0.0 else c
+    return out
+
+
+@njit(cache=True, nogil=True)
 def evaluate_flight(flight, ground, clearance, zones, legs):
     """Judge a flown path (:class:`FlownPath`) over the ground (:class:`Ground`); fills ``legs``
     (one row per leg, :data:`LEG_FIELDS`) and returns the climb-out's row (:func:`climb_out_of`;
@@ -604,6 +654,7 @@ def evaluate_flight(flight, ground, clearance, zones, legs):
         climb_out = np.zeros(N_FIELDS)
         reset_leg(climb_out)
     lead, rooms, radii = turn_rooms(flight)
+    behind = climb_deficits(flight, lead)
     for j in range(nl):
         leg = legs[j]
         ax, ay, az = pts[j, 0], pts[j, 1], pts[j, 3]
@@ -627,12 +678,24 @@ def evaluate_flight(flight, ground, clearance, zones, legs):
             sx, sy = ax + (bx - ax) * fr, ay + (by - ay) * fr
         if kind[j + 1] == LANDING:
             leg[UNDER] += _walk(leg, m, k, grid, sx, sy, az, bx, by, bz, clearance, bz, LANDING_FINAL_M)
-        else:
-            leg[UNDER] += _walk(leg, m, k, grid, sx, sy, az, bx, by, bz, clearance, -1e301, 0.0)
+            continue
+        # flown behind its line: from the deficit carried in towards this leg's own (a climb's), in pieces
+        c0, target, lag = behind[j], climb_target(flight, j, lead), flight.lag[j + 1]
+        pos = 0.0
+        while pos < flown:
+            step = flown - pos if pos >= CATCH_UP_LAGS * lag or lag <= 0.0 else min(0.5 * lag, flown - pos)
+            lower = max(deficit_after(c0, target, lag, pos), deficit_after(c0, target, lag, pos + step))
+            f0, f1 = pos / flown, (pos + step) / flown
+            leg[UNDER] += _walk(leg, m, k, grid, sx + (bx - sx) * f0, sy + (by - sy) * f0, az + (bz - az) * f0 - lower,
+                                sx + (bx - sx) * f1, sy + (by - sy) * f1, az + (bz - az) * f1 - lower, clearance,
+                                -1e301, 0.0)  # fmt: skip
+            pos += step
+        if flown <= 0.0:
+            leg[UNDER] += _walk(leg, m, k, grid, sx, sy, az - c0, bx, by, bz - c0, clearance, -1e301, 0.0)
     for j in range(1, f - 1):  # each turn: the corner an early turn cuts, else the fillet arc
         leg = legs[j - 1]
         ax, ay, az = pts[j - 1, 0], pts[j - 1, 1], pts[j - 1, 3]
-        wx, wy, wz = pts[j, 0], pts[j, 1], min(pts[j, 2], pts[j, 3])
+        wx, wy, wz = pts[j, 0], pts[j, 1], min(pts[j, 2], pts[j, 3]) - behind[j]  # a climb's lag into the turn
         bx, by, bz = pts[j + 1, 0], pts[j + 1, 1], pts[j + 1, 2]
         cut, under = _cut_corner(leg, m, k, grid, zones, ax, ay, az, wx, wy, wz, bx, by, bz, rooms[j], turn_r[j],
                                  clearance)  # fmt: skip

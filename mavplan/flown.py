@@ -102,14 +102,15 @@ def flight_config(problem, takeoff_z: float | None = None) -> np.ndarray:
 
 
 @njit(cache=True, nogil=True)
-def fill_air(pts, eas_turn, eas_leg, air_vec, turn_r, climb_g, sink_g):
+def fill_air(pts, eas_turn, eas_leg, air_vec, turn_r, climb_g, sink_g, lag):
     """The turn radius at each point and the climb and sink gradients of the leg into it, in the
     air (:mod:`mavplan.air`): each at the true airspeed of the highest altitude there, the
     gradients over the ground along the leg's course. The first point's gradients are the
     climb-out's: from home along the first leg, up to the takeoff altitude.
 
     ``eas_turn[j]`` / ``eas_leg[j]``: the airspeed in the turn at point ``j`` and on the leg into
-    it (an array of one: the same everywhere).
+    it (an array of one: the same everywhere). ``lag[j]``: how far behind its line the climb into
+    it is flown (:data:`~mavplan.flightpath.CLIMB_LAG_S` at the TAS plus the wind: the fastest ground speed).
     """
     f = pts.shape[0]
     for j in range(f):
@@ -127,6 +128,7 @@ def fill_air(pts, eas_turn, eas_leg, air_vec, turn_r, climb_g, sink_g):
                 ux, uy = dx / d, dy / d
         climb_g[j] = air.climb_gradient(air_vec, e_leg, h, ux, uy)
         sink_g[j] = air.sink_gradient(air_vec, e_leg, h, ux, uy)
+        lag[j] = fp.CLIMB_LAG_S * (air.tas(air_vec, e_leg, h) + air_vec[air.WIND])
 
 
 @njit(cache=True, nogil=True)
@@ -143,6 +145,7 @@ def new_flight(cfg, f_max):
         np.zeros(f_max),
         np.zeros(f_max),
         np.array([cfg[HOME_X], cfg[HOME_Y], cfg[HOME_Z]]),
+        np.zeros(f_max),
     )
 
 
@@ -183,10 +186,10 @@ def lay_out(path, cfg, room):
         kind[mm] = fp.LANDING
     f = mm + (0 if end == END_LOITER else 1)
     eas = cfg[EAS : EAS + 1]
-    fill_air(pts[:f], eas, eas, cfg[AIR0:], room.turn_r[:f], room.climb_g[:f], room.sink_g[:f])
+    fill_air(pts[:f], eas, eas, cfg[AIR0:], room.turn_r[:f], room.climb_g[:f], room.sink_g[:f], room.lag[:f])
     return FlownPath(
         pts[:f], radius[:f], room.turn_r[:f], room.accept[:f], room.given[:f], kind[:f], room.climb_g[:f],
-        room.sink_g[:f], room.home,
+        room.sink_g[:f], room.home, room.lag[:f],
     )  # fmt: skip
 
 
@@ -252,8 +255,8 @@ def of_mission(points: Sequence, frame) -> MissionFlight:
     # a turn is flown partly before a speed change listed at the next waypoint takes hold
     eas_turn = np.maximum(eas_leg, np.append(eas_leg[1:], eas_leg[-1]))
     pts = np.ascontiguousarray(np.array(flown, float))
-    turn_r, climb_g, sink_g = np.zeros(n), np.zeros(n), np.zeros(n)
-    fill_air(pts, eas_turn, eas_leg, points[0].limits.air_vector(), turn_r, climb_g, sink_g)
+    turn_r, climb_g, sink_g, lag = np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n)
+    fill_air(pts, eas_turn, eas_leg, points[0].limits.air_vector(), turn_r, climb_g, sink_g, lag)
     path = FlownPath(
         pts,
         np.array(radii, float),
@@ -264,6 +267,7 @@ def of_mission(points: Sequence, frame) -> MissionFlight:
         climb_g,
         sink_g,
         home_m,
+        lag,
     )
     return MissionFlight(path, at, kinds, no_takeoff)
 
@@ -328,22 +332,27 @@ def trace(flown: FlownPath, step_m: float = 2.0) -> Trace:
     tags: list[tuple[int, int, int]] = []
     corners, corner_z, corner_tag = [], [], []
 
-    def line(a, b, za, zb, lo, hi) -> None:
-        n = max(int(np.ceil(np.hypot(b[0] - a[0], b[1] - a[1]) / step_m)), 1)
+    def line(a, b, za, zb, lo, hi, lag=None) -> None:
+        run = np.hypot(b[0] - a[0], b[1] - a[1])
+        n = max(int(np.ceil(run / step_m)), 1)
         s = np.linspace(0.0, 1.0, n + 1)
         xy.append(np.column_stack([a[0] + (b[0] - a[0]) * s, a[1] + (b[1] - a[1]) * s]))
         z = za + (zb - za) * s
-        zl.append(z)
+        if lag is not None:  # a climb flown behind its line (:func:`~mavplan.flightpath.deficit_after`)
+            c0, target, lag_m = lag
+            zl.append(z - (target + (c0 - target) * np.exp(-s * run / lag_m) if lag_m > 0 else target))
+        else:
+            zl.append(z)
         zh.append(z)
         tags.append((lo, hi, n + 1))
 
-    def arc(cx, cy, r, ang0, sweep, z0, z1, lo, hi, band=None) -> None:
+    def arc(cx, cy, r, ang0, sweep, z0, z1, lo, hi, band=None, ahead=0.0) -> None:
         n = max(int(np.ceil(r * abs(sweep) / step_m)), 2)
         a = ang0 + sweep * np.linspace(0.0, 1.0, n + 1)
         xy.append(np.column_stack([cx + r * np.cos(a), cy + r * np.sin(a)]))
         z = z0 + (z1 - z0) * np.linspace(0.0, 1.0, n + 1)
         zl.append(np.full(n + 1, band[0]) if band else z)
-        zh.append(np.full(n + 1, band[1]) if band else z)
+        zh.append(np.full(n + 1, band[1]) if band else z + ahead)
         tags.append((lo, hi, n + 1))
 
     if f >= 2:
@@ -365,6 +374,7 @@ def trace(flown: FlownPath, step_m: float = 2.0) -> Trace:
                         sx, sy = ex - 2 * side * uy * tr, ey + 2 * side * ux * tr
                         line((sx, sy), pts[0, :2], pts[0, 2], pts[0, 2], 0, 1)
                     line((ex, ey), pts[0, :2], pts[0, 2], pts[0, 2], 0, 1)
+        behind = fp.climb_deficits(flown, lead)
         for j in range(f - 1):
             a, b = pts[j], pts[j + 1]
             run = np.hypot(b[0] - a[0], b[1] - a[1])
@@ -373,22 +383,23 @@ def trace(flown: FlownPath, step_m: float = 2.0) -> Trace:
                 fr = min(lead / run, 1.0)
                 s = (a[0] + (b[0] - a[0]) * fr, a[1] + (b[1] - a[1]) * fr)
             # the first leg also belongs to the takeoff: NAV_TAKEOFF climbs on along it until its altitude
-            line(s, b[:2], a[3], b[2], 0 if j == 0 and takeoff else j + 1, j + 1)
+            line(s, b[:2], a[3], b[2], 0 if j == 0 and takeoff else j + 1, j + 1,
+                 (behind[j], fp.climb_target(flown, j, lead), flown.lag[j + 1]))  # fmt: skip
         for j in range(1, f - 1):
             a, w, b = pts[j - 1], pts[j], pts[j + 1]
-            wz = min(w[2], w[3])
+            wz = min(w[2], w[3]) - behind[j]
             cut, px, py, qx, qy, z = fp.corner_cut(a[0], a[1], a[3], w[0], w[1], wz, b[0], b[1], b[2], rooms[j],
                                                    flown.turn_r[j])  # fmt: skip
             if cut:
-                line((px, py), (qx, qy), z, z, j, j + 1)
+                line((px, py), (qx, qy), z + behind[j], z + behind[j], j, j + 1, (behind[j], behind[j], 0.0))
                 corners.append((px, py, w[0], w[1], qx, qy))
                 corner_z.append((z, max(w[2], w[3], a[3], b[2])))
                 corner_tag.append((j, j + 1))
                 continue
             ok, cx, cy, r, ang0, sweep, z0, z1 = fp.fillet_arc(a[0], a[1], a[3], w[0], w[1], wz, b[0], b[1], b[2],
                                                                 flown.turn_r[j])  # fmt: skip
-            if ok:
-                arc(cx, cy, r, ang0, sweep, z0, z1, j, j + 1)
+            if ok:  # judged a climb's lag below its line: up to the line is on the model
+                arc(cx, cy, r, ang0, sweep, z0, z1, j, j + 1, ahead=behind[j])
         for j in range(f):
             if radii[j] <= 0.0:
                 continue

@@ -79,7 +79,7 @@ def one(job):
     row["climb_out"] = None if v.climb_out is None else v.climb_out.margin_m
     row["lowest"] = None if v.lowest is None else v.lowest.height_m
     if v.deviation is not None:
-        row["lat"], row["ver"] = v.deviation.lateral, v.deviation.vertical
+        row["lat"], row["ver"], row["below"] = v.deviation.lateral, v.deviation.vertical, v.deviation.below
         row["worst_lat_at"] = v.deviation.worst_lateral_at
     row["ending"] = f.track.ending
     row["problems"] = v.problems[:2]
@@ -101,7 +101,8 @@ def main() -> None:
         if part == "calm":
             print(
                 f"{'route':22} {'km':>5} {'ok':>3} {'lowest m':>8} {'margin':>7} {'c-out':>6} {'zone m':>7}"
-                f" {'lat p50/p95/max m':>18} {'vert p50/p95/max m':>19} {'flight s':>8} {'x real':>6} ending"
+                f" {'lat p50/p95/max m':>18} {'vert p50/p95/max m':>19} {'below p95/max':>13} {'flight s':>8}"
+                f" {'x real':>6} ending"
             )
         else:
             print(f"{'route':22} {'ok':>6} {'crash':>5} {'zones in':>8} {'margin min':>10} {'p5':>6} {'median':>7}"
@@ -116,10 +117,11 @@ def main() -> None:
             if part == "calm":
                 lat = "/".join(f"{x:.1f}" for x in r.get("lat", ()))
                 ver = "/".join(f"{x:.1f}" for x in r.get("ver", ()))
+                below = "/".join(f"{x:.1f}" for x in r.get("below", ())[1:])
                 co = "-" if r["climb_out"] is None else f"{r['climb_out']:+.1f}"
                 print(f"{r['route']:22} {r['km']:5.1f} {'yes' if r['ok'] else 'NO':>3} {r['lowest'] or 0:8.1f}"
                       f" {r['margins'][0] if r['margins'] else float('nan'):+7.1f} {co:>6} {r['closest_zone']:7.0f}"
-                      f" {lat:>18} {ver:>19} {r['flight_s']:8.0f} {speed:6.0f} {r['ending']}"
+                      f" {lat:>18} {ver:>19} {below:>13} {r['flight_s']:8.0f} {speed:6.0f} {r['ending']}"
                       + ("" if r["ok"] else f"  {r['problems']}"))  # fmt: skip
             else:
                 m = np.array(r["margins"])

@@ -122,9 +122,10 @@ def verdict_lines(report) -> list[str]:
     for z in v.zones:
         lines.append(f"zone {z.name}: closest {z.closest_m:.0f} m from its edge (t {z.t_s:.0f} s, item {z.seq})")
     if v.deviation is not None:
-        la, ve = v.deviation.lateral, v.deviation.vertical
+        la, ve, be = v.deviation.lateral, v.deviation.vertical, v.deviation.below
         lines.append(f"from the model: lateral p50 {la[0]:.1f} / p95 {la[1]:.1f} / max {la[2]:.1f} m; vertical p50 "
-                     f"{ve[0]:.1f} / p95 {ve[1]:.1f} / max {ve[2]:.1f} m")  # fmt: skip
+                     f"{ve[0]:.1f} / p95 {ve[1]:.1f} / max {ve[2]:.1f} m, of it below the model p95 {be[1]:.1f} / "
+                     f"max {be[2]:.1f} m")  # fmt: skip
     lines += [f"note: {n}" for n in v.notes]
     if len(report.flights) > 1:
         for f in report.flights:

@@ -119,7 +119,7 @@ class FlightResult:
     warnings: list[str] = field(default_factory=list)
     #: (t0_s, t1_s) of each stretch longer than GAP_S with no position, as reported
     gaps: list[tuple[float, float]] = field(default_factory=list)
-    #: 'end of mission', 'landed', 'timeout', 'interrupted' or 'link lost' (as :attr:`Track.ending`)
+    #: 'end of mission', 'disarmed' (landed or crashed), 'timeout', 'interrupted' or 'link lost' (Track.ending)
     ending: str = ""
     #: the upload's transfers (None when the flight ran over a link already holding the mission)
     upload: UploadReport | None = None
@@ -410,7 +410,7 @@ class Flight:
         elif self.armed_seen and self.recording:
             self.recorder.event(self._vehicle_t, "disarmed")
             self.on_line(f"t={self._vehicle_t:.1f} s: the vehicle disarmed")
-            self._finish("landed", now)
+            self._finish("disarmed", now)
 
     def _start_recording(self, how: str) -> None:
         if self.recording:

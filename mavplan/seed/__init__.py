@@ -36,10 +36,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..flightpath import CLIMB_LAG_S
 from ..problem import Problem
 from .errors import NoPathError, _NoWayBack
 from .grid import SHORTCUT_SLACK, _route, closed_cells
-from .profile import _away_from_turns, _ground_near, _need_at, _simplify, profile
+from .profile import _away_from_turns, _ground_near, _need_at, _simplify, climb_lags, lagged_profile, profile
 from .takeoff import _circle_clear_of_zones, _departure, _loiter_room, _longer_climb_out, _way_back_clear
 
 __all__ = [
@@ -53,6 +54,8 @@ __all__ = [
 ALT_WEIGHT = 0.5
 #: samples along the seed line, in cells
 SAMPLE_CELLS = 0.25
+#: rounds of lifting the profile under its own climbing legs' lag (:func:`~mavplan.seed.profile.climb_lags`)
+LAG_ROUNDS = 6
 #: the share of the climb and sink gradients the seed's profile uses
 SEED_RATE = 0.99
 #: how far the seed's straight legs may rise above its lowest profile: the closest fit, which
@@ -148,11 +151,12 @@ def _lay_out(problem: Problem, route: np.ndarray, grow: float, max_waypoints: in
     climb_out = need.copy()
     climb_out[s < run] = -np.inf  # the climb-out has its own rule (above the terrain), judged as flown
     ds = np.maximum(s[1:] - np.maximum(s[:-1], run), 0.0)  # distance past the climb-out's end
-    p = profile(climb_out, ds, climb, sink, takeoff_z, z_goal)
+    lag_m = CLIMB_LAG_S * (lim.tas_at(top_h) + lim.wind_mps)
+    p = lagged_profile(climb_out, s, ds, climb, sink, takeoff_z, z_goal, lag_m)
     # the first leg begins where the climb-out ends, at the takeoff altitude: it needs the clearance there
     top = max(float(p[0]), _need_at(problem, route, pts, s, run) if run > 0 else -np.inf)
     if top > takeoff_z + 0.5:
-        longer = _longer_climb_out(problem, route, pts, need, s, corner_idx, climb, sink, takeoff_z, z_goal)
+        longer = _longer_climb_out(problem, route, pts, need, s, corner_idx, climb, sink, takeoff_z, z_goal, lag_m)
         if longer is not None:
             takeoff_z, run, climb_out, p = longer
             top = float(p[0])
@@ -163,7 +167,7 @@ def _lay_out(problem: Problem, route: np.ndarray, grow: float, max_waypoints: in
         run = 0.0
         ds = np.diff(s)
         # (at least a metre: the mission then has its NAV_LOITER_TO_ALT, and is flown as planned)
-        p = profile(need, ds, climb, sink, takeoff_z + LOITER_CLIMB_MIN_M, z_goal)
+        p = lagged_profile(need, s, ds, climb, sink, takeoff_z + LOITER_CLIMB_MIN_M, z_goal, lag_m)
         top = float(p[0])
         notes.append(f"the start climbs {top - takeoff_z:.0f} m in a loiter over home before the first leg")
         _loiter_room(problem, problem.start_m[:2], takeoff_z, "start", top - takeoff_z, s, need)
@@ -191,11 +195,19 @@ def _lay_out(problem: Problem, route: np.ndarray, grow: float, max_waypoints: in
     corners = np.array(corner_idx[1:-1], np.int64)
     # the closest fit first; while it has more waypoints than asked for, a looser one
     tol = OVERSHOOT_M
-    while True:
-        keep, alts = _simplify(x, p, corners, allowed, top, climb, sink, tol)
-        if max_waypoints is None or len(keep) - 2 <= max_waypoints or tol > MAX_OVERSHOOT_M:
+    bump = np.zeros(len(s))
+    for _ in range(LAG_ROUNDS):
+        while True:
+            keep, alts = _simplify(x, p, corners, allowed, top, climb, sink, tol)
+            if max_waypoints is None or len(keep) - 2 <= max_waypoints or tol > MAX_OVERSHOOT_M:
+                break
+            tol *= 2.0
+        # each climbing leg is flown behind its line (flightpath.climb_deficits): lift the profile there
+        more = climb_lags(x, s, keep, alts, lag_m)
+        if np.all(more <= bump + 0.01):
             break
-        tol *= 2.0
+        bump = np.maximum(bump, more)
+        p = np.maximum(p, profile(need + bump, ds, climb, sink, top, z_goal))
     path = np.column_stack([pts[keep], alts])
     path[0, 2], path[-1, 2] = top, max(arrive, alts[-1])
     return Seed(path, takeoff_z, z_goal, route, notes)

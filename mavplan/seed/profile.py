@@ -9,7 +9,7 @@ import math
 import numpy as np
 from numba import njit
 
-from ..flightpath import turn_room
+from ..flightpath import CATCH_UP_LAGS, deficit_after, turn_room
 from ..problem import Problem
 from ..terrain import max_3x3  # (scipy's maximum_filter is the same, but its import costs 0.2 s a plan)
 
@@ -28,6 +28,51 @@ def profile(need, ds, climb, sink, z_start, z_goal):
     for i in range(1, n):  # forward: from p[i-1] the aircraft cannot sink faster
         p[i] = max(b[i], p[i - 1] - sink * ds[i - 1])
     return p
+
+
+def lagged_profile(need, s, ds, climb, sink, z_start, z_goal, lag_m, rounds: int = 4):
+    """:func:`profile`, for an aircraft that flies its climbs ``lag_m`` behind their line
+    (:data:`~mavplan.flightpath.CLIMB_LAG_S`): wherever the profile climbs, and for
+    :data:`~mavplan.flightpath.CATCH_UP_LAGS` lags after, it needs ``climb * lag_m`` more (the most
+    a climb at the design gradient falls behind). Repeated until the climbing stretches settle
+    (raising the need can start a climb earlier)."""
+    p = profile(need, ds, climb, sink, z_start, z_goal)
+    extra = climb * lag_m
+    if extra <= 0.0:
+        return p
+    rising = np.zeros(len(p), bool)
+    for _ in range(rounds):
+        up = np.zeros(len(p), bool)
+        up[1:] = np.diff(p) > 1e-6
+        ends = s[up]  # each climbing sample, and the catch-up after it
+        behind = up.copy()
+        if len(ends):
+            k = np.searchsorted(ends, s, side="right") - 1
+            behind |= (k >= 0) & (s - ends[np.maximum(k, 0)] <= CATCH_UP_LAGS * lag_m)
+        if np.array_equal(behind, rising):
+            break
+        rising = behind
+        p = profile(np.where(rising, need + extra, need), ds, climb, sink, z_start, z_goal)
+    return p
+
+
+def climb_lags(x, s, keep, alts, lag_m: float) -> np.ndarray:
+    """How far below the seed's polyline (breakpoints ``keep`` at ``alts``) the aircraft flies at each
+    sample: as :func:`mavplan.flightpath.climb_deficits` judges the flown path, each climb is flown behind
+    its line (settling to ``gradient * lag_m``) and made up on level legs and descents."""
+    out = np.zeros(len(s))
+    c = 0.0
+    for i in range(len(keep) - 1):
+        a, b = keep[i], keep[i + 1]
+        dz, dx = alts[i + 1] - alts[i], x[b] - x[a]
+        target = min(dz / dx * lag_m, dz) if dz > 0.0 and dx > 0.0 else 0.0
+        pos = x[a : b + 1] - x[a]
+        here = np.array([deficit_after(c, target, lag_m, d) for d in pos])
+        # the kernel judges in pieces at the larger end's deficit: half a lag further on counts here too
+        ahead = np.array([deficit_after(c, target, lag_m, d) for d in np.minimum(pos + 0.5 * lag_m, max(dx, 0.0))])
+        out[a : b + 1] = np.maximum(out[a : b + 1], np.maximum(here, ahead))
+        c = float(here[-1])
+    return out
 
 
 @njit(cache=True, nogil=True)

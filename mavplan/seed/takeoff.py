@@ -21,7 +21,7 @@ from ..geodesy import ceil_cm
 from ..problem import Problem
 from .errors import NoPathError
 from .grid import _zone_name
-from .profile import _need_at, profile
+from .profile import _need_at, lagged_profile
 
 
 def _departure(problem: Problem, towards, way_back: float | None = None) -> np.ndarray | None:
@@ -94,7 +94,7 @@ def _departure(problem: Problem, towards, way_back: float | None = None) -> np.n
     )
 
 
-def _longer_climb_out(problem: Problem, route, pts, need, s, corner_idx, climb, sink, takeoff_z, z_goal):
+def _longer_climb_out(problem: Problem, route, pts, need, s, corner_idx, climb, sink, takeoff_z, z_goal, lag_m=0.0):
     """A higher NAV_TAKEOFF altitude that makes a loiter climb over home unneeded, if there is one.
 
     The climb-out then runs on along the first leg (never past its end) until the first leg's
@@ -118,7 +118,7 @@ def _longer_climb_out(problem: Problem, route, pts, need, s, corner_idx, climb, 
         co = need.copy()
         co[s < run] = -np.inf
         ds = np.maximum(s[1:] - np.maximum(s[:-1], run), 0.0)
-        p = profile(co, ds, climb, sink, z, z_goal)
+        p = lagged_profile(co, s, ds, climb, sink, z, z_goal, lag_m)
         p[0] = max(p[0], _need_at(problem, route, pts, s, run))  # clear where the climb-out ends
         if p[0] <= z + 0.01:
             first = of_planned(np.array([[hx, hy, z], [route[1][0], route[1][1], z]]), flight_config(problem, z))

@@ -82,10 +82,13 @@ class Deviation:
     #: where the largest lateral deviation was: t_s, lat, lon, seq
     worst_lateral_at: tuple[float, float, float, int] = (0.0, 0.0, 0.0, 0)
     worst_vertical_at: tuple[float, float, float, int] = (0.0, 0.0, 0.0, 0)
+    #: the vertical deviations below the model only (the side that eats the clearance), as magnitudes
+    below: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
     def summary(self) -> dict:
         keys = ("p50", "p95", "max")
-        return {"lateral_m": dict(zip(keys, self.lateral)), "vertical_m": dict(zip(keys, self.vertical))}
+        return {"lateral_m": dict(zip(keys, self.lateral)), "vertical_m": dict(zip(keys, self.vertical)),
+                "below_m": dict(zip(keys, self.below))}  # fmt: skip
 
 
 @dataclass
@@ -324,6 +327,7 @@ def _deviation(lateral, vertical, t, lat, lon, seq) -> Deviation:
         stats(lat_d), stats(ver_d),
         (float(t[kl]), float(lat[kl]), float(lon[kl]), int(seq[kl])),
         (float(t[kv]), float(lat[kv]), float(lon[kv]), int(seq[kv])),
+        stats(np.maximum(-vertical[ok], 0.0)),
     )  # fmt: skip
 
 

@@ -40,6 +40,10 @@ from .track import SAMPLE_HZ
 GEOD = Geod(ellps="WGS84")
 #: the launch: this high over home's ground
 LAUNCH_HEIGHT_M = 2.0
+#: the launch run: within this distance of home the aircraft flies over home's own ground (a catapult
+#: or hand launch, within metres of a ground no 1" DEM pixel resolves: the check leaves the climb-out's
+#: first two cells unjudged for the same reason, :data:`mavplan.flightpath.TAKEOFF_RUN_CELLS`)
+LAUNCH_RUN_M = 60.0
 #: how often the ground under the aircraft is looked up and contact is judged (Hz)
 GROUND_HZ = 10.0
 
@@ -103,6 +107,7 @@ class SimPlane:
         self._ground_every = max(1, round(1.0 / (GROUND_HZ * self.dt_s)))
         self.armed = False
         self.launched = False
+        self._in_launch_run = False
         self.landed = False
         self.crashed = False
         self.t_s = 0.0
@@ -174,6 +179,7 @@ class SimPlane:
         self.attitude.reset(trimmed.controls if trimmed is not None else None)
         self._demand = AttitudeDemand(0.0, self.state.pitch_rad, trimmed.throttle if trimmed is not None else 0.5)
         self.launched = True
+        self._in_launch_run = True
         self.t_s = 0.0
         self._steps = 0
         self._first_sample = True
@@ -211,9 +217,8 @@ class SimPlane:
             state = af.step(att.update(demand, state, dt))
             steps += 1
             if steps % ground_every == 0 and self._contact(state):
-                if steps % sample_every != 0:
-                    samples.append(state)
-                    seqs.append(ap.current_seq)
+                samples.append(state)  # the touchdown or the crash itself is the last sample
+                seqs.append(ap.current_seq)
                 break
             if steps % sample_every == 0:
                 samples.append(state)
@@ -224,7 +229,12 @@ class SimPlane:
 
     def _contact(self, s: AircraftState) -> bool:
         """Keep JSBSim's ground under the aircraft; True when the flight ends here (touchdown or crash)."""
-        ground = self._ground(s.lat_deg, s.lon_deg, self.autopilot.home[2])
+        home_lat, home_lon, home_alt = self.autopilot.home
+        ground = self._ground(s.lat_deg, s.lon_deg, home_alt)
+        if self._in_launch_run:
+            self._in_launch_run = GEOD.inv(home_lon, home_lat, s.lon_deg, s.lat_deg)[2] < LAUNCH_RUN_M
+            if self._in_launch_run:
+                ground = min(ground, self._ground(home_lat, home_lon, home_alt))
         self.airframe.set_ground_m(ground)
         touching = self.airframe.on_ground or s.alt_m < ground
         if not touching:

@@ -607,11 +607,11 @@ class VehicleServer:
             if seq != self._last_seq:
                 out += self._reached(self._last_seq, seq)
                 self._last_seq = seq
+        due = {m for m, every in self.intervals.items() if every and self.steps % (every * self.decimate) == 0}
+        if due:  # before a heartbeat that says disarmed: the touchdown or crash is the last position sent
+            out += self._telemetry(due)
         if (self.armed, self.mode) != was or self.steps % SLOW_STEPS == 0:
             out += self._heartbeat()
-        due = {m for m, every in self.intervals.items() if every and self.steps % (every * self.decimate) == 0}
-        if due:
-            out += self._telemetry(due)
         return out
 
 
