@@ -54,8 +54,8 @@ SIZING_ALT_M = 6000.0
 
 #: the air vector's layout
 AIR_FIELDS = ("isa_dev_k", "wind_mps", "wind_to_x", "wind_to_y", "wind_any", "tan_roll", "climb_mps", "sink_mps",
-              "margin", "lapse")  # fmt: skip
-ISA_DEV, WIND, WIND_X, WIND_Y, WIND_ANY, TAN_ROLL, CLIMB, SINK, MARGIN, LAPSE = range(len(AIR_FIELDS))
+              "margin", "lapse", "climb_lag_s")  # fmt: skip
+ISA_DEV, WIND, WIND_X, WIND_Y, WIND_ANY, TAN_ROLL, CLIMB, SINK, MARGIN, LAPSE, LAG = range(len(AIR_FIELDS))
 
 
 @njit(cache=True, nogil=True)
@@ -88,6 +88,12 @@ def turn_radius(air, eas_mps, h_m):
 def climb_rate(air, h_m):
     """The design climb rate at ``h_m``: the margin of TECS_CLMB_MAX, lapsed with density."""
     return air[MARGIN] * air[CLIMB] * density_ratio(h_m, air[ISA_DEV]) ** air[LAPSE]
+
+
+@njit(cache=True, nogil=True)
+def climb_lag_m(air, eas_mps, h_m):
+    """How far behind its line a climb is flown at ``h_m``: TECS_HDEM_TCONST at the fastest ground speed (TAS + W)."""
+    return air[LAG] * (tas(air, eas_mps, h_m) + air[WIND])
 
 
 @njit(cache=True, nogil=True)
@@ -164,9 +170,10 @@ def wind_to(speed_mps: float, from_deg: float) -> tuple[float, float]:
     return -speed_mps * math.sin(a), -speed_mps * math.cos(a)
 
 
-def air_vector(isa_dev_k, wind_mps, wind_from_deg, roll_limit_deg, climb_mps, sink_mps, margin, lapse) -> np.ndarray:
+def air_vector(isa_dev_k, wind_mps, wind_from_deg, roll_limit_deg, climb_mps, sink_mps, margin, lapse,
+               climb_lag_s=0.0) -> np.ndarray:  # fmt: skip
     """The air as :data:`AIR_FIELDS` (``wind_from_deg`` NaN: from any direction)."""
     any_dir = not math.isfinite(wind_from_deg)
     wx, wy = (0.0, 0.0) if any_dir else wind_to(wind_mps, wind_from_deg)
     return np.array([isa_dev_k, wind_mps, wx, wy, float(any_dir), math.tan(math.radians(roll_limit_deg)), climb_mps,
-                     sink_mps, margin, lapse], float)  # fmt: skip
+                     sink_mps, margin, lapse, climb_lag_s], float)  # fmt: skip

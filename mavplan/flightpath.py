@@ -42,11 +42,6 @@ from numba import njit
 
 #: kinds of flown points
 START, TAKEOFF, WAYPOINT, LOITER, CONTINUE, RTL, LANDING = 0, 1, 2, 3, 4, 5, 6
-#: TECS flies a climb this long behind its line (its height demand's lag, first order): a climb at
-#: gradient g settles ``g * CLIMB_LAG_S * ground speed`` below the line, and makes it up as it levels off.
-#: Measured on the simulated ArduPlane (mavplan.sim): climbs of 3-20 % flown 2.0-13.4 m below
-#: their line at 22.3 m/s over the ground, 3.0 s in every case (README, "The model against the flight")
-CLIMB_LAG_S = 3.0
 #: the deficit is judged in pieces of half a lag over this many lags from a leg's start (95 % made up), then whole
 CATCH_UP_LAGS = 3.0
 #: a turn needing this much room is a reversal (a hairpin: no room is enough)
@@ -119,9 +114,9 @@ class FlownPath(NamedTuple):
     sink_g: np.ndarray
     #: (3,): home: x, y and the ground's altitude there
     home: np.ndarray
-    #: (F,): how far behind its line the autopilot flies a climb into each point, metres along the
-    #: path (:data:`CLIMB_LAG_S` at the ground speed, a tailwind's at worst): a climb of gradient g
-    #: is flown ``g * lag`` below its line
+    #: (F,): how far behind its line the autopilot flies a climb into each point, metres along the path
+    #: (TECS_HDEM_TCONST at the ground speed, a tailwind's at worst, :func:`mavplan.air.climb_lag_m`): a
+    #: climb of gradient g settles ``g * lag`` below its line (:func:`climb_deficits`)
     lag: np.ndarray
 
 
@@ -616,20 +611,28 @@ def climb_target(flight, j, lead):
 
 @njit(cache=True, nogil=True)
 def climb_deficits(flight, lead):
-    """How far below its line the aircraft arrives at each point: each climb is flown
-    :data:`CLIMB_LAG_S` behind (:func:`deficit_after`, from the deficit it was entered with towards
-    :func:`climb_target`), and made up on level legs and descents; a loiter's circle gives it the
-    time to catch up. ``lead``: the first leg's climb-out (the takeoff's own climb, at full
-    throttle, starts from 0)."""
-    pts, radius = flight.pts, flight.radius
+    """How far below its line the aircraft arrives at each point: each climb is flown TECS_HDEM_TCONST
+    behind (:func:`deficit_after`, from the deficit it was entered with towards :func:`climb_target`),
+    and made up on level legs and descents; a loiter's circle gives it the time to catch up: the leg
+    after it starts level with its line (:func:`leaving_deficit`). (The circle itself is judged at its
+    altitude: the deficit it is entered with is made up on it, README "The model against the flight".)
+    ``lead``: the first leg's climb-out (the takeoff's own climb, at full throttle, starts from 0)."""
+    pts = flight.pts
     f = pts.shape[0]
     out = np.zeros(f)
     for j in range(f - 1):
         run = np.sqrt((pts[j + 1, 0] - pts[j, 0]) ** 2 + (pts[j + 1, 1] - pts[j, 1]) ** 2)
         flown = max(run - (lead if j == 0 else 0.0), 0.0)
-        c = deficit_after(out[j], climb_target(flight, j, lead), flight.lag[j + 1], flown)
-        out[j + 1] = 0.0 if radius[j + 1] > 0.0 else c
+        out[j + 1] = deficit_after(leaving_deficit(flight, out, j), climb_target(flight, j, lead), flight.lag[j + 1],
+                                   flown)  # fmt: skip
     return out
+
+
+@njit(cache=True, nogil=True)
+def leaving_deficit(flight, behind, j):
+    """How far below its line the aircraft leaves point j: as it arrived (``behind[j]``), or, after a loiter
+    there, on its line."""
+    return 0.0 if flight.radius[j] > 0.0 else behind[j]
 
 
 @njit(cache=True, nogil=True)
@@ -680,7 +683,7 @@ def evaluate_flight(flight, ground, clearance, zones, legs):
             leg[UNDER] += _walk(leg, m, k, grid, sx, sy, az, bx, by, bz, clearance, bz, LANDING_FINAL_M)
             continue
         # flown behind its line: from the deficit carried in towards this leg's own (a climb's), in pieces
-        c0, target, lag = behind[j], climb_target(flight, j, lead), flight.lag[j + 1]
+        c0, target, lag = leaving_deficit(flight, behind, j), climb_target(flight, j, lead), flight.lag[j + 1]
         pos = 0.0
         while pos < flown:
             step = flown - pos if pos >= CATCH_UP_LAGS * lag or lag <= 0.0 else min(0.5 * lag, flown - pos)

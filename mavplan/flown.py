@@ -110,7 +110,7 @@ def fill_air(pts, eas_turn, eas_leg, air_vec, turn_r, climb_g, sink_g, lag):
 
     ``eas_turn[j]`` / ``eas_leg[j]``: the airspeed in the turn at point ``j`` and on the leg into
     it (an array of one: the same everywhere). ``lag[j]``: how far behind its line the climb into
-    it is flown (:data:`~mavplan.flightpath.CLIMB_LAG_S` at the TAS plus the wind: the fastest ground speed).
+    it is flown (:func:`mavplan.air.climb_lag_m`: TECS_HDEM_TCONST at the TAS plus the wind).
     """
     f = pts.shape[0]
     for j in range(f):
@@ -128,7 +128,7 @@ def fill_air(pts, eas_turn, eas_leg, air_vec, turn_r, climb_g, sink_g, lag):
                 ux, uy = dx / d, dy / d
         climb_g[j] = air.climb_gradient(air_vec, e_leg, h, ux, uy)
         sink_g[j] = air.sink_gradient(air_vec, e_leg, h, ux, uy)
-        lag[j] = fp.CLIMB_LAG_S * (air.tas(air_vec, e_leg, h) + air_vec[air.WIND])
+        lag[j] = air.climb_lag_m(air_vec, e_leg, h)
 
 
 @njit(cache=True, nogil=True)
@@ -340,7 +340,7 @@ def trace(flown: FlownPath, step_m: float = 2.0) -> Trace:
         z = za + (zb - za) * s
         if lag is not None:  # a climb flown behind its line (:func:`~mavplan.flightpath.deficit_after`)
             c0, target, lag_m = lag
-            zl.append(z - (target + (c0 - target) * np.exp(-s * run / lag_m) if lag_m > 0 else target))
+            zl.append(z - np.array([fp.deficit_after(c0, target, lag_m, d) for d in s * run]))
         else:
             zl.append(z)
         zh.append(z)
@@ -383,8 +383,9 @@ def trace(flown: FlownPath, step_m: float = 2.0) -> Trace:
                 fr = min(lead / run, 1.0)
                 s = (a[0] + (b[0] - a[0]) * fr, a[1] + (b[1] - a[1]) * fr)
             # the first leg also belongs to the takeoff: NAV_TAKEOFF climbs on along it until its altitude
+            leaving = fp.leaving_deficit(flown, behind, j)
             line(s, b[:2], a[3], b[2], 0 if j == 0 and takeoff else j + 1, j + 1,
-                 (behind[j], fp.climb_target(flown, j, lead), flown.lag[j + 1]))  # fmt: skip
+                 (leaving, fp.climb_target(flown, j, lead), flown.lag[j + 1]))  # fmt: skip
         for j in range(1, f - 1):
             a, w, b = pts[j - 1], pts[j], pts[j + 1]
             wz = min(w[2], w[3]) - behind[j]

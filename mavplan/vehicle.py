@@ -50,6 +50,9 @@ class VehicleLimits:
     climb_margin: float = 0.8
     #: the climb rate at altitude: TECS_CLMB_MAX * density ratio ** climb_lapse (--climb-lapse)
     climb_lapse: float = 1.0
+    #: TECS_HDEM_TCONST: the height demand's time constant, how far behind its line a climb is flown
+    #: (measured on the simulated ArduPlane: climbs of 3-20 % settle gradient x this x ground speed below)
+    climb_lag_s: float = 3.0
     #: the air: ISA, this many kelvin warmer (--isa-deviation); or the temperature at home, or
     #: the density altitude at home, until :meth:`at_home` turns either into the deviation
     isa_dev_k: float = 0.0
@@ -112,7 +115,8 @@ class VehicleLimits:
         if not self.air_resolved:
             raise ValueError("the air at home is not resolved: call at_home(home_alt_m) first")
         return air.air_vector(self.isa_dev_k, self.wind_mps, self.wind_from_deg, self.roll_limit_deg,
-                              self.climb_max_mps, self.sink_max_mps, self.climb_margin, self.climb_lapse)  # fmt: skip
+                              self.climb_max_mps, self.sink_max_mps, self.climb_margin, self.climb_lapse,
+                              self.climb_lag_s)  # fmt: skip
 
     @property
     def wind_any_direction(self) -> bool:
@@ -134,6 +138,10 @@ class VehicleLimits:
         """Steepest design climb over the ground at ``h_m`` along ``course`` (a unit vector east,
         north; zero: the worst course), rise over run."""
         return float(air.climb_gradient(self.air_vector(), self.airspeed_mps, h_m, *course))
+
+    def climb_lag_m_at(self, h_m: float) -> float:
+        """How far behind its line a climb at ``h_m`` is flown, metres along the path (:func:`air.climb_lag_m`)."""
+        return float(air.climb_lag_m(self.air_vector(), self.airspeed_mps, h_m))
 
     def sink_gradient_at(self, h_m: float, course: tuple[float, float] = (0.0, 0.0)) -> float:
         """Steepest descent over the ground at ``h_m`` along ``course``, drop over run."""
@@ -167,6 +175,7 @@ LIMITS = {
     "wind_from_deg": (0.0, 360.0, " degrees"),
     "climb_margin": (0.1, 1.0, ""),
     "climb_lapse": (0.0, 3.0, ""),
+    "climb_lag_s": (0.0, 60.0, " s"),
     "isa_dev_k": (-80.0, 60.0, " K"),
     "temperature_c": (-80.0, 60.0, " C"),
     "density_altitude_m": (-2000.0, air.TROPOPAUSE_M, " m"),
@@ -188,6 +197,7 @@ NAMES = {
     "wind_from_deg": "wind direction (--wind SPEED@FROM_DEG)",
     "climb_margin": "climb margin (--climb-margin, MAVPLAN_CLMB_MARGIN)",
     "climb_lapse": "climb lapse (--climb-lapse, MAVPLAN_CLMB_LAPSE)",
+    "climb_lag_s": "height demand's lag (TECS_HDEM_TCONST)",
     "isa_dev_k": "ISA deviation (--isa-deviation)",
     "temperature_c": "temperature at home (--temperature)",
     "density_altitude_m": "density altitude (--density-altitude)",
@@ -213,6 +223,7 @@ PARAMS = {
     "RTL_RADIUS": ("rtl_radius_m", 1.0),
     "RALLY_LIMIT_KM": ("rally_limit_km", 1.0),
     "RALLY_INCL_HOME": ("rally_incl_home", 1.0),
+    "TECS_HDEM_TCONST": ("climb_lag_s", 1.0),
     # not ArduPilot's: the planner's own, in the same file (ArduPilot ignores unknown names)
     "MAVPLAN_CLMB_MARGIN": ("climb_margin", 1.0),
     "MAVPLAN_CLMB_LAPSE": ("climb_lapse", 1.0),

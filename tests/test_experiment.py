@@ -94,5 +94,6 @@ def test_a_run_is_feasible_when_the_mission_it_would_write_passes_check(dems):
         if scenario == "dakrong":
             assert check.climb_out is not None and not check.climb_out.ok, check.problems
         verdicts[scenario, seed] = (record.feasible, record.cost > 3.0)
-    # the optimiser's path carries a penalty in each; only Daklak's written (lifted) mission passes
-    assert verdicts == {("daklak", 1): (True, True), ("dakrong", 0): (False, True), ("dakrong", 1): (False, True)}
+    # the optimiser's path carries a penalty in each; none of the written (lifted) missions passes since
+    # climbs are judged as flown behind their line (Daklak's did before issue 23): the verdicts agree all the same
+    assert verdicts == {("daklak", 1): (False, True), ("dakrong", 0): (False, True), ("dakrong", 1): (False, True)}

@@ -290,7 +290,7 @@ def test_a_landing_ends_when_the_vehicle_disarms():
                     end=Command.NAV_LAND)  # fmt: skip
     plane = FakePlane(disarm_at_end=True)
     result, lines, _ = fly_virtual(plane, items, linger_s=0.0)
-    assert result.ending == "disarmed" and "disarmed" in [e for _, e in result.track.events]
+    assert result.ending == "landed" and "disarmed" in [e for _, e in result.track.events]
     # not before the touchdown (no end by nearness for a NAV_LAND), and at the next heartbeat after it
     assert plane.disarmed_at - 0.1 <= result.track.t_s[-1] <= plane.disarmed_at + 1.0 + 0.1
 

@@ -180,12 +180,13 @@ def test_the_shipped_dem_grid_holds_every_raw_pixel(dems):
 
 def test_a_plan_over_a_turned_dem_with_a_peak_clears_the_raw_pixels(tmp_path):
     """One short plan over a DEM turned 30 degrees, a 400 m single-pixel peak on the straight
-    line: its mission clears the raw pixels (sampled every 5 m by ``tests/raw_pixels.py``)."""
+    line: its mission clears the raw pixels (sampled every 5 m by ``tests/raw_pixels.py``). (The route
+    is 4 km: at 2.7 km its start had no room to climb once climbs were flown behind their line.)"""
     h = daklak_crop(n=140)
     h[70, 70] += 400  # the DEM's centre: on the line between start and goal
     path = write(tmp_path / "turned.tif", h, turned((CENTRE[1], CENTRE[0]), (1 / 3600,) * 2, h.shape, 30), "EPSG:4326")
-    start = GeoPoint(CENTRE[0] - 0.008, CENTRE[1] - 0.008)
-    goal = GeoPoint(CENTRE[0] + 0.008, CENTRE[1] + 0.008)
+    start = GeoPoint(CENTRE[0] - 0.010, CENTRE[1] - 0.010)
+    goal = GeoPoint(CENTRE[0] + 0.010, CENTRE[1] + 0.010)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", MavplanWarning)
         plan = plan_mission([path], start, goal, settings=QUICK.updated(margin_m=300.0))

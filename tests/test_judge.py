@@ -156,3 +156,20 @@ def test_gaps_are_found():
     for t in (0.0, 0.1, 0.2, 1.5, 1.6):
         rec.add(t, state(HOME[0], HOME[1], 300.0, t), 1)
     assert rec.track().gaps == [(0.2, 1.5)]
+
+
+def test_a_flight_cut_short_fails(checked, flat_dem):
+    """A track that ends in a timeout (or any ending short of the mission's end) is a problem: what follows
+    was never flown, so never judged."""
+    items, result, terrain = checked
+    a, b = (GOOD[1][0], GOOD[1][1]), (GOOD[2][0], GOOD[2][1])
+    lat, lon = along_leg(a, b)
+    rec = TrackRecorder()
+    for k, (la, lo) in enumerate(zip(lat, lon)):
+        rec.add(k * 0.1, state(la, lo, 310.0), 3)
+    with mosaic_of([flat_dem]) as mosaic:
+        pixels = RawPixels(mosaic, lat, lon, 500.0)
+        done = judge_track(rec.track("end of mission"), result, terrain, pixels)
+        cut = judge_track(rec.track("timeout"), result, terrain, pixels)
+    assert done.ok, done.problems
+    assert not cut.ok and "did not reach the mission's end (timeout" in cut.problems[0]

@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 from pyproj import Geod
 
-from mavplan import flightpath as fp
 from mavplan.formats import write_mission
 from mavplan.mission import Command, Frame, MissionItem
 from mavplan.sim.plane import fly_items
+from mavplan.vehicle import VehicleLimits
 
 from .conftest import GOOD, HOME, invoke, mission, north
 from .peers import free_udp_port
@@ -124,8 +124,8 @@ def test_a_climb_the_aircraft_cannot_fly_passes_check_but_not_the_flight(ridge_d
 
 
 def test_the_climb_lag_of_the_model_is_the_flights(flat_dem):
-    """flightpath.CLIMB_LAG_S against the simulated aircraft: a 12 % climb flown in calm air settles
-    gradient * CLIMB_LAG_S * ground speed below its line (within 15 %)."""
+    """The model's climb lag (VehicleLimits.climb_lag_s, TECS_HDEM_TCONST) against the simulated aircraft: a
+    12 % climb flown in calm air settles gradient * lag * ground speed below its line (within 15 %)."""
     items = [MissionItem(0, Frame.GLOBAL, Command.NAV_WAYPOINT, lat_deg=HOME[0], lon_deg=HOME[1], alt_m=BASE_M,
                          current=1),
              MissionItem(1, Frame.GLOBAL, Command.NAV_TAKEOFF, param1=15, lat_deg=HOME[0], lon_deg=HOME[1],
@@ -142,7 +142,7 @@ def test_the_climb_lag_of_the_model_is_the_flights(flat_dem):
     steady = [(s, d) for s, d in on if 2500 < d < 4400]
     deficit = np.median([300.0 + grad * (d - 1500) - s.alt_m for s, d in steady])
     gs = np.median([s.ground_speed_mps for s, _ in steady])
-    assert deficit == pytest.approx(grad * fp.CLIMB_LAG_S * gs, rel=0.15)
+    assert deficit == pytest.approx(grad * VehicleLimits().climb_lag_s * gs, rel=0.15)
 
 
 def test_a_wind_sweep_flies_each_direction(flat_dem, tmp_path):
@@ -157,6 +157,7 @@ def test_a_wind_sweep_flies_each_direction(flat_dem, tmp_path):
     ]
     margins = [f["lowest_margin_m"] for f in s["each"]]
     assert s["worst"]["lowest"]["margin_m"] == pytest.approx(min(margins))
+    assert len({round(m, 2) for m in margins}) > 1  # the wind changed the flights
 
 
 def test_fly_against_sim_vehicle_warns_live_over_the_ridge_and_exits_1(ridge_dem, steep_params, tmp_path):

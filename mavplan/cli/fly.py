@@ -32,7 +32,7 @@ def _flight_link_options(f):
 @main.command(short_help="Upload a mission, fly it in AUTO and judge the flight live.")
 @click.argument("mission", type=click.Path(path_type=Path))
 @_flight_link_options
-@click.option("--arm", is_flag=True, default=False, help="Arm the vehicle [default: wait for the pilot to arm it].")
+@click.option("--arm", is_flag=True, default=False, help="Arm the vehicle [default none: the pilot arms it].")
 @click.option(
     "--timeout",
     "timeout_s",
@@ -92,11 +92,11 @@ def fly(mission, connect, arm, timeout_s, linger_s, tolerance_m, out, no_verify,
         check_writable(out)
     items = read_mission(mission, rally_ok=True)
     if options["no_check"] and tolerance_m is not None:
-        raise InputError("--tolerance needs the check's model of the flight: drop it, or --no-check")
+        raise InputError("--tolerance needs the check's model of the flight: drop --tolerance or --no-check")
     result, terrain, zone_list, fence_zones, rally, o = check_for_vehicle("fly", mission, items, options, limits)
-    judge = None
+    judge = pixels = None
     if result is not None and result.flight is not None:
-        judge = _judge(result, terrain, zone_list, o, tolerance_m)
+        judge, pixels = _judge(items, result, terrain, zone_list, o, tolerance_m)
     if linger_s is None:
         from ..sim.simulate import END_CIRCLES  # recorded as simulate flies it
 
@@ -125,25 +125,40 @@ def fly(mission, connect, arm, timeout_s, linger_s, tolerance_m, out, no_verify,
     track = flight.track
     click.echo(f"flown: {len(track)} samples over {track.duration_s:.1f} s; {len(flight.gaps)} gap(s) in the "
                f"positions; ended: {flight.ending}")  # fmt: skip
-    if flight.warnings:
-        raise CheckFailed(f"the flight broke the mission's safety {len(flight.warnings)} time(s) (the warnings above)")
+    problems = []
+    if judge is not None and len(track):  # the whole track, judged as `simulate` judges its flights
+        from ..sim.judge import judge_track
+        from .sim import flight_verdict_lines
+
+        verdict = judge_track(track, result, terrain, pixels, zone_list, landing=judge.landing)
+        problems = verdict.problems
+        for line in flight_verdict_lines(verdict, "the recorded track"):
+            click.echo(line)
+        for problem in problems:
+            click.echo(f"  - {problem}")
+    if flight.warnings or problems:
+        n = len(flight.warnings) + len(problems)
+        raise CheckFailed(f"the flight broke the mission's rules ({len(flight.warnings)} live warning(s), "
+                          f"{len(problems)} problem(s) in the whole track; {n} in all)")  # fmt: skip
     if flight.ending == "timeout":
         from ..link import LinkTimeout
 
         raise LinkTimeout(f"--timeout: the mission did not end within {timeout_s:g} s")
 
 
-def _judge(result, terrain, zone_list, o: dict, tolerance_m):
-    """The live judge of the flight over the terrain and model the check used, and the DEM's own pixels."""
+def _judge(items, result, terrain, zone_list, o: dict, tolerance_m):
+    """The live judge of the flight over the terrain and model the check used, and the DEM's own pixels
+    (returned too, for the whole track's verdict at the end)."""
     from ..dem import mosaic_of
-    from ..sim.judge import TOLERANCE_M, LiveJudge
+    from ..sim.judge import TOLERANCE_M, LiveJudge, landing_of
     from ..sim.simulate import TERRAIN_MARGIN_M
     from ..terrain_io import RawPixels
 
     lat, lon = terrain.frame.to_geo(result.flight.pts[:, 0], result.flight.pts[:, 1])
     with mosaic_of(list(o["dems"]), o["dem_crs"], dem_band=o["dem_band"]) as mosaic:
         pixels = RawPixels(mosaic, lat, lon, TERRAIN_MARGIN_M)
-    return LiveJudge(result, terrain, pixels, zone_list, tolerance_m if tolerance_m is not None else TOLERANCE_M)
+    tolerance_m = tolerance_m if tolerance_m is not None else TOLERANCE_M
+    return LiveJudge(result, terrain, pixels, zone_list, tolerance_m, landing_of(items, pixels)), pixels
 
 
 def _write(track, out: Path) -> None:

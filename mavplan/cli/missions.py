@@ -23,7 +23,7 @@ from .options import (
     vehicle_options,
     zones_note,
 )
-from .sim import flight_options, fly_before, pop_flights
+from .sim import flight_options, fly_before, pop_flights, refuse_unflown
 
 
 @main.command(short_help="Check any mission against terrain, zones and the aircraft.")
@@ -57,6 +57,8 @@ def check(mission, dems, dem_crs, dem_band, zones, clearance_m, rally_file, stri
     if rally:
         click.echo(f"note: the failsafe RTL may go to {len(rally)} rally point(s) ({rally_from})")
     limits, params = pop_vehicle(vehicle)
+    if not simulate:
+        refuse_unflown(vehicle)
     flights = pop_flights(limits, vehicle) if simulate else None
     result, terrain = check_against_dem(
         items, list(dems), zones=zone_list, limits=limits, clearance_m=clearance_m, dem_crs=dem_crs,

@@ -382,9 +382,10 @@ def vehicle_check_options(verb: str, sends: str):
     return apply
 
 
-def check_for_vehicle(verb: str, mission, items, options: dict, limits, with_terrain: bool = False):
+def check_for_vehicle(verb: str, mission, items, options: dict, limits) -> tuple:
     """:func:`~mavplan.check_dem.check_before_upload` of ``items`` with the options :func:`vehicle_check_options`
-    added (``options`` loses them), printing what it found; returns ``(check, terrain, zones, rally)``."""
+    added (``options`` loses them), printing what it found. Returns ``(check, terrain, zones, fence_zones, rally,
+    the options taken)``; the check and terrain are None with ``--no-check``."""
     from ..check import warning_lines
     from ..check_dem import check_before_upload
     from ..errors import CheckFailed

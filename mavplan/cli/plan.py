@@ -30,7 +30,7 @@ from .options import (
     upload_and_report,
     vehicle_options,
 )
-from .sim import FLIGHT_OPTION_NAMES, flight_options, fly_before, pop_flights
+from .sim import FLIGHT_OPTION_NAMES, flight_options, fly_before, pop_flights, refuse_unflown
 
 
 @main.command(short_help="Plan a terrain-safe mission from START to GOAL.")
@@ -214,6 +214,8 @@ def plan(
         click.echo(f"no --dem or --scenario: planning the built-in demo on {sc.name}", err=True)
     limits, params = pop_vehicle(options)
     flight_opts = {k: options.pop(k) for k in FLIGHT_OPTION_NAMES}
+    if not simulate:
+        refuse_unflown(flight_opts)
     settings = PlanSettings.resolve(
         sc.settings, dict(options, dem_crs=dem_crs, dem_band=dem_band), paper=paper, no_seed=no_seed
     )
@@ -243,10 +245,10 @@ def plan(
             )
         click.echo(f"mavplan: warning: writing an UNSAFE mission because of --force: {reasons}", err=True)
     terrain = result.problem.terrain
-    flights = None
+    simulated = None
     if simulate and result.feasible:
         flights = pop_flights(limits, flight_opts, settings.seed)
-        flights = fly_before(result.items, sc.dem_paths, zones=result.problem.zones, limits=limits, params=params,
+        simulated = fly_before(result.items, sc.dem_paths, zones=result.problem.zones, limits=limits, params=params,
                              clearance_m=result.problem.clearance_m, rally=result.rally, flights=flights,
                              options=flight_opts, check=(result.check, terrain), dem_crs=settings.dem_crs,
                              dem_band=settings.dem_band, as_json=as_json)  # fmt: skip
@@ -299,7 +301,7 @@ def plan(
     if figures:
         say("wrote " + ", ".join(str(f) for f in figures))
     if as_json:
-        extra = {} if flights is None else {"simulated": flights.summary()}
+        extra = {} if simulated is None else {"simulated": simulated.summary()}
         click.echo(json.dumps(dict(summary, written=True, outputs=outputs, **extra), indent=2))
     if link_error is not None:
         raise link_error

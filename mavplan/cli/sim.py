@@ -7,6 +7,7 @@ from pathlib import Path
 
 import click
 
+from ..sim import TURBULENCE_LEVELS
 from .app import main
 from .options import (
     clearance_option,
@@ -19,8 +20,10 @@ from .options import (
     zones_note,
 )
 
-#: the options :func:`flight_options` adds (a command that only sometimes flies pops them unused)
-FLIGHT_OPTION_NAMES = ("turbulence", "wind_sweep_mps", "directions", "runs", "aircraft", "workers")
+#: the options :func:`flight_options` adds, and their defaults (a command that only sometimes flies pops them)
+FLIGHT_OPTION_DEFAULTS = {"turbulence": None, "wind_sweep_mps": None, "directions": 8, "runs": 1, "aircraft": None,
+                          "workers": None}  # fmt: skip
+FLIGHT_OPTION_NAMES = tuple(FLIGHT_OPTION_DEFAULTS)
 
 
 def flight_options(f):
@@ -29,7 +32,7 @@ def flight_options(f):
         [
             click.option(
                 "--turbulence",
-                type=click.Choice(["light", "moderate", "severe"], case_sensitive=False),
+                type=click.Choice(TURBULENCE_LEVELS, case_sensitive=False),
                 help="Turbulence (JSBSim's MIL-F-8785C model) [none].",
             ),  # fmt: skip
             click.option(
@@ -43,15 +46,13 @@ def flight_options(f):
                 "--directions",
                 type=int,
                 default=8,
-                show_default=True,
-                help="Wind directions of --wind-sweep, evenly round the compass.",
+                help="Wind directions of --wind-sweep, evenly round the compass [default 8].",
             ),  # fmt: skip
             click.option(
                 "--runs",
                 type=int,
                 default=1,
-                show_default=True,
-                help="Flights per wind, each with its own turbulence seed (seed, +1, ...).",
+                help="Flights per wind, each with its own turbulence seed (seed, +1, ...) [default 1].",
             ),  # fmt: skip
             click.option(
                 "--aircraft",
@@ -63,6 +64,16 @@ def flight_options(f):
     ):
         f = option(f)
     return f
+
+
+def refuse_unflown(options: dict) -> None:
+    """Flight options given to ``check`` or ``plan`` without ``--simulate`` are refused, not dropped."""
+    from ..errors import InputError
+
+    given = [name for name, default in FLIGHT_OPTION_DEFAULTS.items() if options.get(name, default) != default]
+    if given:
+        names = ", ".join("--" + n.replace("_mps", "").replace("_", "-") for n in given)
+        raise InputError(f"{names} only with --simulate (they choose how the mission is flown)")
 
 
 def pop_flights(limits, options: dict, seed: int = 0) -> list:
@@ -99,16 +110,10 @@ def fly_before(items, dems, *, zones, limits, params, clearance_m, rally, flight
     return report
 
 
-def verdict_lines(report) -> list[str]:
-    """The flights' verdict as ``simulate`` prints it: the worst flight in full, then one line per flight."""
-    from ..sim.judge import FlightVerdict
-
-    lines = []
-    w = report.worst
-    v: FlightVerdict = w.verdict
-    t = w.track
-    lines.append(f"flown ({w.conditions.text}): {t.duration_s:.0f} s, {v.distance_m / 1000:.2f} km, "
-                 f"{len(t)} samples, ended: {t.ending}")  # fmt: skip
+def flight_verdict_lines(v, what: str) -> list[str]:
+    """One flight's verdict (:class:`~mavplan.sim.judge.FlightVerdict`) as ``simulate`` and ``fly`` print it."""
+    t = v.track
+    lines = [f"flown ({what}): {t.duration_s:.0f} s, {v.distance_m / 1000:.2f} km, {len(t)} samples, ended: {t.ending}"]
     if v.lowest is not None:
         lo = v.lowest
         lines.append(
@@ -126,7 +131,13 @@ def verdict_lines(report) -> list[str]:
         lines.append(f"from the model: lateral p50 {la[0]:.1f} / p95 {la[1]:.1f} / max {la[2]:.1f} m; vertical p50 "
                      f"{ve[0]:.1f} / p95 {ve[1]:.1f} / max {ve[2]:.1f} m, of it below the model p95 {be[1]:.1f} / "
                      f"max {be[2]:.1f} m")  # fmt: skip
-    lines += [f"note: {n}" for n in v.notes]
+    return lines + [f"note: {n}" for n in v.notes]
+
+
+def verdict_lines(report) -> list[str]:
+    """The flights' verdict as ``simulate`` prints it: the worst flight in full, then one line per flight."""
+    w = report.worst
+    lines = flight_verdict_lines(w.verdict, w.conditions.text)
     if len(report.flights) > 1:
         for f in report.flights:
             low = "-" if f.verdict.lowest is None else f"{f.verdict.lowest.margin_m:+.1f} m"
@@ -144,7 +155,7 @@ def verdict_lines(report) -> list[str]:
 @rally_file_option
 @vehicle_options
 @flight_options
-@click.option("--seed", type=int, default=0, show_default=True, help="Seed of the turbulence (every random draw).")
+@click.option("--seed", type=int, default=0, help="Seed of the turbulence (every random draw) [default 0].")
 @click.option("--out", "track_out", type=click.Path(path_type=Path), help="Write the worst flight's track: .csv, "
               ".geojson or .kml.")  # fmt: skip
 @click.option(

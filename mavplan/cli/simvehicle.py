@@ -8,20 +8,18 @@ from pathlib import Path
 import click
 
 from ..errors import InputError
+from ..sim import TURBULENCE_LEVELS as TURBULENCE
 from .app import main
 from .options import choice, dem_band_option, dem_crs_option, dem_option
-
-TURBULENCE = ("light", "moderate", "severe")
 
 
 @main.command("sim-vehicle", short_help="Be a simulated ArduPlane on a MAVLink link (JSBSim).")
 @click.option(
     "--listen",
     default="udpin:0.0.0.0:14550",
-    show_default=True,
     metavar="CONN",
     help="pymavlink connection to serve on: udpin:HOST:PORT listens (ground stations send to it), "
-    "udpout:HOST:PORT sends to one, tcpin:HOST:PORT, or a serial device.",
+    "udpout:HOST:PORT sends to one, tcpin:HOST:PORT, or a serial device [default udpin:0.0.0.0:14550].",
 )
 @dem_option("DEM tile(s) under the flight (the terrain the vehicle sits on and flies over).", required=True)
 @dem_crs_option
@@ -32,13 +30,13 @@ TURBULENCE = ("light", "moderate", "severe")
     help="Where the vehicle sits, its altitude the DEM's pixel there unless ALT (m AMSL) is given "
     "[default item 0 of the first mission uploaded].",
 )
-@click.option("--speedup", default=1.0, type=float, show_default=True, help="Sim time per wall second, 1-1000.")
+@click.option("--speedup", default=1.0, type=float, help="Sim time per wall second, 1-1000 [default 1].")
 @click.option(
     "--params", "params_file", type=click.Path(path_type=Path), help="ArduPilot parameter file for the autopilot."
 )
 @click.option("--wind", metavar="SPEED@FROM_DEG", help="A steady wind, m/s, blowing from FROM_DEG (true) [calm].")
 @click.option("--turbulence", type=choice(TURBULENCE), help="JSBSim's turbulence at this severity [none].")
-@click.option("--seed", default=0, type=int, show_default=True, help="The turbulence's seed.")
+@click.option("--seed", default=0, type=int, help="The turbulence's seed [default 0].")
 @click.option("--aircraft", type=click.Path(path_type=Path), help="A JSBSim aircraft XML [the shipped UAV].")
 @click.option("--duration", "duration_s", type=float, help="Stop after this many wall seconds [run until Ctrl-C].")
 def sim_vehicle(listen, dems, dem_crs, dem_band, home, speedup, params_file, wind, turbulence, seed, aircraft,

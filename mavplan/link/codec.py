@@ -33,6 +33,15 @@ REQUESTS = ("MISSION_REQUEST_INT", "MISSION_REQUEST")  # ArduPilot still sends t
 ITEMS = ("MISSION_ITEM_INT", "MISSION_ITEM")
 
 
+#: ArduPlane's flight-mode numbers (the HEARTBEAT's custom_mode; ArduPlane's FLTMODE list)
+PLANE_MODES = {
+    0: "MANUAL", 1: "CIRCLE", 2: "STABILIZE", 3: "TRAINING", 4: "ACRO", 5: "FBWA", 6: "FBWB", 7: "CRUISE",
+    8: "AUTOTUNE", 10: "AUTO", 11: "RTL", 12: "LOITER", 13: "TAKEOFF", 14: "AVOID_ADSB", 15: "GUIDED",
+    16: "INITIALISING", 17: "QSTABILIZE", 18: "QHOVER", 19: "QLOITER", 20: "QLAND", 21: "QRTL", 22: "QAUTOTUNE",
+    23: "QACRO", 24: "THERMAL", 25: "LOITERALTQLAND",
+}  # fmt: skip
+
+
 def result_name(code: int) -> str:
     """The MAV_MISSION_RESULT name of a MISSION_ACK type (e.g. ``MAV_MISSION_NO_SPACE``)."""
     entry = mavlink.enums["MAV_MISSION_RESULT"].get(code)

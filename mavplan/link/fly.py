@@ -42,7 +42,7 @@ from typing import Protocol
 from ..mission import Command, MissionItem, fence_items
 from ..sim.state import AircraftState
 from ..sim.track import GAP_S, Track, TrackRecorder
-from .codec import heartbeat_message, mavlink
+from .codec import PLANE_MODES, heartbeat_message, mavlink
 from .driver import addressed_to_us
 from .errors import LinkError, LinkTimeout, VehicleRefused
 from .probe import HEARTBEAT_S
@@ -52,12 +52,6 @@ from .settings import LinkSettings
 from .transport import Transport
 from .verify import UploadReport, _validate, upload_mission
 
-#: ArduPlane's flight-mode numbers (the HEARTBEAT's custom_mode; ArduPlane's FLTMODE1 list)
-PLANE_MODES = {
-    0: "MANUAL", 1: "CIRCLE", 2: "STABILIZE", 3: "TRAINING", 4: "ACRO", 5: "FBWA", 6: "FBWB", 7: "CRUISE",
-    8: "AUTOTUNE", 10: "AUTO", 11: "RTL", 12: "LOITER", 13: "TAKEOFF", 14: "AVOID_ADSB", 15: "GUIDED",
-    16: "INITIALISING", 17: "QSTABILIZE", 18: "QHOVER", 19: "QLOITER", 20: "QLAND", 21: "QRTL",
-}  # fmt: skip
 ARDUPLANE_AUTO = 10
 CUSTOM_MODE_ENABLED = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
 SAFETY_ARMED = mavlink.MAV_MODE_FLAG_SAFETY_ARMED
@@ -119,7 +113,8 @@ class FlightResult:
     warnings: list[str] = field(default_factory=list)
     #: (t0_s, t1_s) of each stretch longer than GAP_S with no position, as reported
     gaps: list[tuple[float, float]] = field(default_factory=list)
-    #: 'end of mission', 'disarmed' (landed or crashed), 'timeout', 'interrupted' or 'link lost' (Track.ending)
+    #: 'end of mission', 'landed' (disarmed on its last item), 'disarmed' (before it), 'timeout', 'interrupted'
+    #: or 'link lost' (as :attr:`Track.ending`)
     ending: str = ""
     #: the upload's transfers (None when the flight ran over a link already holding the mission)
     upload: UploadReport | None = None
@@ -263,9 +258,14 @@ class Flight:
         self.armed_seen = False  # a HEARTBEAT showed the vehicle armed
         self.mode: int | None = None  # the HEARTBEAT's custom_mode
         self.seq = 0  # MISSION_CURRENT's
+        self.furthest_seq = 0  # the furthest item MISSION_CURRENT showed while recording
         self.active_seen = False  # mission_state ACTIVE since the arming
         self.reached_last_at: float | None = None  # vehicle time the last item was reached
         self.last_seq, self.ends_at = self._last_item()
+        navs = [it for it in self.items[1:] if it.command <= NAV_LAST and (it.lat_deg, it.lon_deg) != (0.0, 0.0)]
+        #: where the last item flown to is (a disarm near it is a landing there)
+        self.last_position = (navs[-1].lat_deg, navs[-1].lon_deg) if navs else None
+        self.been_near_end = False  # the aircraft came within arrive_m of the last item's position
         self._attitude = self._hud = None
         self._t_raw = self._t = None  # the last position's time_boot_ms (s) and its track time
         self._t_offset = 0.0  # added to time_boot_ms after a reboot, so that the track's time goes on
@@ -410,7 +410,9 @@ class Flight:
         elif self.armed_seen and self.recording:
             self.recorder.event(self._vehicle_t, "disarmed")
             self.on_line(f"t={self._vehicle_t:.1f} s: the vehicle disarmed")
-            self._finish("disarmed", now)
+            # on (or after) the last item it has landed; before it, the mission was cut short (or it crashed)
+            ended = self.furthest_seq >= self.last_seq or self.reached_last_at is not None or self.been_near_end
+            self._finish("landed" if ended else "disarmed", now)
 
     def _start_recording(self, how: str) -> None:
         if self.recording:
@@ -428,6 +430,8 @@ class Flight:
 
     def _on_mission_current(self, msg, now: float) -> None:
         self.seq = int(msg.seq)
+        if self.recording:
+            self.furthest_seq = max(self.furthest_seq, self.seq)
         state = getattr(msg, "mission_state", 0)
         if not self.recording:
             return
@@ -473,6 +477,8 @@ class Flight:
         self._t, self._last_position_at = t, now
         state = self._state(msg, t)
         self.recorder.add(t, state, self.seq)
+        if not self.been_near_end and self.last_position is not None:
+            self.been_near_end = _distance_m(state.lat_deg, state.lon_deg, *self.last_position) <= self.arrive_m
         self._judge(len(self.recorder) - 1, t, state)
         if self.reached_last_at is None and self.seq >= self.last_seq and self._arrived(state):
             self._reached_last()

@@ -36,7 +36,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..flightpath import CLIMB_LAG_S
 from ..problem import Problem
 from .errors import NoPathError, _NoWayBack
 from .grid import SHORTCUT_SLACK, _route, closed_cells
@@ -151,7 +150,7 @@ def _lay_out(problem: Problem, route: np.ndarray, grow: float, max_waypoints: in
     climb_out = need.copy()
     climb_out[s < run] = -np.inf  # the climb-out has its own rule (above the terrain), judged as flown
     ds = np.maximum(s[1:] - np.maximum(s[:-1], run), 0.0)  # distance past the climb-out's end
-    lag_m = CLIMB_LAG_S * (lim.tas_at(top_h) + lim.wind_mps)
+    lag_m = lim.climb_lag_m_at(top_h)  # the longest lag the profile flies (the fastest TAS)
     p = lagged_profile(climb_out, s, ds, climb, sink, takeoff_z, z_goal, lag_m)
     # the first leg begins where the climb-out ends, at the takeoff altitude: it needs the clearance there
     top = max(float(p[0]), _need_at(problem, route, pts, s, run) if run > 0 else -np.inf)
@@ -207,7 +206,10 @@ def _lay_out(problem: Problem, route: np.ndarray, grow: float, max_waypoints: in
         if np.all(more <= bump + 0.01):
             break
         bump = np.maximum(bump, more)
-        p = np.maximum(p, profile(need + bump, ds, climb, sink, top, z_goal))
+        # (never above what the climb from the first leg's start reaches: the start is settled; the
+        # climb-out keeps its own profile, within it the line cannot change height)
+        lifted = np.minimum(profile(need + bump, ds, climb, sink, top, z_goal), top + climb * x)
+        p = np.where(s <= run, p, np.maximum(p, lifted))
     path = np.column_stack([pts[keep], alts])
     path[0, 2], path[-1, 2] = top, max(arrive, alts[-1])
     return Seed(path, takeoff_z, z_goal, route, notes)

@@ -32,7 +32,7 @@ def profile(need, ds, climb, sink, z_start, z_goal):
 
 def lagged_profile(need, s, ds, climb, sink, z_start, z_goal, lag_m, rounds: int = 4):
     """:func:`profile`, for an aircraft that flies its climbs ``lag_m`` behind their line
-    (:data:`~mavplan.flightpath.CLIMB_LAG_S`): wherever the profile climbs, and for
+    (TECS_HDEM_TCONST, :func:`mavplan.air.climb_lag_m`): wherever the profile climbs, and for
     :data:`~mavplan.flightpath.CATCH_UP_LAGS` lags after, it needs ``climb * lag_m`` more (the most
     a climb at the design gradient falls behind). Repeated until the climbing stretches settle
     (raising the need can start a climb earlier)."""

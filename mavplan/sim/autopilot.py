@@ -367,7 +367,7 @@ class Autopilot:
 
     @property
     def landing(self) -> bool:
-        """On a NAV_LAND's approach or flare: ground contact is a touchdown, not a crash."""
+        """On a NAV_LAND's approach or flare (ground contact is a touchdown only in the flare: :attr:`flaring`)."""
         nav = self._nav
         return nav is not None and nav.kind == "land" and self.mode == "AUTO"
 

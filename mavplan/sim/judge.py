@@ -44,6 +44,8 @@ from .track import Track
 GEOD = Geod(ellps="WGS84")
 #: how far the live judge lets the aircraft stray from the model before a warning, metres
 TOLERANCE_M = 30.0
+#: the model's points looked at around each sample (where parts of it overlap)
+NEIGHBOURS = 16
 
 
 @dataclass
@@ -161,6 +163,7 @@ class ModelMatch:
     def __init__(self, check: MissionCheck, terrain: TerrainGrid, step_m: float = 2.0):
         self.frame = terrain.frame
         self.trace: Trace = trace(check.flight, step_m)
+        self.step_m = step_m
         self.seqs = np.asarray(check.flight_seqs, int)
         self._trees: dict[int, tuple[cKDTree | None, np.ndarray, np.ndarray]] = {}
 
@@ -189,8 +192,23 @@ class ModelMatch:
             tree, pick, tri = self._part(int(j))
             if tree is None:
                 continue
-            d, k = tree.query(np.column_stack([x[idx], y[idx]]))
-            near = pick[k]
+            # where parts of the model overlap (a climb-out under the way back over home, a loiter over a leg),
+            # the vertical deviation is from the points as near as the nearest, within two trace steps: the
+            # aircraft is below the model only if it is below all of them
+            kk = min(NEIGHBOURS, len(pick))
+            d, k = tree.query(np.column_stack([x[idx], y[idx]]), k=kk)
+            d, k = d.reshape(len(idx), kk), k.reshape(len(idx), kk)
+            zi = z[idx][:, None]
+            sign = np.where(zi > tr.z_hi[pick[k]], zi - tr.z_hi[pick[k]],
+                            np.where(zi < tr.z_lo[pick[k]], zi - tr.z_lo[pick[k]], 0.0))  # fmt: skip
+            near_enough = d <= d[:, :1] + 2.0 * self.step_m
+            # at or above some part: the least above it; below them all: the least below
+            above = np.where(near_enough & (sign >= 0.0), sign, np.inf)
+            below = np.where(near_enough & (sign < 0.0), -sign, np.inf)
+            best = np.where(np.isfinite(above.min(axis=1)), np.argmin(above, axis=1), np.argmin(below, axis=1))
+            rows = np.arange(len(idx))
+            near = pick[k[rows, best]]
+            d = d[:, 0]  # the lateral deviation: from the nearest part of the model
             lo, hi = tr.z_lo[near], tr.z_hi[near]
             for t in tri:  # inside a cut corner's triangle: on the model, within its altitudes
                 inside = _in_triangle(tr.corners[t], x[idx], y[idx])
@@ -239,6 +257,15 @@ def needed_heights(
         taper = np.where(above <= fp.LANDING_FINAL_M, np.nan, np.minimum(clearance, above))
         needed = np.where(landing, taper, needed)
     return needed, climbing
+
+
+def landing_of(items: Sequence, pixels: RawPixels) -> tuple[list[int], float]:
+    """A mission's NAV_LAND items and the touchdown's altitude AMSL (the DEM's pixel under the first landing;
+    NaN: none), for :func:`needed_heights`' tapered approach."""
+    from ..mission import Command
+
+    land = [it for it in items if it.command == Command.NAV_LAND]
+    return [it.seq for it in land], (pixels.at(land[0].lat_deg, land[0].lon_deg) if land else math.nan)
 
 
 def judge_track(
@@ -306,6 +333,9 @@ def judge_track(
             verdict.deviation = _deviation(lateral, vertical, t, lat, lon, seq)
     _, _, steps = GEOD.inv(lon[:-1], lat[:-1], lon[1:], lat[1:]) if len(t) > 1 else (0, 0, np.zeros(0))
     verdict.distance_m = float(np.sum(steps))
+    if track.ending not in ("crashed", "end of mission", "landed"):  # e.g. a timeout: the rest never judged
+        verdict.problems.append(f"the flight did not reach the mission's end ({track.ending or 'stopped'} at "
+                                f"t {t[-1]:.1f} s, item {seq[-1]}): what follows was not flown")  # fmt: skip
     if track.ending == "crashed":
         verdict.problems.append(f"the aircraft flew into the terrain at {lat[-1]:.6f},{lon[-1]:.6f} "
                                 f"(t {t[-1]:.1f} s, item {seq[-1]})")  # fmt: skip
@@ -337,12 +367,13 @@ class LiveJudge:
     ``tolerance_m`` from the model; each once, until it is back within."""
 
     def __init__(self, check: MissionCheck, terrain: TerrainGrid, pixels: RawPixels, zones: Sequence[DangerZone] = (),
-                 tolerance_m: float = TOLERANCE_M):  # fmt: skip
+                 tolerance_m: float = TOLERANCE_M, landing: tuple[Sequence[int], float] = ((), math.nan)):  # fmt: skip
         self.check, self.terrain, self.pixels, self.zones = check, terrain, pixels, list(zones)
+        self.landing = landing
         self.tolerance_m = tolerance_m
         self.match = ModelMatch(check, terrain) if check.flight is not None else None
         self._climbing = True
-        self._state = {"low": False, "zone": False, "lateral": False, "vertical": False}
+        self._state = {"low": False, "zone": False, "lateral": False, "vertical": False, "off": False}
         self.warned = 0
 
     def _once(self, key: str, bad: bool, text: str) -> list[str]:
@@ -358,11 +389,12 @@ class LiveJudge:
         x, y = self.terrain.frame.to_local(lat, lon)
         x, y = np.asarray(x, float).ravel(), np.asarray(y, float).ravel()
         sq = np.array([seq])
-        needed, climbing = needed_heights((x, y), sq, np.array([s.alt_m]), self.check, self.terrain)
+        needed, climbing = needed_heights((x, y), sq, np.array([s.alt_m]), self.check, self.terrain, *self.landing)
         self._climbing = self._climbing and bool(climbing[0])
-        need = float(needed[0]) if self._climbing else self.check.clearance_m
+        # once past the climb-out it never returns (one sample alone cannot tell): the clearance, or a landing's taper
+        need = float(needed[0]) if self._climbing or not climbing[0] else self.check.clearance_m
         where = f"at {s.lat_deg:.6f},{s.lon_deg:.6f} (t {t_s:.1f} s, item {seq})"
-        out = []
+        out = self._once("off", not math.isfinite(ground), f"over no DEM data {where}: not judged there")
         if math.isfinite(ground) and math.isfinite(need):
             h = s.alt_m - ground
             out += self._once("low", h < need, f"{h:.1f} m above the terrain {where}, below the {need:.1f} m it needs")

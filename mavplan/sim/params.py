@@ -3,7 +3,8 @@
 One ``--params`` file drives both the planner (:func:`mavplan.vehicle.limits_from_params`) and
 the simulated autopilot (:func:`sim_params`). The limits the planner also reads (AIRSPEED_CRUISE,
 ROLL_LIMIT_DEG, TECS_CLMB_MAX, TECS_SINK_MAX, WP_RADIUS, WP_LOITER_RAD, RTL_ALTITUDE, RTL_RADIUS,
-RTL_AUTOLAND, RALLY_LIMIT_KM, RALLY_INCL_HOME) are taken from :class:`mavplan.vehicle.VehicleLimits`,
+RTL_AUTOLAND, RALLY_LIMIT_KM, RALLY_INCL_HOME, and TECS_HDEM_TCONST, the climb lag the flown path's model
+judges) are taken from :class:`mavplan.vehicle.VehicleLimits`,
 so each has one default and one reading of its old name (TRIM_ARSPD_CM, LIM_ROLL_CD, ALT_HOLD_RTL);
 WP_LOITER_RAD and RTL_RADIUS keep their sign here, which ArduPlane reads as the loiter direction
 (negative: counter-clockwise), and the planner drops.
@@ -33,6 +34,7 @@ SHARED = {
     "RTL_AUTOLAND": "rtl_autoland",
     "RALLY_LIMIT_KM": "rally_limit_km",
     "RALLY_INCL_HOME": "rally_incl_home",
+    "TECS_HDEM_TCONST": "climb_lag_s",
 }
 
 _LIMITS = VehicleLimits()
@@ -54,7 +56,6 @@ ARDUPLANE_DEFAULTS: dict[str, float] = {
     "TECS_PTCH_DAMP": 0.3,
     "TECS_PITCH_MAX": 15.0,  # deg; 0: PTCH_LIM_MAX_DEG
     "TECS_PITCH_MIN": 0.0,  # deg; 0: PTCH_LIM_MIN_DEG
-    "TECS_HDEM_TCONST": 3.0,  # s, the height demand's first-order lag
     "TECS_LAND_ARSPD": -1.0,  # m/s; negative: halfway between AIRSPEED_MIN and AIRSPEED_CRUISE
     "TECS_LAND_SINK": 0.25,  # m/s in the flare
     "TECS_LAND_TCONST": 2.0,  # s

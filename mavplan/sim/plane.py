@@ -240,7 +240,7 @@ class SimPlane:
         if not touching:
             return False
         ap = self.autopilot
-        if ap.landing:
+        if ap.flaring:  # a touchdown only out of the flare: meeting the ground on the approach is a crash
             ap.touchdown(s.t_s, s)
             self.landed = True
         else:

@@ -22,10 +22,10 @@ from ..errors import InputError
 from ..mission import Command, MissionItem
 from ..terrain import TerrainGrid
 from ..vehicle import VehicleLimits
-from .judge import FlightVerdict, judge_track
+from . import TURBULENCE_LEVELS as TURBULENCE
+from .judge import FlightVerdict, judge_track, landing_of
 from .track import SAMPLE_HZ, Track, TrackRecorder, write_track  # noqa: F401  (write_track: the writers' API)
 
-TURBULENCE = ("light", "moderate", "severe")
 #: the loiter at the mission's end (the goal's, or RTL's over home) is flown this many full circles
 END_CIRCLES = 2
 #: how far around the route the terrain is held for the flight, metres (it may stray, turn wide, return)
@@ -44,6 +44,8 @@ class Conditions:
     def __post_init__(self) -> None:
         if not (math.isfinite(self.wind_mps) and 0 <= self.wind_mps <= 50):
             raise InputError(f"a simulated wind must be 0-50 m/s, got {self.wind_mps}")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or not 0 <= self.seed < 2**31:
+            raise InputError(f"a flight's seed must be a whole number from 0 to 2147483647, got {self.seed}")
         if not math.isfinite(self.wind_from_deg):
             raise InputError("a simulated wind needs its direction (--wind SPEED@FROM_DEG), or use --wind-sweep")
         if self.turbulence not in (None, *TURBULENCE):
@@ -68,6 +70,8 @@ def flight_variants(
     winds = [(base.wind_mps, base.wind_from_deg)]
     if sweep_mps is not None:
         winds = [(sweep_mps, 360.0 * k / directions) for k in range(directions)]
+    if base.seed + runs - 1 >= 2**31:
+        raise InputError(f"--seed {base.seed} with --runs {runs} goes past the largest seed, 2147483647")
     return [replace(base, wind_mps=w, wind_from_deg=d, seed=base.seed + r) for w, d in winds for r in range(runs)]
 
 
@@ -165,9 +169,11 @@ class SimulationReport:
 
 
 def _badness(f: Simulation) -> tuple:
-    low = f.verdict.lowest.margin_m if f.verdict.lowest is not None else math.inf
-    zone = min((z.closest_m for z in f.verdict.zones), default=math.inf)
-    return (f.verdict.ok, min(low, zone))
+    """Failing before passing, then the least margin: over the terrain, the take-off surface or a zone."""
+    v = f.verdict
+    margins = [x.margin_m for x in (v.lowest, v.climb_out) if x is not None]
+    margins += [z.closest_m for z in v.zones]
+    return (v.ok, min(margins, default=math.inf))
 
 
 def flight_params(file_params: dict | None, limits: VehicleLimits) -> dict:
@@ -180,12 +186,13 @@ def flight_params(file_params: dict | None, limits: VehicleLimits) -> dict:
     return out
 
 
-def flight_time_bound_s(check: MissionCheck, limits: VehicleLimits, wind_mps: float) -> float:
-    """A generous bound on the flight: the model's length at the slowest ground speed, twice, plus
-    the end's circles and the climbs."""
-    run = sum(leg.run_m for leg in check.legs)
-    slow = max(limits.airspeed_mps - wind_mps, 3.0)
-    return 2.0 * run / slow + 900.0
+def flight_time_bound_s(items: Sequence[MissionItem], params: dict, limits: VehicleLimits, wind_mps: float) -> float:
+    """A generous bound on the flight (:func:`mavplan.sim.plane.default_t_max_s`: its legs, timed loiters and
+    the end's circles), stretched for the slowest ground speed into a headwind."""
+    from .plane import default_t_max_s
+
+    slow = max(limits.airspeed_mps - wind_mps, 0.25 * limits.airspeed_mps)
+    return default_t_max_s(items, params, END_CIRCLES) * limits.airspeed_mps / slow
 
 
 def simulate_mission(
@@ -234,15 +241,13 @@ def simulate_mission(
         lat, lon = terrain.frame.to_geo(result.flight.pts[:, 0], result.flight.pts[:, 1])
         pixels = RawPixels(mosaic, lat, lon, TERRAIN_MARGIN_M)
         wind = max((c.wind_mps for c in flights), default=0.0)
-        t_max = flight_time_bound_s(result, limits, wind)
+        t_max = flight_time_bound_s(items, dict(params or {}), limits, wind)
         jobs = [FlightJob(tuple(items), tuple(rally), dict(params or {}), c, result.limits.isa_dev_k, pixels,
                           aircraft, t_max) for c in flights]  # fmt: skip
         tracks = map_jobs(fly, jobs, workers=workers if len(jobs) > 1 else 1, progress=progress)
         report = SimulationReport(result, terrain)
-        land = [it.seq for it in items if it.command == Command.NAV_LAND]
-        touchdown = next((pixels.at(it.lat_deg, it.lon_deg) for it in items if it.command == Command.NAV_LAND),
-                         math.nan)  # fmt: skip
+        landing = landing_of(items, pixels)
         for c, track in zip(flights, tracks):
-            verdict = judge_track(track, result, terrain, pixels, zones, landing=(land, touchdown))
+            verdict = judge_track(track, result, terrain, pixels, zones, landing=landing)
             report.flights.append(Simulation(c, track, verdict))
     return report

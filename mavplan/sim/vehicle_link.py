@@ -59,7 +59,7 @@ import time
 from collections.abc import Callable, Mapping, Sequence
 
 from ..errors import InputError
-from ..link.codec import FENCE, MISSION, RALLY, mavlink
+from ..link.codec import FENCE, MISSION, PLANE_MODES, RALLY, mavlink
 from ..link.serve import MissionServer
 from ..mission import MissionItem
 from .state import AircraftState
@@ -82,12 +82,6 @@ SYSTEM, COMPONENT = 1, 1
 #: COMPONENT_ARM_DISARM's param2 that forces it (ArduPilot's magic number)
 FORCE_ARM = 21196
 #: ArduPlane's flight modes by number (custom_mode): ArduPlane's mode list (Plane/mode.h)
-PLANE_MODES = {
-    0: "MANUAL", 1: "CIRCLE", 2: "STABILIZE", 3: "TRAINING", 4: "ACRO", 5: "FBWA", 6: "FBWB", 7: "CRUISE",
-    8: "AUTOTUNE", 10: "AUTO", 11: "RTL", 12: "LOITER", 13: "TAKEOFF", 14: "AVOID_ADSB", 15: "GUIDED",
-    17: "QSTABILIZE", 18: "QHOVER", 19: "QLOITER", 20: "QLAND", 21: "QRTL", 22: "QAUTOTUNE", 23: "QACRO",
-    24: "THERMAL", 25: "LOITERALTQLAND",
-}  # fmt: skip
 MODE_NUMBERS = {name: number for number, name in PLANE_MODES.items()}
 #: the modes that fly on their own (HEARTBEAT's GUIDED_ENABLED | STABILIZE_ENABLED, as ArduPlane
 #: reports them), and the one with the pilot's sticks straight through
