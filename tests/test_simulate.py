@@ -186,3 +186,20 @@ def test_fly_against_sim_vehicle_warns_live_over_the_ridge_and_exits_1(ridge_dem
     warned = [line for line in r.output.splitlines() if line.startswith("warning:") and "above the terrain" in line]
     assert warned and "item 3" in warned[0], r.output
     assert out.exists() and len(out.read_text().splitlines()) > 100
+
+
+def test_plan_simulate_flies_before_writing_and_flight_options_need_it(flat_dem, tmp_path):
+    out = tmp_path / "m.waypoints"
+    args = ["plan", "--dem", flat_dem, "--start", f"{HOME[0]},{HOME[1]}", "--goal", f"{north(3000)},{HOME[1]}",
+            "--swarm-size", "10", "--iterations", "5", "--quiet", "--out", out]  # fmt: skip
+    r = invoke(*args, "--turbulence", "light")
+    assert r.exit_code == 2 and "--turbulence only with --simulate" in r.output and not out.exists()
+    # over flat ground the plan sits exactly at the clearance, and the loiter at the goal, entered in a bank,
+    # sags a metre under it: the flight finds what the model does not hold, and nothing is written
+    r = invoke(*args, "--simulate")
+    assert r.exit_code == 1, r.output
+    assert "the simulated flight (calm) fails: the flown track passes" in r.output and "item 4" in r.output
+    assert not out.exists()
+    r = invoke(*args)  # without --simulate the same plan is written
+    assert r.exit_code == 0, r.output
+    assert out.exists()
