@@ -312,7 +312,11 @@ def check_mission(
             needs = f"{clearance_m:g} m"
             if leg.kind == "landing":
                 needs = f"{leg.short_needed_m:.1f} m there: its height above touchdown, at most {clearance_m:g} m"
-            result.problems.append(f"{name} passes {leg.short_clearance_m:.1f} m above terrain (needs {needs}){wind}")
+            lag = f" as flown, its climb {limits.climb_lag_s:g} s behind its line (TECS_HDEM_TCONST)" if (
+                leg.gradient > 0 and limits.climb_lag_s > 0 and leg.kind != "landing") else ""  # fmt: skip
+            result.problems.append(
+                f"{name} passes {leg.short_clearance_m:.1f} m above terrain{lag} (needs {needs}){wind}"
+            )
         if leg.zone_m > 0:
             result.problems.append(f"{name} flies {leg.zone_m:.0f} m inside danger zones")
         if not leg.gradient_ok:
