@@ -20,7 +20,12 @@ The library reads top-down in this order:
   :mod:`mavplan.check_dem` reads the DEM around a mission for it, :mod:`mavplan.advice`
   says what would make RTL's way home pass; :mod:`mavplan.failsafe` judges a failsafe RTL from
   every point of the route and places rally points (:mod:`mavplan.rally`) that make it safe;
-* :mod:`mavplan.formats` and :mod:`mavplan.link`: mission files and the MAVLink link;
+* :mod:`mavplan.formats` and :mod:`mavplan.link`: mission files and the MAVLink link (with
+  :mod:`mavplan.link.serve`, the vehicle's side of the mission protocol, and :mod:`mavplan.link.fly`,
+  a mission flown on a vehicle and judged live);
+* :mod:`mavplan.sim`: the simulator, a JSBSim aircraft under a simulated ArduPlane, whose flights
+  are judged by check's rules against the DEM's own pixels (``simulate``), and served over
+  MAVLink as a vehicle (``sim-vehicle``);
 * :mod:`mavplan.solve`: the one run (seed, optimise, judge the path as written), which
   ``plan``, ``experiment`` and ``batch`` make;
 * :mod:`mavplan.request` and :mod:`mavplan.planner`: what a plan is asked for (settings,
