@@ -81,37 +81,8 @@ def pixel_under_m(mosaic: DemMosaic, lat_deg: float, lon_deg: float) -> float | 
     The grid holds the highest pixel under each cell, which over-states the ground; the
     aircraft takes off from the real ground, whose best estimate is the pixel itself.
     """
-    h = float(pixels_under_m(mosaic, np.array([lat_deg]), np.array([lon_deg]))[0])
+    h = RawPixels(mosaic, [lat_deg], [lon_deg], 0.0).at(lat_deg, lon_deg)
     return h if math.isfinite(h) else None
-
-
-def pixels_under_m(mosaic: DemMosaic, lat_deg: np.ndarray, lon_deg: np.ndarray) -> np.ndarray:
-    """The DEM's own pixel under each point, metres (the finest tile with data there; NaN: none).
-
-    Each tile's window around the points is read once: a flown track's thousands of samples are
-    judged against the raw pixels, not the planner's grid.
-    """
-    from pyproj import Transformer
-
-    lat, lon = np.asarray(lat_deg, float).ravel(), np.asarray(lon_deg, float).ravel()
-    out = np.full(lat.shape, np.nan)
-    best = np.full(lat.shape, np.inf)  # the pixel size the height came from
-    for src in mosaic.sources:
-        with gdal_errors(f"cannot place DEM {src.name} on the mission's frame"):
-            x, y = Transformer.from_crs("EPSG:4326", src.crs, always_xy=True).transform(lon, lat)
-        col, row = ~src.ds.transform * (np.asarray(x), np.asarray(y))
-        c, r = np.floor(col), np.floor(row)
-        size = abs(src.ds.transform.a * src.ds.transform.e)
-        inside = (c >= 0) & (c < src.ds.width) & (r >= 0) & (r < src.ds.height) & (size < best)
-        if not inside.any():
-            continue
-        c0, r0 = int(c[inside].min()), int(r[inside].min())
-        window = Window(c0, r0, int(c[inside].max()) - c0 + 1, int(r[inside].max()) - r0 + 1)
-        h = src.read_metres(window)[(r[inside] - r0).astype(np.int64), (c[inside] - c0).astype(np.int64)]
-        take = np.isfinite(h)
-        idx = np.flatnonzero(inside)[take]
-        out[idx], best[idx] = h[take], size
-    return out
 
 
 def coverage(mosaic: DemMosaic, frame: LocalFrame) -> Bounds:

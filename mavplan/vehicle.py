@@ -175,7 +175,7 @@ LIMITS = {
     "wind_from_deg": (0.0, 360.0, " degrees"),
     "climb_margin": (0.1, 1.0, ""),
     "climb_lapse": (0.0, 3.0, ""),
-    "climb_lag_s": (0.0, 60.0, " s"),
+    "climb_lag_s": (0.1, 5.0, " s"),
     "isa_dev_k": (-80.0, 60.0, " K"),
     "temperature_c": (-80.0, 60.0, " C"),
     "density_altitude_m": (-2000.0, air.TROPOPAUSE_M, " m"),

@@ -111,7 +111,6 @@ RANGES = {
     "TECS_PTCH_DAMP": (0.0, 1.0),
     "TECS_PITCH_MAX": (0.0, 45.0),
     "TECS_PITCH_MIN": (-45.0, 0.0),
-    "TECS_HDEM_TCONST": (0.1, 5.0),
     "TECS_LAND_ARSPD": (-1.0, 127.0),
     "TECS_LAND_SINK": (0.0, 2.0),
     "TECS_LAND_TCONST": (1.0, 5.0),

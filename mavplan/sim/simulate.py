@@ -176,13 +176,16 @@ def _badness(f: Simulation) -> tuple:
     return (v.ok, min(margins, default=math.inf))
 
 
+#: limits no option sets: the file's values stand as they are (a loiter radius's sign is its direction,
+#: which :func:`mavplan.sim.params.sim_params` reads and the planner's limits drop)
+FILE_ONLY = frozenset({"WP_LOITER_RAD", "RTL_RADIUS"})
+
+
 def flight_params(file_params: dict | None, limits: VehicleLimits) -> dict:
     """The parameters the simulated autopilot reads: the file's, then the limits the planner used
-    (the options win over the file there too; a radius keeps the file's sign, its direction)."""
+    (the options win over the file there too)."""
     out = dict(file_params or {})
-    for name, value in limits.as_params().items():
-        sign = -1.0 if name in ("WP_LOITER_RAD", "RTL_RADIUS") and out.get(name, 0.0) < 0 else 1.0
-        out[name] = sign * value
+    out.update({name: value for name, value in limits.as_params().items() if name not in FILE_ONLY})
     return out
 
 
