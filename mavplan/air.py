@@ -22,8 +22,11 @@ The geometry over the ground follows the true airspeed and the wind:
   the leg: ``sqrt(TAS^2 - vz^2 - crosswind^2) + tailwind``, or ``+ W`` where the wind may
   come from any direction; a headwind or a crosswind, which would steepen it, is not credited
   (the still-air gradient is the steepest taken: a wind that drops or veers leaves that);
-* **sinks**: TECS_SINK_MAX over the same ground speed. The aircraft can always sink less
-  than planned, which leaves it higher over the terrain: no margin is taken.
+* **sinks**: a leg's line may descend no steeper than the aircraft follows it
+  (:func:`line_sink_gradient`: TECS_SINK_MAX at the airspeed a descent at THR_MIN gathers, from
+  TECS_SINK_MIN); where it sinks at once (NAV_CONTINUE_AND_CHANGE_ALT, the failsafe's circle),
+  :func:`sink_gradient`, TECS_SINK_MAX at the cruise airspeed over the same ground speed (with a
+  wind, a tailwind's: a headwind would steepen it, which is not modelled).
 
 The numba functions here take the air as one vector (:data:`AIR_FIELDS`, built by
 :meth:`mavplan.vehicle.VehicleLimits.air_vector`): the cost's kernel, the geometry's
@@ -54,8 +57,8 @@ SIZING_ALT_M = 6000.0
 
 #: the air vector's layout
 AIR_FIELDS = ("isa_dev_k", "wind_mps", "wind_to_x", "wind_to_y", "wind_any", "tan_roll", "climb_mps", "sink_mps",
-              "margin", "lapse", "climb_lag_s")  # fmt: skip
-ISA_DEV, WIND, WIND_X, WIND_Y, WIND_ANY, TAN_ROLL, CLIMB, SINK, MARGIN, LAPSE, LAG = range(len(AIR_FIELDS))
+              "margin", "lapse", "climb_lag_s", "sink_min_mps")  # fmt: skip
+ISA_DEV, WIND, WIND_X, WIND_Y, WIND_ANY, TAN_ROLL, CLIMB, SINK, MARGIN, LAPSE, LAG, SINK_MIN = range(len(AIR_FIELDS))
 
 
 @njit(cache=True, nogil=True)
@@ -132,8 +135,29 @@ def climb_gradient(air, eas_mps, h_m, ux, uy):
 
 @njit(cache=True, nogil=True)
 def sink_gradient(air, eas_mps, h_m, ux, uy):
-    """Steepest descent over the ground, drop over run, along ``(ux, uy)`` at ``h_m``."""
+    """Descent over the ground, drop over run, along ``(ux, uy)`` at ``h_m``: TECS_SINK_MAX at the cruise
+    airspeed (the slowest it comes down at: the steepest in still air; with a wind, over the ground speed
+    :func:`ground_speed` takes, a tailwind's where the direction is not known)."""
     return _gradient(air, eas_mps, h_m, air[SINK], ux, uy)
+
+
+@njit(cache=True, nogil=True)
+def descent_eas(air, eas_mps):
+    """The airspeed a descent at TECS_SINK_MAX gathers. At THR_MIN the aircraft's drag must take the
+    energy it gives up: TECS_SINK_MIN's worth at the cruise airspeed (ArduPilot's meaning of the
+    parameter), TECS_SINK_MAX's at the speed where the drag power, growing as the cube of the airspeed
+    (parasitic drag; the induced part shrinks as it speeds up), is that much larger. Pitch holds
+    the height demand and speed together (TECS_SPDWEIGHT), so the speed gathers until then."""
+    return eas_mps * max(1.0, air[SINK] / air[SINK_MIN]) ** (1.0 / 3.0)
+
+
+@njit(cache=True, nogil=True)
+def line_sink_gradient(air, eas_mps, h_m, ux, uy):
+    """Steepest descending line the aircraft follows, drop over run, along ``(ux, uy)`` at ``h_m``:
+    TECS_SINK_MAX at the airspeed it gathers on it (:func:`descent_eas`). On a steeper line the
+    height demand runs ahead of what TECS_SINK_MAX allows at that speed, and the aircraft falls
+    behind it, flying higher than the written line (measured on the simulated ArduPlane)."""
+    return _gradient(air, descent_eas(air, eas_mps), h_m, air[SINK], ux, uy)
 
 
 def isa_deviation_k(home_alt_m: float, temperature_c: float | None = None,
@@ -171,9 +195,11 @@ def wind_to(speed_mps: float, from_deg: float) -> tuple[float, float]:
 
 
 def air_vector(isa_dev_k, wind_mps, wind_from_deg, roll_limit_deg, climb_mps, sink_mps, margin, lapse,
-               climb_lag_s=0.0) -> np.ndarray:  # fmt: skip
-    """The air as :data:`AIR_FIELDS` (``wind_from_deg`` NaN: from any direction)."""
+               climb_lag_s=0.0, sink_min_mps=None) -> np.ndarray:  # fmt: skip
+    """The air as :data:`AIR_FIELDS` (``wind_from_deg`` NaN: from any direction; ``sink_min_mps`` None: the
+    aircraft sinks at ``sink_mps`` at its airspeed, with no speed to gather)."""
+    sink_min_mps = sink_mps if sink_min_mps is None else sink_min_mps
     any_dir = not math.isfinite(wind_from_deg)
     wx, wy = (0.0, 0.0) if any_dir else wind_to(wind_mps, wind_from_deg)
     return np.array([isa_dev_k, wind_mps, wx, wy, float(any_dir), math.tan(math.radians(roll_limit_deg)), climb_mps,
-                     sink_mps, margin, lapse, climb_lag_s], float)  # fmt: skip
+                     sink_mps, margin, lapse, climb_lag_s, sink_min_mps], float)  # fmt: skip

@@ -20,7 +20,8 @@ model makes the mission fail) and follows what a fixed-wing aircraft flies:
   home at RTL_ALTITUDE (also where the mission ends on an item that completes);
 * a landing approach keeps as much clearance as its height above the touchdown point (at
   most the full clearance), down to ``flightpath.LANDING_FINAL_M`` above it (below that a DEM
-  cannot judge a landing), and may not sink faster than the sink gradient;
+  cannot judge a landing), and may not descend more steeply than the aircraft follows a line
+  (:func:`mavplan.air.line_sink_gradient`);
 * the length of each leg inside danger zones, which must be zero.
 
 The flown path is built by :func:`mavplan.flown.of_mission` and judged by

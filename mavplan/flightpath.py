@@ -109,7 +109,8 @@ class FlownPath(NamedTuple):
     given: np.ndarray
     #: (F,): :data:`START` ... :data:`LANDING`
     kind: np.ndarray
-    #: (F,): the climb and sink gradients of the leg into each point (the first: the climb-out's)
+    #: (F,): the steepest climb and descending line of the leg into each point (the first: the climb-out's;
+    #: :func:`mavplan.air.climb_gradient`, :func:`mavplan.air.line_sink_gradient`)
     climb_g: np.ndarray
     sink_g: np.ndarray
     #: (3,): home: x, y and the ground's altitude there

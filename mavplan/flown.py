@@ -19,6 +19,7 @@ per-leg table, and :func:`climb_out_line` the climb-out the figures draw.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import NamedTuple
@@ -29,6 +30,7 @@ from numba import njit
 from . import air
 from . import flightpath as fp
 from .flightpath import FlownPath, Ground
+from .vehicle import VehicleLimits
 
 #: what :func:`lay_out` needs of the problem, by index (:func:`flight_config` fills it)
 CFG = (
@@ -103,8 +105,9 @@ def flight_config(problem, takeoff_z: float | None = None) -> np.ndarray:
 
 @njit(cache=True, nogil=True)
 def fill_air(pts, eas_turn, eas_leg, air_vec, turn_r, climb_g, sink_g, lag):
-    """The turn radius at each point and the climb and sink gradients of the leg into it, in the
-    air (:mod:`mavplan.air`): each at the true airspeed of the highest altitude there, the
+    """The turn radius at each point and the steepest climb and descending line of the leg into it
+    (:func:`mavplan.air.climb_gradient`, :func:`mavplan.air.line_sink_gradient`), in the air
+    (:mod:`mavplan.air`): each at the true airspeed of the highest altitude there, the
     gradients over the ground along the leg's course. The first point's gradients are the
     climb-out's: from home along the first leg, up to the takeoff altitude.
 
@@ -127,7 +130,7 @@ def fill_air(pts, eas_turn, eas_leg, air_vec, turn_r, climb_g, sink_g, lag):
             if d > 0.0:
                 ux, uy = dx / d, dy / d
         climb_g[j] = air.climb_gradient(air_vec, e_leg, h, ux, uy)
-        sink_g[j] = air.sink_gradient(air_vec, e_leg, h, ux, uy)
+        sink_g[j] = air.line_sink_gradient(air_vec, e_leg, h, ux, uy)
         lag[j] = air.climb_lag_m(air_vec, e_leg, h)
 
 
@@ -256,7 +259,11 @@ def of_mission(points: Sequence, frame) -> MissionFlight:
     eas_turn = np.maximum(eas_leg, np.append(eas_leg[1:], eas_leg[-1]))
     pts = np.ascontiguousarray(np.array(flown, float))
     turn_r, climb_g, sink_g, lag = np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n)
-    fill_air(pts, eas_turn, eas_leg, points[0].limits.air_vector(), turn_r, climb_g, sink_g, lag)
+    air_vec = points[0].limits.air_vector()
+    fill_air(pts, eas_turn, eas_leg, air_vec, turn_r, climb_g, sink_g, lag)
+    for j in range(1, n):  # NAV_CONTINUE_AND_CHANGE_ALT sinks at once (no line to follow): placed, and judged, at
+        if kinds[j] == "continue":  # the steepest it comes down (flight._continue)
+            sink_g[j] = limits_sink_gradient(air_vec, eas_leg[j], pts, j)
     path = FlownPath(
         pts,
         np.array(radii, float),
@@ -299,6 +306,57 @@ def climb_out_line(flown: FlownPath) -> np.ndarray | None:
     return np.array([[home[0], home[1], home[2]], [ex, ey, flown.pts[0, 2]]])
 
 
+#: ArduPlane in AUTO climbs to a waypoint at once, not along the leg, from no higher than this above home
+AT_ONCE_HEIGHT_M = 20.0
+
+
+def above_line(flown: FlownPath, lead: float, limits: VehicleLimits | None = None):
+    """How far above its line the aircraft may be: ``(ahead, targets, at_once)``, per point and leg.
+
+    ``ahead[j]``: how far above its line it arrives at point j (negative: below), each leg flown
+    TECS_HDEM_TCONST behind its height demand (:func:`~mavplan.flightpath.deficit_after`, towards
+    ``targets[j]``, the leg's gradient times the lag: a descent settles above its line as a climb
+    settles below); after a loiter it leaves on its line. ``at_once[j]``: the steepest climb of a leg
+    ArduPlane climbs at once (it starts within :data:`AT_ONCE_HEIGHT_M` of home's height, below its
+    end, or it is RTL's: TECS_CLMB_MAX at the slowest ground speed), else 0; such a leg ends at its
+    altitude. (The written altitude at the leg's start stands for the aircraft's, which a climb's
+    lag may hold lower: a leg the model takes along its line may then be climbed at once, above it.)"""
+    pts = flown.pts
+    f = len(pts)
+    ahead, targets, at_once = np.zeros(f), np.zeros(max(f - 1, 0)), np.zeros(max(f - 1, 0))
+    for j in range(f - 1):
+        run = np.hypot(pts[j + 1, 0] - pts[j, 0], pts[j + 1, 1] - pts[j, 1])
+        flown_m = max(run - (lead if j == 0 else 0.0), 0.0)
+        dz = pts[j + 1, 2] - pts[j, 3]
+        if flown_m > 0.0:
+            targets[j] = float(np.clip(-dz / flown_m * flown.lag[j + 1], -abs(dz), abs(dz)))
+        leaving = 0.0 if flown.radius[j] > 0.0 else ahead[j]
+        low = pts[j, 3] - flown.home[2] <= AT_ONCE_HEIGHT_M
+        if limits is not None and dz > 0.0 and j > 0 and (low or flown.kind[j + 1] == fp.RTL):
+            at_once[j] = steepest_climb(limits, pts[j + 1, 2], pts[j + 1, :2] - pts[j, :2])
+            ahead[j + 1] = 0.0
+            continue
+        ahead[j + 1] = fp.deficit_after(leaving, targets[j], flown.lag[j + 1], flown_m)
+    return ahead, targets, at_once
+
+
+def steepest_climb(limits: VehicleLimits, h_m: float, course) -> float:
+    """The steepest climb the height demand allows: TECS_CLMB_MAX (no margin) at the slowest ground
+    speed along ``course`` (x, y; any wind's worst, a headwind, where its direction is not given)."""
+    v = limits.tas_at(h_m)
+    vz = min(limits.climb_max_mps, 0.99 * v)
+    v_h = math.sqrt(v * v - vz * vz)
+    d = math.hypot(course[0], course[1])
+    if limits.wind_any_direction or d == 0.0:
+        gs = v_h - limits.wind_mps
+    else:
+        wx, wy = air.wind_to(limits.wind_mps, limits.wind_from_deg)
+        ux, uy = course[0] / d, course[1] / d
+        cross = wx * uy - wy * ux
+        gs = math.sqrt(max(v_h * v_h - cross * cross, 0.0)) + wx * ux + wy * uy
+    return vz / max(gs, 0.25 * v_h)
+
+
 class Trace(NamedTuple):
     """A flown path laid out as points every few metres: what the simulator's track is compared with.
 
@@ -318,12 +376,25 @@ class Trace(NamedTuple):
     corner_tag: np.ndarray
 
 
-def trace(flown: FlownPath, step_m: float = 2.0) -> Trace:
+def limits_sink_gradient(air_vec, eas_mps: float, pts: np.ndarray, j: int) -> float:
+    """The steepest descent (:func:`mavplan.air.sink_gradient`) of the leg into point j, as fill_air takes its course
+    and altitude."""
+    dx, dy = pts[j, 0] - pts[j - 1, 0], pts[j, 1] - pts[j - 1, 1]
+    d = math.hypot(dx, dy)
+    ux, uy = (dx / d, dy / d) if d > 0.0 else (0.0, 0.0)
+    return float(air.sink_gradient(air_vec, eas_mps, max(pts[j - 1, 3], pts[j, 2]), ux, uy))
+
+
+def trace(flown: FlownPath, step_m: float = 2.0, limits: VehicleLimits | None = None) -> Trace:
     """The geometry :func:`mavplan.flightpath.evaluate_flight` judges, as points ``step_m`` apart:
     the climb-out, each leg from where it is flown, each turn's fillet arc or cut corner's chord (and
     its triangle), the way back to a loiter over home, and the circles. It reads the same compiled
     pieces (:func:`~mavplan.flightpath.turn_rooms`, :func:`~mavplan.flightpath.fillet_arc`,
-    :func:`~mavplan.flightpath.corner_cut`, :func:`~mavplan.flightpath.climb_out_end`)."""
+    :func:`~mavplan.flightpath.corner_cut`, :func:`~mavplan.flightpath.climb_out_end`).
+
+    Each point's band runs from what the check judges (the line, a climb's lag below it) up to the
+    highest the autopilot flies there (:func:`above_line`): a descent's lag above its line, and a
+    climb ArduPlane makes at once (``limits``: its TECS_CLMB_MAX; None: the line)."""
     pts, home, kind = flown.pts, flown.home, flown.kind
     f = len(pts)
     xy: list[np.ndarray] = []
@@ -332,7 +403,7 @@ def trace(flown: FlownPath, step_m: float = 2.0) -> Trace:
     tags: list[tuple[int, int, int]] = []
     corners, corner_z, corner_tag = [], [], []
 
-    def line(a, b, za, zb, lo, hi, lag=None) -> None:
+    def line(a, b, za, zb, lo, hi, lag=None, up=None) -> None:
         run = np.hypot(b[0] - a[0], b[1] - a[1])
         n = max(int(np.ceil(run / step_m)), 1)
         s = np.linspace(0.0, 1.0, n + 1)
@@ -343,7 +414,14 @@ def trace(flown: FlownPath, step_m: float = 2.0) -> Trace:
             zl.append(z - np.array([fp.deficit_after(c0, target, lag_m, d) for d in s * run]))
         else:
             zl.append(z)
-        zh.append(z)
+        if up is not None:  # above its line: a descent's lag, or a climb made at once
+            o0, target, lag_m, at_once_g = up
+            high = z + np.maximum([fp.deficit_after(o0, target, lag_m, d) for d in s * run], 0.0)
+            if at_once_g > 0.0:
+                high = np.maximum(high, np.minimum(za + at_once_g * s * run, zb))
+            zh.append(high)
+        else:
+            zh.append(z)
         tags.append((lo, hi, n + 1))
 
     def arc(cx, cy, r, ang0, sweep, z0, z1, lo, hi, band=None, ahead=0.0) -> None:
@@ -375,6 +453,7 @@ def trace(flown: FlownPath, step_m: float = 2.0) -> Trace:
                         line((sx, sy), pts[0, :2], pts[0, 2], pts[0, 2], 0, 1)
                     line((ex, ey), pts[0, :2], pts[0, 2], pts[0, 2], 0, 1)
         behind = fp.climb_deficits(flown, lead)
+        ahead, targets, at_once = above_line(flown, lead, limits)
         for j in range(f - 1):
             a, b = pts[j], pts[j + 1]
             run = np.hypot(b[0] - a[0], b[1] - a[1])
@@ -385,7 +464,8 @@ def trace(flown: FlownPath, step_m: float = 2.0) -> Trace:
             # the first leg also belongs to the takeoff: NAV_TAKEOFF climbs on along it until its altitude
             leaving = fp.leaving_deficit(flown, behind, j)
             line(s, b[:2], a[3], b[2], 0 if j == 0 and takeoff else j + 1, j + 1,
-                 (leaving, fp.climb_target(flown, j, lead), flown.lag[j + 1]))  # fmt: skip
+                 (leaving, fp.climb_target(flown, j, lead), flown.lag[j + 1]),
+                 (0.0 if flown.radius[j] > 0.0 else ahead[j], targets[j], flown.lag[j + 1], at_once[j]))  # fmt: skip
         for j in range(1, f - 1):
             a, w, b = pts[j - 1], pts[j], pts[j + 1]
             wz = min(w[2], w[3]) - behind[j]
@@ -399,8 +479,8 @@ def trace(flown: FlownPath, step_m: float = 2.0) -> Trace:
                 continue
             ok, cx, cy, r, ang0, sweep, z0, z1 = fp.fillet_arc(a[0], a[1], a[3], w[0], w[1], wz, b[0], b[1], b[2],
                                                                 flown.turn_r[j])  # fmt: skip
-            if ok:  # judged a climb's lag below its line: up to the line is on the model
-                arc(cx, cy, r, ang0, sweep, z0, z1, j, j + 1, ahead=behind[j])
+            if ok:  # judged a climb's lag below its line: up to the line (a descent's lag above it) is on the model
+                arc(cx, cy, r, ang0, sweep, z0, z1, j, j + 1, ahead=behind[j] + max(ahead[j], 0.0))
         for j in range(f):
             if radii[j] <= 0.0:
                 continue

@@ -24,7 +24,7 @@ import numpy as np
 
 from .cost import PathCost
 from .errors import InputError
-from .flightpath import SHORTFALL, clearance_ok
+from .flightpath import GRADIENT, GRADIENT_LIMIT, RUN, SHORTFALL, clearance_ok
 from .optimisers import Optimiser, OptimiseResult, make_optimiser
 from .problem import Problem
 from .seed import Seed, find_seed
@@ -230,22 +230,59 @@ def repair(problem: Problem, path: np.ndarray, cost, rounds: int = 40) -> tuple[
 
     Each round judges the path (``cost``: a :class:`~mavplan.cost.PathCost`) and raises the
     interior waypoints at both ends of each short leg by the shortfall (plus 0.5 m), within
-    the altitude band; the start and goal stay.
+    the altitude band and as far as the legs beside each stay within their gradients (what one
+    end cannot take, the other does); the start and goal stay.
     """
     path = np.array(path, float)
     for _ in range(rounds):
         if cost.terms(path[None]).feasible[0]:
             return path, True
         lifted = False
-        for j, row in enumerate(cost.flight_table(path)[: len(path) - 1]):
-            if not clearance_ok(row[SHORTFALL]):
-                for w in (j, j + 1):
-                    if 0 < w < len(path) - 1 and path[w, 2] < problem.z_max_m:
-                        path[w, 2] = min(path[w, 2] + row[SHORTFALL] + 0.5, problem.z_max_m)
-                        lifted = True
+        table = cost.flight_table(path)[: len(path) - 1]
+        flown = _flown_runs(path, table)
+        for j, row in enumerate(table):
+            if clearance_ok(row[SHORTFALL]):
+                continue
+            want = row[SHORTFALL] + 0.5
+            near = min(want, _lift_room(problem, path, table, flown, j))
+            far = min(2.0 * want - near, _lift_room(problem, path, table, flown, j + 1))
+            for w, up in ((j, near), (j + 1, far)):
+                if up > 1e-6:
+                    path[w, 2] += up
+                    lifted = True
         if not lifted:
             break
     return path, bool(cost.terms(path[None]).feasible[0])
+
+
+#: the share of a leg's gradient limit a lift may use (the limit falls a little as the leg rises into thinner air)
+LIFT_GRADIENT_SHARE = 0.995
+#: ... and where the lift turns the leg the other way (a climb's limit and a descent's differ by up to ~6 %)
+FLIPPED_GRADIENT_SHARE = 0.9
+
+
+def _flown_runs(path: np.ndarray, table: np.ndarray) -> np.ndarray:
+    """Each leg's flown distance as the table judged it (its gradient over it; a level leg: its run)."""
+    dz = np.diff(path[:, 2])[: len(table)]
+    g = table[:, GRADIENT]
+    ok = (g != 0.0) & np.isfinite(g)
+    return np.where(ok, dz / np.where(ok, g, 1.0), table[:, RUN])
+
+
+def _lift_room(problem: Problem, path: np.ndarray, table: np.ndarray, flown: np.ndarray, w: int) -> float:
+    """How far waypoint ``w`` may rise now: within the altitude band, the climb into it and the descent out of
+    it within their limits (the table's; a share of it where the lift would turn a descent into a climb or a
+    climb into a descent, whose limits differ by a few per cent)."""
+    if not 0 < w < len(path) - 1:
+        return 0.0
+    room = problem.z_max_m - path[w, 2]
+    for k, sign in ((w - 1, 1.0), (w, -1.0)):  # the leg into w climbs more, the leg out of it sinks more
+        if flown[k] <= 0.0:
+            continue
+        dz = path[k + 1, 2] - path[k, 2]
+        share = LIFT_GRADIENT_SHARE if sign * dz >= 0.0 else FLIPPED_GRADIENT_SHARE
+        room = min(room, share * table[k, GRADIENT_LIMIT] * flown[k] - sign * dz)
+    return max(room, 0.0)
 
 
 def seeded_problem(problem: Problem, seed: Seed, n_waypoints: int | None = None) -> tuple[Problem, np.ndarray]:

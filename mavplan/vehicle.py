@@ -53,6 +53,9 @@ class VehicleLimits:
     #: TECS_HDEM_TCONST: the height demand's time constant, how far behind its line a climb is flown
     #: (measured on the simulated ArduPlane: climbs of 3-20 % settle gradient x this x ground speed below)
     climb_lag_s: float = 3.0
+    #: TECS_SINK_MIN: the sink rate at THR_MIN and the cruise airspeed, which sets how fast a descent at
+    #: TECS_SINK_MAX flies (:func:`mavplan.air.descent_eas`), so how steep a line the aircraft follows
+    sink_min_mps: float = 2.0
     #: the air: ISA, this many kelvin warmer (--isa-deviation); or the temperature at home, or
     #: the density altitude at home, until :meth:`at_home` turns either into the deviation
     isa_dev_k: float = 0.0
@@ -116,7 +119,7 @@ class VehicleLimits:
             raise ValueError("the air at home is not resolved: call at_home(home_alt_m) first")
         return air.air_vector(self.isa_dev_k, self.wind_mps, self.wind_from_deg, self.roll_limit_deg,
                               self.climb_max_mps, self.sink_max_mps, self.climb_margin, self.climb_lapse,
-                              self.climb_lag_s)  # fmt: skip
+                              self.climb_lag_s, self.sink_min_mps)  # fmt: skip
 
     @property
     def wind_any_direction(self) -> bool:
@@ -142,6 +145,11 @@ class VehicleLimits:
     def climb_lag_m_at(self, h_m: float) -> float:
         """How far behind its line a climb at ``h_m`` is flown, metres along the path (:func:`air.climb_lag_m`)."""
         return float(air.climb_lag_m(self.air_vector(), self.airspeed_mps, h_m))
+
+    def line_sink_gradient_at(self, h_m: float, course: tuple[float, float] = (0.0, 0.0)) -> float:
+        """Steepest descending line the aircraft follows at ``h_m`` along ``course``, drop over run
+        (:func:`mavplan.air.line_sink_gradient`): the limit of a leg's descent."""
+        return float(air.line_sink_gradient(self.air_vector(), self.airspeed_mps, h_m, *course))
 
     def sink_gradient_at(self, h_m: float, course: tuple[float, float] = (0.0, 0.0)) -> float:
         """Steepest descent over the ground at ``h_m`` along ``course``, drop over run."""
@@ -176,6 +184,7 @@ LIMITS = {
     "climb_margin": (0.1, 1.0, ""),
     "climb_lapse": (0.0, 3.0, ""),
     "climb_lag_s": (0.1, 5.0, " s"),
+    "sink_min_mps": (0.1, 10.0, " m/s"),
     "isa_dev_k": (-80.0, 60.0, " K"),
     "temperature_c": (-80.0, 60.0, " C"),
     "density_altitude_m": (-2000.0, air.TROPOPAUSE_M, " m"),
@@ -198,6 +207,7 @@ NAMES = {
     "climb_margin": "climb margin (--climb-margin, MAVPLAN_CLMB_MARGIN)",
     "climb_lapse": "climb lapse (--climb-lapse, MAVPLAN_CLMB_LAPSE)",
     "climb_lag_s": "height demand's lag (TECS_HDEM_TCONST)",
+    "sink_min_mps": "sink rate at THR_MIN (TECS_SINK_MIN)",
     "isa_dev_k": "ISA deviation (--isa-deviation)",
     "temperature_c": "temperature at home (--temperature)",
     "density_altitude_m": "density altitude (--density-altitude)",
@@ -224,6 +234,7 @@ PARAMS = {
     "RALLY_LIMIT_KM": ("rally_limit_km", 1.0),
     "RALLY_INCL_HOME": ("rally_incl_home", 1.0),
     "TECS_HDEM_TCONST": ("climb_lag_s", 1.0),
+    "TECS_SINK_MIN": ("sink_min_mps", 1.0),
     # not ArduPilot's: the planner's own, in the same file (ArduPilot ignores unknown names)
     "MAVPLAN_CLMB_MARGIN": ("climb_margin", 1.0),
     "MAVPLAN_CLMB_LAPSE": ("climb_lapse", 1.0),

@@ -194,3 +194,30 @@ def test_the_limits_refuse_a_climb_margin_outside_a_tenth_to_one(margin):
 @pytest.mark.parametrize("margin", [0.1, 0.5, 1.0])
 def test_a_climb_margin_scales_the_climb_rate(margin):
     assert VehicleLimits(climb_margin=margin).climb_rate_at(0.0) == pytest.approx(5.0 * margin)
+
+
+@pytest.mark.parametrize(("h", "tas"), [(0.0, 22.0), (2000.0, 24.27)])
+def test_the_steepest_line_a_descent_follows_is_sink_max_at_the_speed_it_gathers(h, tas):
+    """At THR_MIN the drag takes TECS_SINK_MIN's worth of energy at the cruise airspeed, and as the cube
+    of the airspeed faster: a descent at TECS_SINK_MAX 5 m/s with TECS_SINK_MIN 2 gathers
+    22 * 2.5^(1/3) = 29.86 m/s, so the steepest line it follows is 5 m/s over that airspeed's horizontal
+    part (TAS at h, 5 m/s vertical), shallower than the steepest descent at 22 m/s."""
+    lim = VehicleLimits()
+    v = tas * 2.5 ** (1.0 / 3.0)
+    assert lim.line_sink_gradient_at(h) == pytest.approx(5.0 / math.sqrt(v * v - 25.0), rel=5e-3)
+    assert lim.line_sink_gradient_at(h) < 0.78 * lim.sink_gradient_at(h)
+    # an aircraft that sinks as fast at THR_MIN at its cruise speed gathers none: the two are one
+    draggy = VehicleLimits(sink_min_mps=5.0)
+    assert draggy.line_sink_gradient_at(h) == pytest.approx(draggy.sink_gradient_at(h), rel=1e-12)
+    # a tailwind over the ground flattens it as it flattens any gradient
+    tail = VehicleLimits(wind_mps=10.0)
+    assert tail.line_sink_gradient_at(h) == pytest.approx(5.0 / (math.sqrt(v * v - 25.0) + 10.0), rel=5e-3)
+
+
+def test_tecs_sink_min_is_read_from_a_parameter_file(tmp_path):
+    from mavplan.vehicle import limits_from_params, parse_params
+
+    lim = limits_from_params(parse_params("TECS_SINK_MIN 3.3\n", "p.parm"))
+    assert lim.sink_min_mps == 3.3 and lim.as_params()["TECS_SINK_MIN"] == 3.3
+    with pytest.raises(InputError, match="TECS_SINK_MIN"):
+        limits_from_params(parse_params("TECS_SINK_MIN 0\n", "p.parm"))

@@ -309,6 +309,41 @@ def test_turbulence_reproducible_from_the_seed():
         Airframe().set_turbulence("extreme", 1)
 
 
+def test_the_turbulence_is_the_specs_at_the_height_above_the_ground():
+    """MIL-F-8785C by hand. Light, 100 m (328.1 ft) up: L_w = h = 100 m, sigma_w = 0.1 x 15 kt = 0.772 m/s,
+    L_u = 328.1 / (0.177 + 0.000823 x 328.1)^1.2 ft, sigma_u = sigma_w / (...)^0.4; 3,000 ft up: L = 1,750 ft
+    and sigma from Figure 7's 10^-2 curve, 6.9 ft/s at 1,750 ft and 7.4 at 3,750 (7.21 ft/s = 2.198 m/s).
+    A long run of the gusts has those sigmas; the same seed at the same height above the ground gives the
+    same air over a plateau 1,400 m up as over the sea (JSBSim's own model took it from sea level)."""
+    from mavplan.sim.turbulence import Dryden, scales
+
+    k = 0.177 + 0.000823 * (100.0 / 0.3048)
+    l_u, l_w, s_u, s_w = scales("light", 100.0)
+    assert l_w == pytest.approx(100.0, rel=1e-9) and s_w == pytest.approx(0.1 * 15 * 1852 / 3600, rel=1e-9)
+    assert l_u == pytest.approx(100.0 / k**1.2, rel=1e-9) and s_u == pytest.approx(s_w / k**0.4, rel=1e-9)
+    l_u, l_w, s_u, s_w = scales("light", 3000 * 0.3048)
+    assert l_u == l_w == pytest.approx(1750 * 0.3048) and s_u == s_w == pytest.approx(2.198, rel=1e-3)
+    # four seeds of 1,000 s at 100 m and 22 m/s: about 1,800 of w's time constants (2.3 s) and 400 of u's (10 s)
+    w = np.vstack([[d.step(100.0, 22.0) for _ in range(100_000)] for d in (Dryden("light", n, 0.01) for n in range(4))])
+    l_u, l_w, s_u, s_w = scales("light", 100.0)
+    assert w[:, 2].std() == pytest.approx(s_w, rel=0.05)
+    assert w[:, 0].std() == pytest.approx(s_u, rel=0.08) and w[:, 1].std() == pytest.approx(s_u, rel=0.08)
+
+    def gusts(alt_m: float, ground_m: float) -> list[float]:
+        af = Airframe()
+        af.set_turbulence("light", 11)
+        af.start(LAT, LON, alt_m, 0.0, 22.0, ground_m=ground_m)
+        af.set_ground_m(ground_m)
+        out = []
+        for _ in range(300):
+            af.step(af.trimmed.controls)
+            out.append(af.property("atmosphere/gust-down-fps"))
+        return out
+
+    high, low = np.array(gusts(1500.0, 1400.0)), np.array(gusts(100.0, 0.0))  # 100 m up both: the same draws
+    assert np.abs(high).max() > 0.3 and np.abs(high - low).max() < 0.1 * np.abs(low).max()  # (TAS differs a little)
+
+
 def test_ground_contact_at_the_terrain_height():
     ground = 1200.0
     af = Airframe()

@@ -204,18 +204,13 @@ def fifty(tmp_path_factory, dems):
     return routes, out, r
 
 
-#: the routes of the fifty refused as unsafe (see below)
-LAGGED_OUT = ("danang-016", "danang-022")
-
-
 def test_a_batch_of_50_routes_writes_a_checked_mission_for_each_solvable_one(fifty, dems):
     routes, out, r = fifty
     assert r.exit_code == 1, r.output  # some routes have no mission
-    # two short routes low over Da Nang's coast found no safe path once climbs are judged as flown behind their
-    # line (issue 23): at their small budget (10 x 10) the first leg's climb has no room for the lag; refused,
-    # never written unsafe
-    assert "50 routes (44 ok, 4 no path, 2 unsafe): 50 planned, 0 unchanged" in r.stdout, r.output
-    assert r.stderr.strip().splitlines()[-1].startswith("mavplan: error: 6 of 50 routes have no mission")
+    # (two short routes low over Da Nang's coast had no safe path once climbs were judged as flown behind their
+    # line, until the seed started a first leg that climbs high enough for its lag: issue 23)
+    assert "50 routes (46 ok, 4 no path): 50 planned, 0 unchanged" in r.stdout, r.output
+    assert r.stderr.strip().splitlines()[-1].startswith("mavplan: error: 4 of 50 routes have no mission")
     rows = summary_rows(out)
     assert [row["id"] for row in rows] == [row["id"] for row in csv.DictReader(routes.open())]  # file order
     checked: set = set()
@@ -224,9 +219,6 @@ def test_a_batch_of_50_routes_writes_a_checked_mission_for_each_solvable_one(fif
         if row["id"].startswith("ringed"):
             assert row["status"] == "no path" and "shut in by danger zones" in row["reason"]
             assert row["written"] == "no" and not mission.exists()
-            continue
-        if row["id"] in LAGGED_OUT:
-            assert row["status"] == "unsafe" and row["written"] == "no" and not mission.exists()
             continue
         assert row["status"] == "ok" and row["written"] == "yes" and mission.is_file()
         assert float(row["min_clearance_m"]) >= 50.0 - 1e-6 and float(row["length_km"]) > 2.5
@@ -239,7 +231,7 @@ def test_a_batch_of_50_routes_writes_a_checked_mission_for_each_solvable_one(fif
         assert lowest_m >= 50.0
     doc = json.loads((out / "summary.geojson").read_text())
     assert len(doc["features"]) == 50
-    assert sum(f["geometry"] is not None for f in doc["features"]) == 46  # (an unsafe route is drawn too)
+    assert sum(f["geometry"] is not None for f in doc["features"]) == 46  # every route with a path
     assert not [p for p in out.rglob("*") if ".tmp" in p.name or p.name.startswith(".mavplan-tmp")]
 
 

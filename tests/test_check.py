@@ -77,6 +77,27 @@ def test_a_40_percent_climb_fails_only_the_gradient(tmp_path, flat_dem):
     assert r.exit_code == 1 and f"climbs at 15 % (limit {limit} %)" in r.output, r.output
 
 
+def test_a_descent_steeper_than_the_aircraft_follows_fails_and_a_continue_descent_passes(tmp_path, flat_dem):
+    """TECS_SINK_MAX 5 m/s at the 29.9 m/s a descent at THR_MIN gathers (TECS_SINK_MIN 2 m/s, drag power as the
+    cube of the airspeed) is a line of 16.5 % at 500 m: a 20 % leg fails the gradient, though 5 m/s at 22 m/s
+    would be 22.6 %. NAV_CONTINUE_AND_CHANGE_ALT has no line to follow: it sinks at once, and is placed and
+    judged at the steepest the aircraft comes down (5 m/s at the cruise airspeed)."""
+    v = 22.0 / np.sqrt(isa_sigma(500.0)) * 2.5 ** (1.0 / 3.0)  # TAS at the leg's top, 300 m above home's 200 m
+    assert round(100 * 5.0 / np.sqrt(v * v - 25.0)) == 17
+    steep = [(HOME[0], HOME[1], 300), (north(2500), HOME[1], 300), (north(3500), HOME[1], 100),
+             (north(5000), HOME[1], 100)]  # fmt: skip
+    r = run_check(tmp_path, mission(steep), flat_dem)
+    problems = [line for line in r.output.splitlines() if line.startswith("  - ")]
+    assert r.exit_code == 1 and problems == ["  - leg 2 sinks at 20 % (limit 17 %)"], r.output
+    items = mission([(HOME[0], HOME[1], 300), (north(2500), HOME[1], 300)])[:-1]
+    items.append(MissionItem(len(items), Frame.GLOBAL_RELATIVE_ALT, Command.NAV_CONTINUE_AND_CHANGE_ALT, param1=2,
+                             alt_m=100.0))  # fmt: skip
+    items.append(MissionItem(len(items), Frame.GLOBAL_RELATIVE_ALT, Command.NAV_LOITER_UNLIM, lat_deg=north(5000),
+                             lon_deg=HOME[1], alt_m=100.0))  # fmt: skip
+    r = run_check(tmp_path, items, flat_dem)
+    assert r.exit_code == 0, r.output
+
+
 def test_a_leg_through_a_zone_fails_only_the_zone(tmp_path, flat_dem):
     zones = tmp_path / "z.geojson"
     zones.write_text(

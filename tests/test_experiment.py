@@ -76,10 +76,10 @@ def test_best_so_far_steps():
 def test_a_run_is_feasible_when_the_mission_it_would_write_passes_check(dems):
     """The experiment's verdict is the planner's: its run's best path is judged as a mission
     carries it (quantised, lifted where the rounding left it short), and that mission is what
-    ``check`` passes or fails. On Daklak GA seed 1's best path (cost 3.94: short of the
-    clearance as the optimiser left it) is lifted and passes, as ``plan`` would write it; the
-    experiment used to count such a run infeasible. On Dakrong GA seeds 0 and 1 fail either way:
-    (since the take-off surface) their unseeded first legs climb out of home under it."""
+    ``check`` passes or fails: both happen here. Daklak GA seed 1's best path passes as written
+    (no penalty; since the descents are planned as steep as the aircraft follows them, issue 23);
+    Dakrong GA seeds 0 and 1 fail either way: (since the take-off surface) their unseeded first legs
+    climb out of home under it."""
     from mavplan.check import check_mission
     from mavplan.experiment import _run_and_setup
     from mavplan.planner import mission_for
@@ -94,6 +94,5 @@ def test_a_run_is_feasible_when_the_mission_it_would_write_passes_check(dems):
         if scenario == "dakrong":
             assert check.climb_out is not None and not check.climb_out.ok, check.problems
         verdicts[scenario, seed] = (record.feasible, record.cost > 3.0)
-    # the optimiser's path carries a penalty in each; none of the written (lifted) missions passes since
-    # climbs are judged as flown behind their line (Daklak's did before issue 23): the verdicts agree all the same
-    assert verdicts == {("daklak", 1): (False, True), ("dakrong", 0): (False, True), ("dakrong", 1): (False, True)}
+    # a feasible run and two infeasible ones, whose optimiser's paths carry a penalty: the verdicts agree
+    assert verdicts == {("daklak", 1): (True, False), ("dakrong", 0): (False, True), ("dakrong", 1): (False, True)}

@@ -206,3 +206,23 @@ def test_the_figures_draw_the_climb_out_the_check_judged(speed_mps):
     c = Drawing.of(result, np.zeros((0, 3))).climb_out  # (km, km, m)
     assert c[0].tolist() == pytest.approx([0.0, 0.0, 200.0], abs=1e-6)  # home, on the ground
     assert c[1].tolist() == pytest.approx([run_m / 1000, 0.0, 350.0], abs=1e-3)
+
+
+def test_a_seed_whose_first_leg_climbs_starts_it_high_enough_for_its_lag(dems):
+    """A batch route whose first leg climbed from the takeoff at the design gradient: flown behind its line
+    (TECS_HDEM_TCONST), it passed 4.5 m short of the clearance, which lifting the leg's end cannot mend (a
+    steeper climb lags more, and ``repair`` climbed it to 172 %). The seed starts that leg higher: its own
+    path is feasible, with no repair, and the first leg has the clearance as flown."""
+    from mavplan.problem import GeoPoint
+    from mavplan.seed import find_seed
+    from mavplan.solve import objective_for, seeded_problem
+
+    s = PlanSettings()
+    problem = read_problem([dems / "daklak.tif"], GeoPoint(13.24821, 108.09631), GeoPoint(13.21054, 108.0511), (), s)
+    seeded, waypoints = seeded_problem(problem, find_seed(problem, None), None)
+    path = seeded.quantised(np.vstack([seeded.start_m, waypoints, seeded.goal_m]))
+    cost = objective_for(seeded, s)
+    table = cost.flight_table(path)
+    assert fp.clearance_ok(table[0, fp.SHORTFALL])
+    assert all(fp.gradient_ok(row[fp.GRADIENT], row[fp.GRADIENT_LIMIT]) for row in table[: len(path) - 1])
+    assert cost.terms(path[None]).feasible[0]

@@ -145,6 +145,103 @@ def test_the_climb_lag_of_the_model_is_the_flights(flat_dem):
     assert deficit == pytest.approx(grad * VehicleLimits().climb_lag_s * gs, rel=0.15)
 
 
+def descent(grad: float, top: float = 550.0, a: float = 1500.0, b: float = 3000.0) -> list[MissionItem]:
+    """Take off to ``top`` AMSL over the 200 m plain, north to ``a`` m, down at ``grad`` to ``b``, on 1 km, loiter."""
+    items = [MissionItem(0, Frame.GLOBAL, Command.NAV_WAYPOINT, lat_deg=HOME[0], lon_deg=HOME[1], alt_m=BASE_M,
+                         current=1),
+             MissionItem(1, Frame.GLOBAL, Command.NAV_TAKEOFF, param1=15, lat_deg=HOME[0], lon_deg=HOME[1],
+                         alt_m=top)]  # fmt: skip
+    low = top - grad * (b - a)
+    for k, (d, alt) in enumerate([(a, top), (b, low), (b + 1000.0, low)]):
+        items.append(MissionItem(2 + k, Frame.GLOBAL, Command.NAV_WAYPOINT, lat_deg=north(d), lon_deg=HOME[1],
+                                 alt_m=alt))  # fmt: skip
+    items.append(MissionItem(5, Frame.GLOBAL, Command.NAV_LOITER_UNLIM, lat_deg=north(b + 1000.0), lon_deg=HOME[1],
+                             alt_m=low))  # fmt: skip
+    return items
+
+
+def above_the_descent(flight, grad: float, top: float = 550.0, a: float = 1500.0):
+    """On the descending leg (item 3): distance from home, height above the written line, ground speed."""
+    rows = [(GEOD.inv(HOME[1], HOME[0], s.lon_deg, s.lat_deg)[2], s.alt_m, s.ground_speed_mps)
+            for s, q in zip(flight.states, flight.seqs) if q == 3]  # fmt: skip
+    d, h, gs = np.array(rows).T
+    return d, h - (top - grad * (d - a)), gs
+
+
+def test_a_descent_follows_its_line_within_the_lag_only_as_steep_as_the_speed_it_gathers_allows():
+    """TECS_SINK_MAX 5 m/s is a descent of 22.5 % at 22 m/s, but at THR_MIN the aircraft gathers speed
+    (the model allows for up to 30 m/s: TECS_SINK_MIN 2 m/s at cruise, drag power as the cube of the speed;
+    this aircraft reaches 24 m/s): on a line at the
+    planner's limit for it (16.4 %, VehicleLimits.line_sink_gradient_at) the simulated aircraft flies its
+    line's height demand TECS_HDEM_TCONST behind (above it, as a climb flies below), and is level with
+    the line after it; on the steepest descent at 22 m/s (22.5 %) it falls further and further behind."""
+    lim = VehicleLimits()
+    follows, steep = 0.99 * lim.line_sink_gradient_at(550.0), 0.99 * lim.sink_gradient_at(550.0)
+    flight = fly_items(descent(follows), terrain_amsl=lambda la, lo: BASE_M, end_circles=0, t_max_s=400)
+    d, above, gs = above_the_descent(flight, follows)
+    lag = follows * lim.climb_lag_s * np.median(gs)
+    settled = d > 1500.0 + 4 * lag / follows  # past four lags of the leg
+    assert above.min() > -1.0  # never below its line
+    assert lag < np.median(above[settled]) < 1.6 * lag  # the height demand's lag and TECS's own, above it
+    after = [s.alt_m - (550.0 - follows * 1500.0) for s, q in zip(flight.states, flight.seqs) if q == 4]
+    assert min(after) > -3.0 and after[-1] == pytest.approx(0.0, abs=1.0)
+    flight = fly_items(descent(steep), terrain_amsl=lambda la, lo: BASE_M, end_circles=0, t_max_s=400)
+    d, above, gs = above_the_descent(flight, steep)
+    assert above[-1] > 2.5 * steep * lim.climb_lag_s * np.median(gs)  # it cannot follow: more and more behind
+
+
+def test_the_models_band_holds_a_descent_and_a_climb_made_at_once(tmp_path_factory):
+    """The model's band over its line (flown.above_line): on a plateau at 600 m with the plain at 200 m
+    beyond, the mission descends to 400 m (a descent's lag above its line) and climbs to 460 m from 200 m
+    below home (ArduPlane climbs at once there: TECS_CLMB_MAX, reaching the altitude early). The track
+    keeps within a few metres of the band; judged against the line alone it is tens of metres above."""
+    import rasterio
+    from rasterio.transform import from_origin
+
+    from mavplan.check_dem import check_against_dem
+    from mavplan.dem import mosaic_of
+    from mavplan.flown import trace
+    from mavplan.sim.judge import ModelMatch
+    from mavplan.sim.simulate import Conditions, simulate_mission
+
+    path = tmp_path_factory.mktemp("step") / "step.tif"
+    n = 500
+    north_edge = HOME[0] + 0.07
+    lat = north_edge - (np.arange(n) + 0.5) / 3600
+    h = np.where(((lat - HOME[0]) * 110_574.0 < 2000.0)[:, None], 600.0, 200.0) * np.ones((1, n))
+    with rasterio.open(path, "w", driver="GTiff", width=n, height=n, count=1, dtype="float32", crs="EPSG:4326",
+                       transform=from_origin(HOME[1] - 0.07, north_edge, 1 / 3600, 1 / 3600)) as dst:  # fmt: skip
+        dst.write(h.astype(np.float32), 1)
+    lim = VehicleLimits()
+    grad = 0.99 * lim.line_sink_gradient_at(700.0)
+    b = 2100.0 + 300.0 / grad
+    pts = [(0.0, 600.0), (2100.0, 700.0), (b, 400.0), (b + 500.0, 400.0), (b + 1100.0, 460.0)]
+    items = [MissionItem(0, Frame.GLOBAL, Command.NAV_WAYPOINT, lat_deg=HOME[0], lon_deg=HOME[1], alt_m=600.0,
+                         current=1),
+             MissionItem(1, Frame.GLOBAL, Command.NAV_TAKEOFF, param1=15, lat_deg=HOME[0], lon_deg=HOME[1],
+                         alt_m=700.0)]  # fmt: skip
+    for k, (d, alt) in enumerate(pts[1:]):
+        items.append(MissionItem(2 + k, Frame.GLOBAL, Command.NAV_WAYPOINT, lat_deg=north(d), lon_deg=HOME[1],
+                                 alt_m=alt))  # fmt: skip
+    items.append(MissionItem(6, Frame.GLOBAL, Command.NAV_LOITER_UNLIM, lat_deg=north(b + 1100.0), lon_deg=HOME[1],
+                             alt_m=460.0))  # fmt: skip
+    report = simulate_mission(items, [path], flights=[Conditions()], workers=1)
+    f = report.flights[0]
+    assert f.track.ending == "end of mission", f.verdict.problems
+    seq, vertical = f.track.seq, f.verdict.vertical_m
+    down, up = seq == 3, seq == 5
+    assert np.nanmax(np.abs(vertical[down])) < 6.0 and np.nanmax(np.abs(vertical[up])) < 3.0
+    # the line alone (the check's lower edge, no band above it): the same samples far above it
+    with mosaic_of([path]) as mosaic:
+        check, terrain = check_against_dem(items, mosaic, limits=lim)
+    match = ModelMatch(check, terrain)
+    line = trace(check.flight, match.step_m)
+    match.trace = line._replace(z_hi=line.z_lo)
+    x, y = terrain.frame.to_local(f.track.lat_deg, f.track.lon_deg)
+    _, on_line = match.deviation(np.asarray(x, float), np.asarray(y, float), f.track.alt_m, seq)
+    assert np.nanmax(on_line[down]) > 10.0 and np.nanmax(on_line[up]) > 20.0
+
+
 def test_a_wind_sweep_flies_each_direction(flat_dem, tmp_path):
     path = tmp_path / "good.waypoints"
     write_mission(mission(GOOD), path)
@@ -156,8 +253,39 @@ def test_a_wind_sweep_flies_each_direction(flat_dem, tmp_path):
         f"wind 6 m/s from {d:03d}, light turbulence (seed 0)" for d in (0, 90, 180, 270)
     ]
     margins = [f["lowest_margin_m"] for f in s["each"]]
-    assert s["worst"]["lowest"]["margin_m"] == pytest.approx(min(margins))
+    # the worst is the flight with the least margin of any kind: over the terrain or the take-off surface
+    worst = min(s["worst"]["lowest"]["margin_m"], s["worst"]["climb_out"]["margin_m"])
+    assert worst <= min(margins) + 1e-9 and s["worst"]["lowest"]["margin_m"] in margins
     assert len({round(m, 2) for m in margins}) > 1  # the wind changed the flights
+
+
+def test_ctrl_c_mid_flight_writes_the_track_so_far_and_exits_130(flat_dem, tmp_path, monkeypatch):
+    import os
+    import signal
+
+    from mavplan.sim.plane import SimPlane
+
+    path = tmp_path / "good.waypoints"
+    write_mission(mission(GOOD), path)
+    out = tmp_path / "so_far.geojson"
+    advance = SimPlane.advance
+
+    def advance_then_interrupt(self, seconds):  # Ctrl-C 40 s of flight in, as a pilot's would arrive
+        states = advance(self, seconds)
+        if self.t_s >= 40.0:
+            os.kill(os.getpid(), signal.SIGINT)
+        return states
+
+    monkeypatch.setattr(SimPlane, "advance", advance_then_interrupt)
+    r = invoke("simulate", path, "--dem", flat_dem, "--out", out)
+    assert r.exit_code == 130, r.output
+    assert "the track so far" in r.output and r.output.splitlines()[-1] == "mavplan: interrupted"
+    line = json.loads(out.read_text())["features"][0]
+    assert line["properties"]["ending"] == "interrupted"
+    # the samples to the interrupt (the second it cut short is lost), at 10 Hz with none missing
+    duration = line["properties"]["duration_s"]
+    assert 38.0 <= duration <= 41.0
+    assert len(line["geometry"]["coordinates"]) >= 10 * duration
 
 
 def test_fly_against_sim_vehicle_warns_live_over_the_ridge_and_exits_1(ridge_dem, steep_params, tmp_path):

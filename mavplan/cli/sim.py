@@ -173,7 +173,7 @@ def simulate(mission, dems, dem_crs, dem_band, zones, clearance_m, rally_file, s
     from ..errors import CheckFailed
     from ..fileio import OutputSet, check_folder
     from ..formats import mission_rally, read_mission
-    from ..sim.simulate import flight_params, simulate_mission
+    from ..sim.simulate import flight_params, interrupted_track, simulate_mission
     from ..sim.track import track_format, write_track
 
     if track_out is not None:
@@ -190,11 +190,16 @@ def simulate(mission, dems, dem_crs, dem_band, zones, clearance_m, rally_file, s
     workers = options.pop("workers")
     limits, params = pop_vehicle(options)
     flights = pop_flights(limits, options, seed)
-    report = simulate_mission(
-        items, list(dems), zones=zone_list, params=flight_params(params, limits), limits=limits,
-        clearance_m=clearance_m, rally=rally, flights=flights, aircraft=str(aircraft) if aircraft else None,
-        dem_crs=dem_crs, dem_band=dem_band, workers=workers,
-    )  # fmt: skip
+    try:
+        report = simulate_mission(
+            items, list(dems), zones=zone_list, params=flight_params(params, limits), limits=limits,
+            clearance_m=clearance_m, rally=rally, flights=flights, aircraft=str(aircraft) if aircraft else None,
+            dem_crs=dem_crs, dem_band=dem_band, workers=workers,
+        )  # fmt: skip
+    except KeyboardInterrupt as exc:  # Ctrl-C: the track so far is written, then it ends as any interrupt (130)
+        if track_out is not None:
+            _write_so_far(interrupted_track(exc), track_out, Path(mission).stem)
+        raise
     worst = report.worst
     with OutputSet() as staged:
         if track_out is not None:
@@ -221,3 +226,15 @@ def simulate(mission, dems, dem_crs, dem_band, zones, clearance_m, rally_file, s
     if not as_json:
         click.echo(f"PASS: {len(report.flights)} flight(s) clear the terrain by the clearance ({clearance_m:g} m) "
                    "past the take-off surface and enter no zone")  # fmt: skip
+
+
+def _write_so_far(track, out: Path, name: str) -> None:
+    """The interrupted flight's track so far (a sweep's flights fly in other processes, which keep none)."""
+    from ..sim.track import write_track
+
+    if track is None or len(track) == 0:
+        click.echo(f"note: interrupted before a flight in this process recorded a sample: {out} is not written")
+        return
+    write_track(track, out, name=name)
+    click.echo(f"wrote {out} (the track so far of the flight cut short: {len(track)} samples over "
+               f"{track.duration_s:.1f} s)")  # fmt: skip

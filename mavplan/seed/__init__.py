@@ -55,6 +55,8 @@ ALT_WEIGHT = 0.5
 SAMPLE_CELLS = 0.25
 #: rounds of lifting the profile under its own climbing legs' lag (:func:`~mavplan.seed.profile.climb_lags`)
 LAG_ROUNDS = 6
+#: rounds of starting the first leg higher where its climb's lag leaves it short
+FIRST_LEG_ROUNDS = 3
 #: the share of the climb and sink gradients the seed's profile uses
 SEED_RATE = 0.99
 #: how far the seed's straight legs may rise above its lowest profile: the closest fit, which
@@ -121,9 +123,11 @@ def find_seed(problem: Problem, max_waypoints: int | None = None) -> Seed:
         raise NoPathError(str(blocked)) from None
 
 
-def _lay_out(problem: Problem, route: np.ndarray, grow: float, max_waypoints: int | None) -> Seed:
+def _lay_out(problem: Problem, route: np.ndarray, grow: float, max_waypoints: int | None,
+             lift: np.ndarray | None = None, rounds: int = FIRST_LEG_ROUNDS) -> Seed:  # fmt: skip
     """Altitudes along a 2D route, waypoints (at most ``max_waypoints`` where the route's corners
-    allow), and the loiters a climb or descent needs."""
+    allow), and the loiters a climb or descent needs. ``lift``: more height needed at each sample
+    (the first leg's climb lag, ``rounds`` more times at most)."""
     t = problem.terrain
     notes: list[str] = []
     # samples along the route, and which of them are its corners
@@ -137,6 +141,8 @@ def _lay_out(problem: Problem, route: np.ndarray, grow: float, max_waypoints: in
     seg = np.hypot(*np.diff(pts, axis=0).T)
     s = np.concatenate([[0.0], np.cumsum(seg)])
     need = _ground_near(problem, pts, route) + problem.clearance_m
+    if lift is not None:
+        need = need + lift
     # the climb-out from home: over its run the aircraft is climbing to the takeoff altitude,
     # so the route's own climbing and sinking start after it
     takeoff_z = float(problem.takeoff_alt_m)
@@ -146,7 +152,7 @@ def _lay_out(problem: Problem, route: np.ndarray, grow: float, max_waypoints: in
     # the flattest anywhere the profile flies (the highest it needs: thinner air, the worst course)
     top_h = max(float(need.max()), takeoff_z, z_goal)
     lim = problem.limits
-    climb, sink = lim.climb_gradient_at(top_h) * SEED_RATE, lim.sink_gradient_at(top_h) * SEED_RATE
+    climb, sink = lim.climb_gradient_at(top_h) * SEED_RATE, lim.line_sink_gradient_at(top_h) * SEED_RATE
     climb_out = need.copy()
     climb_out[s < run] = -np.inf  # the climb-out has its own rule (above the terrain), judged as flown
     ds = np.maximum(s[1:] - np.maximum(s[:-1], run), 0.0)  # distance past the climb-out's end
@@ -210,6 +216,19 @@ def _lay_out(problem: Problem, route: np.ndarray, grow: float, max_waypoints: in
         # climb-out keeps its own profile, within it the line cannot change height)
         lifted = np.minimum(profile(need + bump, ds, climb, sink, top, z_goal), top + climb * x)
         p = np.where(s <= run, p, np.maximum(p, lifted))
+    if rounds > 0 and len(keep) > 1:
+        # the first leg's climb starts from the takeoff (or the loiter over home): the lag that leaves it short
+        # cannot be lifted out along the leg (a steeper climb lags more), only by starting it higher
+        on = (np.arange(len(s)) > keep[0]) & (np.arange(len(s)) <= keep[1]) & (s > run)
+        base = need if lift is None else need - lift  # the clearance itself: the lift given is not needed twice
+        short = np.where(on, base + more - np.interp(x, x[keep], alts), 0.0)
+        if short.max() > 0.01:
+            more_lift = np.where(on, np.maximum(short, 0.0) + 0.5, 0.0)
+            try:
+                return _lay_out(problem, route, grow, max_waypoints,
+                                more_lift if lift is None else lift + more_lift, rounds - 1)  # fmt: skip
+            except (NoPathError, _NoWayBack):
+                pass  # no room to start it higher: this seed, which the optimiser and the repair may still mend
     path = np.column_stack([pts[keep], alts])
     path[0, 2], path[-1, 2] = top, max(arrive, alts[-1])
     return Seed(path, takeoff_z, z_goal, route, notes)

@@ -96,6 +96,7 @@ def _simplify(x, p, breaks, allowed, z0, climb, sink, tol):
     while a < n - 1:
         slope = -sink
         b_ok, z_ok = a + 1, max(za + slope * (x[a + 1] - x[a]), p[a + 1])
+        found = False
         for b in range(a + 1, n):
             dx = x[b] - x[a]
             if dx <= 0.0:  # no distance (the climb-out): the line cannot change height there
@@ -117,8 +118,23 @@ def _simplify(x, p, breaks, allowed, z0, climb, sink, tol):
                 break
             if allowed[b] or is_break[b]:
                 b_ok, z_ok = b, za + slope * (x[b] - x[a])
+                found = True
             if is_break[b]:
                 break
+        if not found:
+            # no breakpoint may go anywhere the line stays within tol (a climb out of a corner's turn): on to
+            # the first place one may, overshooting, on the least slope above the profile (a leg inside the
+            # turn would be too short to fly)
+            b = a + 1
+            while b < n - 1 and not (allowed[b] or is_break[b]):
+                b += 1
+            slope = -sink
+            for q in range(a + 1, b + 1):
+                dx = x[q] - x[a]
+                if dx > 0.0 and (p[q] - za) / dx > slope:
+                    slope = (p[q] - za) / dx
+            if slope <= climb * (1.0 + 1e-9) + 1e-12 and x[b] > x[a]:
+                b_ok, z_ok = b, za + slope * (x[b] - x[a])
         idx.append(b_ok)
         alt.append(max(z_ok, p[b_ok]))
         a, za = b_ok, max(z_ok, p[b_ok])

@@ -8,5 +8,5 @@ together), :mod:`~mavplan.sim.judge` (a track by check's rules), :mod:`~mavplan.
 and sweeps) and :mod:`~mavplan.sim.vehicle_link` (the simulated vehicle over MAVLink).
 """
 
-#: turbulence levels (MIL-F-8785C, :data:`mavplan.sim.airframe.TURBULENCE`), as the options name them
+#: turbulence levels (MIL-F-8785C, :mod:`mavplan.sim.turbulence`), as the options name them
 TURBULENCE_LEVELS = ("light", "moderate", "severe")

@@ -3,8 +3,9 @@
 :class:`Airframe` wraps a ``jsbsim.FGFDMExec``: it loads the shipped UAV (:data:`DEFAULT_AIRCRAFT`,
 described in its XML's comment block) or any JSBSim aircraft file (``--aircraft FILE.xml``),
 launches it airborne and trimmed (:meth:`Airframe.start`), sets the wind, the ISA deviation and
-MIL-F-8785C turbulence, keeps JSBSim's terrain at the caller's ground height, and advances one
-fixed time step per :meth:`Airframe.step`. Sans-IO: it never sleeps; the caller owns time.
+MIL-F-8785C turbulence (:mod:`~mavplan.sim.turbulence`), keeps JSBSim's terrain at the caller's
+ground height, and advances one fixed time step per :meth:`Airframe.step`. Sans-IO: it never
+sleeps; the caller owns time.
 
 JSBSim works in feet, slugs and Rankine; everything here is SI and converted at the property
 boundary. Its console output is silenced: the CLI prints JSON on stdout.
@@ -32,6 +33,7 @@ import jsbsim
 
 from ..errors import InputError
 from .state import AircraftState, Controls
+from .turbulence import Dryden
 
 #: the shipped aircraft: a 2.6 m, 8.5 kg electric UAV cruising at 22 m/s EAS
 DEFAULT_AIRCRAFT: Path = Path(__file__).resolve().parent / "aircraft" / "mavplan_uav" / "mavplan_uav.xml"
@@ -41,12 +43,6 @@ RANKINE_PER_K = 1.8
 #: ISA sea-level density, slug/ft^3 (1.225 kg/m^3)
 RHO0_SLUG_FT3 = 1.225 / 515.378818
 
-#: MIL-F-8785C's turbulence levels: (probability-of-exceedance index of JSBSim's ``severity``
-#: (3: 10^-2, 4: 10^-3, 6: 10^-5), the wind at 20 ft AGL in ft/s that sets the intensity below
-#: 1,000 ft AGL (15, 30 and 45 kt))
-TURBULENCE: dict[str, tuple[int, float]] = {"light": (3, 25.0), "moderate": (4, 50.0), "severe": (6, 75.0)}
-#: JSBSim's turb-type for the MIL-F-8785C Dryden model with the spec's transfer functions
-_TURB_MILSPEC = 3
 
 #: what :meth:`Airframe.state` reads, in AircraftState's order (JSBSim's units)
 _STATE_PROPERTIES = (
@@ -163,6 +159,9 @@ class Airframe:
         self._set_cmd = tuple(pm.get_node(f"fcs/{n}-cmd-norm").set_double_value
                               for n in ("aileron", "elevator", "rudder", "throttle"))  # fmt: skip
         self._get = tuple(pm.get_node(n).get_double_value for n in _STATE_PROPERTIES)
+        self._set_gust = tuple(pm.get_node(f"atmosphere/gust-{n}-fps").set_double_value
+                               for n in ("north", "east", "down"))  # fmt: skip
+        self._turbulence: Dryden | None = None
         self._wind_ned_mps = (0.0, 0.0)
         self._isa_dev_k = 0.0
         self._ground_m = 0.0
@@ -312,15 +311,18 @@ class Airframe:
             return self._accelerations(ic, v[1], v[2])
 
         # the trim is of the air alone: no ground under the skids, no turbulence
-        saved = self._ground_m, fdm["atmosphere/turb-type"]
+        gusts = [fdm[f"atmosphere/gust-{n}-fps"] for n in ("north", "east", "down")]
+        saved = self._ground_m
         self._ground_m = alt_m - 10_000.0
-        fdm["atmosphere/turb-type"] = 0
+        for put in self._set_gust:
+            put(0.0)
         try:
             x, converged = self._newton(residual, x, steps, most, lows, highs)
         finally:
-            self._ground_m = saved[0]
-            fdm["atmosphere/turb-type"] = saved[1]
-            fdm["position/terrain-elevation-asl-ft"] = saved[0] / FT_M
+            self._ground_m = saved
+            for put, v in zip(self._set_gust, gusts):
+                put(v)
+            fdm["position/terrain-elevation-asl-ft"] = saved / FT_M
         trim = Trim(alt_m=alt_m, eas_mps=eas_mps, tas_mps=tas, gamma_rad=gamma_rad, alpha_rad=x[0],
                     pitch_rad=x[0] + gamma_rad, elevator=x[1], throttle=x[2], converged=converged)  # fmt: skip
         if converged:
@@ -390,27 +392,25 @@ class Airframe:
         self._fdm["atmosphere/wind-down-fps"] = 0.0
 
     def set_turbulence(self, severity: str | None, seed: int) -> None:
-        """MIL-F-8785C turbulence (JSBSim's Dryden 'Milspec' model), reproducible from ``seed``.
+        """MIL-F-8785C turbulence at the height above the ground (:class:`~mavplan.sim.turbulence.Dryden`,
+        JSBSim's gust), reproducible from ``seed``; after :meth:`set_wind`, whose direction its axes follow.
 
         ``'light'``, ``'moderate'`` and ``'severe'`` are the spec's levels: probability of
-        exceedance 10^-2, 10^-3 and 10^-5 (JSBSim's severity 3, 4 and 6) above 2,000 ft AGL, and
-        a wind at 20 ft of 15, 30 and 45 kt below 1,000 ft AGL (blended between); None: calm.
-        The seed drives JSBSim's turbulence generator (``atmosphere/randomseed``).
+        exceedance 10^-2, 10^-3 and 10^-5 above 2,000 ft AGL, and a wind at 20 ft of 15, 30 and
+        45 kt below 1,000 ft AGL (blended between); None: calm.
         """
-        fdm = self._fdm
+        self._fdm["atmosphere/turb-type"] = 0  # JSBSim's own takes the height above sea level: ours, the ground's
         if severity is None:
-            fdm["atmosphere/turb-type"] = 0
+            self._turbulence = None
             return
-        level = TURBULENCE.get(str(severity).lower())
-        if level is None:
-            raise InputError(f"--turbulence must be light, moderate or severe, got {severity!r}")
+        level = str(severity).lower()
         if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed < 2**31:
             raise InputError(f"--seed must be an integer from 0 to 2^31-1, got {seed!r}")
-        fdm["simulation/randomseed"] = seed
-        fdm["atmosphere/randomseed"] = seed
-        fdm["atmosphere/turb-type"] = _TURB_MILSPEC
-        fdm["atmosphere/turbulence/milspec/severity"] = level[0]
-        fdm["atmosphere/turbulence/milspec/windspeed_at_20ft_AGL-fps"] = level[1]
+        self._turbulence = Dryden(level, seed, self.dt_s, self._wind_from_deg())
+
+    def _wind_from_deg(self) -> float:
+        n, e = self._wind_ned_mps
+        return math.degrees(math.atan2(-e, -n)) % 360.0 if (n or e) else 0.0
 
     def set_ground_m(self, ground_m: float) -> None:
         """The terrain's height AMSL under the aircraft (its skids touch it; turbulence scales with it)."""
@@ -424,6 +424,10 @@ class Airframe:
         elev(controls.elevator)
         rud(controls.rudder)
         thr(controls.throttle)
+        if self._turbulence is not None:
+            h, tas = self._get[2](), self._get[13]() * FT_M
+            for put, v in zip(self._set_gust, self._turbulence.step(h - self._ground_m, tas)):
+                put(v / FT_M)
         self._fdm.run()
         self._steps += 1
         return self.state()

@@ -62,6 +62,7 @@ from dataclasses import dataclass
 
 from ..errors import InputError
 from ..flight import NO_PATH_EFFECT, FlownMission, _home_altitude, _loiter_radius, rally_for
+from ..flown import AT_ONCE_HEIGHT_M
 from ..mission import Command, MissionItem, command_name, validate_items
 from ..rally import rally_points_amsl
 from .guidance import APPROACH, FLARE, NORMAL, TAKEOFF, TECS, L1Controller, wrap_pi
@@ -86,7 +87,7 @@ MANUAL_MODES = frozenset({"MANUAL", "STABILIZE", "FBWA"})
 ALT_REACHED_M = 5.0
 HEADING_OUT_RAD = math.radians(10.0)
 #: below this height above home a climb in AUTO is made at once, not along the leg
-GLIDE_MIN_HEIGHT_M = 20.0
+GLIDE_MIN_HEIGHT_M = AT_ONCE_HEIGHT_M
 #: how often the terrain under the aircraft and ahead of it is looked up (s)
 TERRAIN_PERIOD_S = 0.1
 LOOKAHEAD_PERIOD_S = 1.0

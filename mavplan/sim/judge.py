@@ -162,7 +162,7 @@ class ModelMatch:
 
     def __init__(self, check: MissionCheck, terrain: TerrainGrid, step_m: float = 2.0):
         self.frame = terrain.frame
-        self.trace: Trace = trace(check.flight, step_m)
+        self.trace: Trace = trace(check.flight, step_m, check.limits)
         self.step_m = step_m
         self.seqs = np.asarray(check.flight_seqs, int)
         self._trees: dict[int, tuple[cKDTree | None, np.ndarray, np.ndarray]] = {}

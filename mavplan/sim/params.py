@@ -3,9 +3,10 @@
 One ``--params`` file drives both the planner (:func:`mavplan.vehicle.limits_from_params`) and
 the simulated autopilot (:func:`sim_params`). The limits the planner also reads (AIRSPEED_CRUISE,
 ROLL_LIMIT_DEG, TECS_CLMB_MAX, TECS_SINK_MAX, WP_RADIUS, WP_LOITER_RAD, RTL_ALTITUDE, RTL_RADIUS,
-RTL_AUTOLAND, RALLY_LIMIT_KM, RALLY_INCL_HOME, and TECS_HDEM_TCONST, the climb lag the flown path's model
-judges) are taken from :class:`mavplan.vehicle.VehicleLimits`,
-so each has one default and one reading of its old name (TRIM_ARSPD_CM, LIM_ROLL_CD, ALT_HOLD_RTL);
+RTL_AUTOLAND, RALLY_LIMIT_KM, RALLY_INCL_HOME, TECS_HDEM_TCONST, the climb lag the flown path's model
+judges, and TECS_SINK_MIN, which sets the steepest descending line it follows) are taken from
+:class:`mavplan.vehicle.VehicleLimits`, so each has one default and one reading of its old name
+(TRIM_ARSPD_CM, LIM_ROLL_CD, ALT_HOLD_RTL);
 WP_LOITER_RAD and RTL_RADIUS keep their sign here, which ArduPlane reads as the loiter direction
 (negative: counter-clockwise), and the planner drops.
 
@@ -35,6 +36,7 @@ SHARED = {
     "RALLY_LIMIT_KM": "rally_limit_km",
     "RALLY_INCL_HOME": "rally_incl_home",
     "TECS_HDEM_TCONST": "climb_lag_s",
+    "TECS_SINK_MIN": "sink_min_mps",
 }
 
 _LIMITS = VehicleLimits()
@@ -47,7 +49,6 @@ ARDUPLANE_DEFAULTS: dict[str, float] = {
     "NAVL1_DAMPING": 0.75,
     "NAVL1_XTRACK_I": 0.02,
     # TECS (AP_TECS)
-    "TECS_SINK_MIN": 2.0,  # m/s at THR_MIN and AIRSPEED_CRUISE
     "TECS_TIME_CONST": 5.0,  # s
     "TECS_THR_DAMP": 0.5,
     "TECS_INTEG_GAIN": 0.3,
@@ -102,7 +103,6 @@ RANGES = {
     "NAVL1_PERIOD": (1.0, 60.0),
     "NAVL1_DAMPING": (0.6, 1.0),
     "NAVL1_XTRACK_I": (0.0, 0.1),
-    "TECS_SINK_MIN": (0.1, 10.0),
     "TECS_TIME_CONST": (1.0, 20.0),
     "TECS_THR_DAMP": (0.0, 1.0),
     "TECS_INTEG_GAIN": (0.0, 0.5),

@@ -258,7 +258,7 @@ class Flight:
     states: list[AircraftState] = field(default_factory=list)
     seqs: list[int] = field(default_factory=list)
     events: list[tuple[float, str]] = field(default_factory=list)
-    #: 'end of mission', 'landed', 'crashed' or 'timeout'
+    #: 'end of mission', 'landed', 'crashed', 'timeout' or 'interrupted'
     ending: str = "timeout"
 
 
@@ -315,18 +315,25 @@ def fly_items(
     plane.arm()
     out = Flight()
     chunk = 1.0  # the end is seen within a second of simulated time
-    while True:
-        out.states.extend(plane.advance(min(chunk, max(limit - plane.t_s, 0.0))))
-        out.seqs.extend(plane.sample_seqs)
-        ap = plane.autopilot
-        if plane.crashed:
-            out.ending = "crashed"
-        elif plane.landed:
-            out.ending = "landed"
-        elif ap.done:
-            out.ending = "end of mission"
-        elif plane.t_s < limit - 1e-9:
-            continue
-        break
+    try:
+        while True:
+            states = plane.advance(min(chunk, max(limit - plane.t_s, 0.0)))
+            out.states.extend(states)
+            out.seqs.extend(plane.sample_seqs)
+            ap = plane.autopilot
+            if plane.crashed:
+                out.ending = "crashed"
+            elif plane.landed:
+                out.ending = "landed"
+            elif ap.done:
+                out.ending = "end of mission"
+            elif plane.t_s < limit - 1e-9:
+                continue
+            break
+    except KeyboardInterrupt as exc:  # Ctrl-C: the flight so far goes with it (``exc.flight``), as ``fly``'s does
+        out.ending = "interrupted"
+        out.events = list(plane.autopilot.events)
+        exc.flight = out
+        raise
     out.events = list(plane.autopilot.events)
     return out

@@ -111,11 +111,25 @@ def fly(job: FlightJob) -> Track:
     from .plane import fly_items
 
     c = job.conditions
-    flight = fly_items(
-        list(job.items), params=job.params, aircraft=job.aircraft, terrain_amsl=job.terrain,
-        wind=(c.wind_mps, c.wind_from_deg), turbulence=c.turbulence, seed=c.seed, isa_dev_k=job.isa_dev_k,
-        rally=list(job.rally), end_circles=job.end_circles, t_max_s=job.t_max_s,
-    )  # fmt: skip
+    try:
+        flight = fly_items(
+            list(job.items), params=job.params, aircraft=job.aircraft, terrain_amsl=job.terrain,
+            wind=(c.wind_mps, c.wind_from_deg), turbulence=c.turbulence, seed=c.seed, isa_dev_k=job.isa_dev_k,
+            rally=list(job.rally), end_circles=job.end_circles, t_max_s=job.t_max_s,
+        )  # fmt: skip
+    except KeyboardInterrupt as exc:  # the track so far goes with it: :func:`interrupted_track`
+        if getattr(exc, "flight", None) is not None:
+            exc.track = _track_of(exc.flight)
+        raise
+    return _track_of(flight)
+
+
+def interrupted_track(exc: BaseException) -> Track | None:
+    """The track so far of a flight that Ctrl-C cut short in this process (None: none was flying here)."""
+    return getattr(exc, "track", None)
+
+
+def _track_of(flight) -> Track:
     rec = TrackRecorder()
     for s, seq in zip(flight.states, flight.seqs):
         rec.add(s.t_s, s, seq)
