@@ -263,7 +263,7 @@ def of_mission(points: Sequence, frame) -> MissionFlight:
     fill_air(pts, eas_turn, eas_leg, air_vec, turn_r, climb_g, sink_g, lag)
     for j in range(1, n):  # NAV_CONTINUE_AND_CHANGE_ALT sinks at once (no line to follow): placed, and judged, at
         if kinds[j] == "continue":  # the steepest it comes down (flight._continue)
-            sink_g[j] = limits_sink_gradient(air_vec, eas_leg[j], pts, j)
+            sink_g[j] = _steepest_sink_into(air_vec, eas_leg[j], pts, j)
     path = FlownPath(
         pts,
         np.array(radii, float),
@@ -376,7 +376,7 @@ class Trace(NamedTuple):
     corner_tag: np.ndarray
 
 
-def limits_sink_gradient(air_vec, eas_mps: float, pts: np.ndarray, j: int) -> float:
+def _steepest_sink_into(air_vec, eas_mps: float, pts: np.ndarray, j: int) -> float:
     """The steepest descent (:func:`mavplan.air.sink_gradient`) of the leg into point j, as fill_air takes its course
     and altitude."""
     dx, dy = pts[j, 0] - pts[j - 1, 0], pts[j, 1] - pts[j - 1, 1]

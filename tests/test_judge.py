@@ -118,13 +118,18 @@ def test_judge_finds_the_low_point_and_the_zone(checked, flat_dem):
     assert verdict.distance_m == pytest.approx(GEOD.line_length(lon, lat), rel=1e-9)
 
 
-def test_judge_a_zone_entered(checked, flat_dem):
-    items, result, terrain = checked
-    a, b = (GOOD[1][0], GOOD[1][1]), (GOOD[2][0], GOOD[2][1])
-    lat, lon = along_leg(a, b)
+def level_on_leg_3(alt_m: float):
+    """A track along GOOD's second leg (item 3) at ``alt_m`` AMSL, 10 Hz: the recorder and its lat, lon."""
+    lat, lon = along_leg((GOOD[1][0], GOOD[1][1]), (GOOD[2][0], GOOD[2][1]))
     rec = TrackRecorder()
     for k, (la, lo) in enumerate(zip(lat, lon)):
-        rec.add(k * 0.1, state(la, lo, 300.0), 3)
+        rec.add(k * 0.1, state(la, lo, alt_m), 3)
+    return rec, lat, lon
+
+
+def test_judge_a_zone_entered(checked, flat_dem):
+    items, result, terrain = checked
+    rec, lat, lon = level_on_leg_3(300.0)
     zone = DangerZone(float(lat[25]), float(lon[25]), 100.0, "")
     with mosaic_of([flat_dem]) as mosaic:
         verdict = judge_track(rec.track(), result, terrain, RawPixels(mosaic, lat, lon, 500.0), [zone])
@@ -162,11 +167,7 @@ def test_a_flight_cut_short_fails(checked, flat_dem):
     """A track that ends in a timeout (or any ending short of the mission's end) is a problem: what follows
     was never flown, so never judged."""
     items, result, terrain = checked
-    a, b = (GOOD[1][0], GOOD[1][1]), (GOOD[2][0], GOOD[2][1])
-    lat, lon = along_leg(a, b)
-    rec = TrackRecorder()
-    for k, (la, lo) in enumerate(zip(lat, lon)):
-        rec.add(k * 0.1, state(la, lo, 310.0), 3)
+    rec, lat, lon = level_on_leg_3(310.0)
     with mosaic_of([flat_dem]) as mosaic:
         pixels = RawPixels(mosaic, lat, lon, 500.0)
         done = judge_track(rec.track("end of mission"), result, terrain, pixels)
